@@ -1,0 +1,1 @@
+"""Evidence messages and their transports (the swarm and Zenoh issues build them here)."""

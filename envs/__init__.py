@@ -1,0 +1,1 @@
+"""PettingZoo and Gymnasium environments over :mod:`swarm` (the swarm issue builds them here)."""

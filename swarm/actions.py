@@ -1,0 +1,47 @@
+"""Macro-actions of a drone and what a policy sees when it chooses one."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from swarm.sensor import Cell
+from swarm.threatmap import ThreatMap
+
+
+@dataclass(frozen=True)
+class Scan:
+    """Stay on the surface and scan ``count`` times (``count * τ0`` of time)."""
+
+    count: int = 1
+
+
+@dataclass(frozen=True)
+class Fly:
+    """Ballistic flight to ``cell`` at ``V0``; nothing is sensed on the way."""
+
+    cell: Cell
+
+
+@dataclass(frozen=True)
+class SurfaceMove:
+    """Move on the sea surface to ``cell`` at ``v0``; nothing is sensed on the way."""
+
+    cell: Cell
+
+
+Action = Scan | Fly | SurfaceMove
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a drone's policy sees: its own threat map and its own state.
+
+    ``threat_map`` is the drone's live map: policies read it and must not change it.
+    """
+
+    position: Cell
+    time: float
+    threat_map: ThreatMap
+    last_action: Action | None
+    last_flight_length: float | None
+    """Length (a.u.) of the drone's latest ballistic flight, ``None`` before the first."""

@@ -1,0 +1,214 @@
+"""Parameters of the search model and strategy (paper sections II-III, DESIGN.md).
+
+Every number of the paper and every choice the paper leaves open is a field of
+:class:`SearchParams`; derived quantities (``gamma``, ``tau_b``, ``n``, the sensing
+radius, the filter's per-cell false-alarm probability) are properties.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any, Literal
+
+PfaModel = Literal["disc", "literal", "disc_tail", "disc_scaled"]
+PhaseLength = Literal["fixed", "exponential"]
+L0Rule = Literal["mean", "last_flight"]
+
+PFA_MODELS: tuple[str, ...] = ("disc", "literal", "disc_tail", "disc_scaled")
+PHASE_LENGTHS: tuple[str, ...] = ("fixed", "exponential")
+L0_RULES: tuple[str, ...] = ("mean", "last_flight")
+
+
+@dataclass(frozen=True)
+class SearchParams:
+    """All parameters of one search; defaults are the paper's (section IV.A).
+
+    Distances are in arbitrary units (a.u.) with the grid period ``R0``; times in a.u. of
+    time. Invalid values raise :class:`ValueError` naming the field and its allowed range.
+    """
+
+    b: int = 100
+    """Grid size: the search area has ``b x b`` cells."""
+    R0: float = 1.0
+    """Grid period (distance between neighbouring cell centres)."""
+    a: float = 3.0
+    """Sensor range constant of ``Pd(r) = exp(-r/a)`` (eq. 1)."""
+    V0: float = 20.0
+    """Speed of the ballistic flight."""
+    v0: float = 1.0
+    """Speed of a surface move."""
+    p_star: float = 0.05
+    """Miss probability ``p*`` that ends a diffusion phase (sets ``n``)."""
+    lam: float = 0.05
+    """Mean number of false alarms per scan in the sensing disc (Poisson rate ``λ``)."""
+    zeta: float = 0.7
+    """Threshold ``ζ`` on ``max P`` above which the drone moves on the surface instead of flying."""
+    eps: float = 1e-3
+    """The search is declared when ``max P >= 1 - eps``."""
+    A: int = 16
+    """Number of candidate ballistic jumps per decision."""
+    tau0: float = 1.0
+    """Duration of one scan."""
+    t_max: float = 5000.0
+    """Time budget; the run is truncated (a failure) when it is exhausted."""
+    sensing_radius_factor: float = 3.0
+    """Radius of the sensing disc (false-alarm support) in units of ``a``."""
+    sigma_r: float = 0.1
+    """Standard deviation of the range noise of a true detection, in a.u."""
+    sigma_phi: float = 0.002
+    """Standard deviation of the azimuth noise of a true detection, in radians."""
+    pfa_model: PfaModel = "disc"
+    """Filter false-alarm model: ``disc`` = ``λ`` inside the sensing disc, 0 outside;
+    ``literal`` = ``λ/N_disc`` everywhere; ``disc_tail`` = ``λ`` inside, ``λ/N_disc`` outside;
+    ``disc_scaled`` = ``3λ/N_disc`` inside, 0 outside."""
+    clamp: float = 1e-12
+    """The filter clamps ``Pd`` and ``Pfa`` into ``[clamp, 1 - clamp]`` so log-odds stay finite."""
+    update_window: float = 10.0
+    """Radius, in units of ``a``, of the disc of cells a scan updates."""
+    gain_window: float = 8.0
+    """Radius, in units of ``a``, of the disc of cells summed in the expected gain (eq. 4)."""
+    phase_length: PhaseLength = "fixed"
+    """Diffusion phase of ``round(n)`` scans (``fixed``) or of a geometric number of scans with
+    mean ``n`` (``exponential``, eq. 6 read literally)."""
+    L0_rule: L0Rule = "mean"
+    """``L0`` used for ``n``: the mean flight ``γa`` (``mean``) or the last flight's length."""
+
+    def __post_init__(self) -> None:
+        def need(ok: bool, name: str, allowed: str) -> None:
+            if not ok:
+                value = getattr(self, name)
+                raise ValueError(f"{name}={value!r} is out of range: {name} must be {allowed}")
+
+        def real(name: str) -> float:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{name}={value!r} is not a number")
+            if not math.isfinite(value):
+                raise ValueError(f"{name}={value!r} is out of range: {name} must be finite")
+            return float(value)
+
+        for name in ("b", "A"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"{name}={value!r} is not an integer")
+        need(self.b >= 2, "b", "an integer >= 2")
+        need(self.A >= 1, "A", "an integer >= 1")
+        need(real("R0") > 0, "R0", "> 0")
+        need(real("a") > 0, "a", "> 0")
+        need(
+            math.log(self.b * self.R0 / self.a) > 0.5,
+            "a",
+            f"< b*R0/e^0.5 = {self.b * self.R0 / math.exp(0.5):.4g} so that "
+            "gamma = sqrt(ln(b/a) - 1/2) is defined (ln(b/a) > 1/2)",
+        )
+        need(real("V0") > 0, "V0", "> 0")
+        need(real("v0") > 0, "v0", "> 0")
+        need(0 < real("p_star") < 1, "p_star", "in (0, 1)")
+        need(real("lam") >= 0, "lam", ">= 0")
+        need(0.5 < real("zeta") < 1, "zeta", "in (0.5, 1)")
+        need(0 < real("eps") < 0.5, "eps", "in (0, 0.5)")
+        need(real("tau0") > 0, "tau0", "> 0")
+        need(real("t_max") > 0, "t_max", "> 0")
+        need(real("sensing_radius_factor") > 0, "sensing_radius_factor", "> 0")
+        need(real("sigma_r") >= 0, "sigma_r", ">= 0")
+        need(real("sigma_phi") >= 0, "sigma_phi", ">= 0")
+        need(0 < real("clamp") < 0.5, "clamp", "in (0, 0.5)")
+        need(real("update_window") > 0, "update_window", "> 0")
+        need(real("gain_window") > 0, "gain_window", "> 0")
+        need(self.pfa_model in PFA_MODELS, "pfa_model", f"one of {', '.join(PFA_MODELS)}")
+        need(self.phase_length in PHASE_LENGTHS, "phase_length", f"one of {', '.join(PHASE_LENGTHS)}")
+        need(self.L0_rule in L0_RULES, "L0_rule", f"one of {', '.join(L0_RULES)}")
+
+    @property
+    def C(self) -> int:
+        """Number of cells ``b²``."""
+        return self.b * self.b
+
+    @property
+    def gamma(self) -> float:
+        """Geometry factor ``γ = sqrt(ln(b/a) - 1/2)`` (section III.C), with ``b`` in a.u."""
+        return math.sqrt(math.log(self.b * self.R0 / self.a) - 0.5)
+
+    @property
+    def tau_b(self) -> float:
+        """Mean ballistic flight time ``τ_b = γ a / V0``."""
+        return self.gamma * self.a / self.V0
+
+    @property
+    def L0(self) -> float:
+        """Mean ballistic flight length ``τ_b V0 = γ a``."""
+        return self.gamma * self.a
+
+    def n_for(self, L0: float) -> float:
+        """Scans per diffusion phase ``n = ln(p*) / ln(1 - exp(-L0/a))`` (section III.C)."""
+        p_detect = math.exp(-L0 / self.a)
+        if p_detect == 0.0:
+            return math.inf
+        return math.log(self.p_star) / math.log1p(-p_detect)
+
+    @property
+    def n(self) -> float:
+        """Scans per diffusion phase at ``L0 = γa`` (15.4 at the paper's defaults)."""
+        return self.n_for(self.L0)
+
+    @property
+    def tau_d(self) -> float:
+        """Mean diffusion phase duration ``τ_d = n τ0``."""
+        return self.n * self.tau0
+
+    @property
+    def sensing_radius(self) -> float:
+        """Radius of the sensing disc ``3a`` (false alarms are uniform over its cells)."""
+        return self.sensing_radius_factor * self.a
+
+    @property
+    def n_disc(self) -> int:
+        """Number of grid cells whose centre lies in the sensing disc around a cell centre."""
+        reach = int(math.floor(self.sensing_radius / self.R0))
+        span = range(-reach, reach + 1)
+        radius2 = (self.sensing_radius / self.R0) ** 2
+        return sum(1 for i in span for j in span if i * i + j * j <= radius2 + 1e-9)
+
+    @property
+    def pfa_literal(self) -> float:
+        """Per-cell false-alarm probability ``λ / N_disc`` implied by the sensor model."""
+        return self.lam / self.n_disc
+
+    @property
+    def pfa_inside(self) -> float:
+        """The filter's ``Pfa`` for cells inside the sensing disc (before clamping)."""
+        if self.pfa_model == "disc" or self.pfa_model == "disc_tail":
+            return self.lam
+        if self.pfa_model == "disc_scaled":
+            return 3.0 * self.pfa_literal
+        return self.pfa_literal
+
+    @property
+    def pfa_outside(self) -> float:
+        """The filter's ``Pfa`` for cells outside the sensing disc (before clamping)."""
+        if self.pfa_model == "disc" or self.pfa_model == "disc_scaled":
+            return 0.0
+        return self.pfa_literal
+
+    def with_(self, **changes: Any) -> SearchParams:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a plain dict (JSON-serialisable)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "literal": {"pfa_model": "literal"},
+}
+"""Named parameter sets: ``paper`` is the default filter, ``literal`` uses ``Pfa = λ/N_disc``."""
+
+
+def preset(name: str, **changes: Any) -> SearchParams:
+    """Parameters of a named preset (see :data:`PRESETS`), with optional changes."""
+    if name not in PRESETS:
+        raise ValueError(f"preset={name!r} is unknown: preset must be one of {', '.join(PRESETS)}")
+    return SearchParams(**{**PRESETS[name], **changes})

@@ -1,0 +1,220 @@
+"""Search policies: the paper's intermittent information-driven strategy and baselines.
+
+A policy maps an :class:`~swarm.actions.Observation` (the drone's own map and state) to the
+next macro-action. Every policy owns a ``numpy.random.Generator`` given by its caller.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from typing import Any, Protocol
+
+import numpy as np
+
+from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
+from swarm.gain import expected_gain
+from swarm.params import SearchParams
+from swarm.sensor import Cell
+
+
+class Policy(Protocol):
+    """Chooses a drone's next macro-action from what the drone knows."""
+
+    def act(self, obs: Observation) -> Action:
+        """The next macro-action of the drone."""
+        ...
+
+
+def jump_candidates(
+    rng: np.random.Generator, params: SearchParams, position: Cell, lengths: Any, count: int
+) -> np.ndarray:
+    """``count`` on-grid cells reached by jumps of random length and uniform direction.
+
+    ``lengths(rng, k)`` draws ``k`` jump lengths in a.u.; jumps that leave the grid are drawn
+    again (section III.C). Returns ``(count, 2)`` integer cells.
+    """
+    cells = np.empty((count, 2), dtype=np.int64)
+    todo = np.arange(count)
+    x, y = position
+    while todo.size:
+        step = lengths(rng, todo.size) / params.R0 * np.exp(1j * rng.uniform(0.0, 2.0 * math.pi, size=todo.size))
+        ex, ey = np.rint(x + step.real), np.rint(y + step.imag)
+        cells[todo, 0], cells[todo, 1] = ex, ey
+        todo = todo[(ex < 0) | (ex >= params.b) | (ey < 0) | (ey >= params.b)]
+    return cells
+
+
+def exponential_lengths(params: SearchParams) -> Any:
+    """Jump lengths ``L = t V0`` with ``t ~ Exp(τ_b)`` (eq. 6)."""
+    scale = params.tau_b * params.V0
+    return lambda rng, k: rng.exponential(scale, size=k)
+
+
+class _Intermittent(abc.ABC):
+    """Alternates diffusion phases of ``n`` scans with relocations (section III.C).
+
+    After a phase: if ``max P >= ζ`` move on the surface to the arg-max cell (or stay there and
+    scan again), otherwise relocate to the cell :meth:`_relocate` chooses.
+    """
+
+    def __init__(self, params: SearchParams, rng: np.random.Generator) -> None:
+        self.params = params
+        self.rng = rng
+        self._max_scans = max(1, math.ceil(params.t_max / params.tau0))
+
+    def act(self, obs: Observation) -> Action:
+        if not isinstance(obs.last_action, Scan):
+            return Scan(self._phase_scans(obs))
+        tm = obs.threat_map
+        if tm.max_probability() >= self.params.zeta:
+            suspect = tm.argmax()
+            if suspect != obs.position:
+                return SurfaceMove(suspect)
+            return Scan(self._phase_scans(obs))
+        return self._relocate(obs)
+
+    @abc.abstractmethod
+    def _relocate(self, obs: Observation) -> Action:
+        """Where to go when the map holds no suspect cell."""
+
+    def _phase_scans(self, obs: Observation) -> int:
+        p = self.params
+        length = p.L0
+        if p.L0_rule == "last_flight" and obs.last_flight_length is not None:
+            length = obs.last_flight_length
+        n = p.n_for(length)
+        if p.phase_length == "exponential":
+            scans = int(self.rng.geometric(1.0 / n)) if n > 1 else 1
+        else:
+            scans = round(n) if math.isfinite(n) else self._max_scans
+        return int(min(max(scans, 1), self._max_scans))
+
+
+class IntermittentInfotaxis(_Intermittent):
+    """The paper's strategy: fly to the best of ``A`` random jumps by expected gain (eq. 4)."""
+
+    def _relocate(self, obs: Observation) -> Action:
+        p = self.params
+        cands = jump_candidates(self.rng, p, obs.position, exponential_lengths(p), p.A)
+        gains = expected_gain(obs.threat_map, cands)
+        best = cands[int(np.argmax(gains))]
+        return Fly((int(best[0]), int(best[1])))
+
+
+class RandomIntermittent(_Intermittent):
+    """Bénichou's intermittent search: the same phases, a random jump of length ``Exp(τ_b) V0``."""
+
+    def _relocate(self, obs: Observation) -> Action:
+        p = self.params
+        cell = jump_candidates(self.rng, p, obs.position, exponential_lengths(p), 1)[0]
+        return Fly((int(cell[0]), int(cell[1])))
+
+
+class LevyWalk(_Intermittent):
+    """Lévy walk: the same phases, jumps with Pareto lengths ``p(L) ∝ L^-mu`` for ``L >= l_min``.
+
+    ``l_min`` defaults to the mean ballistic length ``γa``; ``mu = 2`` is the classical optimum
+    for sparse targets.
+    """
+
+    def __init__(
+        self, params: SearchParams, rng: np.random.Generator, mu: float = 2.0, l_min: float | None = None
+    ) -> None:
+        super().__init__(params, rng)
+        if not mu > 1.0:
+            raise ValueError(f"mu={mu!r} is out of range: mu must be > 1")
+        self.mu = float(mu)
+        self.l_min = params.L0 if l_min is None else float(l_min)
+        if not self.l_min > 0:
+            raise ValueError(f"l_min={l_min!r} is out of range: l_min must be > 0")
+
+    def _relocate(self, obs: Observation) -> Action:
+        exponent = -1.0 / (self.mu - 1.0)
+
+        def lengths(rng: np.random.Generator, k: int) -> np.ndarray:
+            return self.l_min * (1.0 - rng.random(k)) ** exponent
+
+        cell = jump_candidates(self.rng, self.params, obs.position, lengths, 1)[0]
+        return Fly((int(cell[0]), int(cell[1])))
+
+
+class ParallelSweep(_Intermittent):
+    """Lawnmower: diffusion phases at waypoints on lanes ``spacing`` apart, visited boustrophedon.
+
+    The lattice starts ``spacing/2`` from the edges; each later pass is shifted by half a
+    spacing so that it scans the gaps of the one before. The sweep starts at the waypoint
+    nearest to the drone. ``spacing`` defaults to ``2γa``, twice the mean ballistic length.
+    """
+
+    def __init__(self, params: SearchParams, rng: np.random.Generator, spacing: float | None = None) -> None:
+        super().__init__(params, rng)
+        self.spacing = 2.0 * params.L0 if spacing is None else float(spacing)
+        if not self.spacing > 0:
+            raise ValueError(f"spacing={spacing!r} is out of range: spacing must be > 0")
+        self._passes = [self._lattice(0.5), self._lattice(1.0)]
+        self._pass = 0
+        self._next: int | None = None
+
+    def _lattice(self, shift: float) -> np.ndarray:
+        p = self.params
+        step = self.spacing / p.R0
+        lanes = np.arange(shift * step, p.b, step)
+        if lanes.size == 0:
+            lanes = np.array([(p.b - 1) / 2])
+        points = [(x, y) for i, x in enumerate(lanes) for y in (lanes if i % 2 == 0 else lanes[::-1])]
+        return np.rint(np.clip(np.array(points), 0, p.b - 1)).astype(np.int64)
+
+    def _relocate(self, obs: Observation) -> Action:
+        route = self._passes[self._pass]
+        if self._next is None:
+            gaps = np.abs(route - np.asarray(obs.position)).sum(axis=1)
+            self._next = int(np.argmin(gaps))
+        cell = route[self._next]
+        self._next += 1
+        if self._next == len(route):
+            self._pass = 1 - self._pass
+            self._next = 0
+        return Fly((int(cell[0]), int(cell[1])))
+
+
+class Infotaxis:
+    """Pure infotaxis: after every scan stay or step to a 4- or 8-neighbour at ``v0``,
+    whichever maximises the expected gain of the next scan (eq. 4); ties keep the drone still.
+    """
+
+    def __init__(self, params: SearchParams, rng: np.random.Generator, neighbours: int = 8) -> None:
+        if neighbours not in (4, 8):
+            raise ValueError(f"neighbours={neighbours!r} is out of range: neighbours must be 4 or 8")
+        self.params = params
+        self.rng = rng
+        steps = [(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)]
+        if neighbours == 8:
+            steps += [(1, 1), (1, -1), (-1, 1), (-1, -1)]
+        self._steps = np.array(steps, dtype=np.int64)
+
+    def act(self, obs: Observation) -> Action:
+        if not isinstance(obs.last_action, Scan):
+            return Scan(1)
+        cands = self._steps + np.asarray(obs.position)
+        cands = cands[np.all((cands >= 0) & (cands < self.params.b), axis=1)]
+        best = cands[int(np.argmax(expected_gain(obs.threat_map, cands)))]
+        cell = (int(best[0]), int(best[1]))
+        return Scan(1) if cell == obs.position else SurfaceMove(cell)
+
+
+POLICIES: dict[str, type] = {
+    "intermittent": IntermittentInfotaxis,
+    "infotaxis": Infotaxis,
+    "random": RandomIntermittent,
+    "levy": LevyWalk,
+    "sweep": ParallelSweep,
+}
+"""Policies by name: the paper's strategy (``intermittent``) and the baselines."""
+
+
+def make_policy(name: str, params: SearchParams, rng: np.random.Generator, **kwargs: Any) -> Policy:
+    """Build the policy called ``name`` (see :data:`POLICIES`)."""
+    if name not in POLICIES:
+        raise ValueError(f"policy={name!r} is unknown: policy must be one of {', '.join(POLICIES)}")
+    return POLICIES[name](params, rng, **kwargs)

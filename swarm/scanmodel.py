@@ -1,0 +1,123 @@
+"""The filter's model of one scan: log-likelihood ratios and information kernels.
+
+Eqs. (2)-(3) in log-odds form are ``ℓ ← ℓ + log((1-Pd)/(1-Pfa))`` for a cell without a
+detection and ``ℓ ← ℓ + log(Pd/Pfa)`` for a cell with one. Both terms depend only on the offset
+between the cell and the scanning drone, so they are precomputed once as kernels over a disc of
+offsets (radius ``update_window * a``); the expected-gain kernels (``Pd``, ``Pfa`` and their
+binary entropies) over a disc of radius ``gain_window * a``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from swarm.params import SearchParams
+from swarm.sensor import disc_offsets
+
+
+def binary_entropy_nats(p: np.ndarray) -> np.ndarray:
+    """``-p ln p - (1-p) ln(1-p)`` for ``p`` in ``(0, 1)``."""
+    return -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
+
+
+def filter_probabilities(
+    params: SearchParams, offsets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The filter's clamped ``(Pd, Pfa)`` for cells at integer ``offsets`` ``(k, 2)`` from the drone."""
+    r = params.R0 * np.hypot(offsets[..., 0], offsets[..., 1])
+    pd = np.exp(-r / params.a)
+    inside = r <= params.sensing_radius + 1e-9
+    pfa = np.where(inside, params.pfa_inside, params.pfa_outside)
+    lo, hi = params.clamp, 1.0 - params.clamp
+    return np.clip(pd, lo, hi), np.clip(pfa, lo, hi)
+
+
+def log_likelihood_ratios(
+    params: SearchParams, offsets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(miss, hit)`` log-likelihood ratios of eqs. (2)-(3) at ``offsets``.
+
+    ``miss = log((1-Pd)/(1-Pfa))`` is added to a cell without a detection, ``hit = log(Pd/Pfa)``
+    to a cell with one.
+    """
+    pd, pfa = filter_probabilities(params, offsets)
+    return np.log1p(-pd) - np.log1p(-pfa), np.log(pd) - np.log(pfa)
+
+
+@dataclass(frozen=True, eq=False)
+class ScanModel:
+    """Precomputed kernels of one scan for a parameter set; build with :func:`scan_model`."""
+
+    params: SearchParams
+    update_reach: int
+    """Half-width, in cells, of the square that holds the update disc."""
+    miss_kernel: np.ndarray
+    """``(2w+1, 2w+1)`` miss log-likelihood ratio, 0 outside the update disc."""
+    hit_kernel: np.ndarray
+    """``(2w+1, 2w+1)`` hit minus miss log-likelihood ratio (what a detection adds on top)."""
+    gain_reach: int
+    """Half-width, in cells, of the square that holds the gain disc."""
+    gain_offsets: np.ndarray
+    """``(K, 2)`` offsets of the cells summed in the expected gain."""
+    gain_flat_offsets: np.ndarray
+    """The same offsets into a map padded by ``gain_reach`` cells, flattened row-major."""
+    gain_pfa: np.ndarray
+    """Filter ``Pfa`` at each gain offset."""
+    gain_pd_minus_pfa: np.ndarray
+    """``Pd - Pfa`` at each gain offset (the slope of ``q`` in ``P``)."""
+    gain_h_pd_minus_pfa: np.ndarray
+    """``h(Pd) - h(Pfa)`` in nats at each gain offset."""
+    gain_h_pfa_sum: float
+    """``Σ h(Pfa)`` over the gain offsets, in nats."""
+
+    def detection_llr(self, offsets: np.ndarray) -> np.ndarray:
+        """What a detection at each of ``offsets`` adds beyond the window's miss term."""
+        w = self.update_reach
+        inside = np.all(np.abs(offsets) <= w, axis=1)
+        out = np.empty(len(offsets))
+        ix = offsets[inside] + w
+        out[inside] = self.hit_kernel[ix[:, 0], ix[:, 1]]
+        far = offsets[~inside]
+        if far.size:
+            out[~inside] = log_likelihood_ratios(self.params, far)[1]
+        return out
+
+
+@lru_cache(maxsize=64)
+def scan_model(params: SearchParams) -> ScanModel:
+    """The (cached) :class:`ScanModel` of ``params``."""
+    radius = params.update_window * params.a / params.R0
+    w = int(math.floor(radius))
+    d = np.arange(-w, w + 1)
+    grid = np.stack(np.meshgrid(d, d, indexing="ij"), axis=-1)
+    miss, hit = log_likelihood_ratios(params, grid)
+    in_disc = grid[..., 0] ** 2 + grid[..., 1] ** 2 <= radius * radius + 1e-9
+    miss = np.where(in_disc, miss, 0.0)
+
+    g_offsets = disc_offsets(params.gain_window * params.a / params.R0)
+    g_reach = int(np.abs(g_offsets).max())
+    g_pd, g_pfa = filter_probabilities(params, g_offsets)
+    h_pd, h_pfa = binary_entropy_nats(g_pd), binary_entropy_nats(g_pfa)
+    stride = params.b + 2 * g_reach
+    arrays = {
+        "miss_kernel": miss,
+        "hit_kernel": hit - miss,
+        "gain_offsets": g_offsets,
+        "gain_flat_offsets": g_offsets[:, 0] * stride + g_offsets[:, 1],
+        "gain_pfa": g_pfa,
+        "gain_pd_minus_pfa": g_pd - g_pfa,
+        "gain_h_pd_minus_pfa": h_pd - h_pfa,
+    }
+    for array in arrays.values():
+        array.setflags(write=False)
+    return ScanModel(
+        params=params,
+        update_reach=w,
+        gain_reach=g_reach,
+        gain_h_pfa_sum=float(h_pfa.sum()),
+        **arrays,
+    )

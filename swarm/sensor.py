@@ -1,0 +1,102 @@
+"""The true sensor: what a scan from a cell reports (paper section II).
+
+A scan reports a Poisson(``λ``) number of false alarms, each in a cell drawn uniformly from the
+cells of the sensing disc of radius ``3a``, plus, with probability ``Pd(r) = exp(-r/a)``
+(eq. 1), a detection of the target whose range and azimuth carry zero-mean Gaussian noise,
+reported in the grid cell nearest to the noisy point. Reports that fall off the grid are lost.
+This is the world's model; the drone's filter (:mod:`swarm.scanmodel`) only knows ``Pd`` and
+its own ``Pfa``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from swarm.params import SearchParams
+
+Cell = tuple[int, int]
+
+
+def detection_probability(r: np.ndarray | float, a: float) -> np.ndarray | float:
+    """``Pd(r) = exp(-r/a)`` (eq. 1)."""
+    return np.exp(-np.asarray(r, dtype=float) / a)
+
+
+def disc_offsets(radius_cells: float) -> np.ndarray:
+    """Integer offsets ``(dx, dy)`` of the cells whose centre lies within ``radius_cells``."""
+    reach = int(math.floor(radius_cells))
+    d = np.arange(-reach, reach + 1)
+    dx, dy = np.meshgrid(d, d, indexing="ij")
+    inside = dx * dx + dy * dy <= radius_cells * radius_cells + 1e-9
+    return np.stack([dx[inside], dy[inside]], axis=1)
+
+
+@dataclass(frozen=True)
+class ScanReport:
+    """Detections of a batch of scans from one cell.
+
+    ``scan`` holds the index (0-based, within the batch) of the scan that produced each
+    detection, ascending; ``cells`` the reported cells ``(k, 2)``. A cell appears at most
+    once per scan (the filter treats a cell as detected or not).
+    """
+
+    scan: np.ndarray
+    cells: np.ndarray
+
+    @property
+    def empty(self) -> bool:
+        return self.scan.size == 0
+
+
+class Sensor:
+    """Samples scan reports from the true target location (static, single target)."""
+
+    def __init__(self, params: SearchParams) -> None:
+        self.params = params
+
+    @cached_property
+    def _disc(self) -> np.ndarray:
+        return disc_offsets(self.params.sensing_radius / self.params.R0)
+
+    def sample(
+        self, rng: np.random.Generator, position: Cell, target: Cell | None, n_scans: int
+    ) -> ScanReport:
+        """Reports of ``n_scans`` consecutive scans from ``position``.
+
+        ``target=None`` samples a sea without a target (false alarms only).
+        """
+        p = self.params
+        x, y = position
+        n_false = rng.poisson(p.lam, size=n_scans)
+        scan = np.repeat(np.arange(n_scans), n_false)
+        cells = self._disc[rng.integers(len(self._disc), size=scan.size)] + (x, y) if scan.size else _NO_CELLS
+        if target is not None:
+            dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
+            r = math.hypot(dx, dy)
+            true_scan = np.flatnonzero(rng.random(n_scans) < math.exp(-r / p.a))
+            if true_scan.size:
+                noise = rng.standard_normal((true_scan.size, 2))
+                reported_range = r + p.sigma_r * noise[:, 0]
+                azimuth = math.atan2(dy, dx) + p.sigma_phi * noise[:, 1]
+                true_cells = np.empty((true_scan.size, 2), dtype=np.int64)
+                true_cells[:, 0] = np.rint(x + reported_range * np.cos(azimuth) / p.R0)
+                true_cells[:, 1] = np.rint(y + reported_range * np.sin(azimuth) / p.R0)
+                scan = np.concatenate([scan, true_scan])
+                cells = np.concatenate([cells, true_cells])
+        if scan.size == 0:
+            return ScanReport(scan=scan, cells=_NO_CELLS)
+        on_grid = np.all((cells >= 0) & (cells < p.b), axis=1)
+        scan, cells = scan[on_grid], cells[on_grid]
+        if scan.size > 1:
+            key = (scan * p.b + cells[:, 0]) * p.b + cells[:, 1]
+            _, first = np.unique(key, return_index=True)
+            scan, cells = scan[first], cells[first]
+        return ScanReport(scan=scan, cells=cells)
+
+
+_NO_CELLS = np.zeros((0, 2), dtype=np.int64)
+_NO_CELLS.setflags(write=False)

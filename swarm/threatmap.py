@@ -1,0 +1,202 @@
+"""The Bayesian threat map of one drone, kept in log-odds (eqs. 2-3, 5).
+
+The log-odds of cell ``m`` is ``ℓ_m = prior_m + own_m + others_m``: the prior (0, i.e.
+``P_0 = 1/2``), the sum of the log-likelihood ratios of the drone's own scans, and whatever
+evidence of other drones a fusion layer adds through :meth:`ThreatMap.add_evidence`. Only the
+window a scan can change is touched by an update; probabilities and per-cell entropies are kept
+up to date in that window so that the expected gain and the entropy never need a full pass.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from swarm.params import SearchParams
+from swarm.scanmodel import ScanModel, scan_model
+from swarm.sensor import Cell, ScanReport
+
+_LN2 = math.log(2.0)
+_MAX_STALE = 64
+
+
+def logit(p: float) -> float:
+    """``log(p / (1-p))``."""
+    return math.log(p) - math.log1p(-p)
+
+
+def probability(logodds: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``P = 1/(1+exp(-ℓ))``, written to ``out`` if given.
+
+    ``ℓ`` is clipped to ``±700`` first so that ``exp`` cannot overflow (``P`` is then within
+    1e-304 of 0 or 1 anyway).
+    """
+    e = np.clip(logodds, -700.0, 700.0, out=out)
+    np.negative(e, out=e)
+    np.exp(e, out=e)
+    e += 1.0
+    return np.reciprocal(e, out=e)
+
+
+def entropy_nats(logodds: np.ndarray) -> np.ndarray:
+    """Binary entropy of ``P = 1/(1+exp(-ℓ))`` in nats, stable for any ``ℓ``.
+
+    ``h = log(1+e) + |ℓ|·e/(1+e)`` with ``e = exp(-|ℓ|)``. ``log(1+e)`` rather than
+    ``log1p(e)`` (three times slower in numpy) costs at most 1.2e-16 nats of absolute error
+    per cell, far below anything the map or its entropy is compared at.
+    """
+    u = np.abs(logodds)
+    e = np.exp(-u)
+    one_plus_e = 1.0 + e
+    h = np.log(one_plus_e)
+    h += u * e / one_plus_e
+    return h
+
+
+class ThreatMap:
+    """Per-cell probability of target presence of one drone, over a ``b x b`` grid."""
+
+    def __init__(self, params: SearchParams, prior: np.ndarray | None = None) -> None:
+        self.params = params
+        self.model: ScanModel = scan_model(params)
+        b = params.b
+        if prior is None:
+            prior = np.zeros((b, b))
+        prior = np.asarray(prior, dtype=float)
+        if prior.shape != (b, b) or not np.all(np.isfinite(prior)):
+            raise ValueError(f"prior must be a finite ({b}, {b}) array of log-odds")
+        self.prior = prior.copy()
+        self.prior.setflags(write=False)
+        self.own = np.zeros((b, b))
+        """Sum of the log-likelihood ratios of this drone's own scans."""
+        self.logodds = self.prior.copy()
+        """``prior + own + others``, the map the drone acts on."""
+        self.pad = self.model.gain_reach
+        # Cells beyond the grid are known to hold no target (P = 0): they then add nothing to
+        # the expected gain, so every candidate's gain window is a full slice of this array.
+        self._p_padded = np.zeros((b + 2 * self.pad, b + 2 * self.pad))
+        self.p = self._p_padded[self.pad : self.pad + b, self.pad : self.pad + b]
+        """Probabilities ``P_m`` (a view; do not write)."""
+        self._h = np.empty((b, b))
+        whole = (slice(0, b), slice(0, b))
+        probability(self.logodds, out=self.p)
+        # Cell entropies are only needed when someone asks for H: regions changed since then
+        # are refreshed on demand.
+        self._stale: list[tuple[slice, slice]] = [whole]
+
+    @property
+    def padded_probabilities(self) -> np.ndarray:
+        """``P`` with a border of ``pad`` zero cells on every side."""
+        return self._p_padded
+
+    def entropy(self) -> float:
+        """Mean binary entropy of the map in bits, eq. (5); ``H_0 = 1``."""
+        for region in self._stale:
+            self._h[region] = entropy_nats(self.logodds[region])
+        self._stale.clear()
+        return float(self._h.sum()) / (_LN2 * self.params.C)
+
+    def max_probability(self) -> float:
+        """``Π = max_m P_m``."""
+        return float(self.p.max())
+
+    def argmax(self) -> Cell:
+        """The cell of highest probability (first in row-major order on ties)."""
+        i = int(np.argmax(self.logodds))
+        return divmod(i, self.params.b)
+
+    def add_evidence(self, region: tuple[slice, slice], delta: np.ndarray, own: bool = False) -> None:
+        """Add log-likelihood ratios ``delta`` to the cells of ``region``.
+
+        ``own=True`` records them as this drone's own evidence as well.
+        """
+        if own:
+            self.own[region] += delta
+        self.logodds[region] += delta
+        probability(self.logodds[region], out=self.p[region])
+        if len(self._stale) < _MAX_STALE:
+            self._stale.append(region)
+        else:
+            self._stale = [(slice(None), slice(None))]
+
+    def integrate(
+        self, position: Cell, n_scans: int, report: ScanReport, stop_logodds: float = math.inf
+    ) -> tuple[int, bool]:
+        """Bayes-update the map with ``n_scans`` scans from ``position`` (eqs. 2-3).
+
+        Scans are integrated in order; once a cell reaches ``stop_logodds`` (the declaration
+        threshold) the update stops after that scan. Returns ``(scans integrated, stopped)``.
+        Runs of scans without detections are integrated in one step: their log-likelihood
+        ratios simply add.
+        """
+        w = self.model.update_reach
+        b = self.params.b
+        x, y = position
+        x0, x1, y0, y1 = max(x - w, 0), min(x + w + 1, b), max(y - w, 0), min(y + w + 1, b)
+        region = (slice(x0, x1), slice(y0, y1))
+        miss = self.model.miss_kernel[x0 - x + w : x1 - x + w, y0 - y + w : y1 - y + w]
+        done = 0
+        for end, cells in _segments(n_scans, report):
+            count = end - done
+            window = self.logodds[region]
+            delta = count * miss
+            far, far_extra = cells, cells[:, 0]
+            if cells.size:
+                offsets = cells - (x, y)
+                extra = self.model.detection_llr(offsets)
+                near = np.all(np.abs(offsets) <= w, axis=1)
+                local = cells[near] - (x0, y0)
+                delta[local[:, 0], local[:, 1]] += extra[near]
+                far, far_extra = cells[~near], extra[~near]
+            reached = (window + delta).max() >= stop_logodds or (
+                far.size > 0 and (self.logodds[far[:, 0], far[:, 1]] + far_extra).max() >= stop_logodds
+            )
+            if reached and count > 1:
+                early = _first_rising_crossing(window, miss, stop_logodds)
+                if early < count:
+                    count, delta, far, far_extra = early, early * miss, far[:0], far_extra[:0]
+            self.add_evidence(region, delta, own=True)
+            if far.size:
+                self._add_cells(far, far_extra)
+            done += count
+            if reached:
+                return done, True
+        return done, False
+
+    def _add_cells(self, cells: np.ndarray, delta: np.ndarray) -> None:
+        ix, iy = cells[:, 0], cells[:, 1]
+        self.own[ix, iy] += delta
+        self.logodds[ix, iy] += delta
+        values = self.logodds[ix, iy]
+        self.p[ix, iy] = probability(values)
+        self._h[ix, iy] = entropy_nats(values)
+
+
+def _segments(n_scans: int, report: ScanReport):
+    """Split a batch of scans into runs ending at each scan with detections.
+
+    Yields ``(scans done at the end of the run, cells detected in its last scan)``.
+    """
+    if report.empty:
+        yield n_scans, report.cells
+        return
+    scans, starts = np.unique(report.scan, return_index=True)
+    stops = [*starts[1:], report.scan.size]
+    for scan, lo, hi in zip(scans, starts, stops):
+        yield int(scan) + 1, report.cells[lo:hi]
+    if scans[-1] + 1 < n_scans:
+        yield n_scans, report.cells[:0]
+
+
+def _first_rising_crossing(window: np.ndarray, miss: np.ndarray, stop_logodds: float) -> int:
+    """First number of detection-free scans after which a cell of ``window`` reaches the threshold.
+
+    Only cells whose miss term is positive (``Pd < Pfa``, at the rim of the sensing disc)
+    rise without a detection; a crossing inside a run of empty scans must be one of them.
+    """
+    rising = miss > 0
+    if not rising.any():
+        return np.iinfo(np.int64).max
+    need = np.ceil((stop_logodds - window[rising]) / miss[rising])
+    return int(max(need.min(), 1.0))
