@@ -165,7 +165,7 @@ class SearchParams:
     @property
     def n_disc(self) -> int:
         """Number of grid cells whose centre lies in the sensing disc around a cell centre."""
-        reach = int(math.floor(self.sensing_radius / self.R0))
+        reach = math.floor(self.sensing_radius / self.R0)
         span = range(-reach, reach + 1)
         radius2 = (self.sensing_radius / self.R0) ** 2
         return sum(1 for i in span for j in span if i * i + j * j <= radius2 + 1e-9)

@@ -24,9 +24,7 @@ def binary_entropy_nats(p: np.ndarray) -> np.ndarray:
     return -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
 
 
-def filter_probabilities(
-    params: SearchParams, offsets: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def filter_probabilities(params: SearchParams, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The filter's clamped ``(Pd, Pfa)`` for cells at integer ``offsets`` ``(k, 2)`` from the drone."""
     r = params.R0 * np.hypot(offsets[..., 0], offsets[..., 1])
     pd = np.exp(-r / params.a)
@@ -36,9 +34,7 @@ def filter_probabilities(
     return np.clip(pd, lo, hi), np.clip(pfa, lo, hi)
 
 
-def log_likelihood_ratios(
-    params: SearchParams, offsets: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def log_likelihood_ratios(params: SearchParams, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(miss, hit)`` log-likelihood ratios of eqs. (2)-(3) at ``offsets``.
 
     ``miss = log((1-Pd)/(1-Pfa))`` is added to a cell without a detection, ``hit = log(Pd/Pfa)``
@@ -91,7 +87,7 @@ class ScanModel:
 def scan_model(params: SearchParams) -> ScanModel:
     """The (cached) :class:`ScanModel` of ``params``."""
     radius = params.update_window * params.a / params.R0
-    w = int(math.floor(radius))
+    w = math.floor(radius)
     d = np.arange(-w, w + 1)
     grid = np.stack(np.meshgrid(d, d, indexing="ij"), axis=-1)
     miss, hit = log_likelihood_ratios(params, grid)

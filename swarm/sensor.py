@@ -28,7 +28,7 @@ def detection_probability(r: np.ndarray | float, a: float) -> np.ndarray | float
 
 def disc_offsets(radius_cells: float) -> np.ndarray:
     """Integer offsets ``(dx, dy)`` of the cells whose centre lies within ``radius_cells``."""
-    reach = int(math.floor(radius_cells))
+    reach = math.floor(radius_cells)
     d = np.arange(-reach, reach + 1)
     dx, dy = np.meshgrid(d, d, indexing="ij")
     inside = dx * dx + dy * dy <= radius_cells * radius_cells + 1e-9
@@ -62,9 +62,7 @@ class Sensor:
     def _disc(self) -> np.ndarray:
         return disc_offsets(self.params.sensing_radius / self.params.R0)
 
-    def sample(
-        self, rng: np.random.Generator, position: Cell, target: Cell | None, n_scans: int
-    ) -> ScanReport:
+    def sample(self, rng: np.random.Generator, position: Cell, target: Cell | None, n_scans: int) -> ScanReport:
         """Reports of ``n_scans`` consecutive scans from ``position``.
 
         ``target=None`` samples a sea without a target (false alarms only).

@@ -80,7 +80,9 @@ def fit_ig_mixture(samples: np.ndarray, components: int = 2, iterations: int = 2
     mu = np.array([part.mean() for part in parts])
     lam = np.array([1.0 / max(np.mean(1.0 / part - 1.0 / part.mean()), 1e-12) for part in parts])
     previous = -math.inf
-    for it in range(1, iterations + 1):
+    iteration = 0
+    while iteration < iterations:
+        iteration += 1
         dens = w[:, None] * np.stack([inverse_gaussian_pdf(x, m, s) for m, s in zip(mu, lam)])
         total = dens.sum(axis=0) + 1e-300
         loglik = float(np.log(total).sum())
@@ -98,5 +100,5 @@ def fit_ig_mixture(samples: np.ndarray, components: int = 2, iterations: int = 2
         mus=tuple(float(v) for v in mu[order]),
         lams=tuple(float(v) for v in lam[order]),
         log_likelihood=loglik,
-        iterations=it,
+        iterations=iteration,
     )

@@ -19,6 +19,10 @@ from swarm.sensor import Cell, ScanReport
 
 _LN2 = math.log(2.0)
 _MAX_STALE = 64
+_NO_CELLS = np.zeros((0, 2), dtype=np.int64)
+_NO_CELLS.setflags(write=False)
+_NO_VALUES = np.zeros(0)
+_NO_VALUES.setflags(write=False)
 
 
 def logit(p: float) -> float:
@@ -29,14 +33,19 @@ def logit(p: float) -> float:
 def probability(logodds: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """``P = 1/(1+exp(-ℓ))``, written to ``out`` if given.
 
-    ``ℓ`` is clipped to ``±700`` first so that ``exp`` cannot overflow (``P`` is then within
-    1e-304 of 0 or 1 anyway).
+    ``-ℓ`` is capped at 700 so that ``exp`` cannot overflow (``P`` is then below 1e-304
+    anyway); ``exp`` of large positive arguments, unlike ``exp(ℓ)`` of large negative ones,
+    never lands in numpy's slow denormal path.
     """
-    e = np.clip(logodds, -700.0, 700.0, out=out)
-    np.negative(e, out=e)
+    e = np.negative(logodds)
+    np.minimum(e, 700.0, out=e)
     np.exp(e, out=e)
     e += 1.0
-    return np.reciprocal(e, out=e)
+    np.reciprocal(e, out=e)
+    if out is None:
+        return e
+    out[...] = e
+    return out
 
 
 def entropy_nats(logodds: np.ndarray) -> np.ndarray:
@@ -127,8 +136,8 @@ class ThreatMap:
 
         Scans are integrated in order; once a cell reaches ``stop_logodds`` (the declaration
         threshold) the update stops after that scan. Returns ``(scans integrated, stopped)``.
-        Runs of scans without detections are integrated in one step: their log-likelihood
-        ratios simply add.
+        Log-likelihood ratios of successive scans simply add, so unless some cell could reach
+        the threshold within the batch, the whole batch is one window update.
         """
         w = self.model.update_reach
         b = self.params.b
@@ -136,19 +145,20 @@ class ThreatMap:
         x0, x1, y0, y1 = max(x - w, 0), min(x + w + 1, b), max(y - w, 0), min(y + w + 1, b)
         region = (slice(x0, x1), slice(y0, y1))
         miss = self.model.miss_kernel[x0 - x + w : x1 - x + w, y0 - y + w : y1 - y + w]
+        window = self.logodds[region]
+        delta, far, far_extra = self._scan_delta(position, (x0, y0), n_scans * miss, report.cells)
+        if (window + delta).max() < stop_logodds and not self._may_cross_at_detections(
+            position, miss, (x0, y0), n_scans, report, stop_logodds
+        ):
+            self.add_evidence(region, delta, own=True)
+            if far.size:
+                self._add_cells(far, far_extra)
+            return n_scans, False
         done = 0
         for end, cells in _segments(n_scans, report):
             count = end - done
             window = self.logodds[region]
-            delta = count * miss
-            far, far_extra = cells, cells[:, 0]
-            if cells.size:
-                offsets = cells - (x, y)
-                extra = self.model.detection_llr(offsets)
-                near = np.all(np.abs(offsets) <= w, axis=1)
-                local = cells[near] - (x0, y0)
-                delta[local[:, 0], local[:, 1]] += extra[near]
-                far, far_extra = cells[~near], extra[~near]
+            delta, far, far_extra = self._scan_delta(position, (x0, y0), count * miss, cells)
             reached = (window + delta).max() >= stop_logodds or (
                 far.size > 0 and (self.logodds[far[:, 0], far[:, 1]] + far_extra).max() >= stop_logodds
             )
@@ -163,6 +173,51 @@ class ThreatMap:
             if reached:
                 return done, True
         return done, False
+
+    def _scan_delta(
+        self, position: Cell, corner: Cell, delta: np.ndarray, cells: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Add the detections at ``cells`` to the window's ``delta``; returns ``delta`` and the
+        detections beyond the window with their log-likelihood ratios."""
+        if not cells.size:
+            return delta, _NO_CELLS, _NO_VALUES
+        offsets = cells - position
+        extra = self.model.detection_llr(offsets)
+        near = np.all(np.abs(offsets) <= self.model.update_reach, axis=1)
+        local = cells[near] - corner
+        # The same cell may be detected in several scans of a batch: accumulate, not assign.
+        np.add.at(delta, (local[:, 0], local[:, 1]), extra[near])
+        far = ~near
+        if not far.any():
+            return delta, _NO_CELLS, _NO_VALUES
+        keys, row = np.unique(cells[far, 0] * self.params.b + cells[far, 1], return_inverse=True)
+        far_extra = np.zeros(keys.size)
+        np.add.at(far_extra, row, extra[far])
+        return delta, np.stack(np.divmod(keys, self.params.b), axis=1), far_extra
+
+    def _may_cross_at_detections(
+        self, position: Cell, miss: np.ndarray, corner: Cell, n_scans: int, report: ScanReport, stop_logodds: float
+    ) -> bool:
+        """Whether a detected cell reaches the threshold after some scan of the batch.
+
+        A cell without detections moves monotonically, so its final value bounds it; a detected
+        cell is followed scan by scan (a small ``cells x scans`` array).
+        """
+        if report.empty or not math.isfinite(stop_logodds):
+            return False
+        b = self.params.b
+        keys, row = np.unique(report.cells[:, 0] * b + report.cells[:, 1], return_inverse=True)
+        track = np.zeros((keys.size, n_scans))
+        track[row, report.scan] = self.model.detection_llr(report.cells - position)
+        np.cumsum(track, axis=1, out=track)
+        cx, cy = np.divmod(keys, b)
+        lx, ly = cx - corner[0], cy - corner[1]
+        inside = (lx >= 0) & (lx < miss.shape[0]) & (ly >= 0) & (ly < miss.shape[1])
+        slope = np.zeros(keys.size)
+        slope[inside] = miss[lx[inside], ly[inside]]
+        track += slope[:, None] * np.arange(1, n_scans + 1)
+        track += self.logodds[cx, cy][:, None]
+        return bool(track.max() >= stop_logodds)
 
     def _add_cells(self, cells: np.ndarray, delta: np.ndarray) -> None:
         ix, iy = cells[:, 0], cells[:, 1]

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
+from swarm.actions import Action, Fly, Observation, Scan
 from swarm.params import SearchParams
 from swarm.policies import Policy, make_policy
 from swarm.sensor import Cell, Sensor
@@ -166,12 +166,12 @@ class World:
             self._schedule(events, i, 0.0)
         declaration: tuple[float, int, Cell] | None = None
         while events:
-            end, start, i, action = heapq.heappop(events)
+            _end, start, i, action = heapq.heappop(events)
             if declaration is not None and start >= declaration[0]:
                 break
             drone = self.drones[i]
             if isinstance(action, Scan):
-                count = min(action.count, int(math.floor((p.t_max - start) / p.tau0 + 1e-9)))
+                count = min(action.count, math.floor((p.t_max - start) / p.tau0 + 1e-9))
                 report = self.sensor.sample(drone.sensor_rng, drone.position, self.target, count)
                 done, stopped = drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
                 now = start + done * p.tau0

@@ -1,0 +1,262 @@
+"""``swarm-search`` command line: ``reproduce``, ``run``, ``mc``.
+
+Every field of :class:`~swarm.params.SearchParams` is an option (``--a 4``, ``--pfa-model
+literal``, ``--t-max 3000``); its help text is the field's docstring. Invalid values exit with
+status 2 and the validation message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import inspect
+import itertools
+import json
+import sys
+import textwrap
+from collections.abc import Sequence
+from dataclasses import fields
+from functools import lru_cache
+from typing import Any, get_args
+
+from swarm.params import PRESETS, SearchParams, preset
+from swarm.policies import POLICIES
+from swarm.world import PAPER_TARGET
+
+
+@lru_cache(maxsize=1)
+def _field_docs() -> dict[str, str]:
+    """Attribute docstrings of :class:`SearchParams`, read from its source."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(SearchParams)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, following in itertools.pairwise(body):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(following, ast.Expr)
+            and isinstance(following.value, ast.Constant)
+            and isinstance(following.value.value, str)
+        ):
+            docs[node.target.id] = " ".join(following.value.value.split())
+    return docs
+
+
+def _option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def add_param_options(parser: argparse.ArgumentParser) -> None:
+    """Add one option per :class:`SearchParams` field, plus ``--preset``."""
+    group = parser.add_argument_group("model parameters (defaults: the paper's)")
+    group.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="named parameter set")
+    docs = _field_docs()
+    hints = inspect.get_annotations(SearchParams, eval_str=True)
+    for f in fields(SearchParams):
+        kind = hints[f.name]
+        choices = get_args(kind) or None
+        convert = int if kind is int else (str if choices else float)
+        group.add_argument(
+            _option(f.name),
+            dest=f"param_{f.name}",
+            type=convert,
+            choices=choices,
+            default=None,
+            metavar=None if choices else f.name.upper(),
+            help=f"{docs.get(f.name, '')} (default: {f.default})",
+        )
+
+
+def params_from_args(args: argparse.Namespace) -> SearchParams:
+    """The :class:`SearchParams` an argument namespace asks for (raises ``ValueError``)."""
+    changes = {
+        f.name: getattr(args, f"param_{f.name}")
+        for f in fields(SearchParams)
+        if getattr(args, f"param_{f.name}") is not None
+    }
+    return preset(args.preset, **changes)
+
+
+def _target(text: str) -> tuple[int, int] | None:
+    if text == "random":
+        return None
+    try:
+        x, y = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"target={text!r}: give X,Y (e.g. 35,60) or 'random'") from None
+    return x, y
+
+
+def _policy_kwargs(items: Sequence[str]) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--policy-arg {item!r}: give KEY=VALUE (e.g. neighbours=4)")
+        try:
+            kwargs[key] = json.loads(value)
+        except json.JSONDecodeError:
+            kwargs[key] = value
+    return kwargs
+
+
+def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", choices=sorted(POLICIES), default="intermittent", help="search policy")
+    parser.add_argument(
+        "--policy-arg",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="policy keyword argument, e.g. neighbours=4 (infotaxis), mu=2 (levy), spacing=10 (sweep)",
+    )
+    parser.add_argument(
+        "--target",
+        type=_target,
+        default=PAPER_TARGET,
+        help="target cell X,Y or 'random' (default: the paper's 35,60)",
+    )
+    parser.add_argument("--drones", type=int, default=1, help="number of independent drones (default: 1)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm-search",
+        description="Intermittent information-driven search (Ristic & Skvortsov) and its baselines.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    rep = sub.add_parser("reproduce", help="reproduce the paper's figures and numbers (about 3 minutes on 2 cores)")
+    rep.add_argument("--out", default="reproduction", help="output folder (default: reproduction)")
+    rep.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs at a = 3 (default: 1000)")
+    rep.add_argument(
+        "--sweep-runs",
+        type=int,
+        default=1000,
+        help="runs per point of the a sweep, the baselines and the open choices (default: 1000)",
+    )
+    rep.add_argument("--infotaxis-runs", type=int, default=300, help="runs of pure infotaxis (default: 300)")
+    rep.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
+    rep.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    rep.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+    run = sub.add_parser("run", help="one search; prints its outcome, optionally draws it")
+    _add_scenario_options(run)
+    run.add_argument("--seed", type=int, default=0, help="seed of the run (default: 0)")
+    run.add_argument("--plot", metavar="PNG", help="write a figure of the run (path, final map, entropy)")
+    run.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    add_param_options(run)
+
+    mc = sub.add_parser("mc", help="Monte Carlo evaluation of a policy")
+    _add_scenario_options(mc)
+    mc.add_argument("--runs", type=int, default=1000, help="number of runs (default: 1000)")
+    mc.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i (default: 0)")
+    mc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    mc.add_argument("--out", metavar="DIR", help="write DIR/runs.csv and DIR/summary.json")
+    mc.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    mc.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_param_options(mc)
+    return parser
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from swarm.world import World
+
+    params = params_from_args(args)
+    world = World(
+        params,
+        seed=args.seed,
+        n_drones=args.drones,
+        policy=args.policy,
+        policy_kwargs=_policy_kwargs(args.policy_arg),
+        target=args.target,
+        keep_maps=bool(args.plot),
+    )
+    result = world.run()
+    row = result.row()
+    if args.plot:
+        from swarm.plots import plot_run
+
+        plot_run(result, params, args.plot)
+        row["plot"] = args.plot
+    if args.json:
+        print(json.dumps(row))
+    else:
+        outcome = "declared" if result.declared else "timed out"
+        cell = f" cell {result.declared_cell} ({'correct' if result.correct else 'wrong'})" if result.declared else ""
+        print(f"{outcome} at t = {result.search_time:.1f}{cell}; target {result.target}")
+        print(
+            f"scans {row['scans']}, flights {row['flights']}, surface moves {row['surface_moves']}; "
+            f"time scanning {row['time_scanning']:.1f}, flying {row['time_flying']:.1f}, "
+            f"on the surface {row['time_surface']:.1f}"
+        )
+    return 0
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A human-readable block of a Monte Carlo summary."""
+    lo, hi = summary["mean_search_time_ci95"]
+    s_lo, s_hi = summary["success_ci95"]
+    c_lo, c_hi = summary["correct_ci95"]
+    return "\n".join(
+        [
+            f"runs {summary['runs']}  policy {summary['policy']}  drones {summary['n_drones']}  "
+            f"target {summary['target']}",
+            f"mean search time {summary['mean_search_time']:.1f}  (95% CI {lo:.1f} - {hi:.1f}, successful runs)",
+            f"median {summary['median_search_time']:.1f}  p90 {summary['p90_search_time']:.1f}",
+            f"success {100 * summary['success_rate']:.1f}%  (Wilson 95% {100 * s_lo:.1f} - {100 * s_hi:.1f})",
+            f"correct cell {100 * summary['correct_rate']:.1f}%  (Wilson 95% {100 * c_lo:.1f} - {100 * c_hi:.1f});"
+            f"  within one cell {100 * summary['within_one_rate']:.1f}%",
+            f"failures: {summary['failures']['timeout']} timeout, {summary['failures']['wrong_cell']} wrong cell",
+            f"{summary['runs_per_second']:.1f} runs/s on {summary['workers']} worker(s)",
+        ]
+    )
+
+
+def _cmd_mc(args: argparse.Namespace) -> int:
+    from swarm.montecarlo import Scenario, monte_carlo
+
+    scenario = Scenario(
+        params=params_from_args(args),
+        policy=args.policy,
+        policy_kwargs=_policy_kwargs(args.policy_arg),
+        n_drones=args.drones,
+        target=args.target,
+    )
+    result = monte_carlo(scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=not args.no_progress)
+    if args.out:
+        result.write(args.out)
+    summary = result.summary()
+    print(json.dumps(summary) if args.json else format_summary(summary))
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from swarm.reproduce import reproduce
+
+    report = reproduce(
+        args.out,
+        runs=args.runs,
+        sweep_runs=args.sweep_runs,
+        infotaxis_runs=args.infotaxis_runs,
+        base_seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    print(report.read_text())
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    commands = {"run": _cmd_run, "mc": _cmd_mc, "reproduce": _cmd_reproduce}
+    try:
+        return commands[args.command](args)
+    except ValueError as exc:
+        parser.exit(2, f"swarm-search {args.command}: error: {exc}\n")
+    except KeyboardInterrupt:
+        parser.exit(130, "interrupted\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
