@@ -7,7 +7,7 @@
 1. ``runs_per_second``: the default Monte Carlo (paper parameters, a = 3, target (35,60), random
    start) over ``--workers`` processes (default: all cores), ``--runs`` runs.
 2. ``speedup_vs_literal``: for ``--ref-seeds`` seeds, one run by :class:`swarm.world.World` and
-   the same run by the literal full-grid implementation (``benchmarks/reference.py``), timed
+   the same run by the literal full-grid implementation (:mod:`swarm.reference`), timed
    alternately in this process, ``--repeats`` times each; the ratio of the medians per seed and
    the median over seeds. Both implementations draw the same random numbers, so the script also
    reports whether they reached the same outcome.
@@ -21,16 +21,11 @@ import functools
 import json
 import pstats
 import statistics
-import sys
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from reference import reference_run
 
 from swarm.montecarlo import Scenario, default_workers, monte_carlo
 from swarm.params import SearchParams
+from swarm.reference import reference_run
 from swarm.world import PAPER_TARGET, SearchResult, World
 
 

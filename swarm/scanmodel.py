@@ -72,6 +72,8 @@ class ScanModel:
 
     def detection_llr(self, offsets: np.ndarray) -> np.ndarray:
         """What a detection at each of ``offsets`` adds beyond the window's miss term."""
+        if not offsets.size:
+            return _NO_VALUES
         w = self.update_reach
         inside = np.all(np.abs(offsets) <= w, axis=1)
         out = np.empty(len(offsets))
@@ -81,6 +83,10 @@ class ScanModel:
         if far.size:
             out[~inside] = log_likelihood_ratios(self.params, far)[1]
         return out
+
+
+_NO_VALUES = np.zeros(0)
+_NO_VALUES.setflags(write=False)
 
 
 @lru_cache(maxsize=64)

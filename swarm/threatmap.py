@@ -146,9 +146,10 @@ class ThreatMap:
         region = (slice(x0, x1), slice(y0, y1))
         miss = self.model.miss_kernel[x0 - x + w : x1 - x + w, y0 - y + w : y1 - y + w]
         window = self.logodds[region]
-        delta, far, far_extra = self._scan_delta(position, (x0, y0), n_scans * miss, report.cells)
+        extra = self.model.detection_llr(report.cells - position)
+        delta, far, far_extra = self._scan_delta(position, (x0, y0), n_scans * miss, report.cells, extra)
         if (window + delta).max() < stop_logodds and not self._may_cross_at_detections(
-            position, miss, (x0, y0), n_scans, report, stop_logodds
+            miss, (x0, y0), n_scans, report, extra, stop_logodds
         ):
             self.add_evidence(region, delta, own=True)
             if far.size:
@@ -158,7 +159,8 @@ class ThreatMap:
         for end, cells in _segments(n_scans, report):
             count = end - done
             window = self.logodds[region]
-            delta, far, far_extra = self._scan_delta(position, (x0, y0), count * miss, cells)
+            extra = self.model.detection_llr(cells - position)
+            delta, far, far_extra = self._scan_delta(position, (x0, y0), count * miss, cells, extra)
             reached = (window + delta).max() >= stop_logodds or (
                 far.size > 0 and (self.logodds[far[:, 0], far[:, 1]] + far_extra).max() >= stop_logodds
             )
@@ -175,15 +177,13 @@ class ThreatMap:
         return done, False
 
     def _scan_delta(
-        self, position: Cell, corner: Cell, delta: np.ndarray, cells: np.ndarray
+        self, position: Cell, corner: Cell, delta: np.ndarray, cells: np.ndarray, extra: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Add the detections at ``cells`` to the window's ``delta``; returns ``delta`` and the
-        detections beyond the window with their log-likelihood ratios."""
+        """Add detections at ``cells`` (adding ``extra`` each) to the window's ``delta``; returns
+        ``delta`` and the detected cells beyond the window with their summed ``extra``."""
         if not cells.size:
             return delta, _NO_CELLS, _NO_VALUES
-        offsets = cells - position
-        extra = self.model.detection_llr(offsets)
-        near = np.all(np.abs(offsets) <= self.model.update_reach, axis=1)
+        near = np.all(np.abs(cells - position) <= self.model.update_reach, axis=1)
         local = cells[near] - corner
         # The same cell may be detected in several scans of a batch: accumulate, not assign.
         np.add.at(delta, (local[:, 0], local[:, 1]), extra[near])
@@ -196,28 +196,30 @@ class ThreatMap:
         return delta, np.stack(np.divmod(keys, self.params.b), axis=1), far_extra
 
     def _may_cross_at_detections(
-        self, position: Cell, miss: np.ndarray, corner: Cell, n_scans: int, report: ScanReport, stop_logodds: float
+        self, miss: np.ndarray, corner: Cell, n_scans: int, report: ScanReport, extra: np.ndarray, stop_logodds: float
     ) -> bool:
         """Whether a detected cell reaches the threshold after some scan of the batch.
 
-        A cell without detections moves monotonically, so its final value bounds it; a detected
-        cell is followed scan by scan (a small ``cells x scans`` array).
+        A cell without detections moves monotonically, so its final value bounds it. A detected
+        cell moves linearly between its detections, so its extremes are at the scans just
+        before and after each of them, and at the first and last scan. Batches hold a few
+        detections: plain Python beats numpy calls on arrays this small.
         """
         if report.empty or not math.isfinite(stop_logodds):
             return False
-        b = self.params.b
-        keys, row = np.unique(report.cells[:, 0] * b + report.cells[:, 1], return_inverse=True)
-        track = np.zeros((keys.size, n_scans))
-        track[row, report.scan] = self.model.detection_llr(report.cells - position)
-        np.cumsum(track, axis=1, out=track)
-        cx, cy = np.divmod(keys, b)
-        lx, ly = cx - corner[0], cy - corner[1]
-        inside = (lx >= 0) & (lx < miss.shape[0]) & (ly >= 0) & (ly < miss.shape[1])
-        slope = np.zeros(keys.size)
-        slope[inside] = miss[lx[inside], ly[inside]]
-        track += slope[:, None] * np.arange(1, n_scans + 1)
-        track += self.logodds[cx, cy][:, None]
-        return bool(track.max() >= stop_logodds)
+        events: dict[tuple[int, int], list[tuple[int, float]]] = {}
+        for cell, scan, value in zip(map(tuple, report.cells.tolist()), report.scan.tolist(), extra.tolist()):
+            events.setdefault(cell, []).append((scan, value))
+        rows, columns = miss.shape
+        for (cx, cy), hits in events.items():
+            lx, ly = cx - corner[0], cy - corner[1]
+            slope = float(miss[lx, ly]) if 0 <= lx < rows and 0 <= ly < columns else 0.0
+            start = float(self.logodds[cx, cy])
+            checkpoints = {0, n_scans - 1}.union(*({s - 1, s} for s, _ in hits))
+            for j in checkpoints:
+                if j >= 0 and start + (j + 1) * slope + sum(v for s, v in hits if s <= j) >= stop_logodds:
+                    return True
+        return False
 
     def _add_cells(self, cells: np.ndarray, delta: np.ndarray) -> None:
         ix, iy = cells[:, 0], cells[:, 1]

@@ -1,4 +1,4 @@
-"""A literal, full-grid implementation of the paper's searcher, for benchmarks and validation.
+"""A literal, full-grid implementation of the paper's searcher, for validation and benchmarks.
 
 Every scan updates all ``C`` cells with eqs. (2)-(3) in probability form; every candidate's
 reward is eq. (4) summed over all ``C`` cells with the posterior maps ``P⁺``, ``P⁻`` written
