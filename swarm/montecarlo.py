@@ -158,6 +158,8 @@ def monte_carlo(
 
     ``progress`` shows a tqdm bar (a string is used as its label).
     """
+    if runs < 1:
+        raise ValueError(f"runs={runs!r} is out of range: runs must be >= 1")
     workers = default_workers() if workers is None else workers
     start = time.perf_counter()
     rows: Iterable[dict[str, Any]] = iterate_runs(scenario, runs, base_seed, workers)

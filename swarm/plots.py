@@ -115,7 +115,7 @@ def plot_sweep(
     twin = ax.twinx()
     twin.plot(a_values, 100 * np.asarray(success), "s--", color="tab:green", label="success")
     twin.set_ylabel("success (%)", color="tab:green")
-    twin.set_ylim(90, 100.5)
+    twin.set_ylim(min(90.0, 100 * min(success) - 2.0), 100.5)
     ax.set_title("Mean search time versus a (95% CI)", fontsize=9)
     fig.savefig(path, dpi=110)
 

@@ -18,6 +18,16 @@ from swarm.params import SearchParams
 from swarm.sensor import Cell
 
 
+def _number(name: str, value: Any) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} is not a number") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name}={value!r} is out of range: {name} must be finite")
+    return number
+
+
 class Policy(Protocol):
     """Chooses a drone's next macro-action from what the drone knows."""
 
@@ -122,10 +132,10 @@ class LevyWalk(_Intermittent):
         self, params: SearchParams, rng: np.random.Generator, mu: float = 2.0, l_min: float | None = None
     ) -> None:
         super().__init__(params, rng)
-        if not mu > 1.0:
+        self.mu = _number("mu", mu)
+        if not self.mu > 1.0:
             raise ValueError(f"mu={mu!r} is out of range: mu must be > 1")
-        self.mu = float(mu)
-        self.l_min = params.L0 if l_min is None else float(l_min)
+        self.l_min = params.L0 if l_min is None else _number("l_min", l_min)
         if not self.l_min > 0:
             raise ValueError(f"l_min={l_min!r} is out of range: l_min must be > 0")
 
@@ -149,7 +159,7 @@ class ParallelSweep(_Intermittent):
 
     def __init__(self, params: SearchParams, rng: np.random.Generator, spacing: float | None = None) -> None:
         super().__init__(params, rng)
-        self.spacing = 2.0 * params.L0 if spacing is None else float(spacing)
+        self.spacing = 2.0 * params.L0 if spacing is None else _number("spacing", spacing)
         if not self.spacing > 0:
             raise ValueError(f"spacing={spacing!r} is out of range: spacing must be > 0")
         self._passes = [self._lattice(0.5), self._lattice(1.0)]
@@ -217,4 +227,7 @@ def make_policy(name: str, params: SearchParams, rng: np.random.Generator, **kwa
     """Build the policy called ``name`` (see :data:`POLICIES`)."""
     if name not in POLICIES:
         raise ValueError(f"policy={name!r} is unknown: policy must be one of {', '.join(POLICIES)}")
-    return POLICIES[name](params, rng, **kwargs)
+    try:
+        return POLICIES[name](params, rng, **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"policy {name!r} does not accept {kwargs}: {exc}") from None

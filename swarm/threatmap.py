@@ -102,9 +102,10 @@ class ThreatMap:
     def entropy(self) -> float:
         """Mean binary entropy of the map in bits, eq. (5); ``H_0 = 1``."""
         for region in self._stale:
-            self._h[region] = entropy_nats(self.logodds[region])
+            # Bits per cell before summing: a fresh map then sums C exact ones, H_0 = 1 exactly.
+            self._h[region] = entropy_nats(self.logodds[region]) / _LN2
         self._stale.clear()
-        return float(self._h.sum()) / (_LN2 * self.params.C)
+        return float(self._h.sum()) / self.params.C
 
     def max_probability(self) -> float:
         """``Π = max_m P_m``."""
@@ -227,7 +228,7 @@ class ThreatMap:
         self.logodds[ix, iy] += delta
         values = self.logodds[ix, iy]
         self.p[ix, iy] = probability(values)
-        self._h[ix, iy] = entropy_nats(values)
+        self._h[ix, iy] = entropy_nats(values) / _LN2
 
 
 def _segments(n_scans: int, report: ScanReport):

@@ -22,7 +22,7 @@ import numpy as np
 from swarm.actions import Action, Fly, Observation, Scan
 from swarm.params import SearchParams
 from swarm.policies import Policy, make_policy
-from swarm.sensor import Cell, Sensor
+from swarm.sensor import Cell, ScanReport, Sensor
 from swarm.threatmap import ThreatMap, logit
 
 PAPER_TARGET: Cell = (35, 60)
@@ -93,6 +93,10 @@ class SearchResult:
         }
 
 
+_Events = list[tuple[float, float, int, Action, int, int]]
+"""Queue of ``(end, start, drone, action, scans in this event, scans of the phase after it)``."""
+
+
 @dataclass
 class _Drone:
     position: Cell
@@ -102,6 +106,10 @@ class _Drone:
     log: DroneLog
     last_action: Action | None = None
     last_flight_length: float | None = None
+    reports: ScanReport | None = None
+    """What the scans of the current diffusion phase will report (sampled when it starts)."""
+    phase_scans: int = 0
+    """Scans of the current diffusion phase that fit before ``t_max``."""
 
 
 class World:
@@ -158,7 +166,12 @@ class World:
     def run(self) -> SearchResult:
         """Simulate the mission to its end and return its outcome."""
         p = self.params
-        events: list[tuple[float, float, int, Action]] = []
+        # One drone integrates a diffusion phase in one event. Several drones interleave: each
+        # scan is then an event of its own, so that no drone's work runs past the declaration.
+        # Either way a phase's reports are drawn when it starts, so a drone's random stream is
+        # the same whether it searches alone or in a team.
+        self._scan_unit = math.inf if len(self.drones) == 1 else 1
+        events: _Events = []
         for i, drone in enumerate(self.drones):
             if self.record:
                 drone.log.path.append((0.0, *drone.position, "start"))
@@ -166,13 +179,16 @@ class World:
             self._schedule(events, i, 0.0)
         declaration: tuple[float, int, Cell] | None = None
         while events:
-            _end, start, i, action = heapq.heappop(events)
-            if declaration is not None and start >= declaration[0]:
-                break
+            end, start, i, action, planned, scans_left = heapq.heappop(events)
+            horizon = p.t_max if declaration is None else declaration[0]
+            if end > horizon and not isinstance(action, Scan):
+                continue
             drone = self.drones[i]
             if isinstance(action, Scan):
-                count = min(action.count, math.floor((p.t_max - start) / p.tau0 + 1e-9))
-                report = self.sensor.sample(drone.sensor_rng, drone.position, self.target, count)
+                count = min(planned, math.floor((horizon - start) / p.tau0 + 1e-9))
+                if count < 1:
+                    continue
+                report = _slice_report(drone.reports, drone.phase_scans - scans_left - planned, count)
                 done, stopped = drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
                 now = start + done * p.tau0
                 drone.log.scans += done
@@ -184,29 +200,30 @@ class World:
                     if declaration is None or now < declaration[0]:
                         declaration = (now, i, drone.threat_map.argmax())
                     continue
-                if count < action.count:
+                if scans_left:
+                    if count == planned:
+                        self._push(events, i, now, action, scans_left)
+                    continue
+                if drone.phase_scans < action.count or count < planned:
                     continue
             else:
-                speed = p.V0 if isinstance(action, Fly) else p.v0
                 length = p.R0 * math.dist(drone.position, action.cell)
-                now = start + length / speed
-                if now > p.t_max:
-                    continue
                 drone.position = action.cell
                 if isinstance(action, Fly):
                     drone.log.flights += 1
-                    drone.log.time_flying += now - start
+                    drone.log.time_flying += end - start
                     drone.last_flight_length = length
                 else:
                     drone.log.surface_moves += 1
-                    drone.log.time_surface += now - start
+                    drone.log.time_surface += end - start
+                now = end
                 if self.record:
                     drone.log.path.append((now, *drone.position, "fly" if isinstance(action, Fly) else "move"))
             drone.last_action = action
             self._schedule(events, i, now)
         return self._result(declaration)
 
-    def _schedule(self, events: list[tuple[float, float, int, Action]], i: int, now: float) -> None:
+    def _schedule(self, events: _Events, i: int, now: float) -> None:
         drone = self.drones[i]
         obs = Observation(
             position=drone.position,
@@ -216,17 +233,26 @@ class World:
             last_flight_length=drone.last_flight_length,
         )
         action = drone.policy.act(obs)
-        heapq.heappush(events, (now + self._duration(drone.position, action), now, i, action))
-
-    def _duration(self, position: Cell, action: Action) -> float:
-        p = self.params
+        scans = 0
         if isinstance(action, Scan):
             if action.count < 1:
                 raise ValueError(f"Scan.count={action.count!r} is out of range: count must be >= 1")
-            return action.count * p.tau0
+            scans = min(action.count, math.floor((self.params.t_max - now) / self.params.tau0 + 1e-9))
+            drone.reports = self.sensor.sample(drone.sensor_rng, drone.position, self.target, scans)
+            drone.phase_scans = scans
+        self._push(events, i, now, action, scans)
+
+    def _push(self, events: _Events, i: int, now: float, action: Action, scans: int) -> None:
+        """Queue ``action`` of drone ``i`` from ``now``; a scan action holds ``scans`` scans still to do."""
+        p = self.params
+        if isinstance(action, Scan):
+            batch = int(min(scans, self._scan_unit))
+            heapq.heappush(events, (now + batch * p.tau0, now, i, action, batch, scans - batch))
+            return
         _cell(p, "action cell", action.cell)
         speed = p.V0 if isinstance(action, Fly) else p.v0
-        return p.R0 * math.dist(position, action.cell) / speed
+        duration = p.R0 * math.dist(self.drones[i].position, action.cell) / speed
+        heapq.heappush(events, (now + duration, now, i, action, 0, 0))
 
     def _result(self, declaration: tuple[float, int, Cell] | None) -> SearchResult:
         maps = tuple(d.threat_map for d in self.drones) if self.keep_maps else None
@@ -278,3 +304,12 @@ def _cell(params: SearchParams, name: str, cell: Any) -> Cell:
 def simulate(params: SearchParams | None = None, seed: int = 0, **kwargs: Any) -> SearchResult:
     """Run one mission: ``World(params, seed=seed, **kwargs).run()``."""
     return World(params or SearchParams(), seed=seed, **kwargs).run()
+
+
+def _slice_report(report: ScanReport | None, first: int, count: int) -> ScanReport:
+    """The detections of scans ``first .. first + count - 1`` of ``report``, renumbered from 0."""
+    assert report is not None
+    if first == 0 and (report.empty or report.scan[-1] < count):
+        return report
+    keep = (report.scan >= first) & (report.scan < first + count)
+    return ScanReport(scan=report.scan[keep] - first, cells=report.cells[keep])
