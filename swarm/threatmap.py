@@ -154,7 +154,7 @@ class ThreatMap:
         ):
             self.add_evidence(region, delta, own=True)
             if far.size:
-                self._add_cells(far, far_extra)
+                self.add_cell_evidence(far, far_extra, own=True)
             return n_scans, False
         done = 0
         for end, cells in _segments(n_scans, report):
@@ -171,7 +171,7 @@ class ThreatMap:
                     count, delta, far, far_extra = early, early * miss, far[:0], far_extra[:0]
             self.add_evidence(region, delta, own=True)
             if far.size:
-                self._add_cells(far, far_extra)
+                self.add_cell_evidence(far, far_extra, own=True)
             done += count
             if reached:
                 return done, True
@@ -222,14 +222,22 @@ class ThreatMap:
                     return True
         return False
 
-    def _add_cells(self, cells: np.ndarray, delta: np.ndarray) -> None:
+    def add_cell_evidence(self, cells: np.ndarray, delta: np.ndarray, own: bool = False) -> None:
+        """Add log-likelihood ratios ``delta`` to individual ``cells`` (``(k, 2)``, distinct).
+
+        ``own=True`` records them as this drone's own evidence as well. This is how a fusion
+        layer adds what other drones observed.
+        """
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        if not cells.size:
+            return
         ix, iy = cells[:, 0], cells[:, 1]
-        self.own[ix, iy] += delta
+        if own:
+            self.own[ix, iy] += delta
         self.logodds[ix, iy] += delta
         values = self.logodds[ix, iy]
         self.p[ix, iy] = probability(values)
         self._h[ix, iy] = entropy_nats(values) / _LN2
-
 
 def _segments(n_scans: int, report: ScanReport):
     """Split a batch of scans into runs ending at each scan with detections.
