@@ -16,7 +16,7 @@ import numpy as np
 
 from swarm.params import SearchParams
 from swarm.policies import exponential_lengths, jump_candidates
-from swarm.sensor import Cell, Sensor
+from swarm.sensor import Cell, Sensor, SensorStreams
 
 
 def _pd_pfa(params: SearchParams, position: Cell) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +67,7 @@ def reference_run(params: SearchParams, seed: int, target: Cell) -> ReferenceRes
     scenario_rng = np.random.default_rng(scenario)
     position: Cell = tuple(int(v) for v in scenario_rng.integers(0, params.b, size=2))  # type: ignore[assignment]
     sensor_seed, policy_seed = stream.spawn(2)
-    sensor_rng, policy_rng = np.random.default_rng(sensor_seed), np.random.default_rng(policy_seed)
+    sensor_rng, policy_rng = SensorStreams.from_seed(sensor_seed), np.random.default_rng(policy_seed)
     sensor = Sensor(params)
     p = np.full((params.b, params.b), 0.5)
     now, scans, flights = 0.0, 0, 0

@@ -52,6 +52,31 @@ class ScanReport:
         return self.scan.size == 0
 
 
+@dataclass(frozen=True)
+class SensorStreams:
+    """The random streams of one drone's sensor: one per kind of draw.
+
+    With a stream per kind, ``n`` scans drawn at once consume exactly the numbers that ``n``
+    scans drawn one by one do (numpy draws ``size=k`` as ``k`` successive single draws), so a
+    simulator may batch scans, or not, without changing what the drone senses.
+    """
+
+    counts: np.random.Generator
+    """Number of false alarms per scan (Poisson)."""
+    cells: np.random.Generator
+    """Which cell of the sensing disc each false alarm falls in."""
+    hits: np.random.Generator
+    """Whether the target is detected, one uniform per scan."""
+    noise: np.random.Generator
+    """Range and azimuth noise of each true detection."""
+
+    @classmethod
+    def from_seed(cls, seed: int | np.random.SeedSequence) -> SensorStreams:
+        """Four independent streams spawned from ``seed``."""
+        root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        return cls(*(np.random.default_rng(child) for child in root.spawn(4)))
+
+
 class Sensor:
     """Samples scan reports from the true target location (static, single target)."""
 
@@ -62,22 +87,27 @@ class Sensor:
     def _disc(self) -> np.ndarray:
         return disc_offsets(self.params.sensing_radius / self.params.R0)
 
-    def sample(self, rng: np.random.Generator, position: Cell, target: Cell | None, n_scans: int) -> ScanReport:
+    def sample(
+        self, rng: np.random.Generator | SensorStreams, position: Cell, target: Cell | None, n_scans: int
+    ) -> ScanReport:
         """Reports of ``n_scans`` consecutive scans from ``position``.
 
-        ``target=None`` samples a sea without a target (false alarms only).
+        ``rng`` is a drone's :class:`SensorStreams` (a single ``Generator`` serves all four
+        streams, at the price of batch invariance). ``target=None`` samples a sea without a
+        target (false alarms only).
         """
+        streams = rng if isinstance(rng, SensorStreams) else SensorStreams(rng, rng, rng, rng)
         p = self.params
         x, y = position
-        n_false = rng.poisson(p.lam, size=n_scans)
+        n_false = streams.counts.poisson(p.lam, size=n_scans)
         scan = np.repeat(np.arange(n_scans), n_false)
-        cells = self._disc[rng.integers(len(self._disc), size=scan.size)] + (x, y) if scan.size else _NO_CELLS
+        cells = self._disc[streams.cells.integers(len(self._disc), size=scan.size)] + (x, y) if scan.size else _NO_CELLS
         if target is not None:
             dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
             r = math.hypot(dx, dy)
-            true_scan = np.flatnonzero(rng.random(n_scans) < math.exp(-r / p.a))
+            true_scan = np.flatnonzero(streams.hits.random(n_scans) < math.exp(-r / p.a))
             if true_scan.size:
-                noise = rng.standard_normal((true_scan.size, 2))
+                noise = streams.noise.standard_normal((true_scan.size, 2))
                 reported_range = r + p.sigma_r * noise[:, 0]
                 azimuth = math.atan2(dy, dx) + p.sigma_phi * noise[:, 1]
                 true_cells = np.empty((true_scan.size, 2), dtype=np.int64)

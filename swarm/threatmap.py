@@ -239,6 +239,7 @@ class ThreatMap:
         self.p[ix, iy] = probability(values)
         self._h[ix, iy] = entropy_nats(values) / _LN2
 
+
 def _segments(n_scans: int, report: ScanReport):
     """Split a batch of scans into runs ending at each scan with detections.
 

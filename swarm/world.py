@@ -22,7 +22,7 @@ import numpy as np
 from swarm.actions import Action, Fly, Observation, Scan
 from swarm.params import SearchParams
 from swarm.policies import Policy, make_policy
-from swarm.sensor import Cell, ScanReport, Sensor
+from swarm.sensor import Cell, ScanReport, Sensor, SensorStreams
 from swarm.threatmap import ThreatMap, logit
 
 PAPER_TARGET: Cell = (35, 60)
@@ -102,7 +102,7 @@ class _Drone:
     position: Cell
     threat_map: ThreatMap
     policy: Policy
-    sensor_rng: np.random.Generator
+    sensor_streams: SensorStreams
     log: DroneLog
     last_action: Action | None = None
     last_flight_length: float | None = None
@@ -157,7 +157,7 @@ class World:
                     position=start,
                     threat_map=ThreatMap(params),
                     policy=make_policy(policy, params, np.random.default_rng(policy_seed), **(policy_kwargs or {})),
-                    sensor_rng=np.random.default_rng(sensor_seed),
+                    sensor_streams=SensorStreams.from_seed(sensor_seed),
                     log=DroneLog(start=start),
                 )
             )
@@ -238,7 +238,7 @@ class World:
             if action.count < 1:
                 raise ValueError(f"Scan.count={action.count!r} is out of range: count must be >= 1")
             scans = min(action.count, math.floor((self.params.t_max - now) / self.params.tau0 + 1e-9))
-            drone.reports = self.sensor.sample(drone.sensor_rng, drone.position, self.target, scans)
+            drone.reports = self.sensor.sample(drone.sensor_streams, drone.position, self.target, scans)
             drone.phase_scans = scans
         self._push(events, i, now, action, scans)
 

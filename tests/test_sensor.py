@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarm.params import SearchParams
-from swarm.sensor import Sensor, detection_probability, disc_offsets
+from swarm.sensor import Sensor, SensorStreams, detection_probability, disc_offsets
 
 CENTRE = (50, 50)  # far from the edges of the 100 x 100 grid: the whole 3a disc is on the grid
 
@@ -109,3 +109,19 @@ def test_helpers():
     assert len(offsets) == SearchParams().n_disc == 253
     assert (offsets**2).sum(axis=1).max() == 81
     assert len(disc_offsets(0.5)) == 1
+
+
+@pytest.mark.parametrize("target", [(22, 20), None])
+def test_batched_scans_draw_what_single_scans_draw(target):
+    """With per-kind streams, n scans at once report exactly what n single scans report."""
+
+    params = SearchParams(b=40, a=3.0, lam=0.8)
+    sensor = Sensor(params)
+    batch = sensor.sample(SensorStreams.from_seed(11), (20, 20), target, 200)
+    streams = SensorStreams.from_seed(11)
+    singles = [sensor.sample(streams, (20, 20), target, 1) for _ in range(200)]
+    scans = np.concatenate([np.full(r.scan.size, k) for k, r in enumerate(singles)])
+    cells = np.concatenate([r.cells for r in singles])
+    assert batch.scan.size > 50
+    np.testing.assert_array_equal(batch.scan, scans)
+    np.testing.assert_array_equal(batch.cells, cells)
