@@ -2,8 +2,12 @@
 
 Each drone performs macro-actions with durations (a scan ``τ0``, a flight ``L/V0``, a surface
 move ``d/v0``) on one shared clock; events are processed in order of completion. A drone
-declares the target when a cell of its map reaches ``P >= 1 - ε`` after a scan; the mission
-ends at the earliest declaration, or is truncated at ``t_max``.
+declares the target when a cell of its map reaches ``P >= 1 - ε``; the mission ends at the
+earliest declaration, or is truncated at ``t_max``.
+
+:class:`Mission` is the clock and the physics, driven from outside (by :class:`World` with
+policies, or by the PettingZoo environment with actions); :class:`World` runs a policy per
+drone to the end of the mission.
 
 Randomness: ``seed`` feeds a ``numpy.random.SeedSequence`` whose children drive the scenario
 (target and start cells), and each drone's sensor and policy; a seed reproduces a run bit for
@@ -13,16 +17,18 @@ bit, in one process or across processes.
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from swarm.actions import Action, Fly, Observation, Scan
+from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.params import SearchParams
 from swarm.policies import Policy, make_policy
-from swarm.sensor import Cell, ScanReport, Sensor, SensorStreams
+from swarm.sensor import Cell, Sensor, SensorStreams
 from swarm.threatmap import ThreatMap, logit
 
 PAPER_TARGET: Cell = (35, 60)
@@ -93,32 +99,261 @@ class SearchResult:
         }
 
 
-_Events = list[tuple[float, float, int, Action, int, int]]
-"""Queue of ``(end, start, drone, action, scans in this event, scans of the phase after it)``."""
-
-
 @dataclass
-class _Drone:
+class DroneState:
+    """One drone of a :class:`Mission`: where it is, what it knows, what it is doing."""
+
     position: Cell
     threat_map: ThreatMap
-    policy: Policy
     sensor_streams: SensorStreams
+    policy_seed: np.random.SeedSequence
+    """Seed of this drone's policy stream (so that any driver builds the same policy)."""
     log: DroneLog
     last_action: Action | None = None
     last_flight_length: float | None = None
-    reports: ScanReport | None = None
-    """What the scans of the current diffusion phase will report (sampled when it starts)."""
-    phase_scans: int = 0
-    """Scans of the current diffusion phase that fit before ``t_max``."""
+    busy: bool = False
+    """An action is under way; the drone is ready for a new one when this is False."""
+    stopped: bool = False
+    """The drone can act no more (its last action would run past ``t_max``)."""
+
+    def observation(self, now: float) -> Observation:
+        return Observation(
+            position=self.position,
+            time=now,
+            threat_map=self.threat_map,
+            last_action=self.last_action,
+            last_flight_length=self.last_flight_length,
+        )
+
+
+class Mission:
+    """The shared clock, the sea and the drones' sensors; actions come from outside.
+
+    ``submit(i, action)`` starts an action of a ready drone; ``advance()`` processes events in
+    time order until some drone is ready again or the mission is over. With ``batch_scans``
+    a ``Scan(count)`` is one event (a single drone: scans of a phase then integrate in one
+    window update); otherwise each scan is an event of its own, so that drones interleave
+    exactly and no drone's work runs past the declaration. Both draw the same random numbers.
+    """
+
+    def __init__(
+        self,
+        params: SearchParams,
+        *,
+        seed: int = 0,
+        n_drones: int = 1,
+        target: Cell | None = None,
+        starts: list[Cell] | None = None,
+        record: bool = True,
+        batch_scans: bool | None = None,
+    ) -> None:
+        if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
+            raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be an integer >= 1")
+        if starts is not None and len(starts) != n_drones:
+            raise ValueError(f"starts has {len(starts)} cells: starts must give one cell per drone ({n_drones})")
+        self.params = params
+        self.seed = int(seed)
+        self.record = record
+        self.batch_scans = n_drones == 1 if batch_scans is None else batch_scans
+        self.sensor = Sensor(params)
+        scenario, *streams = np.random.SeedSequence(self.seed).spawn(1 + n_drones)
+        scenario_rng = np.random.default_rng(scenario)
+        self.target = _cell(params, "target", target) if target is not None else _random_cell(scenario_rng, params)
+        if starts is None:
+            starts = [_random_cell(scenario_rng, params) for _ in range(n_drones)]
+        self.drones: list[DroneState] = []
+        for i, stream in enumerate(streams):
+            sensor_seed, policy_seed = stream.spawn(2)
+            start = _cell(params, f"starts[{i}]", starts[i])
+            drone = DroneState(
+                position=start,
+                threat_map=ThreatMap(params),
+                sensor_streams=SensorStreams.from_seed(sensor_seed),
+                policy_seed=policy_seed,
+                log=DroneLog(start=start),
+            )
+            if record:
+                drone.log.path.append((0.0, *start, "start"))
+                drone.log.entropy.append((0.0, drone.threat_map.entropy()))
+            self.drones.append(drone)
+        self.time = 0.0
+        self.declaration: tuple[float, int, Cell] | None = None
+        self._stop_logodds = logit(1.0 - params.eps)
+        self._events: list[tuple[float, float, int, int, Any]] = []
+        self._order = itertools.count()
+        self._scan_listeners: list[Callable[[int, float], None]] = []
+
+    @property
+    def over(self) -> bool:
+        """No event can change the outcome any more."""
+        return not self._events and not self.ready()
+
+    def ready(self) -> list[int]:
+        """Drones waiting for an action."""
+        if self.declaration is not None:
+            return []
+        return [i for i, d in enumerate(self.drones) if not d.busy and not d.stopped]
+
+    def on_scan(self, listener: Callable[[int, float], None]) -> None:
+        """Call ``listener(drone, time)`` after each scan event has updated that drone's map."""
+        self._scan_listeners.append(listener)
+
+    def call_at(self, time: float, callback: Callable[[float], None]) -> None:
+        """Run ``callback(time)`` when the clock reaches ``time`` (e.g. a message delivery)."""
+        heapq.heappush(self._events, (time, time, -1, next(self._order), callback))
+
+    def check_declaration(self, i: int, now: float) -> None:
+        """Declare for drone ``i`` if its map reached ``1 - ε`` (after evidence from elsewhere)."""
+        tm = self.drones[i].threat_map
+        if tm.logodds.max() >= self._stop_logodds:
+            self._declare(i, now)
+
+    def submit(self, i: int, action: Action) -> None:
+        """Start ``action`` for ready drone ``i`` at the current time."""
+        drone = self.drones[i]
+        if drone.busy or drone.stopped or self.declaration is not None:
+            raise ValueError(f"drone {i} is not ready for an action")
+        p = self.params
+        now = self.time
+        drone.busy = True
+        if isinstance(action, Scan):
+            if isinstance(action.count, bool) or not isinstance(action.count, int) or action.count < 1:
+                raise ValueError(f"Scan.count={action.count!r} is out of range: count must be an integer >= 1")
+            fit = math.floor((p.t_max - now) / p.tau0 + 1e-9)
+            count = min(action.count, fit)
+            if count < 1:
+                drone.busy, drone.stopped = False, True
+                return
+            batch = count if self.batch_scans else 1
+            heapq.heappush(
+                self._events, (now + batch * p.tau0, now, i, next(self._order), (action, batch, count - batch))
+            )
+            return
+        if not isinstance(action, (Fly, SurfaceMove)):
+            raise ValueError(f"action={action!r} is not a Scan, Fly or SurfaceMove")
+        cell = _cell(p, "action cell", action.cell)
+        speed = p.V0 if isinstance(action, Fly) else p.v0
+        end = now + p.R0 * math.dist(drone.position, cell) / speed
+        if end > p.t_max:
+            drone.busy, drone.stopped = False, True
+            return
+        heapq.heappush(self._events, (end, now, i, next(self._order), (action, 0, 0)))
+
+    def advance(self) -> list[int]:
+        """Process events in time order until a drone is ready or nothing is left; the ready drones."""
+        while self._events and not self.ready():
+            self._process(heapq.heappop(self._events))
+        if self.declaration is not None:
+            self._events.clear()
+        return self.ready()
+
+    def _process(self, event: tuple[float, float, int, int, Any]) -> None:
+        end, start, i, _, payload = event
+        horizon = self.params.t_max if self.declaration is None else self.declaration[0]
+        if i < 0:
+            if end <= horizon:
+                self.time = end
+                payload(end)
+            return
+        drone = self.drones[i]
+        action, batch, left = payload
+        if isinstance(action, Scan):
+            self._scan(i, start, batch, left, action, horizon)
+            return
+        if end > horizon:
+            drone.busy = False
+            return
+        self.time = end
+        length = self.params.R0 * math.dist(drone.position, action.cell)
+        drone.position = action.cell
+        if isinstance(action, Fly):
+            drone.log.flights += 1
+            drone.log.time_flying += end - start
+            drone.last_flight_length = length
+        else:
+            drone.log.surface_moves += 1
+            drone.log.time_surface += end - start
+        if self.record:
+            drone.log.path.append((end, *drone.position, "fly" if isinstance(action, Fly) else "move"))
+        drone.last_action = action
+        drone.busy = False
+
+    def _scan(self, i: int, start: float, batch: int, left: int, action: Scan, horizon: float) -> None:
+        p = self.params
+        drone = self.drones[i]
+        count = min(batch, math.floor((horizon - start) / p.tau0 + 1e-9))
+        if count < 1:
+            drone.busy = False
+            return
+        report = self.sensor.sample(drone.sensor_streams, drone.position, self.target, count)
+        done, stopped = drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
+        now = start + done * p.tau0
+        self.time = max(self.time, now)
+        drone.log.scans += done
+        drone.log.time_scanning += done * p.tau0
+        if self.record:
+            drone.log.path.append((now, *drone.position, "scan"))
+            drone.log.entropy.append((now, drone.threat_map.entropy()))
+        for listener in self._scan_listeners:
+            listener(i, now)
+        if stopped:
+            self._declare(i, now)
+            return
+        if left and count == batch:
+            step = min(left, batch)
+            heapq.heappush(self._events, (now + step * p.tau0, now, i, next(self._order), (action, step, left - step)))
+            return
+        drone.last_action = action
+        drone.busy = False
+        if left or count < batch:
+            drone.stopped = True
+
+    def _declare(self, i: int, now: float) -> None:
+        if self.declaration is None or now < self.declaration[0]:
+            self.declaration = (now, i, self.drones[i].threat_map.argmax())
+        for drone in self.drones:
+            drone.busy = False
+
+    def result(self, keep_maps: bool = False) -> SearchResult:
+        """The outcome so far (final once :attr:`over`)."""
+        maps = tuple(d.threat_map for d in self.drones) if keep_maps else None
+        logs = tuple(d.log for d in self.drones)
+        if self.declaration is None:
+            return SearchResult(
+                seed=self.seed,
+                target=self.target,
+                search_time=self.params.t_max,
+                declared=False,
+                declared_cell=None,
+                declared_by=None,
+                correct=False,
+                within_one=False,
+                drones=logs,
+                maps=maps,
+            )
+        now, i, cell = self.declaration
+        miss = max(abs(cell[0] - self.target[0]), abs(cell[1] - self.target[1]))
+        return SearchResult(
+            seed=self.seed,
+            target=self.target,
+            search_time=now,
+            declared=True,
+            declared_cell=cell,
+            declared_by=i,
+            correct=miss == 0,
+            within_one=miss <= 1,
+            drones=logs,
+            maps=maps,
+        )
 
 
 class World:
-    """A sea with one static target and ``n_drones`` independent searchers.
+    """A sea with one static target and ``n_drones`` independent searchers, each run by a policy.
 
     ``policy`` names a policy of :data:`swarm.policies.POLICIES`, built per drone with
-    ``policy_kwargs``. ``target=None`` draws the target cell uniformly; ``starts=None`` draws
-    each drone's start cell uniformly. ``record`` keeps paths and entropy traces;
-    ``keep_maps`` returns the final maps in the result.
+    ``policy_kwargs`` from the drone's own policy stream. ``target=None`` draws the target cell
+    uniformly; ``starts=None`` draws each drone's start cell uniformly. ``record`` keeps paths
+    and entropy traces; ``keep_maps`` returns the final maps in the result.
     """
 
     def __init__(
@@ -134,156 +369,27 @@ class World:
         record: bool = True,
         keep_maps: bool = False,
     ) -> None:
-        if n_drones < 1:
-            raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be >= 1")
-        if starts is not None and len(starts) != n_drones:
-            raise ValueError(f"starts has {len(starts)} cells: starts must give one cell per drone ({n_drones})")
         self.params = params
         self.seed = int(seed)
-        self.record = record
         self.keep_maps = keep_maps
-        self.sensor = Sensor(params)
-        scenario, *streams = np.random.SeedSequence(self.seed).spawn(1 + n_drones)
-        scenario_rng = np.random.default_rng(scenario)
-        self.target = _cell(params, "target", target) if target is not None else _random_cell(scenario_rng, params)
-        if starts is None:
-            starts = [_random_cell(scenario_rng, params) for _ in range(n_drones)]
-        self.drones: list[_Drone] = []
-        for i, stream in enumerate(streams):
-            sensor_seed, policy_seed = stream.spawn(2)
-            start = _cell(params, f"starts[{i}]", starts[i])
-            self.drones.append(
-                _Drone(
-                    position=start,
-                    threat_map=ThreatMap(params),
-                    policy=make_policy(policy, params, np.random.default_rng(policy_seed), **(policy_kwargs or {})),
-                    sensor_streams=SensorStreams.from_seed(sensor_seed),
-                    log=DroneLog(start=start),
-                )
-            )
-        self._stop_logodds = logit(1.0 - params.eps)
+        self.mission = Mission(params, seed=seed, n_drones=n_drones, target=target, starts=starts, record=record)
+        self.target = self.mission.target
+        self.drones = self.mission.drones
+        self.policies: list[Policy] = [
+            make_policy(policy, params, np.random.default_rng(d.policy_seed), **(policy_kwargs or {}))
+            for d in self.drones
+        ]
 
     def run(self) -> SearchResult:
         """Simulate the mission to its end and return its outcome."""
-        p = self.params
-        # One drone integrates a diffusion phase in one event. Several drones interleave: each
-        # scan is then an event of its own, so that no drone's work runs past the declaration.
-        # Either way a phase's reports are drawn when it starts, so a drone's random stream is
-        # the same whether it searches alone or in a team.
-        self._scan_unit = math.inf if len(self.drones) == 1 else 1
-        events: _Events = []
-        for i, drone in enumerate(self.drones):
-            if self.record:
-                drone.log.path.append((0.0, *drone.position, "start"))
-                drone.log.entropy.append((0.0, drone.threat_map.entropy()))
-            self._schedule(events, i, 0.0)
-        declaration: tuple[float, int, Cell] | None = None
-        while events:
-            end, start, i, action, planned, scans_left = heapq.heappop(events)
-            horizon = p.t_max if declaration is None else declaration[0]
-            if end > horizon and not isinstance(action, Scan):
-                continue
-            drone = self.drones[i]
-            if isinstance(action, Scan):
-                count = min(planned, math.floor((horizon - start) / p.tau0 + 1e-9))
-                if count < 1:
-                    continue
-                report = _slice_report(drone.reports, drone.phase_scans - scans_left - planned, count)
-                done, stopped = drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
-                now = start + done * p.tau0
-                drone.log.scans += done
-                drone.log.time_scanning += done * p.tau0
-                if self.record:
-                    drone.log.path.append((now, *drone.position, "scan"))
-                    drone.log.entropy.append((now, drone.threat_map.entropy()))
-                if stopped:
-                    if declaration is None or now < declaration[0]:
-                        declaration = (now, i, drone.threat_map.argmax())
-                    continue
-                if scans_left:
-                    if count == planned:
-                        self._push(events, i, now, action, scans_left)
-                    continue
-                if drone.phase_scans < action.count or count < planned:
-                    continue
-            else:
-                length = p.R0 * math.dist(drone.position, action.cell)
-                drone.position = action.cell
-                if isinstance(action, Fly):
-                    drone.log.flights += 1
-                    drone.log.time_flying += end - start
-                    drone.last_flight_length = length
-                else:
-                    drone.log.surface_moves += 1
-                    drone.log.time_surface += end - start
-                now = end
-                if self.record:
-                    drone.log.path.append((now, *drone.position, "fly" if isinstance(action, Fly) else "move"))
-            drone.last_action = action
-            self._schedule(events, i, now)
-        return self._result(declaration)
-
-    def _schedule(self, events: _Events, i: int, now: float) -> None:
-        drone = self.drones[i]
-        obs = Observation(
-            position=drone.position,
-            time=now,
-            threat_map=drone.threat_map,
-            last_action=drone.last_action,
-            last_flight_length=drone.last_flight_length,
-        )
-        action = drone.policy.act(obs)
-        scans = 0
-        if isinstance(action, Scan):
-            if action.count < 1:
-                raise ValueError(f"Scan.count={action.count!r} is out of range: count must be >= 1")
-            scans = min(action.count, math.floor((self.params.t_max - now) / self.params.tau0 + 1e-9))
-            drone.reports = self.sensor.sample(drone.sensor_streams, drone.position, self.target, scans)
-            drone.phase_scans = scans
-        self._push(events, i, now, action, scans)
-
-    def _push(self, events: _Events, i: int, now: float, action: Action, scans: int) -> None:
-        """Queue ``action`` of drone ``i`` from ``now``; a scan action holds ``scans`` scans still to do."""
-        p = self.params
-        if isinstance(action, Scan):
-            batch = int(min(scans, self._scan_unit))
-            heapq.heappush(events, (now + batch * p.tau0, now, i, action, batch, scans - batch))
-            return
-        _cell(p, "action cell", action.cell)
-        speed = p.V0 if isinstance(action, Fly) else p.v0
-        duration = p.R0 * math.dist(self.drones[i].position, action.cell) / speed
-        heapq.heappush(events, (now + duration, now, i, action, 0, 0))
-
-    def _result(self, declaration: tuple[float, int, Cell] | None) -> SearchResult:
-        maps = tuple(d.threat_map for d in self.drones) if self.keep_maps else None
-        logs = tuple(d.log for d in self.drones)
-        if declaration is None:
-            return SearchResult(
-                seed=self.seed,
-                target=self.target,
-                search_time=self.params.t_max,
-                declared=False,
-                declared_cell=None,
-                declared_by=None,
-                correct=False,
-                within_one=False,
-                drones=logs,
-                maps=maps,
-            )
-        now, i, cell = declaration
-        miss = max(abs(cell[0] - self.target[0]), abs(cell[1] - self.target[1]))
-        return SearchResult(
-            seed=self.seed,
-            target=self.target,
-            search_time=now,
-            declared=True,
-            declared_cell=cell,
-            declared_by=i,
-            correct=miss == 0,
-            within_one=miss <= 1,
-            drones=logs,
-            maps=maps,
-        )
+        mission = self.mission
+        ready = mission.ready()
+        while ready:
+            for i in ready:
+                drone = self.drones[i]
+                mission.submit(i, self.policies[i].act(drone.observation(mission.time)))
+            ready = mission.advance()
+        return mission.result(self.keep_maps)
 
 
 def _random_cell(rng: np.random.Generator, params: SearchParams) -> Cell:
@@ -304,12 +410,3 @@ def _cell(params: SearchParams, name: str, cell: Any) -> Cell:
 def simulate(params: SearchParams | None = None, seed: int = 0, **kwargs: Any) -> SearchResult:
     """Run one mission: ``World(params, seed=seed, **kwargs).run()``."""
     return World(params or SearchParams(), seed=seed, **kwargs).run()
-
-
-def _slice_report(report: ScanReport | None, first: int, count: int) -> ScanReport:
-    """The detections of scans ``first .. first + count - 1`` of ``report``, renumbered from 0."""
-    assert report is not None
-    if first == 0 and (report.empty or report.scan[-1] < count):
-        return report
-    keep = (report.scan >= first) & (report.scan < first + count)
-    return ScanReport(scan=report.scan[keep] - first, cells=report.cells[keep])
