@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from swarm.sensor import Cell
-from swarm.threatmap import ThreatMap
+from swarm.threatmap import ProbabilityMap
 
 
 @dataclass(frozen=True)
@@ -36,12 +36,14 @@ Action = Scan | Fly | SurfaceMove
 class Observation:
     """What a drone's policy sees: its own threat map and its own state.
 
-    ``threat_map`` is the drone's live map: policies read it and must not change it.
+    ``threat_map`` is the drone's map (its live :class:`~swarm.threatmap.ThreatMap` in the
+    simulator, probabilities rebuilt from an observation in an environment): policies read it
+    and must not change it.
     """
 
     position: Cell
     time: float
-    threat_map: ThreatMap
+    threat_map: ProbabilityMap
     last_action: Action | None
     last_flight_length: float | None
     """Length (a.u.) of the drone's latest ballistic flight, ``None`` before the first."""

@@ -20,7 +20,7 @@ import threading
 
 import numpy as np
 
-from swarm.threatmap import ThreatMap
+from swarm.threatmap import ProbabilityMap
 
 _LN2 = math.log(2.0)
 _workspaces = threading.local()
@@ -37,7 +37,7 @@ def _workspace(k: int, n_offsets: int) -> tuple[np.ndarray, ...]:
     return cache[key]
 
 
-def expected_gain(threat_map: ThreatMap, cells: np.ndarray) -> np.ndarray:
+def expected_gain(threat_map: ProbabilityMap, cells: np.ndarray) -> np.ndarray:
     """Expected entropy reduction ``R(α) = H - E[H⁺]`` in bits (eq. 4) of a scan from each cell.
 
     ``cells`` is an integer array ``(k, 2)`` of on-grid cells; returns ``(k,)``.

@@ -63,12 +63,59 @@ def entropy_nats(logodds: np.ndarray) -> np.ndarray:
     return h
 
 
-class ThreatMap:
+class ProbabilityMap:
+    """Per-cell probabilities over the grid, laid out for the expected gain (what a policy reads).
+
+    :class:`ThreatMap` is the filter that computes them from evidence; :class:`BeliefMap`
+    holds probabilities given from outside (e.g. an environment's observation).
+    """
+
+    def __init__(self, params: SearchParams) -> None:
+        self.params = params
+        self.model: ScanModel = scan_model(params)
+        b = params.b
+        self.pad = self.model.gain_reach
+        # Cells beyond the grid are known to hold no target (P = 0): they then add nothing to
+        # the expected gain, so every candidate's gain window is a full slice of this array.
+        self._p_padded = np.zeros((b + 2 * self.pad, b + 2 * self.pad))
+        self.p = self._p_padded[self.pad : self.pad + b, self.pad : self.pad + b]
+        """Probabilities ``P_m`` (a view; do not write)."""
+
+    @property
+    def padded_probabilities(self) -> np.ndarray:
+        """``P`` with a border of ``pad`` zero cells on every side."""
+        return self._p_padded
+
+    def max_probability(self) -> float:
+        """``Π = max_m P_m``."""
+        return float(self.p.max())
+
+    def argmax(self) -> Cell:
+        """The cell of highest probability (first in row-major order on ties)."""
+        return divmod(int(np.argmax(self.p)), self.params.b)
+
+
+class BeliefMap(ProbabilityMap):
+    """Probabilities given from outside, e.g. rebuilt from an environment's observation."""
+
+    def __init__(self, params: SearchParams, probabilities: np.ndarray | None = None) -> None:
+        super().__init__(params)
+        if probabilities is not None:
+            self.set_probabilities(probabilities)
+
+    def set_probabilities(self, probabilities: np.ndarray) -> None:
+        """Replace the probabilities (``(b, b)``, values in ``[0, 1]``)."""
+        probabilities = np.asarray(probabilities)
+        if probabilities.shape != self.p.shape:
+            raise ValueError(f"probabilities must have shape {self.p.shape}, not {probabilities.shape}")
+        self.p[...] = probabilities
+
+
+class ThreatMap(ProbabilityMap):
     """Per-cell probability of target presence of one drone, over a ``b x b`` grid."""
 
     def __init__(self, params: SearchParams, prior: np.ndarray | None = None) -> None:
-        self.params = params
-        self.model: ScanModel = scan_model(params)
+        super().__init__(params)
         b = params.b
         if prior is None:
             prior = np.zeros((b, b))
@@ -81,23 +128,12 @@ class ThreatMap:
         """Sum of the log-likelihood ratios of this drone's own scans."""
         self.logodds = self.prior.copy()
         """``prior + own + others``, the map the drone acts on."""
-        self.pad = self.model.gain_reach
-        # Cells beyond the grid are known to hold no target (P = 0): they then add nothing to
-        # the expected gain, so every candidate's gain window is a full slice of this array.
-        self._p_padded = np.zeros((b + 2 * self.pad, b + 2 * self.pad))
-        self.p = self._p_padded[self.pad : self.pad + b, self.pad : self.pad + b]
-        """Probabilities ``P_m`` (a view; do not write)."""
         self._h = np.empty((b, b))
         whole = (slice(0, b), slice(0, b))
         probability(self.logodds, out=self.p)
         # Cell entropies are only needed when someone asks for H: regions changed since then
         # are refreshed on demand.
         self._stale: list[tuple[slice, slice]] = [whole]
-
-    @property
-    def padded_probabilities(self) -> np.ndarray:
-        """``P`` with a border of ``pad`` zero cells on every side."""
-        return self._p_padded
 
     def entropy(self) -> float:
         """Mean binary entropy of the map in bits, eq. (5); ``H_0 = 1``."""
@@ -107,14 +143,10 @@ class ThreatMap:
         self._stale.clear()
         return float(self._h.sum()) / self.params.C
 
-    def max_probability(self) -> float:
-        """``Π = max_m P_m``."""
-        return float(self.p.max())
-
     def argmax(self) -> Cell:
-        """The cell of highest probability (first in row-major order on ties)."""
-        i = int(np.argmax(self.logodds))
-        return divmod(i, self.params.b)
+        """The cell of highest probability (first in row-major order on ties; read from the
+        log-odds, which stay distinct where probabilities round to 1)."""
+        return divmod(int(np.argmax(self.logodds)), self.params.b)
 
     def add_evidence(self, region: tuple[slice, slice], delta: np.ndarray, own: bool = False) -> None:
         """Add log-likelihood ratios ``delta`` to the cells of ``region``.
