@@ -1,1 +1,19 @@
-"""PettingZoo and Gymnasium environments over :mod:`swarm` (the swarm issue builds them here)."""
+"""PettingZoo and Gymnasium environments over :mod:`swarm`.
+
+Importing ``envs`` registers ``swarm/threat_search-v0`` with PettingZoo (parallel API) and
+``swarm/ThreatSearch-v0`` with Gymnasium (one drone).
+"""
+
+import gymnasium
+import pettingzoo
+
+from envs.gym_env import ThreatSearchGymEnv
+from envs.policies import EnvPolicy, make_policies, rollout
+from envs.threat_search import ThreatSearchEnv
+
+__all__ = ["EnvPolicy", "ThreatSearchEnv", "ThreatSearchGymEnv", "make_policies", "rollout"]
+
+if "swarm/threat_search-v0" not in pettingzoo.parallel_registry:
+    pettingzoo.register("parallel", "swarm/threat_search-v0", entry_point="envs.threat_search:ThreatSearchEnv")
+if "swarm/ThreatSearch-v0" not in gymnasium.registry:
+    gymnasium.register("swarm/ThreatSearch-v0", entry_point="envs.gym_env:ThreatSearchGymEnv", max_episode_steps=20_000)

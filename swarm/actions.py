@@ -47,3 +47,5 @@ class Observation:
     last_action: Action | None
     last_flight_length: float | None
     """Length (a.u.) of the drone's latest ballistic flight, ``None`` before the first."""
+    intents: tuple[tuple[Cell, int], ...] = ()
+    """Destinations other drones announced, with the scans they plan there."""

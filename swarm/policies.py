@@ -16,6 +16,7 @@ from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.gain import expected_gain
 from swarm.params import SearchParams
 from swarm.sensor import Cell
+from swarm.threatmap import BeliefMap
 
 
 def _number(name: str, value: Any) -> float:
@@ -102,12 +103,22 @@ class _Intermittent(abc.ABC):
 
 
 class IntermittentInfotaxis(_Intermittent):
-    """The paper's strategy: fly to the best of ``A`` random jumps by expected gain (eq. 4)."""
+    """The paper's strategy: fly to the best of ``A`` random jumps by expected gain (eq. 4).
+
+    With other drones' intents in the observation, the candidates are scored on the map as it
+    will be once those drones have scanned where they announced (no detection expected), so
+    that two drones do not pick the same region.
+    """
 
     def _relocate(self, obs: Observation) -> Action:
         p = self.params
         cands = jump_candidates(self.rng, p, obs.position, exponential_lengths(p), p.A)
-        gains = expected_gain(obs.threat_map, cands)
+        belief = obs.threat_map
+        if obs.intents:
+            belief = BeliefMap(p, obs.threat_map.p)
+            for cell, scans in obs.intents:
+                belief.apply_expected_scans(cell, scans)
+        gains = expected_gain(belief, cands)
         best = cands[int(np.argmax(gains))]
         return Fly((int(best[0]), int(best[1])))
 

@@ -110,6 +110,18 @@ class BeliefMap(ProbabilityMap):
             raise ValueError(f"probabilities must have shape {self.p.shape}, not {probabilities.shape}")
         self.p[...] = probabilities
 
+    def apply_expected_scans(self, position: Cell, n_scans: int) -> None:
+        """Update as if ``n_scans`` scans from ``position`` reported nothing (eq. 2, ``n`` times).
+
+        This is how a drone anticipates the scans another drone announced (its intent): the
+        region that drone will clear stops attracting this one.
+        """
+        region, miss = _update_window(self.model, self.params.b, position)
+        p = np.clip(self.p[region], 1e-300, 1.0 - 1e-16)
+        logodds = np.log(p) - np.log1p(-p)
+        logodds += n_scans * miss
+        probability(logodds, out=self.p[region])
+
 
 class ThreatMap(ProbabilityMap):
     """Per-cell probability of target presence of one drone, over a ``b x b`` grid."""
@@ -172,12 +184,8 @@ class ThreatMap(ProbabilityMap):
         Log-likelihood ratios of successive scans simply add, so unless some cell could reach
         the threshold within the batch, the whole batch is one window update.
         """
-        w = self.model.update_reach
-        b = self.params.b
-        x, y = position
-        x0, x1, y0, y1 = max(x - w, 0), min(x + w + 1, b), max(y - w, 0), min(y + w + 1, b)
-        region = (slice(x0, x1), slice(y0, y1))
-        miss = self.model.miss_kernel[x0 - x + w : x1 - x + w, y0 - y + w : y1 - y + w]
+        region, miss = _update_window(self.model, self.params.b, position)
+        x0, y0 = region[0].start, region[1].start
         window = self.logodds[region]
         extra = self.model.detection_llr(report.cells - position)
         delta, far, far_extra = self._scan_delta(position, (x0, y0), n_scans * miss, report.cells, extra)
@@ -270,6 +278,14 @@ class ThreatMap(ProbabilityMap):
         values = self.logodds[ix, iy]
         self.p[ix, iy] = probability(values)
         self._h[ix, iy] = entropy_nats(values) / _LN2
+
+
+def _update_window(model: ScanModel, b: int, position: Cell) -> tuple[tuple[slice, slice], np.ndarray]:
+    """The grid region a scan from ``position`` updates, and the miss kernel clipped to it."""
+    w = model.update_reach
+    x, y = position
+    x0, x1, y0, y1 = max(x - w, 0), min(x + w + 1, b), max(y - w, 0), min(y + w + 1, b)
+    return (slice(x0, x1), slice(y0, y1)), model.miss_kernel[x0 - x + w : x1 - x + w, y0 - y + w : y1 - y + w]
 
 
 def _segments(n_scans: int, report: ScanReport):

@@ -241,7 +241,9 @@ class Mission:
 
     def advance(self) -> list[int]:
         """Process events in time order until a drone is ready or nothing is left; the ready drones."""
-        while self._events and not self.ready():
+        # Events due at the current time (e.g. deliveries of what a scan just sent) go before
+        # the ready drones act, so that they act on everything that has happened.
+        while self._events and (not self.ready() or self._events[0][0] <= self.time):
             self._process(heapq.heappop(self._events))
         if self.declaration is not None:
             self._events.clear()

@@ -1,0 +1,89 @@
+"""A single-drone Gymnasium environment over the same code as the PettingZoo one."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from envs.threat_search import ThreatSearchEnv
+from swarm.params import SearchParams
+from swarm.sensor import Cell
+
+
+class ThreatSearchGymEnv(gym.Env):
+    """One drone searching for one target; the one-agent case of :class:`ThreatSearchEnv`.
+
+    ## Description
+    The drone keeps a Bayesian threat map of a ``b x b`` sea (Ristic & Skvortsov) and scans,
+    flies (blind, fast) or moves on the surface (blind, slow) until it declares the target.
+
+    ## Action Space
+    ``MultiDiscrete([3, b, b])``: ``(mode, x, y)``; mode 0 scans where the drone is, 1 flies to
+    ``(x, y)``, 2 moves there on the surface.
+
+    ## Observation Space
+    | key       | space                          | meaning                                  |
+    |-----------|--------------------------------|------------------------------------------|
+    | belief    | ``Box(0, 1, (b, b), float32)`` | the drone's threat map ``P(target)``     |
+    | position  | ``MultiDiscrete([b, b])``      | the drone's cell                         |
+    | time      | ``Box(0, t_max, (1,))``        | simulated time                           |
+    | last_mode | ``Discrete(4)``                | 0 before any action, else 1 + last mode  |
+
+    ## Rewards
+    The entropy reduction of the map over the step (eq. 5, bits per cell).
+
+    ## Starting State
+    Target and start cells uniform over the grid (or the given ``target``), from the seed.
+
+    ## Episode End
+    Terminated when the drone declares (``max P >= 1 - ε``); truncated at ``t_max`` (simulated)
+    or by ``max_episode_steps`` of the registration.
+
+    ## Arguments
+    ``gymnasium.make("swarm/ThreatSearch-v0", params=None, target=None, render_mode=None)``
+
+    ## Version History
+    * v0: initial release (swarm-search 0.1.0).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
+
+    def __init__(
+        self, params: SearchParams | None = None, target: Cell | None = None, render_mode: str | None = None
+    ) -> None:
+        self._env = ThreatSearchEnv(n_drones=1, params=params, target=target, render_mode=render_mode)
+        self._agent = self._env.possible_agents[0]
+        self.observation_space = self._env.observation_space(self._agent)
+        self.action_space = self._env.action_space(self._agent)
+        self.render_mode = render_mode
+
+    @property
+    def params(self) -> SearchParams:
+        return self._env.params
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        super().reset(seed=seed)
+        # the mission's seed comes from Gymnasium's np_random, which reset(seed) has just seeded
+        observations, infos = self._env.reset(seed=int(self.np_random.integers(2**31)))
+        return observations[self._agent], infos[self._agent]
+
+    def step(self, action: Any) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        observations, rewards, terminations, truncations, infos = self._env.step({self._agent: action})
+        return (
+            observations[self._agent],
+            float(rewards[self._agent]),
+            terminations[self._agent],
+            truncations[self._agent],
+            infos[self._agent],
+        )
+
+    def render(self) -> np.ndarray | str | None:
+        return self._env.render()
+
+    def result(self):  # type: ignore[no-untyped-def]
+        """The mission's outcome (:class:`swarm.world.SearchResult`)."""
+        return self._env.result()

@@ -1,0 +1,87 @@
+"""The policies of :mod:`swarm.policies` acting through the environment's observations.
+
+:class:`EnvPolicy` turns a macro-action of a ``swarm`` policy into the environment's
+``(mode, x, y)`` actions (a diffusion phase of ``n`` scans becomes ``n`` scan actions) and
+rebuilds what the policy reads — the drone's map, position, last action, last flight, the
+other drones' intents — from the observation and the info. :func:`rollout` runs an episode.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from envs.threat_search import MODE_FLY, MODE_MOVE, MODE_SCAN, ThreatSearchEnv
+from swarm.actions import Action, Fly, Observation, Scan
+from swarm.params import SearchParams
+from swarm.policies import make_policy
+from swarm.sensor import Cell
+from swarm.threatmap import BeliefMap
+from swarm.world import SearchResult
+
+
+class EnvPolicy:
+    """Policy ``name`` of :data:`swarm.policies.POLICIES` for one drone of the environment.
+
+    ``seed`` seeds the policy's stream; :meth:`ThreatSearchEnv.policy_seed` gives the one
+    :class:`swarm.World` uses, so that the env reproduces World's missions.
+    """
+
+    def __init__(self, name: str, params: SearchParams, seed: int | np.random.SeedSequence, **kwargs: Any) -> None:
+        self.params = params
+        self.policy = make_policy(name, params, np.random.default_rng(seed), **kwargs)
+        self._belief = BeliefMap(params)
+        self._macro: Action | None = None
+        self._scans_left = 0
+        self._from: Cell | None = None
+        self._last_flight: float | None = None
+
+    def act(self, observation: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
+        """The environment action for a ready drone."""
+        position = (int(observation["position"][0]), int(observation["position"][1]))
+        if self._scans_left:
+            self._scans_left -= 1
+            return np.array([MODE_SCAN, *position], dtype=np.int64)
+        if isinstance(self._macro, Fly) and self._from is not None:
+            self._last_flight = self.params.R0 * math.dist(self._from, position)
+        self._belief.set_probabilities(observation["belief"])
+        action = self.policy.act(
+            Observation(
+                position=position,
+                time=float(observation["time"][0]),
+                threat_map=self._belief,
+                last_action=self._macro,
+                last_flight_length=self._last_flight,
+                intents=tuple(info.get("intents", ())),
+            )
+        )
+        self._macro, self._from = action, position
+        if isinstance(action, Scan):
+            self._scans_left = action.count - 1
+            return np.array([MODE_SCAN, *position], dtype=np.int64)
+        mode = MODE_FLY if isinstance(action, Fly) else MODE_MOVE
+        return np.array([mode, *action.cell], dtype=np.int64)
+
+
+def make_policies(env: ThreatSearchEnv, name: str = "intermittent", **kwargs: Any) -> dict[str, EnvPolicy]:
+    """One :class:`EnvPolicy` per drone, seeded as :class:`swarm.World` seeds its policies.
+
+    Call after ``env.reset(seed=...)``: the seeds follow from the episode's seed.
+    """
+    return {agent: EnvPolicy(name, env.params, env.policy_seed(agent), **kwargs) for agent in env.possible_agents}
+
+
+def rollout(env: ThreatSearchEnv, seed: int | None = None, policy: str = "intermittent", **kwargs: Any) -> SearchResult:
+    """Reset ``env`` with ``seed`` and run policy ``policy`` on every drone to the episode's end."""
+    observations, infos = env.reset(seed=seed)
+    policies = make_policies(env, policy, **kwargs)
+    while env.agents:
+        actions = {
+            agent: policies[agent].act(observations[agent], infos[agent])
+            for agent in env.agents
+            if infos[agent]["ready"]
+        }
+        observations, _, _, _, infos = env.step(actions)
+    return env.result()

@@ -1,0 +1,73 @@
+"""Frames of a :class:`~envs.threat_search.ThreatSearchEnv`: an RGB image and a text view."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from envs.threat_search import ThreatSearchEnv
+
+_DRONE_COLOURS = [(31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189), (140, 86, 75), (227, 119, 194)]
+
+
+def render_rgb(env: ThreatSearchEnv, drone: int = 0, pixels: int = 480) -> np.ndarray:
+    """``(H, W, 3)`` uint8: drone ``drone``'s map (white = no target, black = target), every
+    drone with its sensing circle, the comm links in range, and the target (red)."""
+    from PIL import Image, ImageDraw
+
+    mission = env._require_mission()
+    b = env.params.b
+    scale = max(1, pixels // b)
+    grey = (255.0 * (1.0 - mission.drones[drone].threat_map.p)).astype(np.uint8)
+    # the map is indexed [x, y]; images are [row, col] with y growing upwards
+    image = Image.fromarray(np.flipud(grey.T)).convert("RGB").resize((b * scale, b * scale), Image.NEAREST)
+    draw = ImageDraw.Draw(image)
+
+    def centre(cell: tuple[int, int]) -> tuple[float, float]:
+        return (cell[0] + 0.5) * scale, (b - cell[1] - 0.5) * scale
+
+    positions = [d.position for d in mission.drones]
+    if env.comm is not None:
+        for i, p in enumerate(positions):
+            for q in positions[i + 1 :]:
+                if env.params.R0 * math.dist(p, q) <= env.comm.radius:
+                    draw.line([centre(p), centre(q)], fill=(230, 190, 0), width=max(1, scale // 2))
+    radius = env.params.sensing_radius / env.params.R0 * scale
+    for i, p in enumerate(positions):
+        colour = _DRONE_COLOURS[i % len(_DRONE_COLOURS)]
+        cx, cy = centre(p)
+        draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius], outline=(0, 190, 190), width=1)
+        dot = max(2.0, 1.2 * scale)
+        draw.ellipse([cx - dot, cy - dot, cx + dot, cy + dot], fill=colour, outline=(0, 0, 0) if i == drone else colour)
+    tx, ty = centre(mission.target)
+    arm = max(3.0, 1.5 * scale)
+    draw.line([(tx - arm, ty - arm), (tx + arm, ty + arm)], fill=(220, 20, 20), width=2)
+    draw.line([(tx - arm, ty + arm), (tx + arm, ty - arm)], fill=(220, 20, 20), width=2)
+    return np.asarray(image, dtype=np.uint8)
+
+
+def render_ansi(env: ThreatSearchEnv, drone: int | None = None, width: int = 50) -> str:
+    """A text view: one line per drone, then drone ``drone``'s map on a coarse character grid."""
+    mission = env._require_mission()
+    drone = env.render_drone if drone is None else drone
+    b = env.params.b
+    lines = [f"t = {mission.time:.1f}  target {mission.target}  declared {mission.declaration is not None}"]
+    for i, d in enumerate(mission.drones):
+        lines.append(f"drone_{i} at {d.position}  max P {d.threat_map.max_probability():.3f}  scans {d.log.scans}")
+    step = max(1, math.ceil(b / width))
+    shades = " .:-=+*#%@"
+    p = mission.drones[drone].threat_map.p
+    cells = {d.position: str(i % 10) for i, d in enumerate(mission.drones)}
+    for y in range(b - 1, -1, -step):
+        row = []
+        for x in range(0, b, step):
+            block = p[x : x + step, max(y - step + 1, 0) : y + 1]
+            mark = next((c for cell, c in cells.items() if x <= cell[0] < x + step and y - step < cell[1] <= y), None)
+            if mark is None and x <= mission.target[0] < x + step and y - step < mission.target[1] <= y:
+                mark = "T"
+            row.append(mark or shades[min(int(block.max() * len(shades)), len(shades) - 1)])
+        lines.append("".join(row))
+    return "\n".join(lines)

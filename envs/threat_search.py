@@ -1,0 +1,399 @@
+"""# Threat Search
+
+| Import             | `from envs import ThreatSearchEnv`                        |
+|--------------------|-----------------------------------------------------------|
+| Creation           | `pettingzoo.make("parallel", "swarm/threat_search-v0")`   |
+| Actions            | Discrete (multi)                                          |
+| Parallel API       | Yes                                                       |
+| Manual Control     | No                                                        |
+| Agents             | `agents = ["drone_0", ..., "drone_{n-1}"]`                |
+| Agents             | `n_drones` (default 1)                                    |
+| Action Shape       | `(3,)`                                                    |
+| Action Values      | `MultiDiscrete([3, b, b])`: (mode, x, y)                  |
+| Observation Shape  | `Dict(belief (b, b), position (2,), time (1,), last_mode)`|
+| Observation Values | belief in [0, 1] (float32), position in [0, b)            |
+| State Shape        | `(2, b, b)`                                               |
+| State Values       | channel 0: the target cell (1); channel 1: drones per cell|
+
+Drones search a `b x b` sea for one static target (Ristic & Skvortsov, *Intermittent
+Information-Driven Search for Underwater Targets*). Each drone keeps its **own** Bayesian threat
+map; with a comm model it broadcasts its own evidence (sparse cumulative updates and keyframes,
+through the same codec as the Zenoh transport) and fuses what it hears from its neighbours,
+never counting evidence twice.
+
+Time is event-driven: an action takes simulated time (a scan `τ0`, a flight `L/V0` at the
+ballistic speed, a surface move `d/v0`). `step` starts the actions of the drones that are
+ready, advances the clock to the next completion, and returns observations for every live
+drone; `infos[agent]["ready"]` says which drones need a new action. Actions of busy drones
+are ignored. One drone therefore follows the paper's clock exactly.
+
+### Action space
+
+`(mode, x, y)`: mode 0 scans once where the drone is (the cell is ignored), mode 1 flies to
+cell `(x, y)` (blind), mode 2 moves there on the surface (blind, slow).
+
+### Observation space
+
+`belief`: the drone's fused threat map, `P(target in cell)`; `position`: its cell; `time`:
+the simulated time; `last_mode`: 0 before the first action, else 1 + the mode of its last
+completed action.
+
+### Rewards
+
+Each drone's own entropy reduction (eq. 5, bits per cell) over the step: the paper's reward.
+
+### Episode end
+
+Terminated for all drones when one of them declares (`max P >= 1 - ε` in its map); truncated
+at `t_max` of simulated time or after `max_cycles` steps.
+
+### Arguments
+
+``` python
+ThreatSearchEnv(n_drones=1, params=None, comm=None, intents=False, target=None,
+                max_cycles=100_000, render_mode=None, render_drone=0)
+```
+
+`n_drones`: number of drones. `params`: `swarm.SearchParams` (the paper's by default).
+`comm`: `comms.CommModel` (radius, loss, latency, relay, keyframe cadence), or `None` for
+drones that never communicate. `intents`: drones also broadcast the destination they chose,
+and a scripted policy scores its candidates against the others' announced scans (needs
+`comm`). `target`: fixed target cell, or `None` for a uniformly random one per episode.
+`max_cycles`: step limit. `render_mode`: `"rgb_array"`, `"ansi"` or `"human"` (no window:
+frames are kept in `frames`). `render_drone`: whose map the frames show.
+
+### Version History
+
+* v0: initial release (swarm-search 0.1.0).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from comms.bus import CommModel, Delivery, InProcessBus
+from comms.codec import Decoder, encode
+from comms.evidence import message_to_update, update_to_message
+from comms.message import Kind, Message
+from swarm.actions import Action, Fly, Scan, SurfaceMove
+from swarm.fusion import Fusion
+from swarm.params import SearchParams
+from swarm.sensor import Cell
+from swarm.world import Mission, SearchResult
+
+MODE_SCAN, MODE_FLY, MODE_MOVE = 0, 1, 2
+"""The ``mode`` entry of an action."""
+
+
+class ThreatSearchEnv(ParallelEnv):
+    """PettingZoo ``ParallelEnv`` of ``n_drones`` drones searching for one target (see the module)."""
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["human", "rgb_array", "ansi"],
+        "name": "threat_search_v0",
+        "is_parallelizable": True,
+        "render_fps": 4,
+    }
+
+    def __init__(
+        self,
+        n_drones: int = 1,
+        params: SearchParams | None = None,
+        comm: CommModel | None = None,
+        intents: bool = False,
+        target: Cell | None = None,
+        max_cycles: int = 100_000,
+        render_mode: str | None = None,
+        render_drone: int = 0,
+    ) -> None:
+        if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
+            raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be an integer >= 1")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is unknown: use one of {self.metadata['render_modes']}")
+        if intents and comm is None:
+            raise ValueError("intents=True needs a comm model: drones announce their destinations over it")
+        if not 0 <= render_drone < n_drones:
+            raise ValueError(f"render_drone={render_drone!r} is out of range: it must be in [0, {n_drones - 1}]")
+        self.params = params or SearchParams()
+        self.comm = comm
+        self.intents = intents
+        self.target = target
+        self.max_cycles = max_cycles
+        self.render_mode = render_mode
+        self.render_drone = render_drone
+        self.n_drones = n_drones
+        self.possible_agents = [f"drone_{i}" for i in range(n_drones)]
+        self.agent_index = {agent: i for i, agent in enumerate(self.possible_agents)}
+        b = self.params.b
+        self._action_space = spaces.MultiDiscrete([3, b, b])
+        self._observation_space = spaces.Dict(
+            {
+                "belief": spaces.Box(0.0, 1.0, (b, b), np.float32),
+                "position": spaces.MultiDiscrete([b, b]),
+                "time": spaces.Box(0.0, np.float32(self.params.t_max), (1,), np.float32),
+                "last_mode": spaces.Discrete(4),
+            }
+        )
+        self.state_space = spaces.Box(0.0, float(n_drones), (2, b, b), np.float32)
+        self.frames: list[np.ndarray] = []
+        self._np_random = np.random.default_rng()
+        self.agents: list[str] = []
+        self.mission: Mission | None = None
+
+    @functools.cache  # noqa: B019  # one space object per agent, as PettingZoo checks
+    def observation_space(self, agent: str) -> spaces.Dict:
+        return self._observation_space
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> spaces.MultiDiscrete:
+        return self._action_space
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, Any]]]:
+        if seed is not None:
+            self._np_random = np.random.default_rng(seed)
+        mission_seed = int(seed) if seed is not None else int(self._np_random.integers(2**31))
+        self.mission = Mission(
+            self.params,
+            seed=mission_seed,
+            n_drones=self.n_drones,
+            target=self.target,
+            record=self.render_mode is not None,
+            batch_scans=False,
+        )
+        self.mission_id = mission_seed & 0xFFFFFFFF
+        self.agents = self.possible_agents[:]
+        self.num_cycles = 0
+        self._entropy = [d.threat_map.entropy() for d in self.mission.drones]
+        self._last_mode = [0] * self.n_drones
+        self._intents: list[dict[int, tuple[int, Cell, int]]] = [{} for _ in range(self.n_drones)]
+        self._intent_seq = [0] * self.n_drones
+        self.fusion: list[Fusion] | None = None
+        if self.comm is not None:
+            streams = np.random.SeedSequence(mission_seed).spawn(self.n_drones + 2)
+            self.bus = InProcessBus(self.comm, self.n_drones, np.random.default_rng(streams[-1]))
+            self.fusion = [
+                Fusion(i, d.threat_map, keyframe_every=self.comm.keyframe_every)
+                for i, d in enumerate(self.mission.drones)
+            ]
+            self.decoders = [Decoder((self.params.b, self.params.b)) for _ in range(self.n_drones)]
+            self.mission.on_scan(self._publish_evidence)
+        self.frames = []
+        ready = set(self.mission.ready())
+        if self.render_mode == "human":
+            self.frames.append(self._frame())
+        return self._observations(), self._infos(ready)
+
+    def policy_seed(self, agent: str) -> np.random.SeedSequence:
+        """The seed a scripted policy of ``agent`` should use: the one :class:`swarm.World` uses."""
+        return self._require_mission().drones[self.agent_index[agent]].policy_seed
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, dict[str, Any]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        mission = self._require_mission()
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended: call reset()")
+        for i in mission.ready():
+            agent = self.possible_agents[i]
+            action = self._to_action(i, actions.get(agent))
+            mission.submit(i, action)
+            if self.intents and not isinstance(action, Scan):
+                self._publish_intent(i, action.cell)
+        ready = set(mission.advance())
+        self.num_cycles += 1
+        rewards = {}
+        for agent in self.agents:
+            i = self.agent_index[agent]
+            h = mission.drones[i].threat_map.entropy()
+            rewards[agent] = self._entropy[i] - h
+            self._entropy[i] = h
+            drone = mission.drones[i]
+            if i in ready or mission.declaration is not None or mission.over:
+                self._last_mode[i] = _mode_code(drone.last_action)
+        observations = self._observations()
+        infos = self._infos(ready)
+        declared = mission.declaration is not None
+        truncated = not declared and (mission.over or self.num_cycles >= self.max_cycles)
+        terminations = dict.fromkeys(self.agents, declared)
+        truncations = dict.fromkeys(self.agents, truncated)
+        if self.render_mode == "human":
+            self.frames.append(self._frame())
+        if declared or truncated:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def result(self) -> SearchResult:
+        """The mission's outcome (search time, declared cell, per-drone counters)."""
+        return self._require_mission().result()
+
+    def state(self) -> np.ndarray:
+        mission = self._require_mission()
+        layout = np.zeros(self.state_space.shape, np.float32)
+        layout[0][mission.target] = 1.0
+        for drone in mission.drones:
+            layout[1][drone.position] += 1.0
+        return layout
+
+    def render(self) -> np.ndarray | str | None:
+        if self.render_mode is None:
+            return None
+        if self.render_mode == "ansi":
+            from envs.rendering import render_ansi
+
+            return render_ansi(self)
+        frame = self._frame()
+        if self.render_mode == "rgb_array":
+            return frame
+        self.frames.append(frame)
+        return None
+
+    def close(self) -> None:
+        self.frames = []
+
+    def _frame(self) -> np.ndarray:
+        from envs.rendering import render_rgb
+
+        return render_rgb(self, self.render_drone)
+
+    def _require_mission(self) -> Mission:
+        if self.mission is None:
+            raise RuntimeError("call reset() first")
+        return self.mission
+
+    def _to_action(self, i: int, action: Any) -> Action:
+        if action is None:
+            return Scan(1)
+        mode, x, y = (int(v) for v in np.asarray(action).reshape(3))
+        if mode == MODE_SCAN:
+            return Scan(1)
+        b = self.params.b
+        if not (0 <= x < b and 0 <= y < b):
+            raise ValueError(f"action of {self.possible_agents[i]}: cell ({x}, {y}) is off the {b}x{b} grid")
+        if mode == MODE_FLY:
+            return Fly((x, y))
+        if mode == MODE_MOVE:
+            return SurfaceMove((x, y))
+        raise ValueError(f"action of {self.possible_agents[i]}: mode {mode} is not 0 (scan), 1 (fly) or 2 (move)")
+
+    def _observations(self) -> dict[str, dict[str, Any]]:
+        mission = self._require_mission()
+        t = np.array([min(mission.time, self.params.t_max)], np.float32)
+        out = {}
+        for agent in self.agents:
+            i = self.agent_index[agent]
+            drone = mission.drones[i]
+            out[agent] = {
+                "belief": drone.threat_map.p.astype(np.float32),
+                "position": np.array(drone.position, dtype=np.int64),
+                "time": t,
+                "last_mode": self._last_mode[i],
+            }
+        return out
+
+    def _infos(self, ready: set[int]) -> dict[str, dict[str, Any]]:
+        mission = self._require_mission()
+        infos = {}
+        for agent in self.agents:
+            i = self.agent_index[agent]
+            log = mission.drones[i].log
+            info: dict[str, Any] = {
+                "ready": i in ready,
+                "time": mission.time,
+                "scans": log.scans,
+                "flights": log.flights,
+                "surface_moves": log.surface_moves,
+            }
+            if self.comm is not None:
+                link = self.bus.counters[i]
+                info.update(
+                    messages_sent=link.messages_sent,
+                    messages_received=link.messages_received,
+                    messages_rejected=self.decoders[i].total_rejected,
+                    bytes_sent=link.bytes_sent,
+                    bytes_received=link.bytes_received,
+                )
+            if self.intents:
+                info["intents"] = tuple((cell, scans) for _, cell, scans in self._intents[i].values())
+            infos[agent] = info
+        return infos
+
+    def _broadcast(self, sender: int, message: Message, now: float) -> None:
+        mission = self._require_mission()
+        positions = [d.position for d in mission.drones]
+        for delivery in self.bus.broadcast(sender, encode(message), now, positions, self.params.R0):
+            mission.call_at(delivery.time, functools.partial(self._deliver, delivery))
+
+    def _publish_evidence(self, i: int, now: float) -> None:
+        assert self.fusion is not None
+        update = self.fusion[i].outgoing(now)
+        if update is not None:
+            shape = (self.params.b, self.params.b)
+            self._broadcast(i, update_to_message(update, mission=self.mission_id, sender=i, shape=shape), now)
+
+    def _publish_intent(self, i: int, cell: Cell) -> None:
+        mission = self._require_mission()
+        scans = max(1, round(self.params.n))
+        self._intent_seq[i] += 1
+        message = Message.intent(
+            mission=self.mission_id,
+            origin=i,
+            seq=self._intent_seq[i],
+            time=mission.time,
+            shape=(self.params.b, self.params.b),
+            cell=cell,
+            scans=scans,
+        )
+        self._broadcast(i, message, mission.time)
+
+    def _deliver(self, delivery: Delivery, now: float) -> None:
+        assert self.fusion is not None
+        j = delivery.receiver
+        self.bus.delivered(delivery)
+        message = self.decoders[j].decode(delivery.data)
+        if message is None or message.mission != self.mission_id:
+            return
+        if message.kind is Kind.INTENT:
+            known = self._intents[j].get(message.origin)
+            if message.origin != j and (known is None or message.seq > known[0]):
+                self._intents[j][message.origin] = (message.seq, message.cell(), int(message.values[0]))
+            return
+        if message.kind not in (Kind.EVIDENCE, Kind.KEYFRAME):
+            return
+        update = message_to_update(message)
+        if self.fusion[j].receive(update):
+            self._require_mission().check_declaration(j, now)
+        if self.comm is not None and self.comm.relay and self.fusion[j].relay(update):
+            shape = (self.params.b, self.params.b)
+            self._broadcast(j, update_to_message(update, mission=self.mission_id, sender=j, shape=shape), now)
+
+
+def _mode_code(action: Action | None) -> int:
+    if action is None:
+        return 0
+    if isinstance(action, Scan):
+        return 1 + MODE_SCAN
+    return 1 + (MODE_FLY if isinstance(action, Fly) else MODE_MOVE)
+
+
+def parallel_env(**kwargs: Any) -> ThreatSearchEnv:
+    """``ThreatSearchEnv(**kwargs)``: the parallel API (PettingZoo's module convention)."""
+    return ThreatSearchEnv(**kwargs)
+
+
+def env(**kwargs: Any) -> AECEnv:
+    """The same environment through PettingZoo's AEC API."""
+    return parallel_to_aec(ThreatSearchEnv(**kwargs))
