@@ -29,6 +29,9 @@ class CommModel:
     """Drones forward evidence they receive (multi-hop), once per origin and sequence number."""
     keyframe_every: int = 20
     """Every this many evidence messages of a drone is a full keyframe."""
+    period: float = 5.0
+    """A drone broadcasts its new evidence after a scan once this much simulated time has passed
+    since its previous evidence message (0: after every scan)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.radius, (int, float)) and self.radius > 0):
@@ -37,6 +40,8 @@ class CommModel:
             raise ValueError(f"loss={self.loss!r} is out of range: loss must be in [0, 1)")
         if not (isinstance(self.latency, (int, float)) and math.isfinite(self.latency) and self.latency >= 0):
             raise ValueError(f"latency={self.latency!r} is out of range: latency must be finite and >= 0")
+        if not (isinstance(self.period, (int, float)) and math.isfinite(self.period) and self.period >= 0):
+            raise ValueError(f"period={self.period!r} is out of range: period must be finite and >= 0")
         if isinstance(self.keyframe_every, bool) or not isinstance(self.keyframe_every, int) or self.keyframe_every < 1:
             raise ValueError(f"keyframe_every={self.keyframe_every!r} is out of range: it must be an integer >= 1")
 

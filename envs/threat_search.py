@@ -70,6 +70,7 @@ frames are kept in `frames`). `render_drone`: whose map the frames show.
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -184,6 +185,7 @@ class ThreatSearchEnv(ParallelEnv):
                 for i, d in enumerate(self.mission.drones)
             ]
             self.decoders = [Decoder((self.params.b, self.params.b)) for _ in range(self.n_drones)]
+            self._last_published = [-math.inf] * self.n_drones
             self.mission.on_scan(self._publish_evidence)
         self.frames = []
         ready = set(self.mission.ready())
@@ -338,7 +340,10 @@ class ThreatSearchEnv(ParallelEnv):
             mission.call_at(delivery.time, functools.partial(self._deliver, delivery))
 
     def _publish_evidence(self, i: int, now: float) -> None:
-        assert self.fusion is not None
+        assert self.fusion is not None and self.comm is not None
+        if now - self._last_published[i] < self.comm.period:
+            return
+        self._last_published[i] = now
         update = self.fusion[i].outgoing(now)
         if update is not None:
             shape = (self.params.b, self.params.b)

@@ -172,8 +172,7 @@ class Fusion:
         moved = delta != 0.0
         if not moved.any():
             return False
-        rows, columns = np.divmod(cells[moved], self._b)
-        self.threat_map.add_cell_evidence(np.stack([rows, columns], axis=1), delta[moved])
+        self.threat_map.add_flat_evidence(cells[moved], delta[moved])
         self._applied += 1
         return True
 

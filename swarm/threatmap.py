@@ -63,6 +63,18 @@ def entropy_nats(logodds: np.ndarray) -> np.ndarray:
     return h
 
 
+def entropy_from(logodds: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Binary entropy in nats of cells whose probabilities ``p`` are already known.
+
+    ``h = -log(max(P, 1-P)) + |ℓ|·min(P, 1-P)``: the form of :func:`entropy_nats` without its
+    ``exp``; its absolute error is below 1e-15 per cell.
+    """
+    small = np.minimum(p, 1.0 - p)
+    h = -np.log(1.0 - small)
+    h += np.abs(logodds) * small
+    return h
+
+
 class ProbabilityMap:
     """Per-cell probabilities over the grid, laid out for the expected gain (what a policy reads).
 
@@ -151,7 +163,7 @@ class ThreatMap(ProbabilityMap):
         """Mean binary entropy of the map in bits, eq. (5); ``H_0 = 1``."""
         for region in self._stale:
             # Bits per cell before summing: a fresh map then sums C exact ones, H_0 = 1 exactly.
-            self._h[region] = entropy_nats(self.logodds[region]) / _LN2
+            self._h[region] = entropy_from(self.logodds[region], self.p[region]) / _LN2
         self._stale.clear()
         return float(self._h.sum()) / self.params.C
 
@@ -265,19 +277,26 @@ class ThreatMap(ProbabilityMap):
     def add_cell_evidence(self, cells: np.ndarray, delta: np.ndarray, own: bool = False) -> None:
         """Add log-likelihood ratios ``delta`` to individual ``cells`` (``(k, 2)``, distinct).
 
-        ``own=True`` records them as this drone's own evidence as well. This is how a fusion
-        layer adds what other drones observed.
+        ``own=True`` records them as this drone's own evidence as well.
         """
         cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-        if not cells.size:
+        self.add_flat_evidence(cells[:, 0] * self.params.b + cells[:, 1], delta, own)
+
+    def add_flat_evidence(self, flat_cells: np.ndarray, delta: np.ndarray, own: bool = False) -> None:
+        """Add ``delta`` at distinct row-major cell indices: how a fusion layer adds what other
+        drones observed (``own=False``)."""
+        if not flat_cells.size:
             return
-        ix, iy = cells[:, 0], cells[:, 1]
         if own:
-            self.own[ix, iy] += delta
-        self.logodds[ix, iy] += delta
-        values = self.logodds[ix, iy]
-        self.p[ix, iy] = probability(values)
-        self._h[ix, iy] = entropy_nats(values) / _LN2
+            self.own.reshape(-1)[flat_cells] += delta
+        logodds = self.logodds.reshape(-1)
+        logodds[flat_cells] += delta
+        values = logodds[flat_cells]
+        p = probability(values)
+        rows, columns = np.divmod(flat_cells, self.params.b)
+        stride = self._p_padded.shape[1]
+        self._p_padded.reshape(-1)[(rows + self.pad) * stride + (columns + self.pad)] = p
+        self._h.reshape(-1)[flat_cells] = entropy_from(values, p) / _LN2
 
 
 def _update_window(model: ScanModel, b: int, position: Cell) -> tuple[tuple[slice, slice], np.ndarray]:

@@ -138,7 +138,7 @@ def test_infos_mark_ready_drones_and_busy_actions_are_ignored():
 
 
 def test_full_fusion_matches_the_centralised_map():
-    env = ThreatSearchEnv(n_drones=4, params=SMALL, comm=CommModel())
+    env = ThreatSearchEnv(n_drones=4, params=SMALL, comm=CommModel(period=0.0))
     obs, infos = env.reset(seed=11)
     policies = envs.make_policies(env)
     for _ in range(200):
