@@ -17,6 +17,7 @@ import textwrap
 from collections.abc import Sequence
 from dataclasses import fields
 from functools import lru_cache
+from pathlib import Path
 from typing import Any, get_args
 
 from swarm.params import PRESETS, SearchParams, preset
@@ -155,7 +156,41 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     mc.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_param_options(mc)
+
+    smc = sub.add_parser("swarm-mc", help="Monte Carlo of N drones through the PettingZoo environment")
+    smc.add_argument("--drones", type=int, default=4, help="number of drones (default: 4)")
+    smc.add_argument("--mode", default="fusion", help="independent, fusion, fusion+intent or limited (default: fusion)")
+    _add_comm_options(smc)
+    smc.add_argument("--policy", choices=sorted(POLICIES), default="intermittent", help="search policy")
+    smc.add_argument("--target", type=_target, default=PAPER_TARGET, help="target X,Y or 'random' (default: 35,60)")
+    smc.add_argument("--runs", type=int, default=300, help="number of runs (default: 300)")
+    smc.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i (default: 0)")
+    smc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    smc.add_argument("--out", metavar="DIR", help="write DIR/runs.csv and DIR/summary.json")
+    smc.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    smc.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_param_options(smc)
+
+    sc = sub.add_parser("scaling", help="mean search time and success versus the number of drones, per mode")
+    sc.add_argument("--out", default="scaling", help="output folder (default: scaling)")
+    sc.add_argument("--runs", type=int, default=300, help="runs per point (default: 300)")
+    sc.add_argument("--drones", type=int, nargs="+", default=[1, 2, 4, 8], help="values of N (default: 1 2 4 8)")
+    sc.add_argument("--modes", nargs="+", default=None, help="modes (default: all four)")
+    sc.add_argument("--target", type=_target, default=PAPER_TARGET, help="target X,Y or 'random' (default: 35,60)")
+    sc.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
+    sc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    sc.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_param_options(sc)
     return parser
+
+
+def _add_comm_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("links (override the mode's comm model)")
+    group.add_argument("--comm-radius", type=float, default=None, help="comm radius R_comm in a.u.")
+    group.add_argument("--loss", type=float, default=None, help="probability that a message copy is lost")
+    group.add_argument("--latency", type=float, default=None, help="delivery delay in simulated time")
+    group.add_argument("--relay", action="store_true", help="drones forward evidence (multi-hop)")
+    group.add_argument("--period", type=float, default=None, help="simulated time between evidence messages")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -200,7 +235,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     return "\n".join(
         [
             f"runs {summary['runs']}  policy {summary['policy']}  drones {summary['n_drones']}  "
-            f"target {summary['target']}",
+            f"target {summary['target']}" + (f"  mode {summary['mode']}" if "mode" in summary else ""),
             f"mean search time {summary['mean_search_time']:.1f}  (95% CI {lo:.1f} - {hi:.1f}, successful runs)",
             f"median {summary['median_search_time']:.1f}  p90 {summary['p90_search_time']:.1f}",
             f"success {100 * summary['success_rate']:.1f}%  (Wilson 95% {100 * s_lo:.1f} - {100 * s_hi:.1f})",
@@ -230,6 +265,71 @@ def _cmd_mc(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_swarm_mc(args: argparse.Namespace) -> int:
+    # The environment layer is imported only by the commands that drive it: `import swarm`
+    # stays free of PettingZoo and Zenoh.
+    from comms.bus import CommModel
+    from envs.experiments import MODES, SwarmScenario, swarm_monte_carlo
+
+    if args.mode not in MODES:
+        raise ValueError(f"--mode {args.mode!r} is unknown: use one of {', '.join(MODES)}")
+    comm = None
+    base, _ = MODES[args.mode]
+    overrides = {
+        key: value
+        for key, value in (
+            ("radius", args.comm_radius),
+            ("loss", args.loss),
+            ("latency", args.latency),
+            ("period", args.period),
+        )
+        if value is not None
+    }
+    if args.relay:
+        overrides["relay"] = True
+    if overrides:
+        if base is None:
+            raise ValueError(f"--mode {args.mode} has no links: link options need another mode")
+        comm = CommModel(**{**base.__dict__, **overrides})
+    scenario = SwarmScenario(
+        params=params_from_args(args),
+        n_drones=args.drones,
+        mode=args.mode,
+        policy=args.policy,
+        target=args.target,
+        comm=comm,
+    )
+    label = False if args.no_progress else f"{args.mode} N={args.drones}"
+    result = swarm_monte_carlo(scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=label)
+    if args.out:
+        result.write(args.out)
+    summary = result.summary()
+    print(json.dumps(summary) if args.json else format_summary(summary))
+    return 0
+
+
+def _cmd_scaling(args: argparse.Namespace) -> int:
+    from envs.experiments import MODES, scaling
+
+    modes = tuple(args.modes or MODES)
+    for mode in modes:
+        if mode not in MODES:
+            raise ValueError(f"--modes: {mode!r} is unknown: use {', '.join(MODES)}")
+    scaling(
+        args.out,
+        runs=args.runs,
+        drones=tuple(args.drones),
+        modes=modes,
+        params=params_from_args(args),
+        target=args.target,
+        base_seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    print((Path(args.out) / "scaling.md").read_text())
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from swarm.reproduce import reproduce
 
@@ -249,7 +349,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    commands = {"run": _cmd_run, "mc": _cmd_mc, "reproduce": _cmd_reproduce}
+    commands = {
+        "run": _cmd_run,
+        "mc": _cmd_mc,
+        "reproduce": _cmd_reproduce,
+        "swarm-mc": _cmd_swarm_mc,
+        "scaling": _cmd_scaling,
+    }
     try:
         return commands[args.command](args)
     except ValueError as exc:

@@ -16,7 +16,7 @@ from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -24,6 +24,20 @@ from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.stats import mean_ci, wilson
 from swarm.world import World
+
+
+class RunSpec(Protocol):
+    """What a Monte Carlo runs: one mission per seed, described for the summary."""
+
+    params: SearchParams
+
+    def run(self, seed: int) -> dict[str, Any]:
+        """One mission with ``seed``; its flat result row."""
+        ...
+
+    def describe(self) -> dict[str, Any]:
+        """What the summary says about the configuration (policy, drones, target, ...)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -50,8 +64,16 @@ class Scenario:
         )
         return world.run().row()
 
+    def describe(self) -> dict[str, Any]:
+        return {
+            "policy": self.policy,
+            "policy_kwargs": self.policy_kwargs,
+            "n_drones": self.n_drones,
+            "target": list(self.target) if self.target else "random",
+        }
 
-def _run_chunk(args: tuple[Scenario, list[int]]) -> list[dict[str, Any]]:
+
+def _run_chunk(args: tuple[RunSpec, list[int]]) -> list[dict[str, Any]]:
     scenario, seeds = args
     return [scenario.run(seed) for seed in seeds]
 
@@ -65,7 +87,7 @@ def default_workers() -> int:
 
 
 def iterate_runs(
-    scenario: Scenario, runs: int, base_seed: int = 0, workers: int | None = None
+    scenario: RunSpec, runs: int, base_seed: int = 0, workers: int | None = None
 ) -> Iterator[dict[str, Any]]:
     """Result rows of runs ``base_seed .. base_seed + runs - 1``, in seed order."""
     if runs < 1:
@@ -90,7 +112,7 @@ def iterate_runs(
 class MonteCarloResult:
     """Rows of all runs and their summary."""
 
-    scenario: Scenario
+    scenario: RunSpec
     rows: list[dict[str, Any]]
     wall_seconds: float
     workers: int
@@ -110,10 +132,7 @@ class MonteCarloResult:
         ci = mean_ci(times)
         return {
             "runs": n,
-            "policy": self.scenario.policy,
-            "policy_kwargs": self.scenario.policy_kwargs,
-            "n_drones": self.scenario.n_drones,
-            "target": list(self.scenario.target) if self.scenario.target else "random",
+            **self.scenario.describe(),
             "base_seed": self.base_seed,
             "success_rate": declared / n,
             "success_ci95": list(wilson(declared, n)),
@@ -148,7 +167,7 @@ class MonteCarloResult:
 
 
 def monte_carlo(
-    scenario: Scenario,
+    scenario: RunSpec,
     runs: int,
     base_seed: int = 0,
     workers: int | None = None,
@@ -166,7 +185,7 @@ def monte_carlo(
     if progress:
         from tqdm import tqdm
 
-        label = progress if isinstance(progress, str) else scenario.policy
+        label = progress if isinstance(progress, str) else str(scenario.describe().get("policy", "runs"))
         rows = tqdm(rows, total=runs, desc=label, unit="run", leave=False, dynamic_ncols=True)
     collected = list(rows)
     return MonteCarloResult(scenario, collected, time.perf_counter() - start, workers, base_seed)

@@ -1,0 +1,199 @@
+"""Swarm experiments over the environment: Monte Carlo of N drones and the scaling study.
+
+Four ways of flying N drones with the paper's strategy:
+
+| mode            | links                                   | intents |
+|-----------------|-----------------------------------------|---------|
+| `independent`   | none: each drone searches alone; the mission ends at the first declaration | no |
+| `fusion`        | every drone hears every other, no loss  | no      |
+| `fusion+intent` | the same                                | yes     |
+| `limited`       | `R_comm = 25`, 20 % of messages lost    | no      |
+
+Run ``i`` of every configuration uses seed ``base + i``: the same targets and starts, and each
+drone the same sensor and policy streams, whatever the mode (common random numbers).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from comms.bus import CommModel
+from envs.policies import rollout
+from envs.threat_search import ThreatSearchEnv
+from swarm.montecarlo import MonteCarloResult, monte_carlo
+from swarm.params import SearchParams
+from swarm.sensor import Cell
+
+MODES: dict[str, tuple[CommModel | None, bool]] = {
+    "independent": (None, False),
+    "fusion": (CommModel(), False),
+    "fusion+intent": (CommModel(), True),
+    "limited": (CommModel(radius=25.0, loss=0.2), False),
+}
+"""Mode name: (comm model, intents)."""
+
+
+@dataclass(frozen=True)
+class SwarmScenario:
+    """``n_drones`` drones under ``mode`` running ``policy`` through :class:`ThreatSearchEnv`."""
+
+    params: SearchParams = field(default_factory=SearchParams)
+    n_drones: int = 1
+    mode: str = "fusion"
+    policy: str = "intermittent"
+    policy_kwargs: dict[str, Any] = field(default_factory=dict)
+    target: Cell | None = None
+    comm: CommModel | None = None
+    """Overrides the mode's comm model (e.g. another radius or loss)."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode={self.mode!r} is unknown: mode must be one of {', '.join(MODES)}")
+
+    def links(self) -> tuple[CommModel | None, bool]:
+        comm, intents = MODES[self.mode]
+        if self.comm is not None and comm is not None:
+            comm = self.comm
+        return comm, intents
+
+    def run(self, seed: int) -> dict[str, Any]:
+        comm, intents = self.links()
+        env = ThreatSearchEnv(
+            n_drones=self.n_drones,
+            params=self.params,
+            comm=comm,
+            intents=intents and self.n_drones > 1,
+            target=self.target,
+        )
+        row = rollout(env, seed=seed, policy=self.policy, **self.policy_kwargs).row()
+        if comm is not None:
+            row["messages_sent"] = sum(c.messages_sent for c in env.bus.counters)
+            row["messages_received"] = sum(c.messages_received for c in env.bus.counters)
+            row["messages_lost"] = sum(c.messages_lost for c in env.bus.counters)
+            row["bytes_sent"] = sum(c.bytes_sent for c in env.bus.counters)
+            row["messages_rejected"] = sum(d.total_rejected for d in env.decoders)
+        return row
+
+    def describe(self) -> dict[str, Any]:
+        comm, intents = self.links()
+        return {
+            "mode": self.mode,
+            "policy": self.policy,
+            "policy_kwargs": self.policy_kwargs,
+            "n_drones": self.n_drones,
+            "target": list(self.target) if self.target else "random",
+            "comm": None if comm is None else comm.__dict__,
+            "intents": intents,
+        }
+
+
+def swarm_monte_carlo(
+    scenario: SwarmScenario, runs: int, base_seed: int = 0, workers: int | None = None, progress: bool | str = False
+) -> MonteCarloResult:
+    """Monte Carlo of a swarm scenario (see :func:`swarm.montecarlo.monte_carlo`)."""
+    return monte_carlo(scenario, runs, base_seed=base_seed, workers=workers, progress=progress)
+
+
+def scaling(
+    out: str | Path,
+    runs: int = 300,
+    drones: tuple[int, ...] = (1, 2, 4, 8),
+    modes: tuple[str, ...] = tuple(MODES),
+    params: SearchParams | None = None,
+    target: Cell | None = None,
+    base_seed: int = 0,
+    workers: int | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Mean search time and success versus N for each mode; writes scaling.json/.md/.png in ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = params or SearchParams()
+    one: dict[str, Any] | None = None
+    rows = []
+    for mode in modes:
+        for n in drones:
+            if n == 1 and one is not None:
+                summary = one  # one drone has nobody to talk to: every mode is the same mission
+            else:
+                scenario = SwarmScenario(params=params, n_drones=n, mode=mode, target=target)
+                label = f"{mode} N={n}" if progress else False
+                summary = swarm_monte_carlo(scenario, runs, base_seed, workers, label).summary()
+                if n == 1:
+                    one = summary
+            rows.append(
+                {
+                    "mode": mode,
+                    "n_drones": n,
+                    "runs": summary["runs"],
+                    "mean_search_time": summary["mean_search_time"],
+                    "mean_search_time_ci95": summary["mean_search_time_ci95"],
+                    "median_search_time": summary["median_search_time"],
+                    "success_rate": summary["success_rate"],
+                    "success_ci95": summary["success_ci95"],
+                    "correct_rate": summary["correct_rate"],
+                    "correct_ci95": summary["correct_ci95"],
+                    "runs_per_second": summary["runs_per_second"],
+                }
+            )
+    for row in rows:
+        base = next((r for r in rows if r["mode"] == row["mode"] and r["n_drones"] == 1), None)
+        row["speedup"] = base["mean_search_time"] / row["mean_search_time"] if base else math.nan
+    (out / "scaling.json").write_text(json.dumps(rows, indent=2) + "\n")
+    (out / "scaling.md").write_text(_table(rows, params, target, base_seed))
+    _plot(rows, out / "scaling.png")
+    return rows
+
+
+def _table(rows: list[dict[str, Any]], params: SearchParams, target: Cell | None, base_seed: int) -> str:
+    lines = [
+        f"Scaling at a = {params.a:g}, b = {params.b}, target {target or 'random'}, base seed {base_seed}; "
+        "T(1)/T(N) beside the ideal N and the √N reference for independent searchers.",
+        "",
+        "| mode | N | mean search time [95% CI] | median | success % [Wilson 95%] | correct % "
+        "| T(1)/T(N) | N | √N | runs |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lo, hi = r["mean_search_time_ci95"]
+        sl, sh = r["success_ci95"]
+        lines.append(
+            f"| {r['mode']} | {r['n_drones']} | {r['mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}] | "
+            f"{r['median_search_time']:.1f} | {100 * r['success_rate']:.1f} [{100 * sl:.1f}, {100 * sh:.1f}] | "
+            f"{100 * r['correct_rate']:.1f} | {r['speedup']:.2f} | {r['n_drones']} | {math.sqrt(r['n_drones']):.2f} | "
+            f"{r['runs']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _plot(rows: list[dict[str, Any]], path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    ax_t, ax_s = fig.subplots(1, 2)
+    modes = list(dict.fromkeys(r["mode"] for r in rows))
+    for mode in modes:
+        mine = [r for r in rows if r["mode"] == mode]
+        n = np.array([r["n_drones"] for r in mine])
+        t = np.array([r["mean_search_time"] for r in mine])
+        ci = np.array([r["mean_search_time_ci95"] for r in mine])
+        ax_t.errorbar(n, t, yerr=[t - ci[:, 0], ci[:, 1] - t], marker="o", capsize=3, label=mode)
+        ax_s.plot(n, [r["speedup"] for r in mine], marker="o", label=mode)
+    n_all = np.array(sorted({r["n_drones"] for r in rows}))
+    ax_s.plot(n_all, n_all, "k--", lw=1, label="ideal N")
+    ax_s.plot(n_all, np.sqrt(n_all), "k:", lw=1, label="√N")
+    for ax in (ax_t, ax_s):
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(n_all, [str(v) for v in n_all])
+        ax.set_xlabel("drones N")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    ax_t.set_ylabel("mean search time (a.u., 95% CI)")
+    ax_s.set_ylabel("T(1) / T(N)")
+    fig.savefig(path, dpi=110)
