@@ -30,3 +30,24 @@ def test_compare_policies_example(tmp_path: Path) -> None:
     lines = out.strip().splitlines()
     assert lines[0].split()[0] == "policy"
     assert [line.split()[0] for line in lines[1:]] == ["intermittent", "sweep"]
+
+
+def test_env_single_drone_example_matches_world(tmp_path: Path) -> None:
+    out = _run("env_single_drone.py", "--seed", "1", cwd=tmp_path)
+    assert out.strip().splitlines()[-1] == "identical"
+
+
+def test_swarm_mission_example_writes_a_gif(tmp_path: Path) -> None:
+    out = _run("swarm_mission.py", "--max-steps", "60", "--every", "20", "--out", "m.gif", cwd=tmp_path)
+    assert "frames" in out
+    assert (tmp_path / "m.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+
+
+def test_random_policy_loop_example(tmp_path: Path) -> None:
+    out = _run("random_policy_loop.py", "--steps", "40", cwd=tmp_path)
+    assert "drone_2" in out
+
+
+def test_gymnasium_example(tmp_path: Path) -> None:
+    out = _run("gymnasium_single_drone.py", "--seed", "2", cwd=tmp_path)
+    assert "declared" in out
