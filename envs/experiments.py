@@ -56,6 +56,13 @@ class SwarmScenario:
         if self.mode not in MODES:
             raise ValueError(f"mode={self.mode!r} is unknown: mode must be one of {', '.join(MODES)}")
 
+    def kwargs(self) -> dict[str, Any]:
+        """The policy's keyword arguments: by default a drone investigates only the suspects
+        within its sensing radius (see :class:`swarm.policies.IntermittentInfotaxis`)."""
+        if self.policy == "infotaxis":
+            return self.policy_kwargs
+        return {"suspect_radius": self.params.sensing_radius, **self.policy_kwargs}
+
     def links(self) -> tuple[CommModel | None, bool]:
         comm, intents = MODES[self.mode]
         if self.comm is not None and comm is not None:
@@ -71,7 +78,7 @@ class SwarmScenario:
             intents=intents and self.n_drones > 1,
             target=self.target,
         )
-        row = rollout(env, seed=seed, policy=self.policy, **self.policy_kwargs).row()
+        row = rollout(env, seed=seed, policy=self.policy, **self.kwargs()).row()
         if comm is not None:
             row["messages_sent"] = sum(c.messages_sent for c in env.bus.counters)
             row["messages_received"] = sum(c.messages_received for c in env.bus.counters)
@@ -85,7 +92,7 @@ class SwarmScenario:
         return {
             "mode": self.mode,
             "policy": self.policy,
-            "policy_kwargs": self.policy_kwargs,
+            "policy_kwargs": self.kwargs(),
             "n_drones": self.n_drones,
             "target": list(self.target) if self.target else "random",
             "comm": None if comm is None else comm.__dict__,

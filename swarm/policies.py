@@ -67,23 +67,51 @@ class _Intermittent(abc.ABC):
 
     After a phase: if ``max P >= ζ`` move on the surface to the arg-max cell (or stay there and
     scan again), otherwise relocate to the cell :meth:`_relocate` chooses.
+
+    ``suspect_radius`` (a.u.) limits the suspects a drone investigates to those within that
+    distance. A lone drone's suspects come from its own scans and lie in its sensing disc, so
+    the paper needs no limit (``None``); in a swarm whose maps are fused, a limit of the
+    sensing radius leaves a far drone's suspect to the drones near it, instead of every drone
+    crossing the sea at surface speed towards it.
     """
 
-    def __init__(self, params: SearchParams, rng: np.random.Generator) -> None:
+    def __init__(self, params: SearchParams, rng: np.random.Generator, suspect_radius: float | None = None) -> None:
         self.params = params
         self.rng = rng
         self._max_scans = max(1, math.ceil(params.t_max / params.tau0))
+        self.suspect_radius = None if suspect_radius is None else _number("suspect_radius", suspect_radius)
+        if self.suspect_radius is not None and self.suspect_radius < 0:
+            raise ValueError(f"suspect_radius={suspect_radius!r} is out of range: it must be >= 0")
 
     def act(self, obs: Observation) -> Action:
         if not isinstance(obs.last_action, Scan):
             return Scan(self._phase_scans(obs))
-        tm = obs.threat_map
-        if tm.max_probability() >= self.params.zeta:
-            suspect = tm.argmax()
+        suspect = self._suspect(obs)
+        if suspect is not None:
             if suspect != obs.position:
                 return SurfaceMove(suspect)
             return Scan(self._phase_scans(obs))
         return self._relocate(obs)
+
+    def _suspect(self, obs: Observation) -> Cell | None:
+        """The cell to investigate: the most likely one if it reaches ζ (within the radius)."""
+        tm = obs.threat_map
+        zeta = self.params.zeta
+        if self.suspect_radius is None:
+            return tm.argmax() if tm.max_probability() >= zeta else None
+        reach = int(self.suspect_radius / self.params.R0)
+        x, y = obs.position
+        b = self.params.b
+        x0, y0 = max(x - reach, 0), max(y - reach, 0)
+        window = tm.p[x0 : x + reach + 1, y0 : min(y + reach + 1, b)]
+        dx = np.arange(x0, x0 + window.shape[0])[:, None] - x
+        dy = np.arange(y0, y0 + window.shape[1])[None, :] - y
+        near = np.where(self.params.R0 * np.hypot(dx, dy) <= self.suspect_radius, window, -1.0)
+        i = int(np.argmax(near))
+        if near.flat[i] < zeta:
+            return None
+        cx, cy = divmod(i, near.shape[1])
+        return x0 + cx, y0 + cy
 
     @abc.abstractmethod
     def _relocate(self, obs: Observation) -> Action:
@@ -140,9 +168,14 @@ class LevyWalk(_Intermittent):
     """
 
     def __init__(
-        self, params: SearchParams, rng: np.random.Generator, mu: float = 2.0, l_min: float | None = None
+        self,
+        params: SearchParams,
+        rng: np.random.Generator,
+        mu: float = 2.0,
+        l_min: float | None = None,
+        suspect_radius: float | None = None,
     ) -> None:
-        super().__init__(params, rng)
+        super().__init__(params, rng, suspect_radius)
         self.mu = _number("mu", mu)
         if not self.mu > 1.0:
             raise ValueError(f"mu={mu!r} is out of range: mu must be > 1")
@@ -168,8 +201,14 @@ class ParallelSweep(_Intermittent):
     nearest to the drone. ``spacing`` defaults to ``2γa``, twice the mean ballistic length.
     """
 
-    def __init__(self, params: SearchParams, rng: np.random.Generator, spacing: float | None = None) -> None:
-        super().__init__(params, rng)
+    def __init__(
+        self,
+        params: SearchParams,
+        rng: np.random.Generator,
+        spacing: float | None = None,
+        suspect_radius: float | None = None,
+    ) -> None:
+        super().__init__(params, rng, suspect_radius)
         self.spacing = 2.0 * params.L0 if spacing is None else _number("spacing", spacing)
         if not self.spacing > 0:
             raise ValueError(f"spacing={spacing!r} is out of range: spacing must be > 0")
