@@ -11,6 +11,7 @@ its own ``Pfa``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -52,29 +53,81 @@ class ScanReport:
         return self.scan.size == 0
 
 
-@dataclass(frozen=True)
+class _Prefetch:
+    """Draws of one distribution from one generator, fetched in blocks.
+
+    numpy draws ``size=k`` as ``k`` successive single draws, so taking values from a block
+    yields exactly what drawing them one call at a time would, at a fraction of the calls.
+    """
+
+    def __init__(self, draw: Callable[[int], np.ndarray], block: int) -> None:
+        self._draw = draw
+        self._block = block
+        self._values = draw(0)
+        self._next = 0
+
+    def take(self, k: int) -> np.ndarray:
+        if self._next + k > self._values.size:
+            rest = self._values[self._next :]
+            self._values = np.concatenate([rest, self._draw(max(k, self._block))])
+            self._next = 0
+        out = self._values[self._next : self._next + k]
+        self._next += k
+        return out
+
+
 class SensorStreams:
     """The random streams of one drone's sensor: one per kind of draw.
 
     With a stream per kind, ``n`` scans drawn at once consume exactly the numbers that ``n``
     scans drawn one by one do (numpy draws ``size=k`` as ``k`` successive single draws), so a
-    simulator may batch scans, or not, without changing what the drone senses.
+    simulator may batch scans, or not, without changing what the drone senses. The streams
+    serve one sensor (one ``λ``, one disc). Draws are fetched ahead in blocks of ``block``
+    (1: none, as needed when kinds share one generator, whose interleaving prefetch changes).
     """
 
-    counts: np.random.Generator
-    """Number of false alarms per scan (Poisson)."""
-    cells: np.random.Generator
-    """Which cell of the sensing disc each false alarm falls in."""
-    hits: np.random.Generator
-    """Whether the target is detected, one uniform per scan."""
-    noise: np.random.Generator
-    """Range and azimuth noise of each true detection."""
+    def __init__(
+        self,
+        counts: np.random.Generator,
+        cells: np.random.Generator,
+        hits: np.random.Generator,
+        noise: np.random.Generator,
+        block: int = 256,
+    ) -> None:
+        self.counts = counts
+        """Number of false alarms per scan (Poisson)."""
+        self.cells = cells
+        """Which cell of the sensing disc each false alarm falls in."""
+        self.hits = hits
+        """Whether the target is detected, one uniform per scan."""
+        self.noise = noise
+        """Range and azimuth noise of each true detection."""
+        self._block = block
+        self._prefetched: dict[tuple[str, float], _Prefetch] = {}
 
     @classmethod
     def from_seed(cls, seed: int | np.random.SeedSequence) -> SensorStreams:
         """Four independent streams spawned from ``seed``."""
         root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         return cls(*(np.random.default_rng(child) for child in root.spawn(4)))
+
+    def _stream(self, key: tuple[str, float], draw: Callable[[int], np.ndarray]) -> _Prefetch:
+        stream = self._prefetched.get(key)
+        if stream is None:
+            stream = self._prefetched[key] = _Prefetch(draw, self._block)
+        return stream
+
+    def false_alarm_counts(self, lam: float, n: int) -> np.ndarray:
+        return self._stream(("counts", lam), lambda k: self.counts.poisson(lam, size=k)).take(n)
+
+    def disc_cells(self, n_disc: int, k: int) -> np.ndarray:
+        return self._stream(("cells", n_disc), lambda m: self.cells.integers(n_disc, size=m)).take(k)
+
+    def uniforms(self, n: int) -> np.ndarray:
+        return self._stream(("hits", 0.0), lambda k: self.hits.random(k)).take(n)
+
+    def normals(self, k: int) -> np.ndarray:
+        return self._stream(("noise", 0.0), lambda m: self.noise.standard_normal(m)).take(k)
 
 
 class Sensor:
@@ -96,18 +149,18 @@ class Sensor:
         streams, at the price of batch invariance). ``target=None`` samples a sea without a
         target (false alarms only).
         """
-        streams = rng if isinstance(rng, SensorStreams) else SensorStreams(rng, rng, rng, rng)
+        streams = rng if isinstance(rng, SensorStreams) else SensorStreams(rng, rng, rng, rng, block=1)
         p = self.params
         x, y = position
-        n_false = streams.counts.poisson(p.lam, size=n_scans)
+        n_false = streams.false_alarm_counts(p.lam, n_scans)
         scan = np.repeat(np.arange(n_scans), n_false)
-        cells = self._disc[streams.cells.integers(len(self._disc), size=scan.size)] + (x, y) if scan.size else _NO_CELLS
+        cells = self._disc[streams.disc_cells(len(self._disc), scan.size)] + (x, y) if scan.size else _NO_CELLS
         if target is not None:
             dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
             r = math.hypot(dx, dy)
-            true_scan = np.flatnonzero(streams.hits.random(n_scans) < math.exp(-r / p.a))
+            true_scan = np.flatnonzero(streams.uniforms(n_scans) < math.exp(-r / p.a))
             if true_scan.size:
-                noise = streams.noise.standard_normal((true_scan.size, 2))
+                noise = streams.normals(2 * true_scan.size).reshape(-1, 2)
                 reported_range = r + p.sigma_r * noise[:, 0]
                 azimuth = math.atan2(dy, dx) + p.sigma_phi * noise[:, 1]
                 true_cells = np.empty((true_scan.size, 2), dtype=np.int64)

@@ -125,3 +125,8 @@ def test_batched_scans_draw_what_single_scans_draw(target):
     assert batch.scan.size > 50
     np.testing.assert_array_equal(batch.scan, scans)
     np.testing.assert_array_equal(batch.cells, cells)
+    # prefetching draws in blocks changes nothing either
+    unbuffered = SensorStreams(*(np.random.default_rng(c) for c in np.random.SeedSequence(11).spawn(4)), block=1)
+    direct = sensor.sample(unbuffered, (20, 20), target, 200)
+    np.testing.assert_array_equal(batch.scan, direct.scan)
+    np.testing.assert_array_equal(batch.cells, direct.cells)
