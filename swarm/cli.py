@@ -149,12 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     mc = sub.add_parser("mc", help="Monte Carlo evaluation of a policy")
     _add_scenario_options(mc)
-    mc.add_argument("--runs", type=int, default=1000, help="number of runs (default: 1000)")
-    mc.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i (default: 0)")
-    mc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    mc.add_argument("--out", metavar="DIR", help="write DIR/runs.csv and DIR/summary.json")
-    mc.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    mc.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_monte_carlo_options(mc, runs=1000)
     add_param_options(mc)
 
     smc = sub.add_parser("swarm-mc", help="Monte Carlo of N drones through the PettingZoo environment")
@@ -163,12 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_comm_options(smc)
     smc.add_argument("--policy", choices=sorted(POLICIES), default="intermittent", help="search policy")
     smc.add_argument("--target", type=_target, default=PAPER_TARGET, help="target X,Y or 'random' (default: 35,60)")
-    smc.add_argument("--runs", type=int, default=300, help="number of runs (default: 300)")
-    smc.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i (default: 0)")
-    smc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    smc.add_argument("--out", metavar="DIR", help="write DIR/runs.csv and DIR/summary.json")
-    smc.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    smc.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_monte_carlo_options(smc, runs=300)
     add_param_options(smc)
 
     sc = sub.add_parser("scaling", help="mean search time and success versus the number of drones, per mode")
@@ -182,6 +172,15 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_param_options(sc)
     return parser
+
+
+def _add_monte_carlo_options(parser: argparse.ArgumentParser, runs: int) -> None:
+    parser.add_argument("--runs", type=int, default=runs, help=f"number of runs (default: {runs})")
+    parser.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i (default: 0)")
+    parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    parser.add_argument("--out", metavar="DIR", help="write DIR/runs.csv and DIR/summary.json")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _add_comm_options(parser: argparse.ArgumentParser) -> None:

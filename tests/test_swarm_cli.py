@@ -1,0 +1,72 @@
+"""`swarm-search swarm-mc` and `swarm-search scaling` with tiny budgets."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+SCRIPT = Path(sys.executable).parent / "swarm-search"
+SMALL = ["--b", "30", "--a", "2", "--t-max", "2000", "--target", "11,19"]
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(SCRIPT), *args], capture_output=True, text=True, timeout=300)
+
+
+def test_swarm_mc_summary(tmp_path):
+    done = cli(
+        "swarm-mc",
+        "--drones",
+        "3",
+        "--mode",
+        "limited",
+        "--runs",
+        "6",
+        "--workers",
+        "1",
+        "--json",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        *SMALL,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["mode"] == "limited" and summary["n_drones"] == 3 and summary["runs"] == 6
+    assert summary["comm"]["radius"] == 25.0 and summary["comm"]["loss"] == 0.2
+    assert 0.0 <= summary["success_rate"] <= 1.0
+    assert (tmp_path / "runs.csv").read_text().splitlines()[0].count("messages_sent") == 1
+
+
+def test_scaling_writes_rows(tmp_path):
+    done = cli(
+        "scaling",
+        "--runs",
+        "4",
+        "--drones",
+        "1",
+        "2",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        *SMALL,
+    )
+    assert done.returncode == 0, done.stderr
+    rows = json.loads((tmp_path / "scaling.json").read_text())
+    assert {(r["mode"], r["n_drones"]) for r in rows} == {
+        (m, n) for m in ("independent", "fusion", "fusion+intent", "limited") for n in (1, 2)
+    }
+    for row in rows:
+        assert {"mode", "n_drones", "runs", "mean_search_time", "success_rate", "correct_rate"} <= set(row)
+        assert row["runs"] == 4
+    assert (tmp_path / "scaling.png").stat().st_size > 10_000
+    assert "T(1)/T(N)" in (tmp_path / "scaling.md").read_text()
+
+
+def test_bad_mode_exits_with_a_message():
+    done = cli("swarm-mc", "--mode", "telepathy", "--runs", "2", "--no-progress")
+    assert done.returncode == 2 and "telepathy" in done.stderr and "Traceback" not in done.stderr
