@@ -25,10 +25,11 @@ centralised map to 1e-9, and float32 keeps only about 7 significant digits of a 
 sum. Cell indices are int32 (grids up to 2**31 cells), which makes a sparse update 12 bytes a
 cell rather than 16. Nothing is padded, so the values need not be 8-byte aligned in the buffer.
 
-Flags: bit 0 (``FLAG_TAGGED``) is reserved for the HMAC-SHA256 tag the Zenoh transport will add:
-when set, 32 bytes of tag over header and payload will follow the values. It is not implemented
-yet, so version 1 writes flags = 0 and a decoder rejects any flag it does not know (``bad_flags``),
-including ``FLAG_TAGGED``: it cannot check a tag, so it must not accept a tagged message.
+Flags: bit 0 (``FLAG_TAGGED``): 32 bytes of HMAC-SHA256 over header and payload, with the
+mission's key, follow the values. :func:`encode` with a ``key`` sets it; :func:`decode` with a
+``key`` requires it (``untagged`` otherwise) and checks the tag in constant time before it reads
+the payload (``bad_tag``). A decoder without a key cannot check a tag and rejects a tagged
+message (``bad_flags``), as it rejects every flag it does not know.
 
 :func:`decode` checks, in this order, and raises :class:`DecodeError` with the first failing
 reason (:data:`REASONS`):
@@ -41,7 +42,9 @@ reason (:data:`REASONS`):
 | ``bad_version``      | version is not 1                                                         |
 | ``bad_kind``         | kind is not one of :class:`~comms.message.Kind`                          |
 | ``bad_flags``        | a flag bit is set that this decoder does not implement                   |
-| ``length_mismatch``  | the length is not header + 4 n_cells + 8 n_values                        |
+| ``untagged``         | the decoder has a key and the message carries no tag                     |
+| ``length_mismatch``  | the length is not header + 4 n_cells + 8 n_values (+ 32 if tagged)       |
+| ``bad_tag``          | the tag is not the HMAC-SHA256 of header and payload under the key       |
 | ``bad_time``         | time is NaN or infinite                                                  |
 | ``bad_shape``        | rows or cols is 0                                                        |
 | ``shape_mismatch``   | an expected ``shape`` was given and the header's differs                 |
@@ -50,6 +53,8 @@ reason (:data:`REASONS`):
 | ``index_out_of_range`` | a cell index is negative or >= rows*cols                               |
 | ``duplicate_index``  | a cell index appears twice                                               |
 | ``not_finite``       | a value is NaN or infinite                                               |
+| ``replay``           | (:class:`Decoder` with ``reject_replays``) the origin already sent this  |
+|                      | sequence number, or a later one, on this channel                         |
 | ``unexpected``       | any other exception while decoding (only :class:`Decoder` reports it)    |
 
 ``bad_layout`` to ``not_finite`` are the checks of the :class:`~comms.message.Message`
@@ -61,6 +66,8 @@ that need state (the origin's last sequence number, later the tag's key) are the
 from __future__ import annotations
 
 import collections
+import hashlib
+import hmac
 import math
 import struct
 from typing import Final, Literal, get_args
@@ -72,8 +79,8 @@ from comms.message import Kind, Message, PayloadError
 MAGIC: Final = b"SWRM"
 VERSION: Final = 1
 FLAG_TAGGED: Final = 0x0001
-"""Reserved for the HMAC-SHA256 tag (not implemented: a decoder rejects it)."""
-_KNOWN_FLAGS: Final = 0
+"""An HMAC-SHA256 tag of header and payload follows the values."""
+TAG_SIZE: Final = 32
 
 _HEADER: Final = struct.Struct("<4sBBHIHHQdHHII")
 HEADER_SIZE: Final = _HEADER.size
@@ -95,7 +102,9 @@ Reason = Literal[
     "bad_version",
     "bad_kind",
     "bad_flags",
+    "untagged",
     "length_mismatch",
+    "bad_tag",
     "bad_time",
     "bad_shape",
     "shape_mismatch",
@@ -103,6 +112,7 @@ Reason = Literal[
     "index_out_of_range",
     "duplicate_index",
     "not_finite",
+    "replay",
     "unexpected",
 ]
 """Why bytes were rejected (the table in the module docstring)."""
@@ -121,8 +131,8 @@ class DecodeError(ValueError):
         """Short code of the first check that failed."""
 
 
-def encode(message: Message) -> bytes:
-    """The bytes of ``message`` (version 1, no flags).
+def encode(message: Message, key: bytes | None = None) -> bytes:
+    """The bytes of ``message`` (version 1), tagged with HMAC-SHA256 under ``key`` if given.
 
     Raises :class:`ValueError` if a cell index does not fit the int32 of the wire, which only a
     grid of more than 2**31 cells allows.
@@ -135,7 +145,7 @@ def encode(message: Message) -> bytes:
         MAGIC,
         VERSION,
         message.kind,
-        0,
+        0 if key is None else FLAG_TAGGED,
         message.mission,
         message.sender,
         message.origin,
@@ -146,14 +156,24 @@ def encode(message: Message) -> bytes:
         cells.size,
         message.values.size,
     )
-    return b"".join((header, cells.astype(_CELLS).tobytes(), message.values.astype(_VALUES, copy=False).tobytes()))
+    body = b"".join((header, cells.astype(_CELLS).tobytes(), message.values.astype(_VALUES, copy=False).tobytes()))
+    if key is None:
+        return body
+    return body + hmac.new(key, body, hashlib.sha256).digest()
 
 
-def decode(data: Buffer, *, shape: tuple[int, int] | None = None, max_bytes: int = DEFAULT_MAX_BYTES) -> Message:
+def decode(
+    data: Buffer,
+    *,
+    shape: tuple[int, int] | None = None,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+    key: bytes | None = None,
+) -> Message:
     """The message in ``data``, or :class:`DecodeError` with the reason it is not one.
 
     ``shape``, if given, is the grid the receiver expects (``shape_mismatch`` otherwise);
-    ``max_bytes`` bounds the length before the payload is read. The returned arrays are copies,
+    ``max_bytes`` bounds the length before the payload is read; ``key``, if given, is the
+    mission's key: the message must carry a valid tag under it. The returned arrays are copies,
     so ``data`` can be reused.
     """
     size = len(data)
@@ -170,11 +190,20 @@ def decode(data: Buffer, *, shape: tuple[int, int] | None = None, max_bytes: int
         raise DecodeError("bad_version", f"version {version}, this decoder reads {VERSION}")
     if kind not in _KINDS:
         raise DecodeError("bad_kind", f"kind {kind}")
-    if flags & ~_KNOWN_FLAGS:
+    known = 0 if key is None else FLAG_TAGGED
+    if flags & ~known:
         raise DecodeError("bad_flags", f"flags {flags:#06x}")
-    expected = HEADER_SIZE + _CELLS.itemsize * n_cells + _VALUES.itemsize * n_values
+    tagged = bool(flags & FLAG_TAGGED)
+    if key is not None and not tagged:
+        raise DecodeError("untagged", "the mission has a key and the message no tag")
+    expected = HEADER_SIZE + _CELLS.itemsize * n_cells + _VALUES.itemsize * n_values + (TAG_SIZE if tagged else 0)
     if size != expected:
         raise DecodeError("length_mismatch", f"{size} bytes, the header announces {expected}")
+    if tagged:
+        assert key is not None
+        body = memoryview(data)[: size - TAG_SIZE]
+        if not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), bytes(data[size - TAG_SIZE :])):
+            raise DecodeError("bad_tag", "the tag does not match the mission's key")
     if not math.isfinite(time):
         raise DecodeError("bad_time", f"time {time}")
     if rows == 0 or cols == 0:
@@ -189,6 +218,10 @@ def decode(data: Buffer, *, shape: tuple[int, int] | None = None, max_bytes: int
         raise DecodeError(error.reason, str(error)) from None
 
 
+_CHANNEL: Final = {Kind.EVIDENCE: "evidence", Kind.KEYFRAME: "evidence", Kind.POSE: "pose", Kind.INTENT: "intent"}
+"""Sequence numbers count per origin and channel; evidence and keyframes share one counter."""
+
+
 class Decoder:
     """Decodes bytes from the network without ever raising, counting what it rejects.
 
@@ -200,7 +233,14 @@ class Decoder:
     (True, 1, 0)
     """
 
-    def __init__(self, shape: tuple[int, int] | None = None, *, max_bytes: int = DEFAULT_MAX_BYTES) -> None:
+    def __init__(
+        self,
+        shape: tuple[int, int] | None = None,
+        *,
+        max_bytes: int = DEFAULT_MAX_BYTES,
+        key: bytes | None = None,
+        reject_replays: bool = False,
+    ) -> None:
         if shape is not None:
             if not (
                 isinstance(shape, (tuple, list))
@@ -219,6 +259,11 @@ class Decoder:
         """Number of messages decoded."""
         self.rejected: collections.Counter[str] = collections.Counter()
         """Number of rejected inputs per reason (:data:`REASONS`)."""
+        self.key = key
+        """The mission's key (tags required and checked), or None (insecure)."""
+        self.reject_replays = reject_replays
+        """Drop a message whose origin already sent that sequence number or a later one."""
+        self._last_seq: dict[tuple[int, int, str], int] = {}
 
     @property
     def total_rejected(self) -> int:
@@ -228,7 +273,12 @@ class Decoder:
     def decode(self, data: Buffer) -> Message | None:
         """The message in ``data``, or None (counted in :attr:`rejected`) if it is not one."""
         try:
-            message = decode(data, shape=self.shape, max_bytes=self.max_bytes)
+            message = decode(data, shape=self.shape, max_bytes=self.max_bytes, key=self.key)
+            if self.reject_replays:
+                channel = (message.mission, message.origin, _CHANNEL[message.kind])
+                if message.seq <= self._last_seq.get(channel, -1):
+                    raise DecodeError("replay", f"seq {message.seq} of drone {message.origin}")
+                self._last_seq[channel] = message.seq
         except DecodeError as error:
             self.rejected[error.reason] += 1
             return None

@@ -161,7 +161,8 @@ def test_each_rejection_reason(reason: str, data: bytes, limits: dict[str, objec
 
 
 def test_every_reason_is_documented_and_tested() -> None:
-    assert set(REASONS) == {r for r, _, _ in _REJECTIONS} | {"unexpected"}
+    # the key's and the replay's reasons are triggered in tests/test_codec_security.py
+    assert set(REASONS) == {r for r, _, _ in _REJECTIONS} | {"unexpected", "untagged", "bad_tag", "replay"}
     assert comms.codec.__doc__ is not None
     for reason in REASONS:
         assert f"``{reason}``" in comms.codec.__doc__
@@ -313,4 +314,4 @@ def test_fuzz_no_exception_escapes_and_accepted_bytes_re_encode_to_themselves() 
     assert decoder.rejected["unexpected"] == 0
     assert decoder.accepted > 1000 and decoder.total_rejected > 1000
     # the mutations reach every check, not just the first ones
-    assert set(decoder.rejected) == set(REASONS) - {"unexpected"}, decoder.rejected
+    assert set(decoder.rejected) == set(REASONS) - {"unexpected", "untagged", "bad_tag", "replay"}, decoder.rejected
