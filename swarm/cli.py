@@ -157,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     smc.add_argument("--mode", default="fusion", help="independent, fusion, fusion+intent or limited (default: fusion)")
     _add_comm_options(smc)
     smc.add_argument("--policy", choices=sorted(POLICIES), default="intermittent", help="search policy")
-    smc.add_argument("--target", type=_target, default=PAPER_TARGET, help="target X,Y or 'random' (default: 35,60)")
+    smc.add_argument("--target", type=_target, default=None, help="target X,Y or 'random' (default: random)")
     _add_monte_carlo_options(smc, runs=300)
     add_param_options(smc)
 
@@ -166,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--runs", type=int, default=300, help="runs per point (default: 300)")
     sc.add_argument("--drones", type=int, nargs="+", default=[1, 2, 4, 8], help="values of N (default: 1 2 4 8)")
     sc.add_argument("--modes", nargs="+", default=None, help="modes (default: all four)")
-    sc.add_argument("--target", type=_target, default=PAPER_TARGET, help="target X,Y or 'random' (default: 35,60)")
+    sc.add_argument("--target", type=_target, default=None, help="target X,Y or 'random' (default: random)")
     sc.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
     sc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     sc.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -1,0 +1,485 @@
+"""The Zenoh transport: one drone's (or the world's) endpoint on the swarm's network.
+
+The bytes are the codec's (:func:`comms.codec.encode`), the same ones the in-process bus
+(:mod:`comms.bus`) carries; this module moves them and never looks inside. Keys:
+
+| key                                        | what                                                    |
+|--------------------------------------------|---------------------------------------------------------|
+| ``swarm/<mission>/drone/<id>/evidence``    | the drone's evidence messages (put)                     |
+| ``swarm/<mission>/drone/<id>/pose``        | the drone's pose messages (put)                         |
+| ``swarm/<mission>/drone/<id>/intent``      | the drone's intent messages (put)                       |
+| ``swarm/<mission>/drone/<id>/keyframe``    | queryable: the drone's current full map, on request     |
+| ``swarm/<mission>/alive/<id>``             | liveliness token: present while the drone's bus is open |
+
+``<mission>`` and ``<id>`` are decimal integers without leading zeros, in the ranges of the wire
+header (u32 and u16). Anything else that arrives is counted in :attr:`ZenohBus.rejected` and dropped.
+
+A :class:`ZenohBus` is driven by its owner's loop: Zenoh's threads only put what arrives into ring
+buffers, and :meth:`ZenohBus.drain` takes it out (and answers keyframe queries) on the owner's
+thread, so a step sees a well-defined batch and the owner's state is never touched concurrently::
+
+    conf = make_config(listen=["tcp/127.0.0.1:7447"], multicast_scouting=False)
+    with ZenohBus(conf, mission=7, drone_id=0) as bus:
+        bus.set_keyframe_provider(lambda: encode(keyframe_message()))
+        while running:
+            bus.publish("pose", encode(pose_message()))
+            for channel, sender, data in bus.drain():
+                message = decoder.decode(data)  # None (and counted) if the bytes are not a message
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import contextlib
+import json
+import re
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Final, Literal, NamedTuple, get_args
+
+import zenoh
+
+from comms.bus import LinkCounters
+
+Channel = Literal["evidence", "pose", "intent"]
+"""A stream a drone publishes on."""
+CHANNELS: Final[tuple[Channel, ...]] = get_args(Channel)
+KEYFRAME: Final = "keyframe"
+"""Last chunk of a drone's keyframe queryable."""
+ALIVE: Final = "alive"
+"""Chunk of the liveliness keys (and the channel :func:`parse_key` reports for them)."""
+
+MAX_MISSION: Final = 2**32 - 1
+"""Largest mission id (u32 in the wire header)."""
+MAX_DRONE: Final = 2**16 - 1
+"""Largest drone id (u16 in the wire header)."""
+MODES: Final = ("peer", "client", "router")
+"""Zenoh session modes."""
+
+# An evidence message is an increment of the receivers' maps: a dropped one leaves them wrong until
+# the next keyframe, so its put waits while the link's queue is full (Zenoh closes a link that stays
+# full, after 5 s by default). A pose or intent is superseded by the next one: dropping it is cheaper
+# than stalling the owner's loop. On a loaded machine DROP does lose bursts of 100 kB messages.
+_CONGESTION: Final = {
+    "evidence": zenoh.CongestionControl.BLOCK,
+    "pose": zenoh.CongestionControl.DROP,
+    "intent": zenoh.CongestionControl.DROP,
+}
+
+# Decimal without sign or leading zeros: "07" and "7" are different Zenoh chunks, so only one
+# spelling of a number may be valid or a drone could appear twice under one id.
+_NUMBER: Final = r"(0|[1-9][0-9]{0,9})"
+_DRONE_KEY: Final = re.compile(rf"swarm/{_NUMBER}/drone/{_NUMBER}/(evidence|pose|intent|{KEYFRAME})", re.ASCII)
+_ALIVE_KEY: Final = re.compile(rf"swarm/{_NUMBER}/{ALIVE}/{_NUMBER}", re.ASCII)
+
+
+class ParsedKey(NamedTuple):
+    """The parts of one of this module's keys."""
+
+    mission: int
+    drone: int
+    channel: str
+    """One of :data:`CHANNELS`, :data:`KEYFRAME` or :data:`ALIVE`."""
+
+
+def _check_id(name: str, value: int, maximum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= maximum:
+        raise ValueError(f"{name}: must be an integer in [0, {maximum}], got {value!r}")
+    return value
+
+
+def drone_key(mission: int, drone: int | Literal["*"], channel: str) -> str:
+    """The key of ``drone``'s ``channel`` (one of :data:`CHANNELS` or :data:`KEYFRAME`); ``"*"`` for every drone."""
+    if channel not in (*CHANNELS, KEYFRAME):
+        raise ValueError(f"channel: must be one of {(*CHANNELS, KEYFRAME)}, got {channel!r}")
+    if drone != "*":
+        _check_id("drone", drone, MAX_DRONE)
+    return f"swarm/{_check_id('mission', mission, MAX_MISSION)}/drone/{drone}/{channel}"
+
+
+def alive_key(mission: int, drone: int | Literal["*"]) -> str:
+    """The key of ``drone``'s liveliness token; ``"*"`` for every drone."""
+    if drone != "*":
+        _check_id("drone", drone, MAX_DRONE)
+    return f"swarm/{_check_id('mission', mission, MAX_MISSION)}/{ALIVE}/{drone}"
+
+
+def parse_key(key: str | zenoh.KeyExpr) -> ParsedKey:
+    """``(mission, drone, channel)`` of a key made by :func:`drone_key` or :func:`alive_key`.
+
+    Raises :class:`ValueError` for any other key, including wildcards, numbers out of range and
+    numbers with leading zeros.
+    """
+    text = str(key)
+    if match := _DRONE_KEY.fullmatch(text):
+        mission, drone, channel = int(match[1]), int(match[2]), match[3]
+    elif match := _ALIVE_KEY.fullmatch(text):
+        mission, drone, channel = int(match[1]), int(match[2]), ALIVE
+    else:
+        raise ValueError(f"not a swarm key: {text!r}")
+    if mission > MAX_MISSION or drone > MAX_DRONE:
+        raise ValueError(f"id out of range in {text!r}")
+    return ParsedKey(mission, drone, channel)
+
+
+def make_config(
+    mode: str | None = "peer",
+    connect: Iterable[str] = (),
+    listen: Iterable[str] = (),
+    config_file: str | Path | None = None,
+    multicast_scouting: bool = True,
+    extra: Iterable[str] = (),
+) -> zenoh.Config:
+    """A Zenoh configuration: ``config_file`` (if any) with these settings on top.
+
+    ``mode`` is one of :data:`MODES` (None keeps the file's, or Zenoh's default, peer);
+    ``connect`` and ``listen`` are endpoints such as ``"tcp/127.0.0.1:7447"`` (empty keeps the
+    file's); ``extra`` items are ``KEY:VALUE`` strings as in zenoh-python's ``--cfg``, where VALUE is
+    JSON5 text (``"transport/unicast/max_links:2"``), applied last. Raises :class:`ValueError` for a
+    setting Zenoh refuses.
+    """
+    for name, value in (("connect", connect), ("listen", listen), ("extra", extra)):
+        # a lone string would otherwise be taken for a list of one-character endpoints
+        if isinstance(value, str):
+            raise TypeError(f"{name}: must be a list of strings, not a string: [{value!r}]")
+    conf = zenoh.Config.from_file(str(config_file)) if config_file is not None else zenoh.Config()
+    settings: list[tuple[str, str]] = []
+    if mode is not None:
+        if mode not in MODES:
+            raise ValueError(f"mode: must be one of {MODES}, got {mode!r}")
+        settings.append(("mode", json.dumps(mode)))
+    for key, endpoints in (("connect/endpoints", list(connect)), ("listen/endpoints", list(listen))):
+        if endpoints:
+            settings.append((key, json.dumps(endpoints)))
+    if not multicast_scouting:
+        settings.append(("scouting/multicast/enabled", json.dumps(False)))
+    for item in extra:
+        key, sep, value = item.partition(":")
+        if not sep or not key:
+            raise ValueError(f"extra: expected KEY:VALUE, got {item!r}")
+        settings.append((key, value))
+    for key, value in settings:
+        try:
+            conf.insert_json5(key, value)
+        except zenoh.ZError as error:
+            raise ValueError(f"zenoh config {key}={value}: {error}") from None
+    return conf
+
+
+def add_network_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add zenoh-python's standard network flags to ``parser`` (read them with :func:`config_from_args`)."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument("-m", "--mode", choices=MODES, help="Zenoh session mode (default: peer)")
+    group.add_argument(
+        "-e", "--connect", metavar="ENDPOINT", action="append", default=[], help="endpoint to connect to (repeatable)"
+    )
+    group.add_argument(
+        "-l", "--listen", metavar="ENDPOINT", action="append", default=[], help="endpoint to listen on (repeatable)"
+    )
+    group.add_argument("-c", "--config", metavar="FILE", help="Zenoh configuration file (JSON5)")
+    group.add_argument("--no-multicast-scouting", action="store_true", help="disable multicast scouting")
+    group.add_argument(
+        "--cfg",
+        metavar="KEY:VALUE",
+        action="append",
+        default=[],
+        help="set a configuration KEY to a JSON5 VALUE, e.g. 'transport/unicast/max_links:2' (repeatable)",
+    )
+
+
+def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+    """The :func:`make_config` of flags parsed by a parser set up by :func:`add_network_arguments`."""
+    return make_config(
+        mode=args.mode,
+        connect=args.connect,
+        listen=args.listen,
+        config_file=args.config,
+        multicast_scouting=not args.no_multicast_scouting,
+        extra=args.cfg,
+    )
+
+
+class ZenohBus:
+    """One drone's endpoint (or, with ``drone_id=None``, the world's) on mission ``mission``.
+
+    Use it as a context manager: entering opens the session and declares the subscribers to
+    ``channels`` of every other drone, the liveliness subscriber, and for a drone its publishers,
+    its keyframe queryable and, last, its liveliness token, so that a peer that sees the token also
+    knows the subscriptions; leaving undeclares all of it and closes the session, also when an
+    exception is raised. A peer sees the token go at once when the bus is left, or after Zenoh's
+    lease (10 s by default) when the process dies on a silent link.
+
+    Not thread-safe: one thread calls the methods. Each subscription keeps the newest ``queue``
+    samples between two drains and drops older ones, uncounted (Zenoh does not report them).
+    Samples from this drone's own session are not delivered; samples that other sessions put on
+    this drone's id are dropped and counted as ``"own_id"``: another process uses the same id.
+    """
+
+    def __init__(
+        self,
+        config: zenoh.Config,
+        mission: int,
+        drone_id: int | None,
+        channels: Sequence[Channel] = CHANNELS,
+        queue: int = 4096,
+    ) -> None:
+        if drone_id is not None:
+            _check_id("drone_id", drone_id, MAX_DRONE)
+        channels = tuple(channels)
+        if any(channel not in CHANNELS for channel in channels) or len(set(channels)) != len(channels):
+            raise ValueError(f"channels: must be distinct items of {CHANNELS}, got {channels!r}")
+        if isinstance(queue, bool) or not isinstance(queue, int) or queue < 1:
+            raise ValueError(f"queue: must be an integer >= 1, got {queue!r}")
+        self.config: zenoh.Config = config
+        """Configuration the session is opened with."""
+        self.mission: int = _check_id("mission", mission, MAX_MISSION)
+        """Mission id, the second chunk of every key."""
+        self.drone_id: int | None = drone_id
+        """This drone's id, or None for an endpoint that only listens (the world, a monitor)."""
+        self.channels: tuple[Channel, ...] = channels
+        """Channels received by :meth:`drain`."""
+        self.queue: int = queue
+        """Capacity of each receive ring."""
+        self.counters: LinkCounters = LinkCounters()
+        """Messages and bytes sent (publications, keyframe replies) and received (drained, keyframes);
+        ``messages_lost`` stays 0, as Zenoh does not report what it drops."""
+        self.rejected: collections.Counter[str] = collections.Counter()
+        """What arrived and was dropped, by reason: ``bad_key`` (not one of this mission's keys),
+        ``own_id`` (another session on this drone's id), ``not_put`` (a delete sample on a data key),
+        ``reply_failed`` (Zenoh refused a keyframe reply)."""
+        self._provider: Callable[[], bytes] | None = None
+        self._stack: contextlib.ExitStack | None = None
+        self._session: zenoh.Session | None = None
+        self._subscribers: list[tuple[Channel, zenoh.Subscriber]] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._liveliness: zenoh.Subscriber | None = None
+        self._queryable: zenoh.Queryable | None = None
+        self._peers: set[int] = set()
+
+    @property
+    def rejected_keys(self) -> int:
+        """Number of samples, tokens and replies dropped because their key is not one of this mission's."""
+        return self.rejected["bad_key"]
+
+    def __enter__(self) -> ZenohBus:
+        if self._stack is not None:
+            raise RuntimeError("ZenohBus is already open")
+        stack = contextlib.ExitStack()
+        try:
+            self._open(stack)
+        except BaseException:
+            stack.close()
+            self._forget()
+            raise
+        self._stack = stack
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None
+    ) -> None:
+        stack, self._stack = self._stack, None
+        self._forget()
+        if stack is not None:
+            stack.close()
+
+    def _open(self, stack: contextlib.ExitStack) -> None:
+        # ExitStack undoes in reverse, so the token declared last goes first: peers stop counting on
+        # this drone before its queryable and subscriptions disappear, and the session closes last.
+        session = stack.enter_context(zenoh.open(self.config))
+        self._session = session
+        ring = zenoh.handlers.RingChannel
+        for channel in self.channels:
+            subscriber = session.declare_subscriber(
+                drone_key(self.mission, "*", channel), ring(self.queue), allowed_origin=zenoh.Locality.REMOTE
+            )
+            self._subscribers.append((channel, stack.enter_context(subscriber)))
+        self._liveliness = stack.enter_context(
+            session.liveliness().declare_subscriber(alive_key(self.mission, "*"), ring(self.queue), history=True)
+        )
+        if self.drone_id is None:
+            return
+        for channel in CHANNELS:
+            self._publishers[channel] = stack.enter_context(
+                session.declare_publisher(
+                    drone_key(self.mission, self.drone_id, channel), congestion_control=_CONGESTION[channel]
+                )
+            )
+        self._queryable = stack.enter_context(
+            session.declare_queryable(drone_key(self.mission, self.drone_id, KEYFRAME), ring(self.queue))
+        )
+        stack.enter_context(session.liveliness().declare_token(alive_key(self.mission, self.drone_id)))
+
+    def _forget(self) -> None:
+        self._session = None
+        self._subscribers = []
+        self._publishers = {}
+        self._liveliness = None
+        self._queryable = None
+        self._peers = set()
+
+    def _require_open(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("ZenohBus is not open: use it as a context manager (with ZenohBus(...) as bus:)")
+        return self._session
+
+    def publish(self, channel: Channel, data: bytes | bytearray) -> None:
+        """Put ``data`` on this drone's ``channel``; it reaches the peers subscribed to it.
+
+        Evidence waits while the link's send queue is full; a pose or intent is dropped then.
+        """
+        self._require_open()
+        if self.drone_id is None:
+            raise ValueError("publish: an endpoint without a drone_id has no channels to publish on")
+        if channel not in CHANNELS:
+            raise ValueError(f"channel: must be one of {CHANNELS}, got {channel!r}")
+        if not isinstance(data, (bytes, bytearray)):
+            raise TypeError(f"data: must be bytes or bytearray, got {type(data).__name__}")
+        self._publishers[channel].put(data)
+        self.counters.messages_sent += 1
+        self.counters.bytes_sent += len(data)
+
+    def set_keyframe_provider(self, provider: Callable[[], bytes] | None) -> None:
+        """Answer keyframe queries with ``provider()`` (None: do not answer).
+
+        It is called on the owner's thread, inside :meth:`drain`, at most once per drain however
+        many queries are pending: a requester waits up to one step of the owner's loop.
+        """
+        self._provider = provider
+
+    def drain(self, max_items: int | None = None) -> list[tuple[str, int, bytes]]:
+        """``(channel, sender, payload)`` of what arrived since the last drain, oldest first per channel.
+
+        Takes at most ``max_items`` (None: all), in turn from each channel so that none starves; the
+        rest waits for the next drain. Also answers pending keyframe queries and updates :meth:`peers`.
+        """
+        self._require_open()
+        if max_items is not None and (isinstance(max_items, bool) or not isinstance(max_items, int) or max_items < 0):
+            raise ValueError(f"max_items: must be None or an integer >= 0, got {max_items!r}")
+        self._answer_queries()
+        self._update_peers()
+        out: list[tuple[str, int, bytes]] = []
+        pending = self._subscribers
+        while pending:
+            nonempty = []
+            for channel, subscriber in pending:
+                if max_items is not None and len(out) >= max_items:
+                    return out
+                sample = subscriber.try_recv()
+                if sample is None:
+                    continue
+                nonempty.append((channel, subscriber))
+                item = self._accept(channel, sample)
+                if item is not None:
+                    out.append(item)
+            pending = nonempty
+        return out
+
+    def _accept(self, channel: Channel, sample: zenoh.Sample) -> tuple[str, int, bytes] | None:
+        try:
+            key = parse_key(sample.key_expr)
+        except ValueError:
+            self.rejected["bad_key"] += 1
+            return None
+        if key.mission != self.mission or key.channel != channel:
+            self.rejected["bad_key"] += 1
+            return None
+        if key.drone == self.drone_id:
+            self.rejected["own_id"] += 1
+            return None
+        if sample.kind != zenoh.SampleKind.PUT:
+            self.rejected["not_put"] += 1
+            return None
+        data = sample.payload.to_bytes()
+        self.counters.messages_received += 1
+        self.counters.bytes_received += len(data)
+        return channel, key.drone, data
+
+    def _answer_queries(self) -> None:
+        if self._queryable is None or self.drone_id is None:
+            return
+        keyframe: bytes | None = None
+        while (query := self._queryable.try_recv()) is not None:
+            # leaving the with-block finalizes the query, so the requester stops waiting for us
+            with query:
+                if self._provider is None:
+                    continue
+                if keyframe is None:
+                    keyframe = self._provider()
+                try:
+                    query.reply(drone_key(self.mission, self.drone_id, KEYFRAME), keyframe)
+                except zenoh.ZError:
+                    # the query is a remote's (its selector, its session): whatever Zenoh finds wrong
+                    # with it must cost this reply, not the owner's loop; no case is known on 1.10
+                    self.rejected["reply_failed"] += 1
+                    continue
+                self.counters.messages_sent += 1
+                self.counters.bytes_sent += len(keyframe)
+
+    def _update_peers(self) -> None:
+        if self._liveliness is None:
+            return
+        while (sample := self._liveliness.try_recv()) is not None:
+            try:
+                key = parse_key(sample.key_expr)
+            except ValueError:
+                self.rejected["bad_key"] += 1
+                continue
+            if key.mission != self.mission or key.channel != ALIVE:
+                self.rejected["bad_key"] += 1
+            elif key.drone == self.drone_id:
+                continue
+            elif sample.kind == zenoh.SampleKind.PUT:
+                self._peers.add(key.drone)
+            else:
+                self._peers.discard(key.drone)
+
+    def peers(self) -> set[int]:
+        """Ids of the other drones whose liveliness token is alive on this mission."""
+        self._require_open()
+        self._update_peers()
+        return set(self._peers)
+
+    def request_keyframes(self, timeout: float) -> dict[int, bytes]:
+        """The keyframes of the other drones that answer within ``timeout`` seconds, by drone id.
+
+        Blocks until every drone reached has answered (each answers at its next :meth:`drain`) or
+        until ``timeout``. Error replies, Zenoh's own timeout among them, are skipped.
+        """
+        session = self._require_open()
+        if not (isinstance(timeout, (int, float)) and timeout > 0):
+            raise ValueError(f"timeout: must be > 0 seconds, got {timeout!r}")
+        replies = session.get(
+            drone_key(self.mission, "*", KEYFRAME),
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=timeout,
+            # the replies take the query's QoS, and a keyframe is too large to be dropped
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            # our own queryable would only be served by our own drain, after this call: the query
+            # would wait for it until the timeout
+            allowed_destination=zenoh.Locality.REMOTE,
+        )
+        out: dict[int, bytes] = {}
+        # the stream ends when every queryable reached has finalized its query, or at the timeout
+        for reply in replies:
+            sample = reply.ok
+            if sample is None:
+                continue
+            try:
+                key = parse_key(sample.key_expr)
+            except ValueError:
+                self.rejected["bad_key"] += 1
+                continue
+            if key.mission != self.mission or key.channel != KEYFRAME:
+                self.rejected["bad_key"] += 1
+                continue
+            if key.drone == self.drone_id:
+                self.rejected["own_id"] += 1
+                continue
+            data = sample.payload.to_bytes()
+            out.setdefault(key.drone, data)
+            self.counters.messages_received += 1
+            self.counters.bytes_received += len(data)
+        return out
