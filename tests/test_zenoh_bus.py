@@ -68,7 +68,8 @@ class Mesh:
         self.mission = mission
         self.ports: list[int] = []
 
-    def config(self, port: int) -> zenoh.Config:
+    def config(self, port: int = 0) -> zenoh.Config:
+        """Listening on ``port`` (0: one the system picks, for a session that no later one connects to)."""
         return make_config(
             listen=[f"tcp/127.0.0.1:{port}"],
             connect=[f"tcp/127.0.0.1:{p}" for p in self.ports],
@@ -300,7 +301,7 @@ def test_own_messages_are_not_drained(mesh: Mesh) -> None:
     assert a.drain() == []
 
     # another session putting on a's id (a misconfigured twin) is dropped and counted
-    with zenoh.open(mesh.config(free_port())) as twin:
+    with zenoh.open(mesh.config()) as twin:
         publisher = twin.declare_publisher(drone_key(mesh.mission, 0, "pose"))
         sentinel = twin.declare_publisher(drone_key(mesh.mission, 9, "pose"))
         assert wait_until(lambda: publisher.matching_status.matching and sentinel.matching_status.matching)
@@ -431,7 +432,7 @@ def test_foreign_keys_are_counted_and_dropped(mesh: Mesh) -> None:
     a = mesh.open(0)
     m = mesh.mission
     bad_keys = [f"swarm/{m}/drone/abc/evidence", f"swarm/{m}/drone/07/pose", f"swarm/{m}/drone/70000/intent"]
-    with zenoh.open(mesh.config(free_port())) as stranger:
+    with zenoh.open(mesh.config()) as stranger:
         publishers = [stranger.declare_publisher(key) for key in [*bad_keys, f"swarm/{m}/drone/5/evidence"]]
         assert wait_until(lambda: all(publisher.matching_status.matching for publisher in publishers))
         with stranger.liveliness().declare_token(f"swarm/{m}/alive/x"):
@@ -489,7 +490,7 @@ def test_sessions_are_closed_on_exit_and_on_failed_enter(mesh: Mesh, monkeypatch
         return real_ring(capacity)
 
     monkeypatch.setattr(zenoh.handlers, "RingChannel", failing_ring)
-    bus = ZenohBus(mesh.config(free_port()), mesh.mission, 2)
+    bus = ZenohBus(mesh.config(), mesh.mission, 2)
     with pytest.raises(MemoryError), bus:
         pass
     assert rings == 4 and sessions[-1].is_closed()
