@@ -154,6 +154,9 @@ class Mission:
         self.params = params
         self.seed = int(seed)
         self.record = record
+        if batch_scans and n_drones > 1:
+            # a batch started before another drone's declaration could hold an earlier one
+            raise ValueError("batch_scans=True needs n_drones=1: drones of a team scan one scan per event")
         self.batch_scans = n_drones == 1 if batch_scans is None else batch_scans
         self.sensor = Sensor(params)
         scenario, *streams = np.random.SeedSequence(self.seed).spawn(1 + n_drones)
