@@ -255,3 +255,11 @@ def test_jump_candidates_stay_on_the_grid():
     assert np.all((cells >= 0) & (cells < params.b))
     # from a corner only a quarter of directions survive: all jumps land in the first quadrant
     assert len({tuple(c) for c in cells}) > 100
+
+
+def test_batched_scans_are_for_a_lone_drone_only():
+    from swarm.world import Mission
+
+    with pytest.raises(ValueError, match="batch_scans"):
+        Mission(SMALL, n_drones=2, batch_scans=True)
+    assert Mission(SMALL, n_drones=1).batch_scans and not Mission(SMALL, n_drones=2).batch_scans
