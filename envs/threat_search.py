@@ -60,7 +60,7 @@ drones that never communicate. `intents`: drones also broadcast the destination 
 and a scripted policy scores its candidates against the others' announced scans (needs
 `comm`). `target`: fixed target cell, or `None` for a uniformly random one per episode.
 `max_cycles`: step limit. `render_mode`: `"rgb_array"`, `"ansi"` or `"human"` (no window:
-frames are kept in `frames`). `render_drone`: whose map the frames show.
+the latest frame is kept in `last_frame`). `render_drone`: whose map the frames show.
 
 ### Version History
 
@@ -142,7 +142,7 @@ class ThreatSearchEnv(ParallelEnv):
             }
         )
         self.state_space = spaces.Box(0.0, float(n_drones), (2, b, b), np.float32)
-        self.frames: list[np.ndarray] = []
+        self.last_frame: np.ndarray | None = None
         self._np_random = np.random.default_rng()
         self.agents: list[str] = []
         self.mission: Mission | None = None
@@ -187,10 +187,10 @@ class ThreatSearchEnv(ParallelEnv):
             self.decoders = [Decoder((self.params.b, self.params.b)) for _ in range(self.n_drones)]
             self._last_published = [-math.inf] * self.n_drones
             self.mission.on_scan(self._publish_evidence)
-        self.frames = []
+        self.last_frame = None
         ready = set(self.mission.ready())
         if self.render_mode == "human":
-            self.frames.append(self._frame())
+            self.last_frame = self._frame()
         return self._observations(), self._infos(ready)
 
     def policy_seed(self, agent: str) -> np.random.SeedSequence:
@@ -233,7 +233,7 @@ class ThreatSearchEnv(ParallelEnv):
         terminations = dict.fromkeys(self.agents, declared)
         truncations = dict.fromkeys(self.agents, truncated)
         if self.render_mode == "human":
-            self.frames.append(self._frame())
+            self.last_frame = self._frame()
         if declared or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
@@ -260,11 +260,11 @@ class ThreatSearchEnv(ParallelEnv):
         frame = self._frame()
         if self.render_mode == "rgb_array":
             return frame
-        self.frames.append(frame)
+        self.last_frame = frame
         return None
 
     def close(self) -> None:
-        self.frames = []
+        self.last_frame = None
 
     def _frame(self) -> np.ndarray:
         from envs.rendering import render_rgb
