@@ -171,7 +171,18 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     sc.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_param_options(sc)
+
+    # The process commands live in comms (they need Zenoh): imported only when one is asked for.
+    for name, text in PROCESS_COMMANDS.items():
+        sub.add_parser(name, help=text, add_help=False)
     return parser
+
+
+PROCESS_COMMANDS = {
+    "world": "the simulated sea and sensors of a mission over Zenoh (its own --help)",
+    "agent": "one drone as its own process over Zenoh (its own --help)",
+    "launch": "a world and N agents as separate processes on loopback (its own --help)",
+}
 
 
 def _add_monte_carlo_options(parser: argparse.ArgumentParser, runs: int) -> None:
@@ -346,6 +357,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in PROCESS_COMMANDS:
+        from comms import processes
+
+        entry = {"world": processes.world_main, "agent": processes.agent_main, "launch": processes.launch_main}
+        return entry[argv[0]](argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     commands = {

@@ -1,0 +1,974 @@
+"""The deployable processes of a mission: ``world``, ``agent`` and ``launch`` (DESIGN.md, "Wire and processes").
+
+- ``world`` simulates the sea, the target and every drone's sensor with :class:`swarm.world.Mission`'s seed
+  layout, answers the drones' scan and start queries, judges the earliest declaration and publishes the
+  outcome.
+- ``agent`` is one drone: the paper's policy, its :class:`~swarm.threatmap.ThreatMap` and
+  :class:`~swarm.fusion.Fusion`, with evidence, poses and intents on a :class:`~comms.zenoh_bus.ZenohBus`
+  as :mod:`envs.threat_search` has them on the in-process bus.
+- ``launch`` starts a world and N agents on loopback, waits for the outcome and always stops them.
+
+Keys (besides :mod:`comms.zenoh_bus`'s):
+
+| key                                  | what                                                          |
+|--------------------------------------|---------------------------------------------------------------|
+| ``swarm/<M>/world/start/<id>``       | queryable: drone ``id``'s start cell                          |
+| ``swarm/<M>/world/scan/<id>``        | queryable: the report of ``n`` scans of drone ``id``'s sensor |
+| ``swarm/<M>/world/status``           | the outcome (put once, when the mission is over)              |
+| ``swarm/<M>/world/alive``            | liveliness token: present while the world runs                |
+| ``swarm/<M>/drone/<id>/declare``     | a drone's declaration (cell, time)                            |
+| ``swarm/<M>/drone/<id>/report``      | a drone's clock and counters (with each pose; ``done`` at end) |
+
+These control payloads are JSON objects naming their mission (and drone), followed by an HMAC-SHA256 tag
+under the mission's key when there is one, so that a drone without the key can neither declare nor stop
+the others, nor replay one drone's message as another's or an old mission's as this one's. Scan and start queries are
+not authenticated: they stand for the drone's own sensor driver, which on hardware is on board.
+
+Each drone's clock is its own: a scan takes ``tau0``, a flight or a surface move its length over the
+speed, and ``--time-scale`` seconds of wall time pass per unit of simulated time (0: as fast as possible).
+The world knows each drone's clock from its queries and reports. It holds the scan queries of a drone
+whose clock is more than ``--max-lead`` ahead of the slowest drone's, so that the drones interleave about
+as the simulator's events do however the processes are scheduled, and it judges the earliest declaration
+once every live drone's clock has passed it (or after a grace period): a drone cannot win on wall time.
+An agent's clock also moves up to the time of any evidence it fuses (a Lamport clock): a declaration made
+on another drone's evidence is no earlier than that evidence.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import contextlib
+import hashlib
+import hmac
+import json
+import math
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import zenoh
+
+from comms.codec import TAG_SIZE, Decoder, encode
+from comms.evidence import message_to_update, update_to_message
+from comms.message import Kind, Message
+from comms.zenoh_bus import ZenohBus, add_network_arguments, alive_key, config_from_args, make_config
+from swarm.actions import Action, Fly, Observation, Scan
+from swarm.fusion import Fusion
+from swarm.params import SearchParams
+from swarm.policies import make_policy
+from swarm.sensor import Cell, ScanReport
+from swarm.threatmap import ThreatMap, logit
+from swarm.world import Mission
+
+QUERY_TIMEOUT: Final = 30.0
+"""Seconds an agent waits for the world to answer one query (the world holds the scans of a drone ahead)."""
+JOIN_TIMEOUT: Final = 15.0
+"""Seconds an agent waits for the world and its peers at start."""
+JUDGE_GRACE: Final = 10.0
+"""Wall seconds the world waits at most, after the first declaration, for slower drones' clocks to pass it
+(a live drone's clock does pass it, with its next scan query: the wait only guards against a stuck drone)."""
+# control messages are few and small, and a lost declaration or status would stall the mission
+_BLOCK: Final = zenoh.CongestionControl.BLOCK
+PHASE_SCAN, PHASE_FLY, PHASE_MOVE = 0, 1, 2
+"""Phase codes of pose messages."""
+
+
+# ----------------------------------------------------------------------------------------- keys
+
+
+def world_key(mission: int, *chunks: object) -> str:
+    """``swarm/<mission>/world/<chunks...>``."""
+    return "/".join(("swarm", str(mission), "world", *map(str, chunks)))
+
+
+def control_key(mission: int, drone: int | str, what: str) -> str:
+    """A drone's control key: ``swarm/<mission>/drone/<drone>/<what>`` (``declare`` or ``report``)."""
+    return f"swarm/{mission}/drone/{drone}/{what}"
+
+
+def seal(obj: dict[str, Any], key: bytes | None) -> bytes:
+    """JSON of ``obj``, followed by its HMAC-SHA256 tag under ``key`` (none without a key)."""
+    body = json.dumps(obj, separators=(",", ":")).encode()
+    return body if key is None else body + hmac.new(key, body, hashlib.sha256).digest()
+
+
+def unseal(data: bytes, key: bytes | None) -> dict[str, Any] | None:
+    """The object :func:`seal` made, or None if the tag is wrong or the bytes are not a JSON object."""
+    body = data
+    if key is not None:
+        body, tag = data[:-TAG_SIZE], data[-TAG_SIZE:]
+        if len(data) < TAG_SIZE or not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), tag):
+            return None
+    try:
+        obj = json.loads(body)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return obj if isinstance(obj, dict) else None
+
+
+# ------------------------------------------------------------------------------------ arguments
+
+
+def _cell_arg(text: str) -> Cell:
+    try:
+        x, y = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a cell as X,Y (e.g. 35,60)") from None
+    return x, y
+
+
+def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags every process shares: mission, team, seed, model parameters, time scale and key."""
+    parser.add_argument("--mission", type=int, default=1, help="mission id (u32; default: 1)")
+    parser.add_argument("--drones", type=int, default=2, help="number of drones in the team (default: 2)")
+    parser.add_argument("--seed", type=int, default=0, help="mission seed (default: 0)")
+    parser.add_argument("--target", type=_cell_arg, default=None, help="target cell X,Y (default: drawn)")
+    params = parser.add_argument_group("model parameters (defaults: the paper's)")
+    params.add_argument("--b", type=int, default=SearchParams.b, help="grid size b (cells per side)")
+    params.add_argument("--a", type=float, default=SearchParams.a, help="sensor range constant a")
+    params.add_argument("--t-max", type=float, default=SearchParams.t_max, help="time budget t_max")
+    parser.add_argument(
+        "--time-scale", type=float, default=0.0, help="wall seconds per unit of simulated time (0: as fast as possible)"
+    )
+    keys = parser.add_mutually_exclusive_group()
+    keys.add_argument("--key-file", type=Path, help="file holding the mission's key (its bytes)")
+    keys.add_argument("--key-env", metavar="VAR", help="environment variable holding the mission's key (UTF-8)")
+    keys.add_argument("--insecure", action="store_true", help="run without a key: messages are not authenticated")
+
+
+def params_from_args(args: argparse.Namespace) -> SearchParams:
+    """The :class:`SearchParams` of the mission flags (raises ValueError for invalid values)."""
+    return SearchParams(b=args.b, a=args.a, t_max=args.t_max)
+
+
+def key_from_args(args: argparse.Namespace) -> bytes | None:
+    """The mission's key, or None with ``--insecure``; ValueError when neither is given or the key is empty."""
+    if args.key_file is not None:
+        key = args.key_file.read_bytes()
+    elif args.key_env is not None:
+        key = os.environ.get(args.key_env, "").encode()
+    elif args.insecure:
+        return None
+    else:
+        raise ValueError("a mission needs a key: give --key-file FILE or --key-env VAR (or --insecure)")
+    if not key:
+        raise ValueError("the mission's key is empty")
+    return key
+
+
+def add_world_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``world``."""
+    add_mission_arguments(parser)
+    _add_max_lead(parser)
+    add_network_arguments(parser)
+
+
+def _add_max_lead(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--max-lead",
+        type=float,
+        default=10.0,
+        help="hold a drone's scans while its clock is more than this much simulated time ahead of the slowest "
+        "drone's (default: 10; inf: never), so that drones interleave as in the simulator whatever their CPU",
+    )
+
+
+def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``agent``."""
+    parser.add_argument("--id", type=int, required=True, help="this drone's id, in [0, drones)")
+    parser.add_argument("--period", type=float, default=5.0, help="simulated time between evidence messages")
+    parser.add_argument("--keyframe-every", type=int, default=20, help="every this many evidence messages is full")
+    add_mission_arguments(parser)
+    add_network_arguments(parser)
+
+
+def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``launch``."""
+    add_mission_arguments(parser)
+    _add_max_lead(parser)
+    parser.add_argument("--period", type=float, default=5.0, help="simulated time between evidence messages")
+    parser.add_argument("--timeout", type=float, default=120.0, help="wall seconds before the mission is stopped")
+    parser.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    parser.add_argument(
+        "--wrong-key-drone", type=int, default=None, help="give this drone a different key (to test rejection)"
+    )
+
+
+def _checked(args: argparse.Namespace) -> tuple[SearchParams, bytes | None]:
+    params = params_from_args(args)
+    key = key_from_args(args)
+    if not 1 <= args.drones <= 1000:
+        raise ValueError(f"--drones={args.drones}: must be in [1, 1000]")
+    return params, key
+
+
+def _install_sigterm() -> None:
+    # SIGTERM (launch stopping a child) must unwind the with-blocks: an unclosed Zenoh session can hang
+    # the interpreter at exit, and the agent's counters are printed on the way out.
+    def stop(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    with contextlib.suppress(ValueError):  # not in the main thread: leave the handler alone
+        signal.signal(signal.SIGTERM, stop)
+
+
+def _parse(add: Callable[[argparse.ArgumentParser], None], argv: Sequence[str] | None, prog: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog=prog)
+    add(parser)
+    return parser.parse_args(argv)
+
+
+# ---------------------------------------------------------------------------------------- world
+
+
+def _report_json(report: ScanReport) -> dict[str, Any]:
+    return {"scan": report.scan.tolist(), "cells": report.cells.tolist()}
+
+
+def _report_from_json(obj: dict[str, Any]) -> ScanReport:
+    scan = np.asarray(obj["scan"], dtype=np.int64).reshape(-1)
+    cells = np.asarray(obj["cells"], dtype=np.int64).reshape(-1, 2)
+    return ScanReport(scan=scan, cells=cells)
+
+
+@dataclass
+class _DroneView:
+    """What the world knows of one drone."""
+
+    clock: float = 0.0
+    done: bool = False
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+class WorldService:
+    """The world's state: the scenario (Mission's seed layout), the drones' clocks and the declarations."""
+
+    def __init__(
+        self, params: SearchParams, seed: int, n_drones: int, target: Cell | None, max_lead: float = math.inf
+    ) -> None:
+        self.params = params
+        self.max_lead = max_lead
+        """How far (simulated time) a drone's clock may run ahead of the slowest awaited drone's."""
+        # Mission draws the target, the starts and each drone's sensor streams exactly as the simulator does
+        self.mission = Mission(params, seed=seed, n_drones=n_drones, target=target, record=False)
+        self.drones = [_DroneView() for _ in range(n_drones)]
+        self.declarations: list[tuple[float, int, Cell]] = []
+        self.rejected = 0
+        """Control messages and queries dropped (bad tag, bad payload, unknown drone)."""
+        self.untrusted: set[int] = set()
+        """Drones that sent a control message the key does not authenticate: they are not waited for."""
+
+    def start(self, drone: int) -> dict[str, Any]:
+        x, y = self.mission.drones[drone].position
+        return {"x": x, "y": y, "b": self.params.b}
+
+    def check_scan(self, drone: int, request: Any) -> float:
+        """The time of a valid scan request (and the drone's clock is at least that), else ValueError."""
+        x, y, n, now = int(request["x"]), int(request["y"]), int(request["n"]), float(request["time"])
+        if not (0 <= x < self.params.b and 0 <= y < self.params.b) or not 1 <= n <= 10_000 or not math.isfinite(now):
+            raise ValueError(f"bad scan request {request!r}")
+        view = self.drones[drone]
+        view.clock = max(view.clock, now)
+        return now
+
+    def horizon(self, live: set[int], seen: set[int]) -> float:
+        """Latest request time served now: ``max_lead`` past the clock of the slowest drone still searching.
+
+        The slowest drone's own request is always within it, so holding the others never deadlocks.
+        """
+        clocks = [self.drones[i].clock for i in self._awaited(live, seen) if not self.drones[i].done]
+        return min(clocks, default=math.inf) + self.max_lead
+
+    def scan(self, drone: int, request: dict[str, Any]) -> dict[str, Any]:
+        """The report of the scans ``request`` (checked by :meth:`check_scan`) asks of ``drone``'s sensor."""
+        position = (int(request["x"]), int(request["y"]))
+        n = int(request["n"])
+        view = self.drones[drone]
+        view.clock = max(view.clock, float(request["time"]) + n * self.params.tau0)
+        state = self.mission.drones[drone]
+        return _report_json(self.mission.sensor.sample(state.sensor_streams, position, self.mission.target, n))
+
+    def declare(self, drone: int, obj: dict[str, Any]) -> None:
+        cell = (int(obj["x"]), int(obj["y"]))
+        self.declarations.append((float(obj["time"]), drone, cell))
+        self.drones[drone].clock = max(self.drones[drone].clock, float(obj["time"]))
+
+    def report(self, drone: int, obj: dict[str, Any]) -> None:
+        view = self.drones[drone]
+        view.clock = max(view.clock, float(obj.get("time", 0.0)))
+        view.done = view.done or bool(obj.get("done", False))
+        view.report = {k: obj[k] for k in ("sent", "received", "rejected", "accepted") if k in obj}
+
+    def outcome(self, live: set[int], seen: set[int], force: bool) -> dict[str, Any] | None:
+        """The status once the mission is decided, else None; ``force`` decides with what is known.
+
+        ``live`` are the drones whose token is up, ``seen`` those whose token ever was: a drone not yet
+        seen is still awaited, a drone seen and gone can change nothing any more, and neither can one
+        whose messages the key rejects.
+        """
+        p = self.params
+        waiting = [i for i in self._awaited(live, seen) if not self.drones[i].done]
+        if self.declarations:
+            first = min(self.declarations)
+            if not force and any(self.drones[i].clock < first[0] for i in waiting):
+                return None
+            now, by, cell = first
+            miss = max(abs(cell[0] - self.mission.target[0]), abs(cell[1] - self.mission.target[1]))
+            found = {"found": True, "correct": miss == 0, "within_one": miss <= 1, "declared_by": by}
+            return self._status(search_time=now, declared_cell=list(cell), **found)
+        if waiting and not force:
+            return None
+        return self._status(found=False, correct=False, within_one=False, declared_by=None, search_time=p.t_max)
+
+    def _awaited(self, live: set[int], seen: set[int]) -> list[int]:
+        return [i for i in range(len(self.drones)) if (i in live or i not in seen) and i not in self.untrusted]
+
+    def _status(self, **fields: Any) -> dict[str, Any]:
+        return {
+            **fields,
+            "declared_cell": fields.get("declared_cell"),
+            "target": list(self.mission.target),
+            "drones": [
+                dict(view.report, clock=view.clock, done=view.done, trusted=i not in self.untrusted)
+                for i, view in enumerate(self.drones)
+            ],
+            "rejected": self.rejected,
+        }
+
+
+def world_main(argv: Sequence[str] | None = None) -> int:
+    """``world``: serve the scenario, judge the mission, publish and print its status (0: decided, 2: bad flags)."""
+    return world_command(_parse(add_world_arguments, argv, "swarm-search world"))
+
+
+def world_command(args: argparse.Namespace) -> int:
+    """``world`` on arguments parsed by a parser set up with :func:`add_world_arguments` (e.g. a subcommand's)."""
+    _install_sigterm()
+    try:
+        params, key = _checked(args)
+        service = WorldService(params, args.seed, args.drones, args.target, max_lead=args.max_lead)
+        conf = config_from_args(args)
+    except ValueError as error:
+        print(f"world: {error}", file=sys.stderr)
+        return 2
+    status = run_world(service, conf, args.mission, key)
+    print(json.dumps(status), flush=True)
+    return 0
+
+
+def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: bytes | None) -> dict[str, Any]:
+    """Serve ``service`` on a session opened with ``conf`` until the mission is decided; its status."""
+    ring = zenoh.handlers.RingChannel
+    n = len(service.drones)
+    with contextlib.ExitStack() as stack:
+        session = stack.enter_context(zenoh.open(conf))
+        starts = [
+            stack.enter_context(session.declare_queryable(world_key(mission, "start", i), ring(64))) for i in range(n)
+        ]
+        scans = [
+            stack.enter_context(session.declare_queryable(world_key(mission, "scan", i), ring(64))) for i in range(n)
+        ]
+        controls = {
+            what: stack.enter_context(session.declare_subscriber(control_key(mission, "*", what), ring(4096)))
+            for what in ("declare", "report")
+        }
+        alive = stack.enter_context(
+            session.liveliness().declare_subscriber(alive_key(mission, "*"), ring(1024), history=True)
+        )
+        stack.enter_context(session.liveliness().declare_token(world_key(mission, "alive")))
+        live: set[int] = set()
+        seen: set[int] = set()
+        judge_by: float | None = None
+        status: dict[str, Any] | None = None
+        # scan queries of drones too far ahead, by drone, oldest first: (request time, request, query)
+        held: list[collections.deque[tuple[float, dict[str, Any], zenoh.Query]]] = [
+            collections.deque() for _ in range(n)
+        ]
+        while status is None:
+            busy = False
+            # starts are the barrier: no drone begins before the whole team is up (and so subscribed)
+            for i, queryable in enumerate(starts if len(seen) == n else ()):
+                while (query := queryable.try_recv()) is not None:
+                    busy = True
+                    with query:
+                        query.reply(world_key(mission, "start", i), json.dumps(service.start(i)))
+            for i, queryable in enumerate(scans):
+                while (query := queryable.try_recv()) is not None:
+                    busy = True
+                    try:
+                        request = json.loads(query.payload.to_bytes() if query.payload else b"")
+                        held[i].append((service.check_scan(i, request), request, query))
+                    except (ValueError, KeyError, TypeError):
+                        service.rejected += 1
+                        with query:  # finalized without a reply: the requester stops waiting
+                            pass
+            horizon = service.horizon(live, seen)
+            for i, queue in enumerate(held):
+                while queue and queue[0][0] <= horizon:
+                    busy = True
+                    _, request, query = queue.popleft()
+                    with query:
+                        query.reply(world_key(mission, "scan", i), json.dumps(service.scan(i, request)))
+            for what, subscriber in controls.items():
+                while (sample := subscriber.try_recv()) is not None:
+                    busy = True
+                    drone = _drone_of(str(sample.key_expr), n)
+                    obj = unseal(sample.payload.to_bytes(), key)
+                    if obj is not None and (obj.get("mission") != mission or obj.get("drone") != drone):
+                        obj = None
+                    try:
+                        if drone is not None and obj is None:
+                            service.untrusted.add(drone)
+                        if drone is None or obj is None:
+                            raise ValueError("not a control message of this mission")
+                        (service.declare if what == "declare" else service.report)(drone, obj)
+                    except (ValueError, KeyError, TypeError):
+                        service.rejected += 1
+            while (sample := alive.try_recv()) is not None:
+                drone = _drone_of(str(sample.key_expr), n)
+                if drone is not None:
+                    (live.add if sample.kind == zenoh.SampleKind.PUT else live.discard)(drone)
+                    seen.add(drone)
+            if service.declarations and judge_by is None:
+                judge_by = time.monotonic() + JUDGE_GRACE
+            # every drone that joined has gone: nobody is left to declare
+            gone = bool(seen) and not live
+            force = gone or (judge_by is not None and time.monotonic() > judge_by)
+            status = service.outcome(live, seen, force)
+            if not busy:
+                time.sleep(0.0005)
+        for queue in held:
+            for _, _, query in queue:
+                with query:  # the mission is over: release the drones still waiting
+                    pass
+        status.update(forced=force, mission=mission)
+        session.put(world_key(mission, "status"), seal(status, key), congestion_control=_BLOCK)
+        # the put is asynchronous: give it time to leave before the session closes
+        time.sleep(0.2)
+    return status
+
+
+def _drone_of(key: str, n: int) -> int | None:
+    """The drone id of a ``swarm/<M>/drone/<id>/...`` or ``swarm/<M>/alive/<id>`` key, if in [0, n)."""
+    chunks = key.split("/")
+    text = chunks[3] if len(chunks) > 3 and chunks[2] == "drone" else chunks[-1]
+    if not text.isdigit() or (len(text) > 1 and text[0] == "0"):
+        return None
+    drone = int(text)
+    return drone if drone < n else None
+
+
+# ---------------------------------------------------------------------------------------- agent
+
+
+def policy_seed(seed: int, n_drones: int, drone: int) -> np.random.SeedSequence:
+    """Drone ``drone``'s policy seed, as :class:`swarm.world.Mission` spawns it."""
+    streams = np.random.SeedSequence(seed).spawn(1 + n_drones)
+    return streams[1 + drone].spawn(2)[1]
+
+
+@dataclass
+class AgentStats:
+    """What an agent prints when it exits."""
+
+    drone: int
+    clock: float = 0.0
+    scans: int = 0
+    declared: bool = False
+    status: dict[str, Any] | None = None
+
+
+class Agent:
+    """One drone: its map, fusion and policy, driven over a :class:`ZenohBus` and a world link."""
+
+    def __init__(self, args: argparse.Namespace, params: SearchParams, key: bytes | None) -> None:
+        self.args = args
+        self.params = params
+        self.key = key
+        self.id: int = args.id
+        self.mission: int = args.mission
+        self.shape = (params.b, params.b)
+        self.threat_map = ThreatMap(params)
+        self.fusion = Fusion(self.id, self.threat_map, keyframe_every=args.keyframe_every)
+        rng = np.random.default_rng(policy_seed(args.seed, args.drones, self.id))
+        self.policy = make_policy("intermittent", params, rng, suspect_radius=params.sensing_radius)
+        self.decoder = Decoder(self.shape, key=key, reject_replays=True)
+        self.stop_logodds = logit(1.0 - params.eps)
+        self.intents: dict[int, tuple[Cell, int]] = {}
+        self.seq = {"pose": 0, "intent": 0}
+        self.stats = AgentStats(self.id)
+        self.position: Cell = (0, 0)
+        self.last_action: Action | None = None
+        self.last_flight: float | None = None
+        self.last_published = -math.inf
+        self.world_gone = False
+        self.status_rejected = 0
+
+    # ---- wiring
+
+    def run(self, conf: zenoh.Config, link_conf: zenoh.Config) -> AgentStats:
+        """Join, search and wait for the status; ``link_conf`` opens the world link's session."""
+        with contextlib.ExitStack() as stack:
+            self.bus = stack.enter_context(ZenohBus(conf, self.mission, self.id))
+            self.bus.set_keyframe_provider(self._keyframe)
+            # the world link: a session of its own, since ZenohBus keeps its session to itself
+            self.link = stack.enter_context(zenoh.open(link_conf))
+            ring = zenoh.handlers.RingChannel
+            self.status_sub = stack.enter_context(
+                self.link.declare_subscriber(world_key(self.mission, "status"), ring(16))
+            )
+            self.world_alive = stack.enter_context(
+                self.link.liveliness().declare_subscriber(world_key(self.mission, "alive"), ring(16), history=True)
+            )
+            self._join()
+            self._search()
+            self._wait_status()
+        return self.stats
+
+    def _join(self) -> None:
+        deadline = time.monotonic() + JOIN_TIMEOUT
+        start = None
+        while start is None:
+            if time.monotonic() > deadline:
+                raise TimeoutError("the world did not answer the start query")
+            start = self._query("start", None, timeout=1.0)
+        self.position = (int(start["x"]), int(start["y"]))
+        # wait for the whole team, so that no early evidence goes to a peer not yet subscribed
+        others = set(range(self.args.drones)) - {self.id}
+        while not others <= self.bus.peers() and time.monotonic() < deadline:
+            self.bus.drain()
+            time.sleep(0.01)
+
+    def _query(
+        self, what: str, payload: dict[str, Any] | None, timeout: float = QUERY_TIMEOUT
+    ) -> dict[str, Any] | None:
+        replies = self.link.get(
+            world_key(self.mission, what, self.id),
+            payload=None if payload is None else json.dumps(payload),
+            timeout=timeout,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        for reply in replies:
+            if reply.ok is not None:
+                return json.loads(reply.ok.payload.to_bytes())
+        return None
+
+    def _keyframe(self) -> bytes:
+        update = self.fusion.keyframe(self.stats.clock)
+        return encode(update_to_message(update, mission=self.mission, sender=self.id, shape=self.shape), self.key)
+
+    # ---- receiving
+
+    def _receive(self) -> bool:
+        """Drain the bus and the world link; whether the mission is over for this drone."""
+        for _channel, _sender, data in self.bus.drain():
+            message = self.decoder.decode(data)
+            if message is None or message.mission != self.mission or message.origin == self.id:
+                continue
+            if message.kind is Kind.INTENT:
+                self.intents[message.origin] = (message.cell(), int(message.values[0]))
+            elif message.kind in (Kind.EVIDENCE, Kind.KEYFRAME) and self.fusion.receive(message_to_update(message)):
+                # a Lamport clock: what this drone knows now it cannot have known before the sender made it,
+                # so a declaration on it is no earlier than that (a late or slow drone cannot win on it)
+                self.stats.clock = max(self.stats.clock, message.time)
+                self._maybe_declare()
+        while (sample := self.status_sub.try_recv()) is not None:
+            status = unseal(sample.payload.to_bytes(), self.key)
+            if status is None or status.get("mission") != self.mission:
+                self.status_rejected += 1
+            else:
+                self.stats.status = status
+        while (sample := self.world_alive.try_recv()) is not None:
+            self.world_gone = sample.kind == zenoh.SampleKind.DELETE
+        return self.stats.status is not None or self.world_gone
+
+    # ---- acting
+
+    def _search(self) -> None:
+        p = self.params
+        while not self._receive() and not self.stats.declared:
+            obs = Observation(
+                position=self.position,
+                time=self.stats.clock,
+                threat_map=self.threat_map,
+                last_action=self.last_action,
+                last_flight_length=self.last_flight,
+                intents=tuple(self.intents.values()),
+            )
+            action = self.policy.act(obs)
+            if isinstance(action, Scan):
+                if not self._scan(action):
+                    return
+                continue
+            speed = p.V0 if isinstance(action, Fly) else p.v0
+            length = p.R0 * math.dist(self.position, action.cell)
+            if self.stats.clock + length / speed > p.t_max:
+                return
+            if isinstance(action, Fly):
+                self.last_flight = length
+            self._publish_intent(action.cell)
+            self._advance(length / speed)
+            self.position = action.cell
+            self.last_action = action
+            self._publish_pose(PHASE_FLY if isinstance(action, Fly) else PHASE_MOVE)
+
+    def _scan(self, action: Scan) -> bool:
+        """Scan ``action.count`` times, one query each; False when the time budget is spent."""
+        p = self.params
+        for _ in range(action.count):
+            if self.stats.clock + p.tau0 > p.t_max + 1e-9:
+                return False
+            request = {"x": self.position[0], "y": self.position[1], "n": 1, "time": self.stats.clock}
+            reply = self._query("scan", request)
+            if reply is None:
+                # no answer is normal when the world has just ended the mission (its token goes with it)
+                if self._world_ended(timeout=2.0):
+                    return False
+                raise TimeoutError("the world did not answer a scan query")
+            report = _report_from_json(reply)
+            _, stopped = self.threat_map.integrate(self.position, 1, report, self.stop_logodds)
+            self._advance(p.tau0)
+            self.stats.scans += 1
+            if self.stats.clock - self.last_published >= self.args.period:
+                self._publish_evidence()
+            if stopped:
+                self._maybe_declare()
+            # between scans, take in what the others sent: they may declare, or their evidence may
+            if self._receive() or self.stats.declared:
+                return True
+        self.last_action = action
+        return True
+
+    def _world_ended(self, timeout: float) -> bool:
+        """Whether the status arrives or the world's token goes within ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while not self._receive():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def _advance(self, duration: float) -> None:
+        if self.args.time_scale > 0:
+            time.sleep(self.args.time_scale * duration)
+        self.stats.clock += duration
+
+    def _maybe_declare(self) -> None:
+        if self.stats.declared or self.threat_map.logodds.max() < self.stop_logodds:
+            return
+        x, y = self.threat_map.argmax()
+        self.stats.declared = True
+        self.link.put(
+            control_key(self.mission, self.id, "declare"),
+            seal({**self._signature(), "x": x, "y": y, "time": self.stats.clock}, self.key),
+            congestion_control=_BLOCK,
+        )
+
+    def _publish_evidence(self) -> None:
+        self.last_published = self.stats.clock
+        update = self.fusion.outgoing(self.stats.clock)
+        if update is not None:
+            message = update_to_message(update, mission=self.mission, sender=self.id, shape=self.shape)
+            self.bus.publish("evidence", encode(message, self.key))
+        self._publish_pose(PHASE_SCAN)
+
+    def _publish_pose(self, phase: int) -> None:
+        message = Message.pose(
+            mission=self.mission,
+            origin=self.id,
+            seq=self._next("pose"),
+            time=self.stats.clock,
+            shape=self.shape,
+            cell=self.position,
+            phase=phase,
+        )
+        self.bus.publish("pose", encode(message, self.key))
+        self._report(done=False)
+
+    def _publish_intent(self, cell: Cell) -> None:
+        scans = max(1, round(self.params.n))
+        message = Message.intent(
+            mission=self.mission,
+            origin=self.id,
+            seq=self._next("intent"),
+            time=self.stats.clock,
+            shape=self.shape,
+            cell=cell,
+            scans=scans,
+        )
+        self.bus.publish("intent", encode(message, self.key))
+
+    def _next(self, channel: str) -> int:
+        self.seq[channel] += 1
+        return self.seq[channel]
+
+    def counters(self) -> dict[str, int]:
+        return {
+            "sent": self.bus.counters.messages_sent,
+            "received": self.bus.counters.messages_received,
+            "accepted": self.decoder.accepted,
+            "rejected": self.decoder.total_rejected + sum(self.bus.rejected.values()),
+        }
+
+    def _signature(self) -> dict[str, int]:
+        return {"mission": self.mission, "drone": self.id}
+
+    def _report(self, done: bool) -> None:
+        body = {**self._signature(), "time": self.stats.clock, "done": done, **self.counters()}
+        self.link.put(control_key(self.mission, self.id, "report"), seal(body, self.key), congestion_control=_BLOCK)
+
+    def _wait_status(self) -> None:
+        """Tell the world this drone is done, then keep serving until the status comes or the world goes."""
+        self._report(done=True)
+        self._world_ended(timeout=60.0)
+
+
+def _any_port(endpoint: str) -> str:
+    """``endpoint`` on a port the system picks (``tcp/127.0.0.1:7447`` -> ``tcp/127.0.0.1:0``).
+
+    The world link's session listens on the bus's interface but cannot share its port.
+    """
+    address, sep, port = endpoint.rpartition(":")
+    return f"{address}:0" if sep and port.isdigit() else endpoint
+
+
+def agent_main(argv: Sequence[str] | None = None) -> int:
+    """``agent``: run one drone to the end of the mission; prints its counters as JSON (0: status seen)."""
+    return agent_command(_parse(add_agent_arguments, argv, "swarm-search agent"))
+
+
+def agent_command(args: argparse.Namespace) -> int:
+    """``agent`` on arguments parsed by a parser set up with :func:`add_agent_arguments` (e.g. a subcommand's)."""
+    _install_sigterm()
+    try:
+        params, key = _checked(args)
+        if not 0 <= args.id < args.drones:
+            raise ValueError(f"--id={args.id}: must be in [0, {args.drones})")
+        conf = config_from_args(args)
+        link_conf = make_config(
+            mode=args.mode,
+            connect=args.connect,
+            listen=[_any_port(endpoint) for endpoint in args.listen],
+            config_file=args.config,
+            multicast_scouting=not args.no_multicast_scouting,
+            extra=args.cfg,
+        )
+    except ValueError as error:
+        print(f"agent: {error}", file=sys.stderr)
+        return 2
+    agent = Agent(args, params, key)
+    code = 1
+    try:
+        stats = agent.run(conf, link_conf)
+        code = 0 if stats.status is not None or agent.world_gone else 1
+    finally:
+        # printed on every way out (SIGTERM included), so launch can read the counters
+        with contextlib.suppress(Exception):
+            line = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
+            line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
+            line.update(agent.counters())
+            print(json.dumps(line), flush=True)
+    return code
+
+
+# --------------------------------------------------------------------------------------- launch
+
+
+def free_ports(count: int) -> list[int]:
+    """``count`` distinct loopback ports free now (a race with other programs is possible, not likely)."""
+    with contextlib.ExitStack() as stack:
+        probes = [stack.enter_context(socket.socket()) for _ in range(count)]
+        for probe in probes:
+            probe.bind(("127.0.0.1", 0))
+        return [probe.getsockname()[1] for probe in probes]
+
+
+def _shared_flags(args: argparse.Namespace) -> list[str]:
+    flags = ["--mission", str(args.mission), "--drones", str(args.drones), "--seed", str(args.seed)]
+    flags += ["--b", str(args.b), "--a", str(args.a), "--t-max", str(args.t_max), "--time-scale", str(args.time_scale)]
+    if args.target is not None:
+        flags += ["--target", f"{args.target[0]},{args.target[1]}"]
+    return flags
+
+
+def _key_flags(args: argparse.Namespace) -> list[str]:
+    if args.insecure:
+        return ["--insecure"]
+    if args.key_file is not None:
+        return ["--key-file", str(args.key_file.resolve())]
+    return ["--key-env", args.key_env]
+
+
+def _net_flags(port: int, connect: Sequence[int]) -> list[str]:
+    flags = ["--mode", "peer", "--no-multicast-scouting", "--listen", f"tcp/127.0.0.1:{port}"]
+    for other in connect:
+        flags += ["--connect", f"tcp/127.0.0.1:{other}"]
+    return flags
+
+
+@dataclass
+class _Child:
+    name: str
+    process: subprocess.Popen[bytes]
+    out: Any
+    err: Any
+
+    def last_json(self) -> dict[str, Any] | None:
+        self.out.seek(0)
+        for line in reversed(self.out.read().decode(errors="replace").splitlines()):
+            with contextlib.suppress(ValueError):
+                obj = json.loads(line)
+                if isinstance(obj, dict):
+                    return obj
+        return None
+
+    def stderr_tail(self) -> str:
+        self.err.seek(0)
+        return self.err.read().decode(errors="replace")[-2000:]
+
+
+@contextlib.contextmanager
+def _children() -> Iterator[list[_Child]]:
+    """A list to start children into; on the way out every child still running is stopped."""
+    children: list[_Child] = []
+    try:
+        yield children
+    finally:
+        for child in children:
+            if child.process.poll() is None:
+                child.process.terminate()
+        for child in children:
+            try:
+                child.process.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                child.process.kill()
+                child.process.wait()
+
+
+def _spawn(
+    children: list[_Child],
+    files: contextlib.ExitStack,
+    name: str,
+    entry: str,
+    argv: list[str],
+    env: dict[str, str],
+) -> None:
+    code = f"import sys; from comms.processes import {entry}; sys.exit({entry}(sys.argv[1:]))"
+    # files, not pipes: a child never blocks on a full pipe that nobody reads until the end
+    out = files.enter_context(tempfile.TemporaryFile())  # noqa: SIM115  # closed by the caller's stack
+    err = files.enter_context(tempfile.TemporaryFile())  # noqa: SIM115
+    # a session of its own: a Ctrl-C at the terminal reaches launch only, which stops the children in order
+    process = subprocess.Popen(
+        [sys.executable, "-c", code, *argv], stdout=out, stderr=err, env=env, start_new_session=True
+    )
+    children.append(_Child(name, process, out, err))
+
+
+def run_launch(args: argparse.Namespace) -> dict[str, Any]:
+    """Start a world and ``args.drones`` agents on loopback, wait for the outcome; the launch's report."""
+    params_from_args(args)
+    key_from_args(args)
+    began = time.monotonic()
+    ports = free_ports(1 + args.drones)
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, (root, env.get("PYTHONPATH"))))
+    env["SWARM_SEARCH_WRONG_KEY"] = secrets.token_hex(16)
+    shared = _shared_flags(args)
+    report: dict[str, Any] = {"ok": False, "found": False, "correct": False, "search_time": None}
+    with contextlib.ExitStack() as files:
+        with _children() as children:
+            world_flags = [*shared, "--max-lead", str(args.max_lead), *_key_flags(args), *_net_flags(ports[0], [])]
+            _spawn(children, files, "world", "world_main", world_flags, env)
+            for i in range(args.drones):
+                keys = ["--key-env", "SWARM_SEARCH_WRONG_KEY"] if i == args.wrong_key_drone else _key_flags(args)
+                net = _net_flags(ports[1 + i], ports[: 1 + i])
+                _spawn(
+                    children,
+                    files,
+                    f"agent {i}",
+                    "agent_main",
+                    ["--id", str(i), "--period", str(args.period), *shared, *keys, *net],
+                    env,
+                )
+            deadline = began + args.timeout
+            world = children[0]
+            error = None
+            while world.process.poll() is None:
+                dead = [c for c in children[1:] if c.process.poll() not in (None, 0)]
+                if dead:
+                    error = f"{dead[0].name} exited early with {dead[0].process.returncode}: {dead[0].stderr_tail()}"
+                    break
+                if time.monotonic() > deadline:
+                    error = f"timeout after {args.timeout} s"
+                    break
+                time.sleep(0.02)
+            # the agents stop on the world's status or when its token goes; give them a moment to
+            settled = error is None and world.process.returncode == 0
+            grace = min(deadline, time.monotonic() + 5.0) if settled else time.monotonic()
+            while any(c.process.poll() is None for c in children[1:]) and time.monotonic() < grace:
+                time.sleep(0.02)
+        status = world.last_json() if world.process.returncode == 0 else None
+        if status is None and error is None:
+            error = f"world exited with {world.process.returncode}: {world.stderr_tail()}"
+        if status is not None:
+            report.update(status)
+            report["world_drones"] = status["drones"]
+        report["drones"] = [c.last_json() or {"drone": i} for i, c in enumerate(children[1:])]
+        report["exit_codes"] = [c.process.returncode for c in children]
+        report["stderr"] = {c.name: c.stderr_tail() for c in children if c.process.returncode}
+        report["ok"] = error is None
+        report["error"] = error
+        report["wall_seconds"] = time.monotonic() - began
+    return report
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """A human-readable table of :func:`run_launch`'s report."""
+    lines = [
+        f"found: {report['found']}  correct: {report['correct']}  search time: {report['search_time']}",
+        f"declared: {report.get('declared_cell')}  target: {report.get('target')}  "
+        f"wall: {report['wall_seconds']:.2f} s",
+        f"{'drone':>5} {'clock':>9} {'scans':>6} {'sent':>6} {'received':>9} {'accepted':>9} {'rejected':>9}",
+    ]
+    for i, drone in enumerate(report["drones"]):
+        cells = [drone.get(k, "-") for k in ("clock", "scans", "sent", "received", "accepted", "rejected")]
+        clock = f"{cells[0]:9.2f}" if isinstance(cells[0], float) else f"{cells[0]:>9}"
+        lines.append(f"{i:>5} {clock} " + " ".join(f"{v:>{w}}" for v, w in zip(cells[1:], (6, 6, 9, 9, 9))))
+    if report.get("error"):
+        lines.append(f"error: {report['error']}")
+    return "\n".join(lines)
+
+
+def launch_main(argv: Sequence[str] | None = None) -> int:
+    """``launch``: one mission on loopback; 0 when it ran to a status, 1 otherwise, 2 for bad flags."""
+    return launch_command(_parse(add_launch_arguments, argv, "swarm-search launch"))
+
+
+def launch_command(args: argparse.Namespace) -> int:
+    """``launch`` on arguments parsed by a parser set up with :func:`add_launch_arguments` (e.g. a subcommand's)."""
+    _install_sigterm()
+    try:
+        _checked(args)
+    except ValueError as error:
+        print(f"launch: {error}", file=sys.stderr)
+        return 2
+    try:
+        report = run_launch(args)
+    except KeyboardInterrupt:
+        # the children are already stopped (run_launch's finally): a plain message, not a traceback
+        print("launch: interrupted, mission stopped", file=sys.stderr)
+        return 130
+    print(json.dumps(report) if args.json else format_report(report), flush=True)
+    return 0 if report["ok"] else 1

@@ -1,0 +1,144 @@
+"""The deployable processes: a world and agents as real subprocesses on loopback, through ``launch``.
+
+Each mission is small (a 40 x 40 sea, ``a = 3``) and runs in a couple of seconds; every launch has its own
+hard timeout (``--timeout``) and the test's subprocess another one above it, so nothing can hang.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from comms.processes import WorldService, agent_main, policy_seed, seal, unseal, world_main
+from swarm.params import SearchParams
+from swarm.world import Mission
+
+ROOT = Path(__file__).resolve().parent.parent
+LAUNCH = "import sys; from comms.processes import launch_main; sys.exit(launch_main(sys.argv[1:]))"
+SMALL = ["--b", "40", "--a", "3", "--t-max", "2000"]
+
+
+def launch(*flags: str, timeout: float = 90.0, expect: int = 0) -> dict:
+    """Run ``launch --json`` with ``flags`` in a subprocess; its report (the last line of its output)."""
+    done = subprocess.run(
+        [sys.executable, "-c", LAUNCH, *SMALL, "--timeout", "45", "--json", *flags],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+    )
+    assert done.stdout.strip(), done.stderr
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert done.returncode == expect, report
+    return report
+
+
+def processes_with(marker: str) -> list[int]:
+    """Pids of the processes whose command line holds ``marker`` (read from /proc)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if marker in (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"):
+                    pids.append(int(entry.name))
+            except OSError:
+                continue  # the process ended while we looked
+    return pids
+
+
+def test_seal_round_trip_and_tamper() -> None:
+    key = b"mission key"
+    data = seal({"x": 1, "y": 2, "time": 3.5}, key)
+    assert unseal(data, key) == {"x": 1, "y": 2, "time": 3.5}
+    assert unseal(data, b"other key") is None
+    assert unseal(data[:-1] + bytes([data[-1] ^ 1]), key) is None
+    assert unseal(seal({"a": 1}, None), None) == {"a": 1}
+    assert unseal(b"not json", None) is None
+
+
+def test_world_uses_the_missions_seed_layout() -> None:
+    params = SearchParams(b=40, a=3.0)
+    service = WorldService(params, seed=5, n_drones=3, target=None)
+    mission = Mission(params, seed=5, n_drones=3)
+    assert service.mission.target == mission.target
+    assert [service.start(i)["x"] for i in range(3)] == [d.position[0] for d in mission.drones]
+    for i, drone in enumerate(mission.drones):
+        assert np.array_equal(policy_seed(5, 3, i).generate_state(4), drone.policy_seed.generate_state(4))
+
+
+def test_a_mission_without_a_key_needs_insecure(capsys: pytest.CaptureFixture[str]) -> None:
+    assert world_main(["--drones", "2", *SMALL]) == 2
+    assert agent_main(["--id", "0", "--drones", "2", *SMALL]) == 2
+    assert "needs a key" in capsys.readouterr().err
+
+
+def test_launch_two_drones_find_the_target() -> None:
+    report = launch("--drones", "2", "--seed", "0", "--insecure")
+    assert report["ok"] and report["error"] is None
+    assert report["found"] and report["correct"]
+    assert 0 < report["search_time"] < 2000
+    # every child ran to its end and was reaped by launch
+    assert report["exit_codes"] == [0, 0, 0]
+    assert len(report["drones"]) == 2
+    # the world holds a drone that runs ahead (--max-lead): both search, however they are scheduled
+    assert all(drone["scans"] > 0 for drone in report["drones"])
+    # who hears how much depends on how the processes are scheduled: only the totals are certain
+    assert sum(drone["sent"] for drone in report["drones"]) > 0
+    assert sum(drone["received"] for drone in report["drones"]) > 0
+    assert all(drone["rejected"] == 0 and drone["status_seen"] for drone in report["drones"])
+    assert not report["forced"]
+    print(f"launch wall time: {report['wall_seconds']:.2f} s")
+
+
+def test_a_drone_with_the_wrong_key_is_shut_out(tmp_path: Path) -> None:
+    key_file = tmp_path / "mission.key"
+    key_file.write_bytes(b"0123456789abcdef0123456789abcdef")
+    report = launch("--drones", "3", "--seed", "0", "--key-file", str(key_file), "--wrong-key-drone", "2")
+    assert report["ok"] and report["found"] and report["correct"]
+    assert all(code is not None for code in report["exit_codes"])
+    bad = report["drones"][2]
+    # the intruder accepts nothing of the team's, the world takes nothing of the intruder's (nor waits for it)
+    assert bad["accepted"] == 0 and bad["rejected"] > 0
+    assert [drone["trusted"] for drone in report["world_drones"]] == [True, True, False]
+    assert report["declared_by"] in (0, 1) and not report["forced"]
+
+
+def test_launch_fails_fast_and_stops_the_agents_when_the_world_dies() -> None:
+    # a target off the 40 x 40 grid: the world refuses to start, the agents must not be left waiting
+    report = launch("--drones", "2", "--insecure", "--target", "99,99", expect=1)
+    assert not report["ok"] and "world exited with 2" in report["error"]
+    assert report["wall_seconds"] < 20  # well before the 45 s timeout: launch did not wait for it
+    assert report["exit_codes"][0] == 2 and all(code is not None for code in report["exit_codes"])
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the children")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_launch_stops_its_children_when_interrupted(sig: signal.Signals) -> None:
+    mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
+    # the paper's 100 x 100 sea at 0.05 s per unit of time: minutes of mission, interrupted after a second
+    argv = ["--mission", mission, "--drones", "2", "--insecure", "--time-scale", "0.05", "--timeout", "60"]
+    process = subprocess.Popen(
+        [sys.executable, "-c", LAUNCH, *argv], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT
+    )
+    try:
+        deadline = time.monotonic() + 20
+        while len(processes_with(f"--mission {mission}")) < 4 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(processes_with(f"--mission {mission}")) == 4  # launch, the world and two agents
+        time.sleep(1.0)
+        process.send_signal(sig)
+        code = process.wait(timeout=20)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert code == (130 if sig == signal.SIGINT else 128 + sig)
+    assert processes_with(f"--mission {mission}") == []
