@@ -240,17 +240,7 @@ class Message:
         sender: int | None = None,
     ) -> Message:
         """Where drone ``origin`` is (``(row, col)``) and the code of its current phase."""
-        return cls(
-            Kind.POSE,
-            mission,
-            origin if sender is None else sender,
-            origin,
-            seq,
-            time,
-            shape,
-            np.array([_flat(cell, shape)]),
-            np.array([phase]),
-        )
+        return cls._one_cell(Kind.POSE, mission, origin, seq, time, shape, cell, phase, sender)
 
     @classmethod
     def intent(
@@ -266,17 +256,23 @@ class Message:
         sender: int | None = None,
     ) -> Message:
         """Where drone ``origin`` means to go (``(row, col)``) and how many scans it plans there."""
-        return cls(
-            Kind.INTENT,
-            mission,
-            origin if sender is None else sender,
-            origin,
-            seq,
-            time,
-            shape,
-            np.array([_flat(cell, shape)]),
-            np.array([scans]),
-        )
+        return cls._one_cell(Kind.INTENT, mission, origin, seq, time, shape, cell, scans, sender)
+
+    @classmethod
+    def _one_cell(
+        cls,
+        kind: Kind,
+        mission: int,
+        origin: int,
+        seq: int,
+        time: float,
+        shape: tuple[int, int],
+        cell: tuple[int, int],
+        value: float,
+        sender: int | None,
+    ) -> Message:
+        sender = origin if sender is None else sender
+        return cls(kind, mission, sender, origin, seq, time, shape, np.array([_flat(cell, shape)]), np.array([value]))
 
 
 def _check_payload(kind: Kind, shape: tuple[int, int], cells: np.ndarray, values: np.ndarray) -> None:
