@@ -268,6 +268,11 @@ def _cmd_mc(args: argparse.Namespace) -> int:
         target=args.target,
     )
     result = monte_carlo(scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=not args.no_progress)
+    return _report_monte_carlo(result, args)
+
+
+def _report_monte_carlo(result: Any, args: argparse.Namespace) -> int:
+    """Write ``--out`` if asked and print the summary (JSON with ``--json``)."""
     if args.out:
         result.write(args.out)
     summary = result.summary()
@@ -311,11 +316,7 @@ def _cmd_swarm_mc(args: argparse.Namespace) -> int:
     )
     label = False if args.no_progress else f"{args.mode} N={args.drones}"
     result = swarm_monte_carlo(scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=label)
-    if args.out:
-        result.write(args.out)
-    summary = result.summary()
-    print(json.dumps(summary) if args.json else format_summary(summary))
-    return 0
+    return _report_monte_carlo(result, args)
 
 
 def _cmd_scaling(args: argparse.Namespace) -> int:
