@@ -18,11 +18,14 @@ from collections.abc import Sequence
 from dataclasses import fields
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, get_args
+from typing import TYPE_CHECKING, Any, get_args
 
 from swarm.params import PRESETS, SearchParams, preset
 from swarm.policies import POLICIES
 from swarm.world import PAPER_TARGET
+
+if TYPE_CHECKING:
+    from swarm.montecarlo import MonteCarloResult
 
 
 @lru_cache(maxsize=1)
@@ -271,7 +274,7 @@ def _cmd_mc(args: argparse.Namespace) -> int:
     return _report_monte_carlo(result, args)
 
 
-def _report_monte_carlo(result: Any, args: argparse.Namespace) -> int:
+def _report_monte_carlo(result: MonteCarloResult, args: argparse.Namespace) -> int:
     """Write ``--out`` if asked and print the summary (JSON with ``--json``)."""
     if args.out:
         result.write(args.out)
