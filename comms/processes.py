@@ -30,8 +30,9 @@ The world knows each drone's clock from its queries and reports. It holds the sc
 whose clock is more than ``--max-lead`` ahead of the slowest drone's, so that the drones interleave about
 as the simulator's events do however the processes are scheduled, and it judges the earliest declaration
 once every live drone's clock has passed it (or after a grace period): a drone cannot win on wall time.
-An agent's clock also moves up to the time of any evidence it fuses (a Lamport clock): a declaration made
-on another drone's evidence is no earlier than that evidence.
+An agent holds what it receives until its own clock reaches the time the message was made, and only
+then fuses it: as in the simulator, where a message is delivered at the time it is sent, a drone acts on
+no evidence from its future, and a declaration made on another drone's evidence is no earlier than it.
 """
 
 from __future__ import annotations
@@ -40,7 +41,9 @@ import argparse
 import collections
 import contextlib
 import hashlib
+import heapq
 import hmac
+import itertools
 import json
 import math
 import os
@@ -506,6 +509,9 @@ class Agent:
         self.decoder = Decoder(self.shape, key=key, reject_replays=True)
         self.stop_logodds = logit(1.0 - params.eps)
         self.intents: dict[int, tuple[Cell, int]] = {}
+        self._held: list[tuple[float, int, Message]] = []
+        """Received messages not yet due: a heap by the time they were made."""
+        self._arrivals = itertools.count()
         self.seq = {"pose": 0, "intent": 0}
         self.stats = AgentStats(self.id)
         self.position: Cell = (0, 0)
@@ -576,12 +582,12 @@ class Agent:
             message = self.decoder.decode(data)
             if message is None or message.mission != self.mission or message.origin == self.id:
                 continue
+            heapq.heappush(self._held, (message.time, next(self._arrivals), message))
+        while self._held and self._held[0][0] <= self.stats.clock:
+            message = heapq.heappop(self._held)[2]
             if message.kind is Kind.INTENT:
                 self.intents[message.origin] = (message.cell(), int(message.values[0]))
             elif message.kind in (Kind.EVIDENCE, Kind.KEYFRAME) and self.fusion.receive(message_to_update(message)):
-                # a Lamport clock: what this drone knows now it cannot have known before the sender made it,
-                # so a declaration on it is no earlier than that (a late or slow drone cannot win on it)
-                self.stats.clock = max(self.stats.clock, message.time)
                 self._maybe_declare()
         while (sample := self.status_sub.try_recv()) is not None:
             status = unseal(sample.payload.to_bytes(), self.key)
