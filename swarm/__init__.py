@@ -11,13 +11,14 @@ imports neither PettingZoo nor Zenoh.
 """
 
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
+from swarm.fusion import EvidenceUpdate, Fusion, centralised_logodds
 from swarm.gain import expected_gain
 from swarm.montecarlo import MonteCarloResult, Scenario, monte_carlo
 from swarm.params import PRESETS, SearchParams, preset
 from swarm.policies import POLICIES, Policy, make_policy
 from swarm.sensor import ScanReport, Sensor
 from swarm.threatmap import ThreatMap
-from swarm.world import PAPER_TARGET, SearchResult, World, simulate
+from swarm.world import PAPER_TARGET, Mission, SearchResult, World, simulate
 
 __version__ = "0.1.0"
 
@@ -26,7 +27,10 @@ __all__ = [
     "POLICIES",
     "PRESETS",
     "Action",
+    "EvidenceUpdate",
     "Fly",
+    "Fusion",
+    "Mission",
     "MonteCarloResult",
     "Observation",
     "Policy",
@@ -39,6 +43,7 @@ __all__ = [
     "SurfaceMove",
     "ThreatMap",
     "World",
+    "centralised_logodds",
     "expected_gain",
     "make_policy",
     "monte_carlo",
