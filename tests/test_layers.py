@@ -1,0 +1,16 @@
+"""The layers of DESIGN.md: the model imports neither PettingZoo nor Zenoh."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+
+def test_swarm_imports_neither_pettingzoo_nor_zenoh():
+    code = (
+        "import sys, swarm, swarm.cli, swarm.reproduce, swarm.fusion, swarm.world;"
+        "bad = [m for m in ('pettingzoo', 'gymnasium', 'zenoh', 'envs', 'comms') if m in sys.modules];"
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
