@@ -206,6 +206,17 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--wrong-key-drone", type=int, default=None, help="give this drone a different key (to test rejection)"
     )
+    faults = parser.add_argument_group("fault injection (tests)")
+    faults.add_argument(
+        "--kill-drone", type=int, default=None, metavar="K", help="SIGKILL drone K's process (default: none)"
+    )
+    faults.add_argument(
+        "--kill-after",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="with --kill-drone: kill it S wall seconds after all children started (default: 1)",
+    )
 
 
 def _checked(args: argparse.Namespace) -> tuple[SearchParams, bytes | None]:
@@ -317,8 +328,9 @@ class WorldService:
         """The status once the mission is decided, else None; ``force`` decides with what is known.
 
         ``live`` are the drones whose token is up, ``seen`` those whose token ever was: a drone not yet
-        seen is still awaited, a drone seen and gone can change nothing any more, and neither can one
-        whose messages the key rejects.
+        seen is still awaited, a drone seen and gone (e.g. its process killed: on loopback its token goes
+        at once) can change nothing any more and is not waited for, and neither is one whose messages the
+        key rejects. The status reports the gone drones (``gone`` per drone).
         """
         p = self.params
         waiting = [i for i in self._awaited(live, seen) if not self.drones[i].done]
@@ -329,21 +341,32 @@ class WorldService:
             now, by, cell = first
             miss = max(abs(cell[0] - self.mission.target[0]), abs(cell[1] - self.mission.target[1]))
             found = {"found": True, "correct": miss == 0, "within_one": miss <= 1, "declared_by": by}
-            return self._status(search_time=now, declared_cell=list(cell), **found)
+            return self._status(live, seen, search_time=now, declared_cell=list(cell), **found)
         if waiting and not force:
             return None
-        return self._status(found=False, correct=False, within_one=False, declared_by=None, search_time=p.t_max)
+        return self._status(
+            live, seen, found=False, correct=False, within_one=False, declared_by=None, search_time=p.t_max
+        )
 
     def _awaited(self, live: set[int], seen: set[int]) -> list[int]:
         return [i for i in range(len(self.drones)) if (i in live or i not in seen) and i not in self.untrusted]
 
-    def _status(self, **fields: Any) -> dict[str, Any]:
+    def _status(self, live: set[int], seen: set[int], **fields: Any) -> dict[str, Any]:
+        # ``gone``: the drone's token was up and went before the mission was decided (its process died or
+        # was cut off); ``alive``: its token is up now
         return {
             **fields,
             "declared_cell": fields.get("declared_cell"),
             "target": list(self.mission.target),
             "drones": [
-                dict(view.report, clock=view.clock, done=view.done, trusted=i not in self.untrusted)
+                dict(
+                    view.report,
+                    clock=view.clock,
+                    done=view.done,
+                    trusted=i not in self.untrusted,
+                    alive=i in live,
+                    gone=i in seen and i not in live,
+                )
                 for i, view in enumerate(self.drones)
             ],
             "rejected": self.rejected,
@@ -520,6 +543,9 @@ class Agent:
         self.last_published = -math.inf
         self.world_gone = False
         self.status_rejected = 0
+        self.peers_seen: set[int] = set()
+        self.peers_gone: set[int] = set()
+        """Peers whose liveliness token was up and went while this drone still ran (e.g. a killed drone)."""
 
     # ---- wiring
 
@@ -597,6 +623,9 @@ class Agent:
                 self.stats.status = status
         while (sample := self.world_alive.try_recv()) is not None:
             self.world_gone = sample.kind == zenoh.SampleKind.DELETE
+        peers = self.bus.peers()
+        self.peers_gone |= self.peers_seen - peers
+        self.peers_seen |= peers
         return self.stats.status is not None or self.world_gone
 
     # ---- acting
@@ -783,6 +812,7 @@ def agent_command(args: argparse.Namespace) -> int:
         with contextlib.suppress(Exception):
             line = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
             line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
+            line.update(peers_gone=sorted(agent.peers_gone))
             line.update(agent.counters())
             print(json.dumps(line), flush=True)
     return code
@@ -911,8 +941,18 @@ def run_launch(args: argparse.Namespace) -> dict[str, Any]:
             deadline = began + args.timeout
             world = children[0]
             error = None
+            # --kill-drone: the victim, and once launch has killed it, its non-zero exit is no failure
+            victim = None if args.kill_drone is None else children[1 + args.kill_drone]
+            killed: _Child | None = None
+            kill_at = time.monotonic() + args.kill_after
             while world.process.poll() is None:
-                dead = [c for c in children[1:] if c.process.poll() not in (None, 0)]
+                if victim is not None and "killed" not in report and time.monotonic() >= kill_at:
+                    running = victim.process.poll() is None
+                    if running:
+                        victim.process.send_signal(signal.SIGKILL)
+                        killed = victim
+                    report["killed"] = {"drone": args.kill_drone, "after": time.monotonic() - began, "running": running}
+                dead = [c for c in children[1:] if c is not killed and c.process.poll() not in (None, 0)]
                 if dead:
                     error = f"{dead[0].name} exited early with {dead[0].process.returncode}: {dead[0].stderr_tail()}"
                     break
@@ -934,6 +974,7 @@ def run_launch(args: argparse.Namespace) -> dict[str, Any]:
         report["drones"] = [c.last_json() or {"drone": i} for i, c in enumerate(children[1:])]
         report["exit_codes"] = [c.process.returncode for c in children]
         report["stderr"] = {c.name: c.stderr_tail() for c in children if c.process.returncode}
+        report.setdefault("killed", None)
         report["ok"] = error is None
         report["error"] = error
         report["wall_seconds"] = time.monotonic() - began
@@ -952,6 +993,9 @@ def format_report(report: dict[str, Any]) -> str:
         cells = [drone.get(k, "-") for k in ("clock", "scans", "sent", "received", "accepted", "rejected")]
         clock = f"{cells[0]:9.2f}" if isinstance(cells[0], float) else f"{cells[0]:>9}"
         lines.append(f"{i:>5} {clock} " + " ".join(f"{v:>{w}}" for v, w in zip(cells[1:], (6, 6, 9, 9, 9))))
+    if report.get("killed"):
+        killed = report["killed"]
+        lines.append(f"killed: drone {killed['drone']} at {killed['after']:.2f} s (running: {killed['running']})")
     if report.get("error"):
         lines.append(f"error: {report['error']}")
     return "\n".join(lines)
@@ -967,6 +1011,10 @@ def launch_command(args: argparse.Namespace) -> int:
     _install_sigterm()
     try:
         _checked(args)
+        if args.kill_drone is not None and not 0 <= args.kill_drone < args.drones:
+            raise ValueError(f"--kill-drone={args.kill_drone}: must be in [0, {args.drones})")
+        if not math.isfinite(args.kill_after) or args.kill_after < 0:
+            raise ValueError(f"--kill-after={args.kill_after}: must be a finite number of seconds >= 0")
     except ValueError as error:
         print(f"launch: {error}", file=sys.stderr)
         return 2

@@ -142,3 +142,34 @@ def test_launch_stops_its_children_when_interrupted(sig: signal.Signals) -> None
             process.wait()
     assert code == (130 if sig == signal.SIGINT else 128 + sig)
     assert processes_with(f"--mission {mission}") == []
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the children")
+def test_a_drone_killed_mid_mission_is_noticed_and_the_others_finish() -> None:
+    mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
+    # 0.2 s per unit of time: the children start in ~1.5 s and the mission is decided ~5 s later, so the
+    # kill at 3 s falls mid-search (drone 1's clock is past 0, the declaration still to come)
+    began = time.monotonic()
+    report = launch(
+        *("--mission", mission, "--drones", "4", "--seed", "0", "--insecure", "--time-scale", "0.2"),
+        *("--kill-drone", "1", "--kill-after", "3"),
+        timeout=60.0,
+    )
+    wall = time.monotonic() - began
+    assert report["ok"] and report["error"] is None
+    assert report["killed"]["drone"] == 1 and report["killed"]["running"]  # launch killed it, while it ran
+    assert report["found"] and report["correct"] and report["declared_by"] != 1
+    # the world noticed its token go: it did not wait for it, and reports it gone (the others not)
+    world_drones = report["world_drones"]
+    assert [drone["gone"] for drone in world_drones] == [False, True, False, False]
+    assert not world_drones[1]["alive"] and all(world_drones[i]["alive"] for i in (0, 2, 3))
+    assert 0 < world_drones[1]["clock"] < report["search_time"]  # it was killed mid-search
+    assert not report["forced"]  # decided on the live drones' clocks, not by the grace timeout
+    # the other drones noticed too, and ran to the world's status
+    for i in (0, 2, 3):
+        assert 1 in report["drones"][i]["peers_gone"] and report["drones"][i]["status_seen"]
+    # the killed child's SIGKILL is launch's doing; every other child exited 0, and none is left running
+    assert report["exit_codes"] == [0, 0, -signal.SIGKILL, 0, 0]
+    assert processes_with(f"--mission {mission}") == []
+    assert wall < 60
+    print(f"fault test wall time: {wall:.2f} s (launch: {report['wall_seconds']:.2f} s)")
