@@ -174,6 +174,7 @@ def add_world_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``world``."""
     add_mission_arguments(parser)
     _add_max_lead(parser)
+    _add_late_drone(parser)
     add_network_arguments(parser)
 
 
@@ -187,11 +188,22 @@ def _add_max_lead(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_late_drone(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--late-drone",
+        type=int,
+        default=None,
+        metavar="K",
+        help="drone K may join after the mission started: the others start without it (default: none)",
+    )
+
+
 def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``agent``."""
     parser.add_argument("--id", type=int, required=True, help="this drone's id, in [0, drones)")
     parser.add_argument("--period", type=float, default=5.0, help="simulated time between evidence messages")
     parser.add_argument("--keyframe-every", type=int, default=20, help="every this many evidence messages is full")
+    _add_late_drone(parser)
     add_mission_arguments(parser)
     add_network_arguments(parser)
 
@@ -217,6 +229,20 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="with --kill-drone: kill it S wall seconds after all children started (default: 1)",
     )
+    faults.add_argument(
+        "--late-drone",
+        type=int,
+        default=None,
+        metavar="K",
+        help="start drone K's process late; the others start the mission without it (default: none)",
+    )
+    faults.add_argument(
+        "--late-after",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="with --late-drone: start it S wall seconds after the others (default: 2)",
+    )
 
 
 def _checked(args: argparse.Namespace) -> tuple[SearchParams, bytes | None]:
@@ -224,6 +250,9 @@ def _checked(args: argparse.Namespace) -> tuple[SearchParams, bytes | None]:
     key = key_from_args(args)
     if not 1 <= args.drones <= 1000:
         raise ValueError(f"--drones={args.drones}: must be in [1, 1000]")
+    late = getattr(args, "late_drone", None)
+    if late is not None and not 0 <= late < args.drones:
+        raise ValueError(f"--late-drone={late}: must be in [0, {args.drones})")
     return params, key
 
 
@@ -269,7 +298,13 @@ class WorldService:
     """The world's state: the scenario (Mission's seed layout), the drones' clocks and the declarations."""
 
     def __init__(
-        self, params: SearchParams, seed: int, n_drones: int, target: Cell | None, max_lead: float = math.inf
+        self,
+        params: SearchParams,
+        seed: int,
+        n_drones: int,
+        target: Cell | None,
+        max_lead: float = math.inf,
+        late: Sequence[int] = (),
     ) -> None:
         self.params = params
         self.max_lead = max_lead
@@ -282,10 +317,25 @@ class WorldService:
         """Control messages and queries dropped (bad tag, bad payload, unknown drone)."""
         self.untrusted: set[int] = set()
         """Drones that sent a control message the key does not authenticate: they are not waited for."""
+        self.late: set[int] = set(late)
+        """Drones that may join late: the mission starts without them, and they are awaited once seen."""
 
     def start(self, drone: int) -> dict[str, Any]:
         x, y = self.mission.drones[drone].position
-        return {"x": x, "y": y, "b": self.params.b}
+        start: dict[str, Any] = {"x": x, "y": y, "b": self.params.b}
+        if drone in self.late:
+            # a late drone joins the mission at its current time (see :meth:`joined`), not at 0
+            start["time"] = self.drones[drone].clock
+        return start
+
+    def joined(self, drone: int, live: set[int], seen: set[int]) -> None:
+        """A late drone's token is first seen: its clock starts at the slowest searching drone's.
+
+        Otherwise its clock, 0 until its first scan query, would hold every other drone's scans.
+        """
+        clocks = [self.drones[i].clock for i in self._awaited(live, seen) if i != drone and not self.drones[i].done]
+        view = self.drones[drone]
+        view.clock = max(view.clock, min(clocks, default=0.0))
 
     def check_scan(self, drone: int, request: Any) -> float:
         """The time of a valid scan request (and the drone's clock is at least that), else ValueError."""
@@ -349,7 +399,15 @@ class WorldService:
         )
 
     def _awaited(self, live: set[int], seen: set[int]) -> list[int]:
-        return [i for i in range(len(self.drones)) if (i in live or i not in seen) and i not in self.untrusted]
+        return [
+            i
+            for i in range(len(self.drones))
+            if (i in live or (i not in seen and i not in self.late)) and i not in self.untrusted
+        ]
+
+    def ready(self, seen: set[int]) -> bool:
+        """Whether the start queries are served: every drone not allowed to be late has been seen."""
+        return set(range(len(self.drones))) - self.late <= seen
 
     def _status(self, live: set[int], seen: set[int], **fields: Any) -> dict[str, Any]:
         # ``gone``: the drone's token was up and went before the mission was decided (its process died or
@@ -383,7 +441,8 @@ def world_command(args: argparse.Namespace) -> int:
     _install_sigterm()
     try:
         params, key = _checked(args)
-        service = WorldService(params, args.seed, args.drones, args.target, max_lead=args.max_lead)
+        late = () if args.late_drone is None else (args.late_drone,)
+        service = WorldService(params, args.seed, args.drones, args.target, max_lead=args.max_lead, late=late)
         conf = config_from_args(args)
     except ValueError as error:
         print(f"world: {error}", file=sys.stderr)
@@ -423,8 +482,9 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         ]
         while status is None:
             busy = False
-            # starts are the barrier: no drone begins before the whole team is up (and so subscribed)
-            for i, queryable in enumerate(starts if len(seen) == n else ()):
+            # starts are the barrier: no drone begins before the whole team is up (and so subscribed), but
+            # for a drone allowed to be late, which catches up on the others' keyframes when it joins
+            for i, queryable in enumerate(starts if service.ready(seen) else ()):
                 while (query := queryable.try_recv()) is not None:
                     busy = True
                     with query:
@@ -464,6 +524,8 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
             while (sample := alive.try_recv()) is not None:
                 drone = _drone_of(str(sample.key_expr), n)
                 if drone is not None:
+                    if drone in service.late and drone not in seen and sample.kind == zenoh.SampleKind.PUT:
+                        service.joined(drone, live, seen)
                     (live.add if sample.kind == zenoh.SampleKind.PUT else live.discard)(drone)
                     seen.add(drone)
             if service.declarations and judge_by is None:
@@ -496,6 +558,11 @@ def _drone_of(key: str, n: int) -> int | None:
 
 
 # ---------------------------------------------------------------------------------------- agent
+
+
+def evidence_digest(values: np.ndarray) -> str:
+    """SHA-256 of an evidence grid as little-endian float64 (flat): equal digests, equal evidence."""
+    return hashlib.sha256(np.ascontiguousarray(values, dtype="<f8").reshape(-1).tobytes()).hexdigest()
 
 
 def policy_seed(seed: int, n_drones: int, drone: int) -> np.random.SeedSequence:
@@ -546,6 +613,12 @@ class Agent:
         self.peers_seen: set[int] = set()
         self.peers_gone: set[int] = set()
         """Peers whose liveliness token was up and went while this drone still ran (e.g. a killed drone)."""
+        self.late: bool = args.late_drone == self.id
+        """Whether this drone joins after the others started: it then catches up on their keyframes."""
+        self.keyframes_served: list[dict[str, Any]] = []
+        """The keyframes this drone served on request: seq, time and :func:`evidence_digest` of each."""
+        self.caught_up: dict[str, dict[str, Any]] = {}
+        """Late drone only: per other origin, the keyframe it fused on joining and what it then held."""
 
     # ---- wiring
 
@@ -576,11 +649,47 @@ class Agent:
                 raise TimeoutError("the world did not answer the start query")
             start = self._query("start", None, timeout=1.0)
         self.position = (int(start["x"]), int(start["y"]))
-        # wait for the whole team, so that no early evidence goes to a peer not yet subscribed
-        others = set(range(self.args.drones)) - {self.id}
+        self.stats.clock = float(start.get("time", 0.0))
+        # wait for the whole team, so that no early evidence goes to a peer not yet subscribed (a late
+        # drone is not waited for: it catches up on the keyframes when it joins)
+        others = set(range(self.args.drones)) - {self.id, self.args.late_drone}
         while not others <= self.bus.peers() and time.monotonic() < deadline:
             self.bus.drain()
             time.sleep(0.01)
+        if self.late:
+            self._catch_up()
+
+    def _catch_up(self) -> None:
+        """Request the others' keyframes and fuse them now: the map a late drone starts from.
+
+        Its clock moves to the latest keyframe's time (it joins the mission now, and the keyframes are
+        the others' present evidence). What it holds of each origin right after is recorded (``caught_up``)
+        with the digest of the keyframe, which the origin records too (``keyframes_served``).
+        """
+        frames = self.bus.request_keyframes(timeout=5.0)
+        updates = []
+        for sender, data in sorted(frames.items()):
+            message = self.decoder.decode(data)
+            if message is None or message.mission != self.mission or message.kind is not Kind.KEYFRAME:
+                continue
+            if message.origin != sender:
+                continue
+            updates.append(message_to_update(message))
+        if updates:
+            self.stats.clock = max(self.stats.clock, max(update.time for update in updates))
+        for update in updates:
+            self.fusion.receive(update)
+            held = self.fusion.evidence_of(update.origin)
+            if held is None:  # an update of this drone's own origin: fusion ignores it
+                continue
+            self.caught_up[str(update.origin)] = {
+                "seq": update.seq,
+                "time": update.time,
+                "digest": evidence_digest(np.asarray(update.values)),
+                "held_digest": evidence_digest(held),
+                "max_abs_diff": float(np.max(np.abs(held - np.asarray(update.values)))),
+            }
+        self._maybe_declare()
 
     def _query(
         self, what: str, payload: dict[str, Any] | None, timeout: float = QUERY_TIMEOUT
@@ -598,6 +707,8 @@ class Agent:
 
     def _keyframe(self) -> bytes:
         update = self.fusion.keyframe(self.stats.clock)
+        served = {"seq": update.seq, "time": update.time, "digest": evidence_digest(np.asarray(update.values))}
+        self.keyframes_served.append(served)
         return encode(update_to_message(update, mission=self.mission, sender=self.id, shape=self.shape), self.key)
 
     # ---- receiving
@@ -813,6 +924,9 @@ def agent_command(args: argparse.Namespace) -> int:
             line = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
             line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
             line.update(peers_gone=sorted(agent.peers_gone))
+            line.update(keyframes_served=agent.keyframes_served)
+            if agent.late:
+                line.update(late=True, caught_up=agent.caught_up)
             line.update(agent.counters())
             print(json.dumps(line), flush=True)
     return code
@@ -922,37 +1036,48 @@ def run_launch(args: argparse.Namespace) -> dict[str, Any]:
     env["PYTHONPATH"] = os.pathsep.join(filter(None, (root, env.get("PYTHONPATH"))))
     env["SWARM_SEARCH_WRONG_KEY"] = secrets.token_hex(16)
     shared = _shared_flags(args)
+    late_flags = [] if args.late_drone is None else ["--late-drone", str(args.late_drone)]
     report: dict[str, Any] = {"ok": False, "found": False, "correct": False, "search_time": None}
     with contextlib.ExitStack() as files:
         with _children() as children:
-            world_flags = [*shared, "--max-lead", str(args.max_lead), *_key_flags(args), *_net_flags(ports[0], [])]
-            _spawn(children, files, "world", "world_main", world_flags, env)
-            for i in range(args.drones):
+            world_flags = [*shared, "--max-lead", str(args.max_lead), *_key_flags(args), *late_flags]
+            _spawn(children, files, "world", "world_main", [*world_flags, *_net_flags(ports[0], [])], env)
+            agents: dict[int, _Child] = {}
+
+            def spawn_agent(i: int) -> None:
                 keys = ["--key-env", "SWARM_SEARCH_WRONG_KEY"] if i == args.wrong_key_drone else _key_flags(args)
-                net = _net_flags(ports[1 + i], ports[: 1 + i])
-                _spawn(
-                    children,
-                    files,
-                    f"agent {i}",
-                    "agent_main",
-                    ["--id", str(i), "--period", str(args.period), *shared, *keys, *net],
-                    env,
-                )
+                # every agent connects to the world; the late one to every other agent, which are all up
+                if i == args.late_drone:
+                    connect = [p for j, p in enumerate(ports) if j != 1 + i]
+                else:
+                    connect = [p for j, p in enumerate(ports[: 1 + i]) if j - 1 != args.late_drone]
+                net = _net_flags(ports[1 + i], connect)
+                argv = ["--id", str(i), "--period", str(args.period), *late_flags, *shared, *keys, *net]
+                _spawn(children, files, f"agent {i}", "agent_main", argv, env)
+                agents[i] = children[-1]
+
+            for i in range(args.drones):
+                if i != args.late_drone:
+                    spawn_agent(i)
             deadline = began + args.timeout
             world = children[0]
             error = None
             # --kill-drone: the victim, and once launch has killed it, its non-zero exit is no failure
-            victim = None if args.kill_drone is None else children[1 + args.kill_drone]
             killed: _Child | None = None
             kill_at = time.monotonic() + args.kill_after
+            late_at = time.monotonic() + args.late_after
             while world.process.poll() is None:
+                if args.late_drone is not None and "late" not in report and time.monotonic() >= late_at:
+                    spawn_agent(args.late_drone)
+                    report["late"] = {"drone": args.late_drone, "after": time.monotonic() - began}
+                victim = None if args.kill_drone is None else agents.get(args.kill_drone)
                 if victim is not None and "killed" not in report and time.monotonic() >= kill_at:
                     running = victim.process.poll() is None
                     if running:
                         victim.process.send_signal(signal.SIGKILL)
                         killed = victim
                     report["killed"] = {"drone": args.kill_drone, "after": time.monotonic() - began, "running": running}
-                dead = [c for c in children[1:] if c is not killed and c.process.poll() not in (None, 0)]
+                dead = [c for c in agents.values() if c is not killed and c.process.poll() not in (None, 0)]
                 if dead:
                     error = f"{dead[0].name} exited early with {dead[0].process.returncode}: {dead[0].stderr_tail()}"
                     break
@@ -971,10 +1096,16 @@ def run_launch(args: argparse.Namespace) -> dict[str, Any]:
         if status is not None:
             report.update(status)
             report["world_drones"] = status["drones"]
-        report["drones"] = [c.last_json() or {"drone": i} for i, c in enumerate(children[1:])]
-        report["exit_codes"] = [c.process.returncode for c in children]
+        # by drone id (a late drone's process is started last, or never if the mission ended first)
+        report["drones"] = [
+            (agents[i].last_json() if i in agents else None) or {"drone": i} for i in range(args.drones)
+        ]
+        report["exit_codes"] = [world.process.returncode] + [
+            agents[i].process.returncode if i in agents else None for i in range(args.drones)
+        ]
         report["stderr"] = {c.name: c.stderr_tail() for c in children if c.process.returncode}
         report.setdefault("killed", None)
+        report.setdefault("late", None)
         report["ok"] = error is None
         report["error"] = error
         report["wall_seconds"] = time.monotonic() - began
@@ -996,6 +1127,9 @@ def format_report(report: dict[str, Any]) -> str:
     if report.get("killed"):
         killed = report["killed"]
         lines.append(f"killed: drone {killed['drone']} at {killed['after']:.2f} s (running: {killed['running']})")
+    if report.get("late"):
+        late = report["late"]
+        lines.append(f"late: drone {late['drone']} started at {late['after']:.2f} s")
     if report.get("error"):
         lines.append(f"error: {report['error']}")
     return "\n".join(lines)
@@ -1015,6 +1149,8 @@ def launch_command(args: argparse.Namespace) -> int:
             raise ValueError(f"--kill-drone={args.kill_drone}: must be in [0, {args.drones})")
         if not math.isfinite(args.kill_after) or args.kill_after < 0:
             raise ValueError(f"--kill-after={args.kill_after}: must be a finite number of seconds >= 0")
+        if not math.isfinite(args.late_after) or args.late_after < 0:
+            raise ValueError(f"--late-after={args.late_after}: must be a finite number of seconds >= 0")
     except ValueError as error:
         print(f"launch: {error}", file=sys.stderr)
         return 2

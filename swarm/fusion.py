@@ -207,6 +207,15 @@ class Fusion:
             total += state.values
         return total.reshape(self._b, self._b)
 
+    def evidence_of(self, origin: int) -> np.ndarray | None:
+        """The evidence held of ``origin`` (flat, read-only view), or None if none arrived yet."""
+        state = self._origins.get(origin)
+        if state is None:
+            return None
+        view = state.values.view()
+        view.setflags(write=False)
+        return view
+
     def _validated(self, update: EvidenceUpdate) -> tuple[np.ndarray, np.ndarray]:
         """The update's cells (int64) and values (float64), or ValueError saying what is wrong."""
         _origin_and_seq(update)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comms.processes import WorldService, agent_main, policy_seed, seal, unseal, world_main
+from comms.processes import WorldService, agent_main, evidence_digest, policy_seed, seal, unseal, world_main
 from swarm.params import SearchParams
 from swarm.world import Mission
 
@@ -173,3 +173,38 @@ def test_a_drone_killed_mid_mission_is_noticed_and_the_others_finish() -> None:
     assert processes_with(f"--mission {mission}") == []
     assert wall < 60
     print(f"fault test wall time: {wall:.2f} s (launch: {report['wall_seconds']:.2f} s)")
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the children")
+def test_a_drone_that_joins_late_catches_up_on_the_keyframes() -> None:
+    mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
+    # 0.2 s per unit of time: drones 0 and 1 start searching ~1.5 s in and the mission lasts ~15 s more;
+    # drone 2's process starts 2 s after theirs, so it joins mid-search
+    began = time.monotonic()
+    report = launch(
+        *("--mission", mission, "--drones", "3", "--seed", "0", "--insecure", "--time-scale", "0.2"),
+        *("--late-drone", "2", "--late-after", "2"),
+        timeout=60.0,
+    )
+    wall = time.monotonic() - began
+    assert report["ok"] and report["error"] is None
+    assert report["found"] and report["correct"] and not report["forced"]
+    assert report["late"]["drone"] == 2 and report["exit_codes"] == [0, 0, 0, 0]
+    late = report["drones"][2]
+    assert late["late"] and late["status_seen"] and late["scans"] > 0  # it joined and searched
+    # on joining it requested the others' keyframes and fused them: for each origin, what it then held of
+    # that origin's evidence is, bit for bit (SHA-256 of the float64 grid), the keyframe the origin served,
+    # which the origin digested itself when it made it (its own evidence at the keyframe's time)
+    caught_up = late["caught_up"]
+    assert sorted(caught_up) == ["0", "1"]
+    zeros = evidence_digest(np.zeros((40, 40)))
+    for origin in (0, 1):
+        fused = caught_up[str(origin)]
+        served = {(k["seq"], k["time"], k["digest"]) for k in report["drones"][origin]["keyframes_served"]}
+        assert (fused["seq"], fused["time"], fused["digest"]) in served
+        assert fused["held_digest"] == fused["digest"] and fused["max_abs_diff"] == 0.0
+        # mid-mission: the origin had searched (its evidence is not the empty map) and the mission went on
+        assert fused["digest"] != zeros and 0 < fused["time"] < report["search_time"]
+    assert processes_with(f"--mission {mission}") == []
+    assert wall < 60
+    print(f"late-join test wall time: {wall:.2f} s (launch: {report['wall_seconds']:.2f} s)")
