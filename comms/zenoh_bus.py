@@ -376,14 +376,20 @@ class ZenohBus:
             pending = nonempty
         return out
 
-    def _accept(self, channel: Channel, sample: zenoh.Sample) -> tuple[str, int, bytes] | None:
+    def _ours(self, key_expr: str | zenoh.KeyExpr, channel: str) -> ParsedKey | None:
+        """The parsed key if it is this mission's ``channel``; otherwise counted as ``bad_key``."""
         try:
-            key = parse_key(sample.key_expr)
+            key = parse_key(key_expr)
         except ValueError:
+            key = None
+        if key is None or key.mission != self.mission or key.channel != channel:
             self.rejected["bad_key"] += 1
             return None
-        if key.mission != self.mission or key.channel != channel:
-            self.rejected["bad_key"] += 1
+        return key
+
+    def _accept(self, channel: Channel, sample: zenoh.Sample) -> tuple[str, int, bytes] | None:
+        key = self._ours(sample.key_expr, channel)
+        if key is None:
             return None
         if key.drone == self.drone_id:
             self.rejected["own_id"] += 1
@@ -421,16 +427,10 @@ class ZenohBus:
         if self._liveliness is None:
             return
         while (sample := self._liveliness.try_recv()) is not None:
-            try:
-                key = parse_key(sample.key_expr)
-            except ValueError:
-                self.rejected["bad_key"] += 1
+            key = self._ours(sample.key_expr, ALIVE)
+            if key is None or key.drone == self.drone_id:
                 continue
-            if key.mission != self.mission or key.channel != ALIVE:
-                self.rejected["bad_key"] += 1
-            elif key.drone == self.drone_id:
-                continue
-            elif sample.kind == zenoh.SampleKind.PUT:
+            if sample.kind == zenoh.SampleKind.PUT:
                 self._peers.add(key.drone)
             else:
                 self._peers.discard(key.drone)
@@ -467,13 +467,8 @@ class ZenohBus:
             sample = reply.ok
             if sample is None:
                 continue
-            try:
-                key = parse_key(sample.key_expr)
-            except ValueError:
-                self.rejected["bad_key"] += 1
-                continue
-            if key.mission != self.mission or key.channel != KEYFRAME:
-                self.rejected["bad_key"] += 1
+            key = self._ours(sample.key_expr, KEYFRAME)
+            if key is None:
                 continue
             if key.drone == self.drone_id:
                 self.rejected["own_id"] += 1

@@ -154,7 +154,7 @@ class Sensor:
         x, y = position
         n_false = streams.false_alarm_counts(p.lam, n_scans)
         scan = np.repeat(np.arange(n_scans), n_false)
-        cells = self._disc[streams.disc_cells(len(self._disc), scan.size)] + (x, y) if scan.size else _NO_CELLS
+        cells = self._disc[streams.disc_cells(len(self._disc), scan.size)] + (x, y) if scan.size else NO_CELLS
         if target is not None:
             dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
             r = math.hypot(dx, dy)
@@ -169,7 +169,7 @@ class Sensor:
                 scan = np.concatenate([scan, true_scan])
                 cells = np.concatenate([cells, true_cells])
         if scan.size == 0:
-            return ScanReport(scan=scan, cells=_NO_CELLS)
+            return ScanReport(scan=scan, cells=NO_CELLS)
         on_grid = np.all((cells >= 0) & (cells < p.b), axis=1)
         scan, cells = scan[on_grid], cells[on_grid]
         if scan.size > 1:
@@ -179,5 +179,6 @@ class Sensor:
         return ScanReport(scan=scan, cells=cells)
 
 
-_NO_CELLS = np.zeros((0, 2), dtype=np.int64)
-_NO_CELLS.setflags(write=False)
+NO_CELLS = np.zeros((0, 2), dtype=np.int64)
+"""A report without detections: no cells (read-only)."""
+NO_CELLS.setflags(write=False)

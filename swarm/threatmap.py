@@ -15,12 +15,10 @@ import numpy as np
 
 from swarm.params import SearchParams
 from swarm.scanmodel import ScanModel, scan_model
-from swarm.sensor import Cell, ScanReport
+from swarm.sensor import NO_CELLS, Cell, ScanReport
 
 _LN2 = math.log(2.0)
 _MAX_STALE = 64
-_NO_CELLS = np.zeros((0, 2), dtype=np.int64)
-_NO_CELLS.setflags(write=False)
 _NO_VALUES = np.zeros(0)
 _NO_VALUES.setflags(write=False)
 
@@ -235,14 +233,14 @@ class ThreatMap(ProbabilityMap):
         """Add detections at ``cells`` (adding ``extra`` each) to the window's ``delta``; returns
         ``delta`` and the detected cells beyond the window with their summed ``extra``."""
         if not cells.size:
-            return delta, _NO_CELLS, _NO_VALUES
+            return delta, NO_CELLS, _NO_VALUES
         near = np.all(np.abs(cells - position) <= self.model.update_reach, axis=1)
         local = cells[near] - corner
         # The same cell may be detected in several scans of a batch: accumulate, not assign.
         np.add.at(delta, (local[:, 0], local[:, 1]), extra[near])
         far = ~near
         if not far.any():
-            return delta, _NO_CELLS, _NO_VALUES
+            return delta, NO_CELLS, _NO_VALUES
         keys, row = np.unique(cells[far, 0] * self.params.b + cells[far, 1], return_inverse=True)
         far_extra = np.zeros(keys.size)
         np.add.at(far_extra, row, extra[far])
