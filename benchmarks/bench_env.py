@@ -1,10 +1,12 @@
 """Overhead of the PettingZoo environment over the simulator, and swarm throughput.
 
-    python benchmarks/bench_env.py [--seeds 20] [--json]
+    python benchmarks/bench_env.py [--seeds 20] [--rounds 5] [--json]
 
 1. ``env_over_world``: the paper's strategy on one drone, run through ``ThreatSearchEnv`` with
    ``envs.rollout`` and directly by ``swarm.World`` on the same seeds, alternately in this process;
-   the ratio of the summed times (and whether every mission was the same).
+   per round the ratio of the summed times, and the median over the rounds (and whether every mission
+   was the same). Measured twice: with whole sensing phases as one ``Scan(n)`` action (how a scripted
+   policy drives the env) and with one ``(mode, x, y)`` scan action per scan (how an RL policy does).
 2. ``episodes_per_second`` of 4 and 8 drones with full fusion and intents (one process).
 """
 
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 
 from comms.bus import CommModel
@@ -22,21 +25,33 @@ from swarm import PAPER_TARGET, SearchParams, World
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     params = SearchParams()
 
     env = ThreatSearchEnv(params=params, target=PAPER_TARGET)
-    t_env = t_world = 0.0
+    ratios: dict[bool, list[float]] = {True: [], False: []}
+    ms: dict[str, list[float]] = {"env": [], "env_per_scan": [], "world": []}
     same = 0
-    for seed in range(args.seeds):
-        start = time.perf_counter()
-        through_env = rollout(env, seed=seed)
-        t_env += time.perf_counter() - start
-        start = time.perf_counter()
-        direct = World(params, seed=seed, target=PAPER_TARGET, record=False).run()
-        t_world += time.perf_counter() - start
-        same += through_env.search_time == direct.search_time and through_env.declared_cell == direct.declared_cell
+    for _ in range(args.rounds):
+        t_env = {True: 0.0, False: 0.0}
+        t_world = 0.0
+        for seed in range(args.seeds):
+            start = time.perf_counter()
+            direct = World(params, seed=seed, target=PAPER_TARGET, record=False).run()
+            t_world += time.perf_counter() - start
+            for whole_phases in (True, False):
+                start = time.perf_counter()
+                through_env = rollout(env, seed=seed, whole_phases=whole_phases)
+                t_env[whole_phases] += time.perf_counter() - start
+                outcome = (through_env.search_time, through_env.declared_cell)
+                same += outcome == (direct.search_time, direct.declared_cell)
+        for whole_phases in (True, False):
+            ratios[whole_phases].append(t_env[whole_phases] / t_world)
+        ms["env"].append(1e3 * t_env[True] / args.seeds)
+        ms["env_per_scan"].append(1e3 * t_env[False] / args.seeds)
+        ms["world"].append(1e3 * t_world / args.seeds)
 
     swarm = {}
     for n in (4, 8):
@@ -49,18 +64,24 @@ def main() -> None:
     out = {
         "benchmark": "env",
         "seeds": args.seeds,
-        "env_over_world": t_env / t_world,
-        "same_missions": f"{same}/{args.seeds}",
-        "env_ms_per_episode": 1e3 * t_env / args.seeds,
-        "world_ms_per_episode": 1e3 * t_world / args.seeds,
+        "rounds": args.rounds,
+        "env_over_world": statistics.median(ratios[True]),
+        "env_over_world_rounds": ratios[True],
+        "env_per_scan_over_world": statistics.median(ratios[False]),
+        "env_per_scan_over_world_rounds": ratios[False],
+        "same_missions": f"{same}/{2 * args.rounds * args.seeds}",
+        **{f"{name}_ms_per_episode": statistics.median(values) for name, values in ms.items()},
         **swarm,
     }
     if args.json:
         print(json.dumps(out))
         return
     print(
-        f"one drone: env {out['env_ms_per_episode']:.1f} ms, World {out['world_ms_per_episode']:.1f} ms per mission: "
-        f"{out['env_over_world']:.2f}x; same missions {out['same_missions']}"
+        f"one drone, median of {args.rounds} rounds of {args.seeds} missions: "
+        f"World {out['world_ms_per_episode']:.1f} ms per mission; "
+        f"env with whole phases {out['env_ms_per_episode']:.1f} ms ({out['env_over_world']:.2f}x), "
+        f"scan by scan {out['env_per_scan_ms_per_episode']:.1f} ms ({out['env_per_scan_over_world']:.2f}x); "
+        f"same missions {out['same_missions']}"
     )
     for key, value in swarm.items():
         print(f"{key}: {value:.2f}")

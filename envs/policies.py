@@ -1,9 +1,10 @@
 """The policies of :mod:`swarm.policies` acting through the environment's observations.
 
-:class:`EnvPolicy` turns a macro-action of a ``swarm`` policy into the environment's
-``(mode, x, y)`` actions (a diffusion phase of ``n`` scans becomes ``n`` scan actions) and
-rebuilds what the policy reads — the drone's map, position, last action, last flight, the
-other drones' intents — from the observation and the info. :func:`rollout` runs an episode.
+:class:`EnvPolicy` hands a ``swarm`` policy's macro-actions to the environment, whole (a
+diffusion phase of ``n`` scans is one ``Scan(n)`` action) or as the environment's ``(mode, x, y)``
+actions (``n`` scan actions), and rebuilds what the policy reads — the drone's map, position,
+last action, last flight, the other drones' intents — from the observation and the info.
+:func:`rollout` runs an episode.
 """
 
 from __future__ import annotations
@@ -26,11 +27,22 @@ class EnvPolicy:
     """Policy ``name`` of :data:`swarm.policies.POLICIES` for one drone of the environment.
 
     ``seed`` seeds the policy's stream; :meth:`ThreatSearchEnv.policy_seed` gives the one
-    :class:`swarm.World` uses, so that the env reproduces World's missions.
+    :class:`swarm.World` uses, so that the env reproduces World's missions. With ``whole_phases``
+    (the default) :meth:`act` returns the policy's :mod:`swarm.actions` macro-action itself, else the
+    ``(mode, x, y)`` array of the action space; both give the same missions, the first with one env
+    step per sensing phase rather than per scan.
     """
 
-    def __init__(self, name: str, params: SearchParams, seed: int | np.random.SeedSequence, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        name: str,
+        params: SearchParams,
+        seed: int | np.random.SeedSequence,
+        whole_phases: bool = True,
+        **kwargs: Any,
+    ) -> None:
         self.params = params
+        self.whole_phases = whole_phases
         self.policy = make_policy(name, params, np.random.default_rng(seed), **kwargs)
         self._belief = BeliefMap(params)
         self._macro: Action | None = None
@@ -38,7 +50,7 @@ class EnvPolicy:
         self._from: Cell | None = None
         self._last_flight: float | None = None
 
-    def act(self, observation: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
+    def act(self, observation: dict[str, Any], info: dict[str, Any]) -> Action | np.ndarray:
         """The environment action for a ready drone."""
         position = (int(observation["position"][0]), int(observation["position"][1]))
         if self._scans_left:
@@ -58,6 +70,8 @@ class EnvPolicy:
             )
         )
         self._macro, self._from = action, position
+        if self.whole_phases:
+            return action
         if isinstance(action, Scan):
             self._scans_left = action.count - 1
             return np.array([MODE_SCAN, *position], dtype=np.int64)
@@ -73,10 +87,16 @@ def make_policies(env: ThreatSearchEnv, name: str = "intermittent", **kwargs: An
     return {agent: EnvPolicy(name, env.params, env.policy_seed(agent), **kwargs) for agent in env.possible_agents}
 
 
-def rollout(env: ThreatSearchEnv, seed: int | None = None, policy: str = "intermittent", **kwargs: Any) -> SearchResult:
+def rollout(
+    env: ThreatSearchEnv,
+    seed: int | None = None,
+    policy: str = "intermittent",
+    whole_phases: bool = True,
+    **kwargs: Any,
+) -> SearchResult:
     """Reset ``env`` with ``seed`` and run policy ``policy`` on every drone to the episode's end."""
     observations, infos = env.reset(seed=seed)
-    policies = make_policies(env, policy, **kwargs)
+    policies = make_policies(env, policy, whole_phases=whole_phases, **kwargs)
     while env.agents:
         actions = {
             agent: policies[agent].act(observations[agent], infos[agent])

@@ -32,6 +32,13 @@ are ignored. One drone therefore follows the paper's clock exactly.
 `(mode, x, y)`: mode 0 scans once where the drone is (the cell is ignored), mode 1 flies to
 cell `(x, y)` (blind), mode 2 moves there on the surface (blind, slow).
 
+`step` also takes the macro-actions of `swarm.actions` (`Scan(n)`, `Fly(cell)`,
+`SurfaceMove(cell)`), which scripted policies make: a diffusive sensing phase `Scan(n)` is then
+one action, and the drone is ready again after its `n` scans (or when the mission ends). The
+scans, the evidence sent and the declaration check are the same as `n` single scan actions;
+only the observations, rewards and infos come once per phase instead of once per scan. With one
+drone, the phase is integrated in one windowed update, as `swarm.World` does.
+
 ### Observation space
 
 `belief`: the drone's fused threat map, `P(target in cell)`; `position`: its cell; `time`:
@@ -167,7 +174,8 @@ class ThreatSearchEnv(ParallelEnv):
             n_drones=self.n_drones,
             target=self.target,
             record=self.render_mode is not None,
-            batch_scans=False,
+            # one drone's phase is one windowed update; a team's drones scan one scan per event
+            batch_scans=self.n_drones == 1,
         )
         self.mission_id = mission_seed & 0xFFFFFFFF
         self.agents = self.possible_agents[:]
@@ -279,6 +287,8 @@ class ThreatSearchEnv(ParallelEnv):
     def _to_action(self, i: int, action: Any) -> Action:
         if action is None:
             return Scan(1)
+        if isinstance(action, (Scan, Fly, SurfaceMove)):
+            return action
         mode, x, y = (int(v) for v in np.asarray(action).reshape(3))
         if mode == MODE_SCAN:
             return Scan(1)

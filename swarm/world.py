@@ -218,10 +218,10 @@ class Mission:
             raise ValueError(f"drone {i} is not ready for an action")
         p = self.params
         now = self.time
-        drone.busy = True
         if isinstance(action, Scan):
             if isinstance(action.count, bool) or not isinstance(action.count, int) or action.count < 1:
                 raise ValueError(f"Scan.count={action.count!r} is out of range: count must be an integer >= 1")
+            drone.busy = True
             fit = math.floor((p.t_max - now) / p.tau0 + 1e-9)
             count = min(action.count, fit)
             if count < 1:
@@ -235,6 +235,7 @@ class Mission:
         if not isinstance(action, (Fly, SurfaceMove)):
             raise ValueError(f"action={action!r} is not a Scan, Fly or SurfaceMove")
         cell = _cell(p, "action cell", action.cell)
+        drone.busy = True
         speed = p.V0 if isinstance(action, Fly) else p.v0
         end = now + p.R0 * math.dist(drone.position, cell) / speed
         if end > p.t_max:

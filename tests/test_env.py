@@ -14,6 +14,7 @@ import envs
 from comms.bus import CommModel
 from envs import ThreatSearchEnv, rollout
 from envs import threat_search as threat_search_module
+from swarm.actions import Fly, Scan, SurfaceMove
 from swarm.fusion import centralised_logodds
 from swarm.params import SearchParams
 from swarm.world import PAPER_TARGET, World
@@ -118,6 +119,37 @@ def test_one_drone_through_the_env_is_world(seed):
     assert ours.search_time == world.search_time
     assert ours.declared_cell == world.declared_cell
     assert ours.drones[0].scans == world.drones[0].scans
+
+
+@pytest.mark.parametrize(
+    ("n_drones", "comm", "intents"),
+    [(1, None, False), (4, CommModel(), True), (4, CommModel(radius=15.0, loss=0.2, latency=0.5), False)],
+)
+def test_whole_phases_and_scan_by_scan_are_the_same_missions(n_drones, comm, intents):
+    env = ThreatSearchEnv(n_drones=n_drones, params=SMALL, comm=comm, intents=intents)
+    for seed in range(3):
+        whole = rollout(env, seed=seed, whole_phases=True)
+        by_scan = rollout(env, seed=seed, whole_phases=False)
+        assert whole.search_time == by_scan.search_time
+        assert whole.declared_cell == by_scan.declared_cell
+        assert [d.scans for d in whole.drones] == [d.scans for d in by_scan.drones]
+        assert [d.flights for d in whole.drones] == [d.flights for d in by_scan.drones]
+
+
+def test_a_scan_phase_is_one_step_and_its_reward_is_the_phase_entropy_reduction():
+    env = ThreatSearchEnv(params=SMALL)
+    env.reset(seed=5)
+    h0 = env.mission.drones[0].threat_map.entropy()
+    _, rewards, _, _, infos = env.step({"drone_0": Scan(7)})
+    assert infos["drone_0"]["ready"] and infos["drone_0"]["scans"] == 7
+    assert infos["drone_0"]["time"] == pytest.approx(7 * SMALL.tau0)
+    assert rewards["drone_0"] == pytest.approx(h0 - env.mission.drones[0].threat_map.entropy(), abs=1e-12)
+    _, _, _, _, infos = env.step({"drone_0": Fly((3, 4))})
+    assert env.mission.drones[0].position == (3, 4) and infos["drone_0"]["flights"] == 1
+    with pytest.raises(ValueError, match="count"):
+        env.step({"drone_0": Scan(0)})
+    with pytest.raises(ValueError, match="cell"):
+        env.step({"drone_0": SurfaceMove((3, 99))})
 
 
 def test_infos_mark_ready_drones_and_busy_actions_are_ignored():
