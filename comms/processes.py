@@ -19,10 +19,12 @@ Keys (besides :mod:`comms.zenoh_bus`'s):
 | ``swarm/<M>/drone/<id>/declare``     | a drone's declaration (cell, time)                            |
 | ``swarm/<M>/drone/<id>/report``      | a drone's clock and counters (with each pose; ``done`` at end) |
 
-These control payloads are JSON objects naming their mission (and drone), followed by an HMAC-SHA256 tag
-under the mission's key when there is one, so that a drone without the key can neither declare nor stop
-the others, nor replay one drone's message as another's or an old mission's as this one's. Scan and start queries are
-not authenticated: they stand for the drone's own sensor driver, which on hardware is on board.
+These control payloads, and the start and scan queries and their replies, are JSON objects naming their
+mission and drone, followed by an HMAC-SHA256 tag under the mission's key when there is one, so that a
+drone without the key can neither declare nor stop the others, nor replay one drone's message as
+another's or an old mission's as this one's. A query also carries the drone's request number ``req``,
+which must grow (the world drops a replayed query) and which the reply repeats (the drone drops a reply
+that answers another request): nobody without the key can feed a drone false sensor reports.
 
 Each drone's clock is its own: a scan takes ``tau0``, a flight or a surface move its length over the
 speed, and ``--time-scale`` seconds of wall time pass per unit of simulated time (0: as fast as possible).
@@ -121,6 +123,14 @@ def unseal(data: bytes, key: bytes | None) -> dict[str, Any] | None:
 
 
 # ------------------------------------------------------------------------------------ arguments
+
+
+def unseal_from(data: bytes, key: bytes | None, mission: int, drone: int | None) -> dict[str, Any] | None:
+    """:func:`unseal`, and None unless the object names ``mission`` and ``drone`` (None: any drone or none)."""
+    obj = unseal(data, key)
+    if obj is None or obj.get("mission") != mission or (drone is not None and obj.get("drone") != drone):
+        return None
+    return obj
 
 
 def _cell_arg(text: str) -> Cell:
@@ -315,8 +325,12 @@ class WorldService:
         self.declarations: list[tuple[float, int, Cell]] = []
         self.rejected = 0
         """Control messages and queries dropped (bad tag, bad payload, unknown drone)."""
-        self.untrusted: set[int] = set()
-        """Drones that sent a control message the key does not authenticate: they are not waited for."""
+        self.authentic: set[int] = set()
+        """Drones that sent a message (query or control) the key authenticates."""
+        self.forged: set[int] = set()
+        """Drones in whose name a message came that the key does not authenticate."""
+        self.last_request = [-1] * n_drones
+        """Per drone, the ``req`` of its latest accepted start or scan query."""
         self.late: set[int] = set(late)
         """Drones that may join late: the mission starts without them, and they are awaited once seen."""
 
@@ -336,6 +350,21 @@ class WorldService:
         clocks = [self.drones[i].clock for i in self._awaited(live, seen) if i != drone and not self.drones[i].done]
         view = self.drones[drone]
         view.clock = max(view.clock, min(clocks, default=0.0))
+
+    def request(self, drone: int, data: bytes, key: bytes | None, mission: int) -> dict[str, Any] | None:
+        """The start or scan query ``data`` of ``drone``, if authentic and newer than the last; else None.
+
+        A rejected query is counted in :attr:`rejected`.
+        """
+        obj = unseal_from(data, key, mission, drone)
+        req = None if obj is None else obj.get("req")
+        if not isinstance(req, int) or isinstance(req, bool) or req <= self.last_request[drone]:
+            self.rejected += 1
+            self.forged.add(drone)
+            return None
+        self.last_request[drone] = req
+        self.authentic.add(drone)
+        return obj
 
     def check_scan(self, drone: int, request: Any) -> float:
         """The time of a valid scan request (and the drone's clock is at least that), else ValueError."""
@@ -397,6 +426,13 @@ class WorldService:
         return self._status(
             live, seen, found=False, correct=False, within_one=False, declared_by=None, search_time=p.t_max
         )
+
+    @property
+    def untrusted(self) -> set[int]:
+        """Drones not waited for: in their name only messages the key rejects came (an intruder, or a
+        drone whose key is wrong); a forged message in the name of a drone that authenticated does not
+        make it untrusted, so that nobody without the key can stop the world waiting for a drone."""
+        return self.forged - self.authentic
 
     def _awaited(self, live: set[int], seen: set[int]) -> list[int]:
         return [
@@ -484,20 +520,26 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
             busy = False
             # starts are the barrier: no drone begins before the whole team is up (and so subscribed), but
             # for a drone allowed to be late, which catches up on the others' keyframes when it joins
+            # a query left without a reply is finalized: its requester stops waiting
             for i, queryable in enumerate(starts if service.ready(seen) else ()):
                 while (query := queryable.try_recv()) is not None:
                     busy = True
                     with query:
-                        query.reply(world_key(mission, "start", i), json.dumps(service.start(i)))
+                        request = service.request(i, _query_bytes(query), key, mission)
+                        if request is not None:
+                            reply = _reply(mission, i, request, service.start(i))
+                            query.reply(world_key(mission, "start", i), seal(reply, key))
             for i, queryable in enumerate(scans):
                 while (query := queryable.try_recv()) is not None:
                     busy = True
+                    request = service.request(i, _query_bytes(query), key, mission)
                     try:
-                        request = json.loads(query.payload.to_bytes() if query.payload else b"")
+                        if request is None:
+                            raise ValueError("not an authentic scan query")
                         held[i].append((service.check_scan(i, request), request, query))
                     except (ValueError, KeyError, TypeError):
-                        service.rejected += 1
-                        with query:  # finalized without a reply: the requester stops waiting
+                        service.rejected += request is not None
+                        with query:
                             pass
             horizon = service.horizon(live, seen)
             for i, queue in enumerate(held):
@@ -505,17 +547,16 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                     busy = True
                     _, request, query = queue.popleft()
                     with query:
-                        query.reply(world_key(mission, "scan", i), json.dumps(service.scan(i, request)))
+                        reply = _reply(mission, i, request, service.scan(i, request))
+                        query.reply(world_key(mission, "scan", i), seal(reply, key))
             for what, subscriber in controls.items():
                 while (sample := subscriber.try_recv()) is not None:
                     busy = True
                     drone = _drone_of(str(sample.key_expr), n)
-                    obj = unseal(sample.payload.to_bytes(), key)
-                    if obj is not None and (obj.get("mission") != mission or obj.get("drone") != drone):
-                        obj = None
+                    obj = None if drone is None else unseal_from(sample.payload.to_bytes(), key, mission, drone)
                     try:
-                        if drone is not None and obj is None:
-                            service.untrusted.add(drone)
+                        if drone is not None:
+                            (service.forged if obj is None else service.authentic).add(drone)
                         if drone is None or obj is None:
                             raise ValueError("not a control message of this mission")
                         (service.declare if what == "declare" else service.report)(drone, obj)
@@ -545,6 +586,15 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         # the put is asynchronous: give it time to leave before the session closes
         time.sleep(0.2)
     return status
+
+
+def _query_bytes(query: zenoh.Query) -> bytes:
+    return query.payload.to_bytes() if query.payload is not None else b""
+
+
+def _reply(mission: int, drone: int, request: dict[str, Any], answer: dict[str, Any]) -> dict[str, Any]:
+    """The reply to ``request``: ``answer``, naming mission, drone and the request's ``req``."""
+    return {**answer, "mission": mission, "drone": drone, "req": request["req"]}
 
 
 def _drone_of(key: str, n: int) -> int | None:
@@ -602,7 +652,7 @@ class Agent:
         self._held: list[tuple[float, int, Message]] = []
         """Received messages not yet due: a heap by the time they were made."""
         self._arrivals = itertools.count()
-        self.seq = {"pose": 0, "intent": 0}
+        self.seq = {"pose": 0, "intent": 0, "query": 0}
         self.stats = AgentStats(self.id)
         self.position: Cell = (0, 0)
         self.last_action: Action | None = None
@@ -610,6 +660,8 @@ class Agent:
         self.last_published = -math.inf
         self.world_gone = False
         self.status_rejected = 0
+        self.replies_rejected = 0
+        """World replies dropped: not authentic, or answering another request."""
         self.peers_seen: set[int] = set()
         self.peers_gone: set[int] = set()
         """Peers whose liveliness token was up and went while this drone still ran (e.g. a killed drone)."""
@@ -636,18 +688,25 @@ class Agent:
             self.world_alive = stack.enter_context(
                 self.link.liveliness().declare_subscriber(world_key(self.mission, "alive"), ring(16), history=True)
             )
-            self._join()
-            self._search()
+            if self._join():
+                self._search()
             self._wait_status()
         return self.stats
 
-    def _join(self) -> None:
+    def _join(self) -> bool:
+        """Take the start from the world and wait for the team; False if the mission ended first."""
         deadline = time.monotonic() + JOIN_TIMEOUT
         start = None
         while start is None:
+            # what arrives meanwhile is drained (and the world may end the mission before answering:
+            # it never answers a drone whose key it does not know)
+            if self._receive():
+                return False
             if time.monotonic() > deadline:
                 raise TimeoutError("the world did not answer the start query")
-            start = self._query("start", None, timeout=1.0)
+            start = self._query("start", {}, timeout=1.0)
+            if start is None:
+                time.sleep(0.1)
         self.position = (int(start["x"]), int(start["y"]))
         self.stats.clock = float(start.get("time", 0.0))
         # wait for the whole team, so that no early evidence goes to a peer not yet subscribed (a late
@@ -658,6 +717,7 @@ class Agent:
             time.sleep(0.01)
         if self.late:
             self._catch_up()
+        return True
 
     def _catch_up(self) -> None:
         """Request the others' keyframes and fuse them now: the map a late drone starts from.
@@ -691,18 +751,22 @@ class Agent:
             }
         self._maybe_declare()
 
-    def _query(
-        self, what: str, payload: dict[str, Any] | None, timeout: float = QUERY_TIMEOUT
-    ) -> dict[str, Any] | None:
+    def _query(self, what: str, payload: dict[str, Any], timeout: float = QUERY_TIMEOUT) -> dict[str, Any] | None:
+        """The world's authentic reply to the ``what`` query ``payload`` (None if none came in ``timeout``)."""
+        req = self._next("query")
         replies = self.link.get(
             world_key(self.mission, what, self.id),
-            payload=None if payload is None else json.dumps(payload),
+            payload=seal({**payload, **self._signature(), "req": req}, self.key),
             timeout=timeout,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         for reply in replies:
-            if reply.ok is not None:
-                return json.loads(reply.ok.payload.to_bytes())
+            if reply.ok is None:
+                continue
+            obj = unseal_from(reply.ok.payload.to_bytes(), self.key, self.mission, self.id)
+            if obj is not None and obj.get("req") == req:
+                return obj
+            self.replies_rejected += 1
         return None
 
     def _keyframe(self) -> bytes:
@@ -727,8 +791,8 @@ class Agent:
             elif message.kind in (Kind.EVIDENCE, Kind.KEYFRAME) and self.fusion.receive(message_to_update(message)):
                 self._maybe_declare()
         while (sample := self.status_sub.try_recv()) is not None:
-            status = unseal(sample.payload.to_bytes(), self.key)
-            if status is None or status.get("mission") != self.mission:
+            status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None)
+            if status is None:
                 self.status_rejected += 1
             else:
                 self.stats.status = status
@@ -924,6 +988,7 @@ def agent_command(args: argparse.Namespace) -> int:
             line = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
             line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
             line.update(peers_gone=sorted(agent.peers_gone))
+            line.update(status_rejected=agent.status_rejected, replies_rejected=agent.replies_rejected)
             line.update(keyframes_served=agent.keyframes_served)
             if agent.late:
                 line.update(late=True, caught_up=agent.caught_up)

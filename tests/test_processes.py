@@ -74,6 +74,24 @@ def test_world_uses_the_missions_seed_layout() -> None:
         assert np.array_equal(policy_seed(5, 3, i).generate_state(4), drone.policy_seed.generate_state(4))
 
 
+def test_world_serves_only_authentic_fresh_queries_and_a_forgery_cannot_make_a_drone_untrusted() -> None:
+    key, other = b"k" * 32, b"o" * 32
+    service = WorldService(SearchParams(b=40, a=3.0), seed=5, n_drones=3, target=None)
+    query = {"mission": 9, "drone": 1, "req": 1, "x": 3, "y": 4, "n": 1, "time": 0.0}
+    assert service.request(1, seal(query, key), key, 9) == query
+    assert service.request(1, seal(query, key), key, 9) is None  # replayed: req does not grow
+    assert service.request(1, seal({**query, "req": 2}, other), key, 9) is None  # forged
+    assert service.request(1, seal({**query, "req": 3, "drone": 2}, key), key, 9) is None  # another's
+    assert service.request(1, seal({**query, "req": 4, "mission": 8}, key), key, 9) is None  # another mission
+    assert service.request(1, seal({**query, "req": True}, key), key, 9) is None
+    assert service.request(1, b"garbage", key, 9) is None
+    assert service.rejected == 6 and service.last_request[1] == 1
+    assert service.request(1, seal({**query, "req": 5}, key), key, 9) is not None
+    # drone 1 authenticated: forgeries in its name do not stop the world waiting for it; drone 2 only forged
+    assert service.request(2, seal({**query, "drone": 2}, other), key, 9) is None
+    assert service.untrusted == {2}
+
+
 def test_a_mission_without_a_key_needs_insecure(capsys: pytest.CaptureFixture[str]) -> None:
     assert world_main(["--drones", "2", *SMALL]) == 2
     assert agent_main(["--id", "0", "--drones", "2", *SMALL]) == 2
