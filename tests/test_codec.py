@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import doctest
 import struct
 
@@ -11,6 +12,10 @@ import pytest
 import comms.codec
 from comms import DecodeError, Decoder, Kind, Message, decode, encode
 from comms.codec import DEFAULT_MAX_BYTES, FLAG_TAGGED, HEADER_SIZE, REASONS
+from comms.evidence import message_to_update
+from swarm.fusion import Fusion
+from swarm.params import SearchParams
+from swarm.threatmap import ThreatMap
 
 SHAPE = (6, 7)
 # written out here rather than taken from the codec, so that a change of the layout fails a test
@@ -299,6 +304,93 @@ def _mutate(rng: np.random.Generator, data: bytes) -> bytes:
     return rng.bytes(int(rng.integers(0, 200)))
 
 
+# header fields (offset, struct format) that a header-field edit sets to an edge of their range
+_FIELDS = [(4, "<B"), (5, "<B"), (6, "<H"), (8, "<I"), (12, "<H"), (14, "<H"), (16, "<Q"), (24, "<d")]
+_FIELDS += [(32, "<H"), (34, "<H"), (36, "<I"), (40, "<I")]
+_FIELD_EDGES = {
+    "<B": [0, 1, 2, 4, 5, 255],
+    "<H": [0, 1, 2, 6, 7, 8, 0x8000, 0xFFFF],
+    "<I": [0, 1, 2, 4, 41, 42, 2**31, 2**32 - 1],
+    "<Q": [0, 1, 2**63 - 1, 2**63, 2**64 - 1],
+    "<d": [0.0, -0.0, 1e308, -1e308, 5e-324, float("nan"), float("inf")],
+}
+
+
+def mutate(rng: np.random.Generator, data: bytes, pool: list[bytes]) -> bytes:
+    """A mutation of ``data``: one of :func:`_mutate`'s, a splice with another message of ``pool``,
+    or a header field set to an edge of its range (or to its value +-1)."""
+    choice = rng.integers(10)
+    if choice < 7:
+        return _mutate(rng, data)
+    if choice == 7:  # the head of one message on the tail of another
+        other = pool[rng.integers(len(pool))]
+        return data[: rng.integers(0, len(data) + 1)] + other[rng.integers(0, len(other) + 1) :]
+    buffer = bytearray(data)
+    for _ in range(rng.integers(1, 3)):
+        offset, form = _FIELDS[rng.integers(len(_FIELDS))]
+        (current,) = struct.unpack_from(form, buffer, offset)
+        if rng.integers(2) or form == "<d":
+            value = _FIELD_EDGES[form][rng.integers(len(_FIELD_EDGES[form]))]
+        else:  # a neighbour of the true value, wrapped into the field's range
+            value = (current + (1 if rng.integers(2) else -1)) % (1 << (8 * struct.calcsize(form)))
+        struct.pack_into(form, buffer, offset, value)
+    return bytes(buffer)
+
+
+FUZZ_SHAPE = (8, 8)
+"""A square grid: a :class:`~swarm.fusion.Fusion` over a ``b x b`` map takes messages of it."""
+
+
+def fuzz_messages(shape: tuple[int, int] = FUZZ_SHAPE) -> list[Message]:
+    """Sparse evidence of two origins with rising seqs, a keyframe, a pose and an intent on ``shape``."""
+    rng = np.random.default_rng(7)
+    n = shape[0] * shape[1]
+    out = []
+    for seq in range(1, 7):
+        for origin in (1, 2):
+            cells = np.sort(rng.choice(n, size=int(rng.integers(1, 12)), replace=False))
+            out.append(
+                Message.evidence(
+                    mission=42,
+                    origin=origin,
+                    seq=seq,
+                    time=float(seq),
+                    shape=shape,
+                    cells=cells,
+                    values=rng.normal(size=cells.size),
+                )
+            )
+    out.append(Message.keyframe(mission=42, origin=3, seq=1, time=7.0, evidence=rng.normal(size=shape)))
+    out.append(Message.pose(mission=42, origin=1, seq=1, time=7.0, shape=shape, cell=(2, 3), phase=1))
+    out.append(Message.intent(mission=42, origin=2, seq=1, time=7.0, shape=shape, cell=(7, 0), scans=15))
+    return out
+
+
+def fusion_receiver() -> Fusion:
+    """Drone 0's fusion state over a fresh map of :data:`FUZZ_SHAPE`."""
+    return Fusion(0, ThreatMap(SearchParams(b=FUZZ_SHAPE[0])))
+
+
+_STRICTER = {
+    "update cells must be distinct and ascending": "cells_not_ascending",
+    "is out of range: seq must be in [0, 2**63)": "seq_beyond_int63",
+}
+"""What :meth:`Fusion.receive` refuses of messages the decoder accepts: the wire allows distinct cells in any
+order and a u64 seq, Fusion wants ascending cells and a seq below 2**63 (reported as a bug: a receiver
+that does not catch it dies of one such message)."""
+
+
+def apply(fusion: Fusion, message: Message, refused: collections.Counter[str]) -> None:
+    """Fuse ``message`` as a receiver does; an update :class:`Fusion` refuses is counted in ``refused``."""
+    if message.kind not in (Kind.EVIDENCE, Kind.KEYFRAME):
+        return
+    try:
+        fusion.receive(message_to_update(message))
+    except ValueError as error:
+        text = str(error)
+        refused[next((code for part, code in _STRICTER.items() if part in text), text)] += 1
+
+
 def test_fuzz_no_exception_escapes_and_accepted_bytes_re_encode_to_themselves() -> None:
     rng = np.random.default_rng(20240611)
     valid = [encode(m) for m in _messages()]
@@ -315,3 +407,36 @@ def test_fuzz_no_exception_escapes_and_accepted_bytes_re_encode_to_themselves() 
     assert decoder.accepted > 1000 and decoder.total_rejected > 1000
     # the mutations reach every check, not just the first ones
     assert set(decoder.rejected) == set(REASONS) - {"unexpected", "untagged", "bad_tag", "replay"}, decoder.rejected
+
+
+def test_fuzz_100k_mutations_never_raise_and_a_rejection_never_changes_the_map() -> None:
+    # the issue's bound: >= 10^5 mutated valid messages through the decoder, none raising, the map a
+    # receiver fuses the accepted ones into unchanged by every rejected one
+    rng = np.random.default_rng(1_000_003)
+    valid = [encode(m) for m in fuzz_messages()]
+    decoder = Decoder(FUZZ_SHAPE, max_bytes=max(map(len, valid)) + 16)
+    fusion = fusion_receiver()
+    logodds = fusion.threat_map.logodds
+    refused: collections.Counter[str] = collections.Counter()
+    n = 100_000
+    for i in range(n):
+        data = mutate(rng, valid[i % len(valid)], valid)
+        before = logodds.tobytes()
+        message = decoder.decode(data)  # never raises: an escaping exception fails the test
+        if message is None:
+            assert logodds.tobytes() == before
+            continue
+        assert encode(message) == data
+        refusals = refused.total()
+        apply(fusion, message, refused)
+        if refused.total() != refusals:
+            assert logodds.tobytes() == before
+    assert decoder.accepted + decoder.total_rejected == n
+    assert decoder.rejected["unexpected"] == 0
+    assert set(decoder.rejected) <= set(REASONS)
+    assert decoder.total_rejected > n // 2 and decoder.accepted > n // 20
+    # every check without a key is reached
+    assert set(decoder.rejected) == set(REASONS) - {"unexpected", "untagged", "bad_tag", "replay"}, decoder.rejected
+    assert np.all(np.isfinite(logodds))
+    # Fusion refuses only wire-valid updates it is stricter about (see apply), and changes nothing then
+    assert set(refused) <= set(_STRICTER.values()), refused

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import collections
+
 import numpy as np
 import pytest
+from test_codec import FUZZ_SHAPE, apply, fusion_receiver, fuzz_messages, mutate
 
 from comms.codec import TAG_SIZE, DecodeError, Decoder, decode, encode
 from comms.message import Message
@@ -94,3 +97,45 @@ def test_without_replay_check_duplicates_pass():
     decoder = Decoder(SHAPE, key=KEY)
     data = encode(_evidence(), KEY)
     assert decoder.decode(data) is not None and decoder.decode(data) is not None
+
+
+def test_fuzz_100k_tagged_mutations_are_never_accepted_and_leave_the_map_to_the_valid_ones():
+    # valid messages interleaved with copies under the wrong key, untagged copies and mutations of all
+    # of them (bit flips, substitutions, truncations, extensions, splices, header-field edits)
+    rng = np.random.default_rng(1_000_033)
+    messages = fuzz_messages()
+    valid = [encode(m, KEY) for m in messages]
+    forged = [encode(m, b"not the mission's key, 32 bytes!") for m in messages]
+    pool = valid + forged + [encode(m) for m in messages]
+    decoder = Decoder(FUZZ_SHAPE, key=KEY)
+    replays = Decoder(FUZZ_SHAPE, key=KEY, reject_replays=True)
+    fusion, reference = fusion_receiver(), fusion_receiver()
+    refused: collections.Counter[str] = collections.Counter()
+    for message in messages:
+        apply(reference, message, refused)
+    logodds = fusion.threat_map.logodds
+    n, sent_valid = 100_000, 0
+    for i in range(n):
+        if i % 10 == 0:
+            data = valid[(i // 10) % len(valid)]
+            sent_valid += 1
+        elif i % 10 == 1:
+            data = forged[rng.integers(len(forged))]
+        else:
+            data = mutate(rng, pool[rng.integers(len(pool))], pool)
+        before = logodds.tobytes()
+        message = decoder.decode(data)
+        replays.decode(data)
+        if message is None:
+            assert logodds.tobytes() == before
+            continue
+        assert data in valid  # accepted: byte for byte one of the valid messages
+        apply(fusion, message, refused)
+    assert decoder.accepted + decoder.total_rejected == n
+    assert decoder.rejected["unexpected"] == replays.rejected["unexpected"] == 0
+    assert decoder.rejected["bad_tag"] >= n // 10 and decoder.rejected["untagged"] > 0
+    assert decoder.accepted >= sent_valid and not refused
+    assert np.allclose(logodds, reference.threat_map.logodds, rtol=0, atol=1e-12)
+    # each valid message passes the replay check once, every later copy of it is a replay
+    assert replays.accepted == len(valid)
+    assert replays.rejected["replay"] == decoder.accepted - len(valid)
