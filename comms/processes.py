@@ -643,7 +643,10 @@ class Agent:
         self.mission: int = args.mission
         self.shape = (params.b, params.b)
         self.threat_map = ThreatMap(params)
-        self.fusion = Fusion(self.id, self.threat_map, keyframe_every=args.keyframe_every)
+        # every counter this drone puts on the wire starts at the wall-clock microsecond: the receivers drop
+        # numbers they have seen passed, so a restarted drone must start above its previous run's
+        first = time.time_ns() // 1000
+        self.fusion = Fusion(self.id, self.threat_map, keyframe_every=args.keyframe_every, first_seq=first)
         rng = np.random.default_rng(policy_seed(args.seed, args.drones, self.id))
         self.policy = make_policy("intermittent", params, rng, suspect_radius=params.sensing_radius)
         self.decoder = Decoder(self.shape, key=key, reject_replays=True)
@@ -652,7 +655,7 @@ class Agent:
         self._held: list[tuple[float, int, Message]] = []
         """Received messages not yet due: a heap by the time they were made."""
         self._arrivals = itertools.count()
-        self.seq = {"pose": 0, "intent": 0, "query": 0}
+        self.seq = dict.fromkeys(("pose", "intent", "query"), first)
         self.stats = AgentStats(self.id)
         self.position: Cell = (0, 0)
         self.last_action: Action | None = None

@@ -79,18 +79,25 @@ class Fusion:
     :meth:`ThreatMap.add_cell_evidence <swarm.threatmap.ThreatMap.add_cell_evidence>`; the drone's
     own scans keep going to :meth:`ThreatMap.integrate <swarm.threatmap.ThreatMap.integrate>`, and
     :meth:`outgoing` picks up what they changed.
+
+    ``first_seq`` is the sequence number of the first update: a drone process that may be restarted
+    starts above its previous run's numbers (e.g. at the wall-clock microsecond), since the receivers
+    keep only updates newer than what they hold.
     """
 
-    def __init__(self, drone_id: int, threat_map: ThreatMap, keyframe_every: int = 20) -> None:
+    def __init__(self, drone_id: int, threat_map: ThreatMap, keyframe_every: int = 20, first_seq: int = 0) -> None:
         if isinstance(keyframe_every, bool) or not isinstance(keyframe_every, int) or keyframe_every < 1:
             raise ValueError(f"keyframe_every={keyframe_every!r} is out of range: it must be an integer >= 1")
+        if isinstance(first_seq, bool) or not isinstance(first_seq, int) or not 0 <= first_seq < 2**62:
+            raise ValueError(f"first_seq={first_seq!r} is out of range: it must be an integer in [0, 2**62)")
         self.drone_id = drone_id
         self.threat_map = threat_map
         self.keyframe_every = keyframe_every
         self._b = threat_map.params.b
         self._size = self._b * self._b
         self._last_sent = np.zeros(self._size)
-        self._next_seq = 0
+        self._first_seq = first_seq
+        self._next_seq = first_seq
         self._origins: dict[int, _OriginState] = {}
         # Per origin: (highest seq relayed, bit i set = seq highest - i relayed).
         self._relayed: dict[int, tuple[int, int]] = {}
@@ -99,8 +106,8 @@ class Fusion:
 
     @property
     def sent(self) -> int:
-        """Updates made by :meth:`outgoing` and :meth:`keyframe` (also the next sequence number)."""
-        return self._next_seq
+        """Updates made by :meth:`outgoing` and :meth:`keyframe`."""
+        return self._next_seq - self._first_seq
 
     @property
     def received(self) -> int:
@@ -120,11 +127,11 @@ class Fusion:
     def outgoing(self, time: float) -> EvidenceUpdate | None:
         """The own evidence that changed since the previous update, or a keyframe when one is due.
 
-        Updates with sequence numbers that are multiples of ``keyframe_every`` (the first one
-        included) are keyframes. Returns None when no keyframe is due and no own cell changed; the
-        sequence number then stays, so a drone that stops scanning sends no more keyframes either.
+        Every ``keyframe_every``-th update, the first one included, is a keyframe. Returns None when
+        no keyframe is due and no own cell changed; the sequence number then stays, so a drone that
+        stops scanning sends no more keyframes either.
         """
-        if self._next_seq % self.keyframe_every == 0:
+        if self.sent % self.keyframe_every == 0:
             return self.keyframe(time)
         own = self.threat_map.own.reshape(-1)
         # Exact comparison: any change, however small, is news to the receivers, who replace values.

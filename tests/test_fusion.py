@@ -334,6 +334,42 @@ def test_keyframe_every_must_be_a_positive_integer(every):
         Fusion(0, ThreatMap(PARAMS), keyframe_every=every)
 
 
+@pytest.mark.parametrize("first", [-1, 2**62, 1.5, True])
+def test_first_seq_must_be_a_non_negative_integer(first):
+    with pytest.raises(ValueError, match="first_seq"):
+        Fusion(0, ThreatMap(PARAMS), first_seq=first)
+
+
+def test_a_restarted_drone_starting_above_its_old_numbers_is_heard_and_never_counted_twice():
+    sender_map, receiver_map = ThreatMap(PARAMS), ThreatMap(PARAMS)
+    sender, receiver = Fusion(1, sender_map, keyframe_every=4), Fusion(0, receiver_map)
+    sensor, rng = Sensor(PARAMS), np.random.default_rng(3)
+
+    def scan_and_send(fusion: Fusion, m: ThreatMap, cell: tuple[int, int]) -> EvidenceUpdate | None:
+        m.integrate(cell, 5, sensor.sample(rng, cell, TARGET, 5))
+        update = fusion.outgoing(0.0)
+        if update is not None:
+            receiver.receive(update)
+        return update
+
+    for cell in [(5, 5), (8, 9), (30, 30)]:
+        scan_and_send(sender, sender_map, cell)
+    # the process restarts: a new map, its numbers above the old run's (as an agent's wall-clock start is)
+    restarted_map = ThreatMap(PARAMS)
+    restarted = Fusion(1, restarted_map, keyframe_every=4, first_seq=10**6)
+    first = scan_and_send(restarted, restarted_map, (20, 20))
+    assert first is not None and first.keyframe and first.seq == 10**6 and restarted.sent == 1
+    # the restarted run's keyframe replaces what the receiver held of drone 1: its map is the new run's
+    # evidence alone, never the old and the new summed
+    held = receiver.evidence_of(1)
+    assert held is not None
+    np.testing.assert_array_equal(np.reshape(held, -1), restarted_map.own.reshape(-1))
+    np.testing.assert_allclose(receiver_map.logodds, restarted_map.own, rtol=0, atol=1e-12)
+    second = scan_and_send(restarted, restarted_map, (22, 20))
+    assert second is not None and not second.keyframe and second.seq == 10**6 + 1
+    np.testing.assert_allclose(receiver_map.logodds, restarted_map.own, rtol=0, atol=1e-12)
+
+
 # --- what a drone sends -----------------------------------------------------------------------------
 
 
