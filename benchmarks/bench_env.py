@@ -20,6 +20,7 @@ import time
 from comms.bus import CommModel
 from envs import ThreatSearchEnv, rollout
 from swarm import PAPER_TARGET, SearchParams, World
+from swarm.policies import team_policy_kwargs
 
 
 def main() -> None:
@@ -58,7 +59,7 @@ def main() -> None:
         env = ThreatSearchEnv(n_drones=n, params=params, comm=CommModel(), intents=True, target=PAPER_TARGET)
         start = time.perf_counter()
         for seed in range(max(args.seeds // 2, 2)):
-            rollout(env, seed=seed, suspect_radius=params.sensing_radius)
+            rollout(env, seed=seed, **team_policy_kwargs(params))
         swarm[f"episodes_per_second_{n}_drones"] = max(args.seeds // 2, 2) / (time.perf_counter() - start)
 
     out = {

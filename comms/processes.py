@@ -71,7 +71,7 @@ from comms.zenoh_bus import ZenohBus, add_network_arguments, alive_key, config_f
 from swarm.actions import Action, Fly, Observation, Scan
 from swarm.fusion import Fusion
 from swarm.params import SearchParams
-from swarm.policies import make_policy
+from swarm.policies import make_policy, team_policy_kwargs
 from swarm.sensor import Cell, ScanReport
 from swarm.threatmap import ThreatMap, logit
 from swarm.world import Mission
@@ -648,7 +648,7 @@ class Agent:
         first = time.time_ns() // 1000
         self.fusion = Fusion(self.id, self.threat_map, keyframe_every=args.keyframe_every, first_seq=first)
         rng = np.random.default_rng(policy_seed(args.seed, args.drones, self.id))
-        self.policy = make_policy("intermittent", params, rng, suspect_radius=params.sensing_radius)
+        self.policy = make_policy("intermittent", params, rng, **team_policy_kwargs(params))
         self.decoder = Decoder(self.shape, key=key, reject_replays=True)
         self.stop_logodds = logit(1.0 - params.eps)
         self.intents: dict[int, tuple[Cell, int]] = {}

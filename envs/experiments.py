@@ -28,6 +28,7 @@ from envs.policies import rollout
 from envs.threat_search import ThreatSearchEnv
 from swarm.montecarlo import MonteCarloResult, monte_carlo
 from swarm.params import SearchParams
+from swarm.policies import team_policy_kwargs
 from swarm.sensor import Cell
 
 MODES: dict[str, tuple[CommModel | None, bool]] = {
@@ -57,11 +58,10 @@ class SwarmScenario:
             raise ValueError(f"mode={self.mode!r} is unknown: mode must be one of {', '.join(MODES)}")
 
     def kwargs(self) -> dict[str, Any]:
-        """The policy's keyword arguments: by default a drone investigates only the suspects
-        within its sensing radius (see :class:`swarm.policies.IntermittentInfotaxis`)."""
+        """The policy's keyword arguments: :func:`swarm.policies.team_policy_kwargs` by default."""
         if self.policy == "infotaxis":
             return self.policy_kwargs
-        return {"suspect_radius": self.params.sensing_radius, **self.policy_kwargs}
+        return {**team_policy_kwargs(self.params), **self.policy_kwargs}
 
     def links(self) -> tuple[CommModel | None, bool]:
         comm, intents = MODES[self.mode]
