@@ -20,7 +20,7 @@
    :meth:`ZenohBus.publish <comms.zenoh_bus.ZenohBus.publish>`; process B drains its
    :class:`~comms.zenoh_bus.ZenohBus` in a busy loop, decodes each with a keyed
    :class:`~comms.codec.Decoder`, fuses it into a :class:`~swarm.fusion.Fusion` over a 100 x 100
-   :class:`~swarm.threatmap.ThreatMap`, and replies with a 100-byte tagged pose message. The same
+   :class:`~swarm.threatmap.ThreatMap`, and replies with an 88-byte tagged pose message. The same
    for ``--keyframes`` keyframes (every ``--keyframe-interval`` seconds). CLOCK_MONOTONIC is one clock
    for all processes of a Linux machine, so besides RTT/2 the one-way times are measured directly: A
    stamps the message (its ``time`` field) before encoding it, B stamps when its drain returned it and
@@ -28,7 +28,10 @@
    ``rtt_half``, ``a_to_b_received`` (encode + tag + put + Zenoh + drain), ``a_to_b_fused`` (the same
    plus check of the tag, decode and fusion: the evidence latency) and ``b_fused_to_a`` (the reply's
    way back). ``throughput``: the same sparse messages put back to back; messages/s from the first put
-   to the reply to the last (bounded by B's decode and fusion).
+   to the reply to the last (bounded by B's decode and fusion). Both processes busy-poll by default
+   (``--poll-sleep 0``): the lowest medians; a short sleep on an empty drain (``--poll-sleep 1e-4``) adds
+   about as much to the medians and, on a loaded machine, shortens the tails. Load on the machine (its
+   1-minute load average is reported) stretches the tails most.
 
 The wall time of 4-drone missions as processes against the env is ``benchmarks/bench_launch.py``'s.
 """
