@@ -185,6 +185,8 @@ PROCESS_COMMANDS = {
     "world": "the simulated sea and sensors of a mission over Zenoh (its own --help)",
     "agent": "one drone as its own process over Zenoh (its own --help)",
     "launch": "a world and N agents as separate processes on loopback (its own --help)",
+    "monitor": "watch a running mission live over Zenoh, optionally recording it (its own --help)",
+    "replay": "draw a recording of monitor --record as figures and a GIF (its own --help)",
 }
 
 
@@ -363,9 +365,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in PROCESS_COMMANDS:
-        from comms import processes
+        from comms import monitor, processes
 
-        entry = {"world": processes.world_main, "agent": processes.agent_main, "launch": processes.launch_main}
+        entry = {
+            "world": processes.world_main,
+            "agent": processes.agent_main,
+            "launch": processes.launch_main,
+            "monitor": monitor.monitor_main,
+            "replay": monitor.replay_main,
+        }
         return entry[argv[0]](argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
