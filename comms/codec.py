@@ -11,7 +11,7 @@ A message is a fixed 44-byte header followed by the payload, all little-endian, 
 | 8                | 4           | u32       | mission    | mission id                                      |
 | 12               | 2           | u16       | sender     | drone that put the message on the wire          |
 | 14               | 2           | u16       | origin     | drone whose evidence/pose/intent it is          |
-| 16               | 8           | u64       | seq        | origin's sequence number                        |
+| 16               | 8           | u64       | seq        | origin's sequence number, below 2**63           |
 | 24               | 8           | f64       | time       | simulated time                                  |
 | 32               | 2           | u16       | rows       | grid rows                                       |
 | 34               | 2           | u16       | cols       | grid columns                                    |
@@ -46,12 +46,14 @@ reason (:data:`REASONS`):
 | ``length_mismatch``  | the length is not header + 4 n_cells + 8 n_values (+ 32 if tagged)       |
 | ``bad_tag``          | the tag is not the HMAC-SHA256 of header and payload under the key       |
 | ``bad_time``         | time is NaN or infinite                                                  |
+| ``bad_seq``          | seq is 2**63 or more (the top bit is reserved)                           |
 | ``bad_shape``        | rows or cols is 0                                                        |
 | ``shape_mismatch``   | an expected ``shape`` was given and the header's differs                 |
 | ``bad_layout``       | counts do not fit the kind (keyframe with cells or not rows*cols values, |
 |                      | evidence with n_cells != n_values, pose/intent without exactly 1 and 1)  |
 | ``index_out_of_range`` | a cell index is negative or >= rows*cols                               |
 | ``duplicate_index``  | a cell index appears twice                                               |
+| ``unsorted_index``   | cell indices are distinct but not in ascending order                     |
 | ``not_finite``       | a value is NaN or infinite                                               |
 | ``replay``           | (:class:`Decoder` with ``reject_replays``) the origin already sent this  |
 |                      | sequence number, or a later one, on this channel                         |
@@ -74,7 +76,7 @@ from typing import Final, Literal, get_args
 
 import numpy as np
 
-from comms.message import Kind, Message, PayloadError
+from comms.message import SEQ_MAX, Kind, Message, PayloadError
 
 MAGIC: Final = b"SWRM"
 VERSION: Final = 1
@@ -106,11 +108,13 @@ Reason = Literal[
     "length_mismatch",
     "bad_tag",
     "bad_time",
+    "bad_seq",
     "bad_shape",
     "shape_mismatch",
     "bad_layout",
     "index_out_of_range",
     "duplicate_index",
+    "unsorted_index",
     "not_finite",
     "replay",
     "unexpected",
@@ -206,6 +210,8 @@ def decode(
             raise DecodeError("bad_tag", "the tag does not match the mission's key")
     if not math.isfinite(time):
         raise DecodeError("bad_time", f"time {time}")
+    if seq > SEQ_MAX:
+        raise DecodeError("bad_seq", f"seq {seq} is above {SEQ_MAX}")
     if rows == 0 or cols == 0:
         raise DecodeError("bad_shape", f"shape {(rows, cols)}")
     if shape is not None and (rows, cols) != tuple(shape):

@@ -19,7 +19,9 @@ import numpy as np
 
 _UINT16_MAX = 2**16 - 1
 _UINT32_MAX = 2**32 - 1
-_UINT64_MAX = 2**64 - 1
+SEQ_MAX = 2**63 - 1
+"""Largest sequence number: the wire field is a u64 whose top bit must be 0, so that receivers keep
+sequence numbers in int64 arrays."""
 
 
 class Kind(enum.IntEnum):
@@ -130,7 +132,7 @@ class Message:
         mission = _uint("mission", self.mission, _UINT32_MAX)
         sender = _uint("sender", self.sender, _UINT16_MAX)
         origin = _uint("origin", self.origin, _UINT16_MAX)
-        seq = _uint("seq", self.seq, _UINT64_MAX)
+        seq = _uint("seq", self.seq, SEQ_MAX)
         time = self.time
         if isinstance(time, bool) or not isinstance(time, (int, float, np.integer, np.floating)):
             raise ValueError(f"time: must be a real number, got {time!r}")
@@ -294,11 +296,12 @@ def _check_payload(kind: Kind, shape: tuple[int, int], cells: np.ndarray, values
     if cells.size:
         if cells.min() < 0 or cells.max() >= n:
             raise PayloadError("index_out_of_range", f"cells: indices must be in [0, {n}) for shape {shape}")
-        # senders build sparse updates in order (np.flatnonzero): one pass then proves uniqueness
+        # senders build sparse updates in order (np.flatnonzero), and receivers merge them as such
         if not np.all(cells[1:] > cells[:-1]):
             ordered = np.sort(cells)
             if np.any(ordered[1:] == ordered[:-1]):
                 raise PayloadError("duplicate_index", "cells: duplicate cell index")
+            raise PayloadError("unsorted_index", "cells: indices must be in ascending order")
     if not np.all(np.isfinite(values)):
         raise PayloadError("not_finite", "values: must be finite")
 

@@ -773,7 +773,7 @@ class Agent:
         return None
 
     def _keyframe(self) -> bytes:
-        update = self.fusion.keyframe(self.stats.clock)
+        update = self.fusion.keyframe(self.stats.clock, broadcast=False)
         served = {"seq": update.seq, "time": update.time, "digest": evidence_digest(np.asarray(update.values))}
         self.keyframes_served.append(served)
         return encode(update_to_message(update, mission=self.mission, sender=self.id, shape=self.shape), self.key)

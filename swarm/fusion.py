@@ -142,10 +142,16 @@ class Fusion:
         self._last_sent[changed] = values
         return self._make(time, changed, values, keyframe=False)
 
-    def keyframe(self, time: float) -> EvidenceUpdate:
-        """A keyframe of the whole own evidence now (e.g. for a late joiner); it takes a new seq."""
+    def keyframe(self, time: float, *, broadcast: bool = True) -> EvidenceUpdate:
+        """A keyframe of the whole own evidence now; it takes a new seq.
+
+        ``broadcast=False`` makes one for a single receiver (a late joiner's request): the next
+        :meth:`outgoing` update then still carries every change since the last update all
+        receivers were sent.
+        """
         values = self.threat_map.own.reshape(-1).copy()
-        self._last_sent[:] = values
+        if broadcast:
+            self._last_sent[:] = values
         return self._make(time, np.arange(self._size, dtype=np.int64), values, keyframe=True)
 
     def _make(self, time: float, cells: np.ndarray, values: np.ndarray, keyframe: bool) -> EvidenceUpdate:

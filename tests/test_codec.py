@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import collections
 import doctest
 import struct
 
@@ -29,8 +28,8 @@ def _evidence(**overrides: object) -> Message:
         "seq": 17,
         "time": 12.5,
         "shape": SHAPE,
-        "cells": [0, 5, 41, 20],
-        "values": [-0.25, 1e-300, 3.0, -7.5],
+        "cells": [0, 5, 20, 41],
+        "values": [-0.25, 1e-300, -7.5, 3.0],
     }
     fields.update(overrides)
     return Message.evidence(**fields)  # type: ignore[arg-type]
@@ -43,7 +42,7 @@ def _messages() -> list[Message]:
         _evidence(sender=9, cells=[], values=[]),
         Message.keyframe(mission=42, origin=3, seq=18, time=13.0, evidence=grid),
         Message.pose(mission=42, origin=3, seq=19, time=13.5, shape=SHAPE, cell=(5, 6), phase=2),
-        Message.intent(mission=42, origin=4, sender=3, seq=2**64 - 1, time=0.0, shape=SHAPE, cell=(2, 1), scans=15),
+        Message.intent(mission=42, origin=4, sender=3, seq=2**63 - 1, time=0.0, shape=SHAPE, cell=(2, 1), scans=15),
     ]
 
 
@@ -96,8 +95,8 @@ def test_header_layout_matches_a_hand_built_struct() -> None:
     message = _evidence(sender=9)
     expected = (
         HEADER.pack(b"SWRM", 1, 1, 0, 42, 9, 3, 17, 12.5, 6, 7, 4, 4)
-        + struct.pack("<4i", 0, 5, 41, 20)
-        + struct.pack("<4d", -0.25, 1e-300, 3.0, -7.5)
+        + struct.pack("<4i", 0, 5, 20, 41)
+        + struct.pack("<4d", -0.25, 1e-300, -7.5, 3.0)
     )
     assert HEADER_SIZE == HEADER.size == 44
     assert encode(message) == expected
@@ -138,6 +137,8 @@ _REJECTIONS: list[tuple[str, bytes, dict[str, object]]] = [
     ("bad_time", _header(time=float("nan")), {}),
     ("bad_time", _header(time=float("inf")), {}),
     ("bad_time", _header(time=float("-inf")), {}),
+    ("bad_seq", _header(seq=2**63), {}),
+    ("bad_seq", _header(seq=2**64 - 1), {}),
     ("bad_shape", _header(rows=0), {}),
     ("bad_shape", _header(cols=0), {}),
     ("shape_mismatch", _header(), {"shape": (7, 6)}),
@@ -149,6 +150,7 @@ _REJECTIONS: list[tuple[str, bytes, dict[str, object]]] = [
     ("index_out_of_range", _crafted([42], [1.0]), {}),
     ("index_out_of_range", _crafted([-1], [1.0], kind=Kind.POSE), {}),
     ("duplicate_index", _crafted([3, 9, 3], [1.0, 2.0, 3.0]), {}),
+    ("unsorted_index", _crafted([9, 3], [1.0, 2.0]), {}),
     ("not_finite", _crafted([3], [float("nan")]), {}),
     ("not_finite", _crafted([], [0.0] * 41 + [float("-inf")], kind=Kind.KEYFRAME), {}),
 ]
@@ -264,8 +266,8 @@ def test_message_arrays_are_read_only_copies() -> None:
 def test_message_equality_is_by_value() -> None:
     message = _evidence()
     assert message == _evidence(cells=np.array(message.cells), values=list(message.values))
-    assert message != _evidence(values=[-0.25, 1e-300, 3.0, -7.25])
-    assert message != _evidence(cells=[0, 5, 41, 21])
+    assert message != _evidence(values=[-0.25, 1e-300, -7.5, 3.25])
+    assert message != _evidence(cells=[0, 5, 21, 41])
     assert message != _evidence(sender=4)
     assert message != "not a message"
     with pytest.raises(TypeError):
@@ -371,24 +373,10 @@ def fusion_receiver() -> Fusion:
     return Fusion(0, ThreatMap(SearchParams(b=FUZZ_SHAPE[0])))
 
 
-_STRICTER = {
-    "update cells must be distinct and ascending": "cells_not_ascending",
-    "is out of range: seq must be in [0, 2**63)": "seq_beyond_int63",
-}
-"""What :meth:`Fusion.receive` refuses of messages the decoder accepts: the wire allows distinct cells in any
-order and a u64 seq, Fusion wants ascending cells and a seq below 2**63 (reported as a bug: a receiver
-that does not catch it dies of one such message)."""
-
-
-def apply(fusion: Fusion, message: Message, refused: collections.Counter[str]) -> None:
-    """Fuse ``message`` as a receiver does; an update :class:`Fusion` refuses is counted in ``refused``."""
-    if message.kind not in (Kind.EVIDENCE, Kind.KEYFRAME):
-        return
-    try:
+def apply(fusion: Fusion, message: Message) -> None:
+    """Fuse ``message`` as a receiver does: whatever the decoder accepts, Fusion takes without raising."""
+    if message.kind in (Kind.EVIDENCE, Kind.KEYFRAME):
         fusion.receive(message_to_update(message))
-    except ValueError as error:
-        text = str(error)
-        refused[next((code for part, code in _STRICTER.items() if part in text), text)] += 1
 
 
 def test_fuzz_no_exception_escapes_and_accepted_bytes_re_encode_to_themselves() -> None:
@@ -417,7 +405,6 @@ def test_fuzz_100k_mutations_never_raise_and_a_rejection_never_changes_the_map()
     decoder = Decoder(FUZZ_SHAPE, max_bytes=max(map(len, valid)) + 16)
     fusion = fusion_receiver()
     logodds = fusion.threat_map.logodds
-    refused: collections.Counter[str] = collections.Counter()
     n = 100_000
     for i in range(n):
         data = mutate(rng, valid[i % len(valid)], valid)
@@ -427,10 +414,7 @@ def test_fuzz_100k_mutations_never_raise_and_a_rejection_never_changes_the_map()
             assert logodds.tobytes() == before
             continue
         assert encode(message) == data
-        refusals = refused.total()
-        apply(fusion, message, refused)
-        if refused.total() != refusals:
-            assert logodds.tobytes() == before
+        apply(fusion, message)  # raises if Fusion refuses what the decoder accepted
     assert decoder.accepted + decoder.total_rejected == n
     assert decoder.rejected["unexpected"] == 0
     assert set(decoder.rejected) <= set(REASONS)
@@ -438,5 +422,3 @@ def test_fuzz_100k_mutations_never_raise_and_a_rejection_never_changes_the_map()
     # every check without a key is reached
     assert set(decoder.rejected) == set(REASONS) - {"unexpected", "untagged", "bad_tag", "replay"}, decoder.rejected
     assert np.all(np.isfinite(logodds))
-    # Fusion refuses only wire-valid updates it is stricter about (see apply), and changes nothing then
-    assert set(refused) <= set(_STRICTER.values()), refused

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import collections
-
 import numpy as np
 import pytest
 from test_codec import FUZZ_SHAPE, apply, fusion_receiver, fuzz_messages, mutate
@@ -110,9 +108,8 @@ def test_fuzz_100k_tagged_mutations_are_never_accepted_and_leave_the_map_to_the_
     decoder = Decoder(FUZZ_SHAPE, key=KEY)
     replays = Decoder(FUZZ_SHAPE, key=KEY, reject_replays=True)
     fusion, reference = fusion_receiver(), fusion_receiver()
-    refused: collections.Counter[str] = collections.Counter()
     for message in messages:
-        apply(reference, message, refused)
+        apply(reference, message)
     logodds = fusion.threat_map.logodds
     n, sent_valid = 100_000, 0
     for i in range(n):
@@ -130,11 +127,11 @@ def test_fuzz_100k_tagged_mutations_are_never_accepted_and_leave_the_map_to_the_
             assert logodds.tobytes() == before
             continue
         assert data in valid  # accepted: byte for byte one of the valid messages
-        apply(fusion, message, refused)
+        apply(fusion, message)
     assert decoder.accepted + decoder.total_rejected == n
     assert decoder.rejected["unexpected"] == replays.rejected["unexpected"] == 0
     assert decoder.rejected["bad_tag"] >= n // 10 and decoder.rejected["untagged"] > 0
-    assert decoder.accepted >= sent_valid and not refused
+    assert decoder.accepted >= sent_valid
     assert np.allclose(logodds, reference.threat_map.logodds, rtol=0, atol=1e-12)
     # each valid message passes the replay check once, every later copy of it is a replay
     assert replays.accepted == len(valid)

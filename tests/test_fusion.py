@@ -418,6 +418,20 @@ def test_outgoing_sends_changes_with_keyframes_on_cadence():
     assert first_sparse is not None and 0 < first_sparse.cells.size < C
 
 
+def test_a_keyframe_for_one_receiver_keeps_the_others_baseline():
+    swarm = Swarm(seed=5, keyframe_every=50, n=1)
+    f, m = swarm.fusions[0], swarm.maps[0]
+    f.outgoing(swarm.time)
+    swarm.scan()
+    served = f.keyframe(swarm.time, broadcast=False)
+    np.testing.assert_array_equal(served.values, m.own.reshape(-1))
+    update = f.outgoing(swarm.time)
+    # what changed before the served keyframe still goes to everyone else
+    assert update is not None and not update.keyframe and update.seq == served.seq + 1
+    np.testing.assert_array_equal(update.cells, np.flatnonzero(m.own.reshape(-1)))
+    assert f.keyframe(swarm.time).seq == update.seq + 1 and f.outgoing(swarm.time) is None
+
+
 def test_a_late_joiner_catches_up_from_keyframes():
     swarm = Swarm(seed=12, n=3)
     network = Network(swarm, {i: [j for j in range(3) if j != i] for i in range(3)}, seed=13)
