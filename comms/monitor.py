@@ -85,7 +85,16 @@ import zenoh
 from comms.codec import Decoder
 from comms.evidence import message_to_update
 from comms.message import Kind, Message
-from comms.processes import PHASE_FLY, PHASE_MOVE, PHASE_SCAN, control_key, key_from_args, unseal_from, world_key
+from comms.processes import (
+    PHASE_FLY,
+    PHASE_MOVE,
+    PHASE_SCAN,
+    add_key_arguments,
+    control_key,
+    key_from_args,
+    unseal_from,
+    world_key,
+)
 from comms.zenoh_bus import (
     ALIVE,
     CHANNELS,
@@ -622,10 +631,7 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``monitor``: the mission and its key as the other processes have them, the network flags."""
     parser.add_argument("--mission", type=int, default=1, help="mission id (u32; default: 1)")
     parser.add_argument("--b", type=int, default=SearchParams.b, help="the mission's grid size b (default: 100)")
-    keys = parser.add_mutually_exclusive_group()
-    keys.add_argument("--key-file", type=Path, help="file holding the mission's key (its bytes)")
-    keys.add_argument("--key-env", metavar="VAR", help="environment variable holding the mission's key (UTF-8)")
-    keys.add_argument("--insecure", action="store_true", help="no key: accept unauthenticated messages")
+    add_key_arguments(parser)
     parser.add_argument("--record", type=Path, metavar="FILE", help="record the mission to FILE (JSON lines)")
     parser.add_argument("--plot", action="store_true", help="also show the map in a matplotlib window")
     parser.add_argument("--interval", type=float, default=1.0, help="seconds between status blocks (default: 1)")

@@ -154,6 +154,11 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--time-scale", type=float, default=0.0, help="wall seconds per unit of simulated time (0: as fast as possible)"
     )
+    add_key_arguments(parser)
+
+
+def add_key_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--key-file F | --key-env VAR | --insecure``, read by :func:`key_from_args`."""
     keys = parser.add_mutually_exclusive_group()
     keys.add_argument("--key-file", type=Path, help="file holding the mission's key (its bytes)")
     keys.add_argument("--key-env", metavar="VAR", help="environment variable holding the mission's key (UTF-8)")
