@@ -1,10 +1,10 @@
 """``monitor`` and ``replay``: watch a running mission live, record it, and draw the recording.
 
-``monitor`` joins mission ``M`` as a passive listener: it declares no token and publishes nothing, so the
-drones and the world neither see it nor wait for it. Nor does it request the drones' keyframes: a drone
-that serves one sends its peers only what changed after it (:meth:`swarm.fusion.Fusion.keyframe`), so a
-monitor asking would cost the team evidence. One Zenoh session holds ring-channel subscriptions, drained
-by the monitor's own loop, to:
+``monitor`` joins mission ``M`` as a listener: it declares no token and publishes nothing, so the drones
+and the world neither see it nor wait for it. On joining it asks the drones up then for a keyframe of
+their evidence (:meth:`Monitor.catch_up`; a drone answers in its own loop, and what it sends its peers
+next is unaffected), so that a monitor started mid-mission shows the whole map at once. One Zenoh
+session holds ring-channel subscriptions, drained by the monitor's own loop, to:
 
 | key                                                    | taken as                                             |
 |--------------------------------------------------------|------------------------------------------------------|
@@ -21,8 +21,7 @@ and name ``M`` and the drone of its key. Whatever fails is dropped and counted b
 
 The view (:class:`MissionView`) is the fused map ``prior + Σ_j E_j`` over every drone ``j``, latest
 evidence wins per cell as in :class:`swarm.fusion.Fusion`, with each drone's last pose (cell, phase,
-clock), intent, declaration, counters and liveliness. A monitor that joins mid-mission holds a drone's
-whole evidence from that drone's next keyframe on. Every ``--interval`` seconds it prints a status
+clock), intent, declaration, counters and liveliness. Every ``--interval`` seconds it prints a status
 block (redrawn in place on a terminal, appended otherwise)::
 
     mission 7  t 412.0  world up  drones 2 (2 alive)  max P 0.9731 at (35, 21)  rejected 0
@@ -98,6 +97,7 @@ from comms.processes import (
 from comms.zenoh_bus import (
     ALIVE,
     CHANNELS,
+    KEYFRAME,
     ParsedKey,
     add_network_arguments,
     alive_key,
@@ -334,6 +334,7 @@ class Monitor:
         self.record = record
         self.began = time.monotonic()
         self._stack: contextlib.ExitStack | None = None
+        self._session: zenoh.Session | None = None
         self._sources: list[tuple[str, zenoh.Subscriber]] = []
         """What :meth:`poll` drains: (source, subscriber), the source a channel, ``declare``, ``report``,
         ``status``, :data:`~comms.zenoh_bus.ALIVE` or ``world``."""
@@ -349,6 +350,7 @@ class Monitor:
         stack = contextlib.ExitStack()
         try:
             session = stack.enter_context(zenoh.open(self.config))
+            self._session = session
             ring = zenoh.handlers.RingChannel
             m = self.mission
 
@@ -380,8 +382,35 @@ class Monitor:
     ) -> None:
         stack, self._stack = self._stack, None
         self._sources = []
+        self._session = None
         if stack is not None:
             stack.close()
+
+    def catch_up(self, timeout: float = 2.0) -> int:
+        """Ask every drone up now for a keyframe of its evidence and take the replies in; how many came.
+
+        Blocks until each drone reached has answered (in its own loop) or ``timeout`` seconds. A reply
+        is checked as any evidence message is (key, tag, mission, replay).
+        """
+        if self._session is None:
+            raise RuntimeError("Monitor is not open: use it as a context manager")
+        replies = self._session.get(
+            drone_key(self.mission, "*", KEYFRAME),
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=timeout,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        answered = 0
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            answered += 1
+            try:
+                self._take_message(KEYFRAME, str(reply.ok.key_expr), reply.ok.payload.to_bytes())
+            except Exception:
+                self.rejected["unexpected"] += 1
+        return answered
 
     def rejections(self) -> dict[str, int]:
         """Everything dropped so far, by reason (the decoder's and the monitor's own)."""
@@ -669,6 +698,7 @@ def monitor_command(args: argparse.Namespace) -> int:
             print(f"monitor: --record: {error}", file=sys.stderr)
             return 2
         monitor = stack.enter_context(Monitor(conf, args.mission, args.b, key, record))
+        monitor.catch_up()
         return watch(monitor, args.interval, args.duration, args.plot)
 
 

@@ -12,6 +12,7 @@ import io
 import json
 import subprocess
 import sys
+import threading
 import time
 import zlib
 from collections.abc import Callable, Iterator
@@ -26,7 +27,7 @@ from comms.codec import encode
 from comms.message import Message
 from comms.monitor import Monitor, load_recording, open_live_plot, replay_main, watch
 from comms.processes import control_key, free_ports, seal, world_key
-from comms.zenoh_bus import MAX_MISSION, drone_key, make_config
+from comms.zenoh_bus import MAX_MISSION, ZenohBus, drone_key, make_config
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = Path(sys.executable).parent / "swarm-search"
@@ -202,6 +203,36 @@ def test_monitor_drops_forged_and_garbage_messages(mission: int) -> None:
         assert watch(monitor, interval=0.1, duration=0.3, out=shown) == 1
         assert "rejected 8" in shown.getvalue() and "replay 1" in shown.getvalue()
         assert "ended (duration) without the world's status" in shown.getvalue()
+
+
+def test_a_monitor_joining_mid_mission_catches_up_on_the_drones_keyframes(mission: int) -> None:
+    port, peer = free_ports(2)
+    grid = np.zeros((40, 40))
+    grid[3, 4], grid[20, 30] = 1.5, -0.25
+    keyframe = encode(Message.keyframe(mission=mission, origin=1, seq=7, time=50.0, evidence=grid), KEY)
+    conf = make_config(listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
+    drone_conf = make_config(
+        listen=[f"tcp/127.0.0.1:{peer}"], connect=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False
+    )
+    with Monitor(conf, mission, 40, KEY) as monitor, ZenohBus(drone_conf, mission, 1) as drone:
+        drone.set_keyframe_provider(lambda: keyframe)
+        assert wait_until(lambda: 1 in monitor.view.drones and monitor.view.drones[1].alive, step=monitor.poll)
+        stop = threading.Event()
+
+        def serve() -> None:  # the drone's own loop, which answers keyframe queries as it drains
+            while not stop.is_set():
+                drone.drain()
+                time.sleep(0.002)
+
+        server = threading.Thread(target=serve)
+        server.start()
+        try:
+            answered = monitor.catch_up(timeout=DEADLINE)
+        finally:
+            stop.set()
+            server.join()
+        assert answered == 1 and monitor.rejections() == {}
+        np.testing.assert_array_equal(monitor.view.threat_map.logodds, grid)
 
 
 def test_plot_without_a_display_warns_and_goes_on(monkeypatch: pytest.MonkeyPatch) -> None:
