@@ -30,6 +30,7 @@ from swarm.montecarlo import MonteCarloResult, monte_carlo
 from swarm.params import SearchParams
 from swarm.policies import team_policy_kwargs
 from swarm.sensor import Cell
+from swarm.stats import paired_ratio_ci
 
 MODES: dict[str, tuple[CommModel | None, bool]] = {
     "independent": (None, False),
@@ -122,18 +123,22 @@ def scaling(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     params = params or SearchParams()
-    one: dict[str, Any] | None = None
+    one: MonteCarloResult | None = None
     rows = []
+    times: dict[tuple[str, int], np.ndarray] = {}
     for mode in modes:
         for n in drones:
             if n == 1 and one is not None:
-                summary = one  # one drone has nobody to talk to: every mode is the same mission
+                result = one  # one drone has nobody to talk to: every mode is the same mission
             else:
                 scenario = SwarmScenario(params=params, n_drones=n, mode=mode, target=target)
                 label = f"{mode} N={n}" if progress else False
-                summary = swarm_monte_carlo(scenario, runs, base_seed, workers, label).summary()
+                result = swarm_monte_carlo(scenario, runs, base_seed, workers, label)
                 if n == 1:
-                    one = summary
+                    one = result
+            summary = result.summary()
+            # every run, in seed order: run i of every mode has the same target and starts
+            times[mode, n] = result.times(successful_only=False)
             rows.append(
                 {
                     "mode": mode,
@@ -152,6 +157,11 @@ def scaling(
     for row in rows:
         base = next((r for r in rows if r["mode"] == row["mode"] and r["n_drones"] == 1), None)
         row["speedup"] = base["mean_search_time"] / row["mean_search_time"] if base else math.nan
+        alone = times.get(("independent", row["n_drones"]))
+        if row["mode"] != "independent" and alone is not None:
+            ratio, low, high = paired_ratio_ci(alone, times[row["mode"], row["n_drones"]])
+            row["over_independent"] = ratio
+            row["over_independent_ci95"] = [low, high]
     (out / "scaling.json").write_text(json.dumps(rows, indent=2) + "\n")
     (out / "scaling.md").write_text(_table(rows, params, target, base_seed))
     _plot(rows, out / "scaling.png")
@@ -161,20 +171,26 @@ def scaling(
 def _table(rows: list[dict[str, Any]], params: SearchParams, target: Cell | None, base_seed: int) -> str:
     lines = [
         f"Scaling at a = {params.a:g}, b = {params.b}, target {target or 'random'}, base seed {base_seed}; "
-        "T(1)/T(N) beside the ideal N and the √N reference for independent searchers.",
+        "T(1)/T(N) beside the ideal N and the √N reference for independent searchers; "
+        "T_independent(N)/T(N), the mean search time of independent drones over this mode's at the same N, "
+        "with its paired-bootstrap 95% interval (run i of every mode has the same seed).",
         "",
         "| mode | N | mean search time [95% CI] | median | success % [Wilson 95%] | correct % "
-        "| T(1)/T(N) | N | √N | runs |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| T(1)/T(N) | N | √N | T_indep(N)/T(N) [95% CI] | runs |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lo, hi = r["mean_search_time_ci95"]
         sl, sh = r["success_ci95"]
+        versus = "–"
+        if "over_independent" in r:
+            vl, vh = r["over_independent_ci95"]
+            versus = f"{r['over_independent']:.2f} [{vl:.2f}, {vh:.2f}]"
         lines.append(
             f"| {r['mode']} | {r['n_drones']} | {r['mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}] | "
             f"{r['median_search_time']:.1f} | {100 * r['success_rate']:.1f} [{100 * sl:.1f}, {100 * sh:.1f}] | "
             f"{100 * r['correct_rate']:.1f} | {r['speedup']:.2f} | {r['n_drones']} | {math.sqrt(r['n_drones']):.2f} | "
-            f"{r['runs']} |"
+            f"{versus} | {r['runs']} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -36,6 +36,25 @@ def mean_ci(values: np.ndarray) -> MeanCI:
     return MeanCI(m, m - half, m + half, n)
 
 
+def paired_ratio_ci(
+    numerator: np.ndarray, denominator: np.ndarray, resamples: int = 10_000, seed: int = 0
+) -> tuple[float, float, float]:
+    """``mean(numerator) / mean(denominator)`` with its 95 % percentile-bootstrap interval.
+
+    Run ``i`` of both samples is drawn together (paired: the same seed, as with common random
+    numbers), which the interval's width reflects. The resampling is seeded: the same inputs give
+    the same interval. Returns ``(ratio, low, high)``.
+    """
+    x = np.asarray(numerator, dtype=float)
+    y = np.asarray(denominator, dtype=float)
+    if x.shape != y.shape or x.ndim != 1 or x.size < 2:
+        raise ValueError(f"numerator and denominator must be paired 1-D samples of >= 2 runs, got {x.shape}, {y.shape}")
+    picks = np.random.default_rng(seed).integers(x.size, size=(resamples, x.size))
+    ratios = x[picks].mean(axis=1) / y[picks].mean(axis=1)
+    low, high = np.quantile(ratios, [0.025, 0.975])
+    return float(x.mean() / y.mean()), float(low), float(high)
+
+
 def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     """Wilson score interval of a binomial rate (``(nan, nan)`` when ``n = 0``)."""
     if n == 0:

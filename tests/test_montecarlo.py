@@ -11,7 +11,7 @@ import pytest
 
 from swarm.montecarlo import Scenario, iterate_runs, monte_carlo
 from swarm.params import SearchParams
-from swarm.stats import fit_ig_mixture, inverse_gaussian_pdf, mean_ci, wilson
+from swarm.stats import fit_ig_mixture, inverse_gaussian_pdf, mean_ci, paired_ratio_ci, wilson
 from swarm.world import PAPER_TARGET
 
 # Reference at a = 4, target (35, 60), random start, seeds 0..399, measured once with
@@ -118,6 +118,22 @@ def test_mean_ci():
     assert ci.half_width == pytest.approx(half, rel=1e-6)
     assert math.isnan(mean_ci(np.array([])).mean)
     assert mean_ci(np.array([2.0])).half_width == math.inf
+
+
+def test_paired_ratio_ci_covers_the_ratio_and_pairing_narrows_it():
+    rng = np.random.default_rng(4)
+    difficulty = rng.exponential(100.0, size=300)  # what both modes share per seed (target, starts)
+    slow = difficulty * 1.5 + rng.normal(0, 5, size=300)
+    fast = difficulty + rng.normal(0, 5, size=300)
+    ratio, low, high = paired_ratio_ci(slow, fast)
+    assert ratio == pytest.approx(slow.mean() / fast.mean())
+    assert 1.4 < low < ratio < high < 1.6
+    # the same samples unpaired (one of them shuffled) give a much wider interval
+    _, low_u, high_u = paired_ratio_ci(slow, rng.permutation(fast))
+    assert high_u - low_u > 3 * (high - low)
+    assert paired_ratio_ci(slow, fast) == (ratio, low, high)  # seeded
+    with pytest.raises(ValueError, match="paired"):
+        paired_ratio_ci(slow, fast[:-1])
 
 
 def test_inverse_gaussian_pdf_is_a_density_with_mean_mu():

@@ -63,6 +63,9 @@ def test_scaling_writes_rows(tmp_path):
     for row in rows:
         assert {"mode", "n_drones", "runs", "mean_search_time", "success_rate", "correct_rate"} <= set(row)
         assert row["runs"] == 4
+        if row["mode"] != "independent":
+            low, high = row["over_independent_ci95"]
+            assert low <= row["over_independent"] <= high
     assert (tmp_path / "scaling.png").stat().st_size > 10_000
     assert "T(1)/T(N)" in (tmp_path / "scaling.md").read_text()
 
