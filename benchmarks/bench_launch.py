@@ -1,10 +1,15 @@
 """Seeded missions of drones as separate processes (Zenoh on loopback) beside the same missions in the env.
 
-    python benchmarks/bench_launch.py [--drones 4] [--missions 20] [--json]
+    python benchmarks/bench_launch.py [--drones 4] [--missions 20] [--insecure] [--json]
 
-Runs ``swarm-search launch --drones N --seed s --insecure --json`` for ``s = 0 .. missions-1`` and
-reports how many found the target and declared the correct cell, the mean search time with its 95 %
-interval and the wall times; then the same seeds through ``ThreatSearchEnv`` with full fusion.
+Runs ``swarm-search launch --drones N --seed s --key-file K --json`` for ``s = 0 .. missions-1`` (a fresh
+random mission key in a temporary file; ``--insecure`` runs without one) and reports how many found the
+target and declared the correct cell, the mean search time with its 95 % interval and the wall times
+(``launch``'s own ``wall_seconds``: from starting the world to the last child's exit). Then the same
+seeds through ``ThreatSearchEnv`` with full fusion, one mission at a time in this process: their mean
+search time, their wall time per mission, and the paired difference of search times (process minus env,
+seed by seed) with its 95 % interval. Processes are not bit-for-bit reproducible (what a drone has
+received when it decides depends on scheduling), so the missions agree in distribution, not one by one.
 """
 
 from __future__ import annotations
@@ -12,12 +17,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import secrets
 import statistics
 import subprocess
 import sys
+import tempfile
+import time
 from pathlib import Path
 
-from envs.experiments import SwarmScenario, swarm_monte_carlo
+from envs.experiments import SwarmScenario
 
 SCRIPT = Path(sys.executable).parent / "swarm-search"
 
@@ -33,43 +41,68 @@ def main() -> None:
     parser.add_argument("--drones", type=int, default=4)
     parser.add_argument("--missions", type=int, default=20)
     parser.add_argument("--timeout", type=float, default=240.0, help="per mission, seconds")
+    parser.add_argument("--insecure", action="store_true", help="run the missions without a key")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
     rows = []
-    for seed in range(args.missions):
-        command = [str(SCRIPT), "launch", "--drones", str(args.drones), "--seed", str(seed), "--insecure", "--json"]
-        done = subprocess.run(
-            [*command, "--timeout", str(args.timeout)], capture_output=True, text=True, timeout=args.timeout + 60
-        )
-        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    with tempfile.TemporaryDirectory() as folder:
+        key_file = Path(folder) / "mission.key"
+        key_file.write_bytes(secrets.token_bytes(32))
+        keys = ["--insecure"] if args.insecure else ["--key-file", str(key_file)]
+        for seed in range(args.missions):
+            command = [str(SCRIPT), "launch", "--drones", str(args.drones), "--seed", str(seed), *keys, "--json"]
+            done = subprocess.run(
+                [*command, "--timeout", str(args.timeout)], capture_output=True, text=True, timeout=args.timeout + 60
+            )
+            rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
     found = [r for r in rows if r["found"]]
     mean, low, high = _ci([r["search_time"] for r in found])
-    env = swarm_monte_carlo(SwarmScenario(n_drones=args.drones, mode="fusion"), args.missions, workers=1).summary()
+
+    scenario = SwarmScenario(n_drones=args.drones, mode="fusion")
+    env_rows, env_walls = [], []
+    for seed in range(args.missions):
+        start = time.perf_counter()
+        env_rows.append(scenario.run(seed))
+        env_walls.append(time.perf_counter() - start)
+    env_mean, env_low, env_high = _ci([r["search_time"] for r in env_rows])
+    both = [(r["search_time"], e["search_time"]) for r, e in zip(rows, env_rows) if r["found"] and e["declared"]]
+    diff, diff_low, diff_high = _ci([p - e for p, e in both])
+    walls = [r["wall_seconds"] for r in rows]
     out = {
         "benchmark": "launch",
         "drones": args.drones,
         "missions": args.missions,
+        "secure": not args.insecure,
         "found": len(found),
-        "correct": sum(r["correct"] for r in rows),
+        "correct": sum(bool(r["correct"]) for r in rows),
         "mean_search_time": mean,
         "mean_search_time_ci95": [low, high],
-        "wall_seconds_median": statistics.median(r["wall_seconds"] for r in rows),
-        "wall_seconds_max": max(r["wall_seconds"] for r in rows),
-        "env_mean_search_time": env["mean_search_time"],
-        "env_mean_search_time_ci95": env["mean_search_time_ci95"],
+        "wall_seconds_median": statistics.median(walls),
+        "wall_seconds_max": max(walls),
+        "env_mean_search_time": env_mean,
+        "env_mean_search_time_ci95": [env_low, env_high],
+        "env_wall_seconds_median": statistics.median(env_walls),
+        "wall_over_env_median": statistics.median(w / e for w, e in zip(walls, env_walls)),
+        "paired_difference": diff,
+        "paired_difference_ci95": [diff_low, diff_high],
     }
     if args.json:
         print(json.dumps(out))
         return
     print(
-        f"{args.drones} drones as processes, {args.missions} seeded missions: found {out['found']}, "
-        f"correct {out['correct']}; mean search time {mean:.1f} [{low:.1f}, {high:.1f}]; wall time median "
-        f"{out['wall_seconds_median']:.1f} s, max {out['wall_seconds_max']:.1f} s"
+        f"{args.drones} drones as processes ({'with a key' if out['secure'] else 'insecure'}), {args.missions} "
+        f"seeded missions: found {out['found']}, correct {out['correct']}; mean search time {mean:.1f} "
+        f"[{low:.1f}, {high:.1f}]; wall time median {out['wall_seconds_median']:.2f} s, "
+        f"max {out['wall_seconds_max']:.2f} s"
     )
-    lo, hi = out["env_mean_search_time_ci95"]
     print(
-        f"the same seeds in the env (fusion): mean search time {out['env_mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}]"
+        f"the same seeds in the env (fusion): mean search time {env_mean:.1f} [{env_low:.1f}, {env_high:.1f}], "
+        f"wall time median {out['env_wall_seconds_median']:.3f} s per mission "
+        f"(processes / env, median per mission: {out['wall_over_env_median']:.0f}x)"
+    )
+    print(
+        f"paired difference, processes minus env: {diff:.1f} [{diff_low:.1f}, {diff_high:.1f}] ({len(both)} missions)"
     )
 
 

@@ -887,6 +887,8 @@ class Agent:
             return
         x, y = self.threat_map.argmax()
         self.stats.declared = True
+        # the evidence behind the declaration goes out first: the others and a monitor then hold it
+        self._publish_evidence()
         self.link.put(
             control_key(self.mission, self.id, "declare"),
             seal({**self._signature(), "x": x, "y": y, "time": self.stats.clock}, self.key),
