@@ -365,12 +365,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in PROCESS_COMMANDS:
-        from comms import monitor, processes
+        from comms import launch, monitor, processes
 
         entry = {
             "world": processes.world_main,
             "agent": processes.agent_main,
-            "launch": processes.launch_main,
+            "launch": launch.launch_main,
             "monitor": monitor.monitor_main,
             "replay": monitor.replay_main,
         }

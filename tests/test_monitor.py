@@ -24,9 +24,10 @@ import zenoh
 from PIL import Image
 
 from comms.codec import encode
+from comms.launch import free_ports
 from comms.message import Message
 from comms.monitor import Monitor, load_recording, open_live_plot, replay_main, watch
-from comms.processes import control_key, free_ports, seal, world_key
+from comms.processes import control_key, seal, world_key
 from comms.zenoh_bus import MAX_MISSION, ZenohBus, drone_key, make_config
 
 ROOT = Path(__file__).resolve().parent.parent

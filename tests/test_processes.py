@@ -22,7 +22,7 @@ from swarm.params import SearchParams
 from swarm.world import Mission
 
 ROOT = Path(__file__).resolve().parent.parent
-LAUNCH = "import sys; from comms.processes import launch_main; sys.exit(launch_main(sys.argv[1:]))"
+LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
 SMALL = ["--b", "40", "--a", "3", "--t-max", "2000"]
 
 

@@ -1,0 +1,347 @@
+"""``launch``: a world and N agents as separate OS processes on loopback, one mission, always cleaned up.
+
+It picks free loopback ports, starts ``swarm-search world`` and ``swarm-search agent --id K`` for each
+drone (every agent connects to the world and to the agents started before it), watches the mission
+through a passive :class:`~comms.monitor.Monitor` to show progress on stderr, waits for the world's
+outcome, prints the outcome table (or, with ``--json``, one JSON object as its last line) and stops
+every child still running: on the outcome, on a timeout, when a child dies early, on Ctrl-C or SIGTERM.
+Fault injection for the tests: ``--kill-drone``, ``--late-drone``, ``--wrong-key-drone``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any, Final
+
+from comms.monitor import Monitor
+from comms.processes import (
+    add_max_lead_argument,
+    add_mission_arguments,
+    exit_on_sigterm,
+    key_from_args,
+    mission_from_args,
+    params_from_args,
+    parse_command,
+)
+from comms.zenoh_bus import make_config
+
+PROGRESS_EVERY: Final = 0.5
+"""Seconds between two progress lines on a terminal (ten times that otherwise)."""
+
+
+def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``launch``."""
+    add_mission_arguments(parser)
+    add_max_lead_argument(parser)
+    parser.add_argument("--period", type=float, default=5.0, help="simulated time between evidence messages")
+    parser.add_argument("--timeout", type=float, default=120.0, help="wall seconds before the mission is stopped")
+    parser.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    parser.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    parser.add_argument(
+        "--wrong-key-drone", type=int, default=None, help="give this drone a different key (to test rejection)"
+    )
+    faults = parser.add_argument_group("fault injection (tests)")
+    faults.add_argument(
+        "--kill-drone", type=int, default=None, metavar="K", help="SIGKILL drone K's process (default: none)"
+    )
+    faults.add_argument(
+        "--kill-after",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="with --kill-drone: kill it S wall seconds after all children started (default: 1)",
+    )
+    faults.add_argument(
+        "--late-drone",
+        type=int,
+        default=None,
+        metavar="K",
+        help="start drone K's process late; the others start the mission without it (default: none)",
+    )
+    faults.add_argument(
+        "--late-after",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="with --late-drone: start it S wall seconds after the others (default: 2)",
+    )
+
+
+def free_ports(count: int) -> list[int]:
+    """``count`` distinct loopback ports free now (a race with other programs is possible, not likely)."""
+    with contextlib.ExitStack() as stack:
+        probes = [stack.enter_context(socket.socket()) for _ in range(count)]
+        for probe in probes:
+            probe.bind(("127.0.0.1", 0))
+        return [probe.getsockname()[1] for probe in probes]
+
+
+def _shared_flags(args: argparse.Namespace) -> list[str]:
+    flags = ["--mission", str(args.mission), "--drones", str(args.drones), "--seed", str(args.seed)]
+    flags += ["--b", str(args.b), "--a", str(args.a), "--t-max", str(args.t_max), "--time-scale", str(args.time_scale)]
+    if args.target is not None:
+        flags += ["--target", f"{args.target[0]},{args.target[1]}"]
+    return flags
+
+
+def _key_flags(args: argparse.Namespace) -> list[str]:
+    if args.insecure:
+        return ["--insecure"]
+    if args.key_file is not None:
+        return ["--key-file", str(args.key_file.resolve())]
+    return ["--key-env", args.key_env]
+
+
+def _net_flags(port: int, connect: Sequence[int]) -> list[str]:
+    flags = ["--mode", "peer", "--no-multicast-scouting", "--listen", f"tcp/127.0.0.1:{port}"]
+    for other in connect:
+        flags += ["--connect", f"tcp/127.0.0.1:{other}"]
+    return flags
+
+
+@dataclass
+class _Child:
+    name: str
+    process: subprocess.Popen[bytes]
+    out: Any
+    err: Any
+
+    def last_json(self) -> dict[str, Any] | None:
+        self.out.seek(0)
+        for line in reversed(self.out.read().decode(errors="replace").splitlines()):
+            with contextlib.suppress(ValueError):
+                obj = json.loads(line)
+                if isinstance(obj, dict):
+                    return obj
+        return None
+
+    def stderr_tail(self) -> str:
+        self.err.seek(0)
+        return self.err.read().decode(errors="replace")[-2000:]
+
+
+@contextlib.contextmanager
+def _children() -> Iterator[list[_Child]]:
+    """A list to start children into; on the way out every child still running is stopped."""
+    children: list[_Child] = []
+    try:
+        yield children
+    finally:
+        for child in children:
+            if child.process.poll() is None:
+                child.process.terminate()
+        for child in children:
+            try:
+                child.process.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                child.process.kill()
+                child.process.wait()
+
+
+def _spawn(
+    children: list[_Child],
+    files: contextlib.ExitStack,
+    name: str,
+    entry: str,
+    argv: list[str],
+    env: dict[str, str],
+) -> None:
+    code = f"import sys; from comms.processes import {entry}; sys.exit({entry}(sys.argv[1:]))"
+    # files, not pipes: a child never blocks on a full pipe that nobody reads until the end
+    out = files.enter_context(tempfile.TemporaryFile())  # noqa: SIM115  # closed by the caller's stack
+    err = files.enter_context(tempfile.TemporaryFile())  # noqa: SIM115
+    # a session of its own: a Ctrl-C at the terminal reaches launch only, which stops the children in order
+    process = subprocess.Popen(
+        [sys.executable, "-c", code, *argv], stdout=out, stderr=err, env=env, start_new_session=True
+    )
+    children.append(_Child(name, process, out, err))
+
+
+class _Progress:
+    """One status line of the mission on ``out``: redrawn in place on a terminal, appended otherwise."""
+
+    def __init__(self, monitor: Monitor, drones: int, out: IO[str]) -> None:
+        self.monitor, self.drones, self.out = monitor, drones, out
+        self.tty = out.isatty()
+        self.every = PROGRESS_EVERY if self.tty else 10 * PROGRESS_EVERY
+        self.next = time.monotonic() + self.every
+
+    def update(self, final: bool = False) -> None:
+        self.monitor.poll()
+        now = time.monotonic()
+        if now < self.next and not final:
+            return
+        self.next = now + self.every
+        view = self.monitor.view
+        up = sum(state.alive for state in view.drones.values())
+        messages = sum(state.messages for state in view.drones.values())
+        cell, p = view.max_probability()
+        line = (
+            f"launch: t {view.mission_time():8.1f}  drones up {up}/{self.drones}  messages {messages}  "
+            f"max P {p:.3f} at {cell}"
+        )
+        self.out.write(f"\r\x1b[K{line}" + ("\n" if final else "") if self.tty else line + "\n")
+        self.out.flush()
+
+
+def run_launch(args: argparse.Namespace) -> dict[str, Any]:
+    """Start a world and ``args.drones`` agents on loopback, wait for the outcome; the launch's report."""
+    params = params_from_args(args)
+    key = key_from_args(args)
+    began = time.monotonic()
+    ports = free_ports(1 + args.drones)
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, (root, env.get("PYTHONPATH"))))
+    env["SWARM_SEARCH_WRONG_KEY"] = secrets.token_hex(16)
+    shared = _shared_flags(args)
+    late_flags = [] if args.late_drone is None else ["--late-drone", str(args.late_drone)]
+    report: dict[str, Any] = {"ok": False, "found": False, "correct": False, "search_time": None}
+    with contextlib.ExitStack() as files:
+        with _children() as children:
+            world_flags = [*shared, "--max-lead", str(args.max_lead), *_key_flags(args), *late_flags]
+            _spawn(children, files, "world", "world_main", [*world_flags, *_net_flags(ports[0], [])], env)
+            progress = None
+            if not args.quiet:
+                watch_conf = make_config(connect=[f"tcp/127.0.0.1:{ports[0]}"], multicast_scouting=False)
+                monitor = files.enter_context(Monitor(watch_conf, args.mission, params.b, key))
+                progress = _Progress(monitor, args.drones, sys.stderr)
+            agents: dict[int, _Child] = {}
+
+            def spawn_agent(i: int) -> None:
+                keys = ["--key-env", "SWARM_SEARCH_WRONG_KEY"] if i == args.wrong_key_drone else _key_flags(args)
+                # every agent connects to the world; the late one to every other agent, which are all up
+                if i == args.late_drone:
+                    connect = [p for j, p in enumerate(ports) if j != 1 + i]
+                else:
+                    connect = [p for j, p in enumerate(ports[: 1 + i]) if j - 1 != args.late_drone]
+                net = _net_flags(ports[1 + i], connect)
+                argv = ["--id", str(i), "--period", str(args.period), *late_flags, *shared, *keys, *net]
+                _spawn(children, files, f"agent {i}", "agent_main", argv, env)
+                agents[i] = children[-1]
+
+            for i in range(args.drones):
+                if i != args.late_drone:
+                    spawn_agent(i)
+            deadline = began + args.timeout
+            world = children[0]
+            error = None
+            # --kill-drone: the victim, and once launch has killed it, its non-zero exit is no failure
+            killed: _Child | None = None
+            kill_at = time.monotonic() + args.kill_after
+            late_at = time.monotonic() + args.late_after
+            while world.process.poll() is None:
+                if args.late_drone is not None and "late" not in report and time.monotonic() >= late_at:
+                    spawn_agent(args.late_drone)
+                    report["late"] = {"drone": args.late_drone, "after": time.monotonic() - began}
+                victim = None if args.kill_drone is None else agents.get(args.kill_drone)
+                if victim is not None and "killed" not in report and time.monotonic() >= kill_at:
+                    running = victim.process.poll() is None
+                    if running:
+                        victim.process.send_signal(signal.SIGKILL)
+                        killed = victim
+                    report["killed"] = {"drone": args.kill_drone, "after": time.monotonic() - began, "running": running}
+                dead = [c for c in agents.values() if c is not killed and c.process.poll() not in (None, 0)]
+                if dead:
+                    error = f"{dead[0].name} exited early with {dead[0].process.returncode}: {dead[0].stderr_tail()}"
+                    break
+                if time.monotonic() > deadline:
+                    error = f"timeout after {args.timeout} s"
+                    break
+                if progress is not None:
+                    progress.update()
+                time.sleep(0.02)
+            if progress is not None:
+                progress.update(final=True)
+            # the agents stop on the world's status or when its token goes; give them a moment to
+            settled = error is None and world.process.returncode == 0
+            grace = min(deadline, time.monotonic() + 5.0) if settled else time.monotonic()
+            while any(c.process.poll() is None for c in children[1:]) and time.monotonic() < grace:
+                time.sleep(0.02)
+        status = world.last_json() if world.process.returncode == 0 else None
+        if status is None and error is None:
+            error = f"world exited with {world.process.returncode}: {world.stderr_tail()}"
+        if status is not None:
+            report.update(status)
+            report["world_drones"] = status["drones"]
+        # by drone id (a late drone's process is started last, or never if the mission ended first)
+        report["drones"] = [
+            (agents[i].last_json() if i in agents else None) or {"drone": i} for i in range(args.drones)
+        ]
+        report["exit_codes"] = [world.process.returncode] + [
+            agents[i].process.returncode if i in agents else None for i in range(args.drones)
+        ]
+        report["stderr"] = {c.name: c.stderr_tail() for c in children if c.process.returncode}
+        report.setdefault("killed", None)
+        report.setdefault("late", None)
+        report["ok"] = error is None
+        report["error"] = error
+        report["wall_seconds"] = time.monotonic() - began
+    return report
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """A human-readable table of :func:`run_launch`'s report."""
+    lines = [
+        f"found: {report['found']}  correct: {report['correct']}  search time: {report['search_time']}",
+        f"declared: {report.get('declared_cell')}  target: {report.get('target')}  "
+        f"wall: {report['wall_seconds']:.2f} s",
+        f"{'drone':>5} {'clock':>9} {'scans':>6} {'sent':>6} {'received':>9} {'accepted':>9} {'rejected':>9}",
+    ]
+    for i, drone in enumerate(report["drones"]):
+        cells = [drone.get(k, "-") for k in ("clock", "scans", "sent", "received", "accepted", "rejected")]
+        clock = f"{cells[0]:9.2f}" if isinstance(cells[0], float) else f"{cells[0]:>9}"
+        lines.append(f"{i:>5} {clock} " + " ".join(f"{v:>{w}}" for v, w in zip(cells[1:], (6, 6, 9, 9, 9))))
+    if report.get("killed"):
+        killed = report["killed"]
+        lines.append(f"killed: drone {killed['drone']} at {killed['after']:.2f} s (running: {killed['running']})")
+    if report.get("late"):
+        late = report["late"]
+        lines.append(f"late: drone {late['drone']} started at {late['after']:.2f} s")
+    if report.get("error"):
+        lines.append(f"error: {report['error']}")
+    return "\n".join(lines)
+
+
+def launch_main(argv: Sequence[str] | None = None) -> int:
+    """``launch``: one mission on loopback; 0 when it ran to a status, 1 otherwise, 2 for bad flags, 130 on
+    Ctrl-C."""
+    return launch_command(parse_command(add_launch_arguments, argv, "swarm-search launch"))
+
+
+def launch_command(args: argparse.Namespace) -> int:
+    """``launch`` on arguments parsed by a parser set up with :func:`add_launch_arguments` (e.g. a subcommand's)."""
+    exit_on_sigterm()
+    try:
+        mission_from_args(args)
+        if args.kill_drone is not None and not 0 <= args.kill_drone < args.drones:
+            raise ValueError(f"--kill-drone={args.kill_drone}: must be in [0, {args.drones})")
+        if not math.isfinite(args.kill_after) or args.kill_after < 0:
+            raise ValueError(f"--kill-after={args.kill_after}: must be a finite number of seconds >= 0")
+        if not math.isfinite(args.late_after) or args.late_after < 0:
+            raise ValueError(f"--late-after={args.late_after}: must be a finite number of seconds >= 0")
+    except ValueError as error:
+        print(f"launch: {error}", file=sys.stderr)
+        return 2
+    try:
+        report = run_launch(args)
+    except KeyboardInterrupt:
+        # the children are already stopped (run_launch's finally): a plain message, not a traceback
+        print("launch: interrupted, mission stopped", file=sys.stderr)
+        return 130
+    print(json.dumps(report) if args.json else format_report(report), flush=True)
+    return 0 if report["ok"] else 1
