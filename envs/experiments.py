@@ -156,7 +156,7 @@ def scaling(
             )
     for row in rows:
         base = next((r for r in rows if r["mode"] == row["mode"] and r["n_drones"] == 1), None)
-        row["speedup"] = base["mean_search_time"] / row["mean_search_time"] if base else math.nan
+        row["speedup"] = base["mean_search_time"] / row["mean_search_time"] if base else None
         alone = times.get(("independent", row["n_drones"]))
         if row["mode"] != "independent" and alone is not None:
             ratio, low, high = paired_ratio_ci(alone, times[row["mode"], row["n_drones"]])
@@ -182,6 +182,7 @@ def _table(rows: list[dict[str, Any]], params: SearchParams, target: Cell | None
     for r in rows:
         lo, hi = r["mean_search_time_ci95"]
         sl, sh = r["success_ci95"]
+        speedup = "–" if r["speedup"] is None else f"{r['speedup']:.2f}"
         versus = "–"
         if "over_independent" in r:
             vl, vh = r["over_independent_ci95"]
@@ -189,7 +190,7 @@ def _table(rows: list[dict[str, Any]], params: SearchParams, target: Cell | None
         lines.append(
             f"| {r['mode']} | {r['n_drones']} | {r['mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}] | "
             f"{r['median_search_time']:.1f} | {100 * r['success_rate']:.1f} [{100 * sl:.1f}, {100 * sh:.1f}] | "
-            f"{100 * r['correct_rate']:.1f} | {r['speedup']:.2f} | {r['n_drones']} | {math.sqrt(r['n_drones']):.2f} | "
+            f"{100 * r['correct_rate']:.1f} | {speedup} | {r['n_drones']} | {math.sqrt(r['n_drones']):.2f} | "
             f"{versus} | {r['runs']} |"
         )
     return "\n".join(lines) + "\n"
@@ -207,7 +208,7 @@ def _plot(rows: list[dict[str, Any]], path: Path) -> None:
         t = np.array([r["mean_search_time"] for r in mine])
         ci = np.array([r["mean_search_time_ci95"] for r in mine])
         ax_t.errorbar(n, t, yerr=[t - ci[:, 0], ci[:, 1] - t], marker="o", capsize=3, label=mode)
-        ax_s.plot(n, [r["speedup"] for r in mine], marker="o", label=mode)
+        ax_s.plot(n, [math.nan if r["speedup"] is None else r["speedup"] for r in mine], marker="o", label=mode)
     n_all = np.array(sorted({r["n_drones"] for r in rows}))
     ax_s.plot(n_all, n_all, "k--", lw=1, label="ideal N")
     ax_s.plot(n_all, np.sqrt(n_all), "k:", lw=1, label="√N")
