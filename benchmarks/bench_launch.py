@@ -6,7 +6,8 @@ Runs ``swarm-search launch --drones N --seed s --key-file K --json`` for ``s = 0
 random mission key in a temporary file; ``--insecure`` runs without one) and reports how many found the
 target and declared the correct cell, the mean search time with its 95 % interval and the wall times
 (``launch``'s own ``wall_seconds``: from starting the world to the last child's exit). Then the same
-seeds through ``ThreatSearchEnv`` with full fusion, one mission at a time in this process: their mean
+seeds through ``ThreatSearchEnv`` as the agents fly (full fusion and intents: mode ``fusion+intent``),
+one mission at a time in this process: their mean
 search time, their wall time per mission, and the paired difference of search times (process minus env,
 seed by seed) with its 95 % interval. Processes are not bit-for-bit reproducible (what a drone has
 received when it decides depends on scheduling), so the missions agree in distribution, not one by one.
@@ -42,6 +43,7 @@ def main() -> None:
     parser.add_argument("--missions", type=int, default=20)
     parser.add_argument("--timeout", type=float, default=240.0, help="per mission, seconds")
     parser.add_argument("--insecure", action="store_true", help="run the missions without a key")
+    parser.add_argument("--max-lead", type=float, default=None, help="launch's --max-lead (default: launch's)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
@@ -50,6 +52,8 @@ def main() -> None:
         key_file = Path(folder) / "mission.key"
         key_file.write_bytes(secrets.token_bytes(32))
         keys = ["--insecure"] if args.insecure else ["--key-file", str(key_file)]
+        if args.max_lead is not None:
+            keys += ["--max-lead", str(args.max_lead)]
         for seed in range(args.missions):
             command = [str(SCRIPT), "launch", "--drones", str(args.drones), "--seed", str(seed), *keys, "--json"]
             done = subprocess.run(
@@ -59,7 +63,7 @@ def main() -> None:
     found = [r for r in rows if r["found"]]
     mean, low, high = _ci([r["search_time"] for r in found])
 
-    scenario = SwarmScenario(n_drones=args.drones, mode="fusion")
+    scenario = SwarmScenario(n_drones=args.drones, mode="fusion+intent")
     env_rows, env_walls = [], []
     for seed in range(args.missions):
         start = time.perf_counter()
@@ -97,7 +101,7 @@ def main() -> None:
         f"max {out['wall_seconds_max']:.2f} s"
     )
     print(
-        f"the same seeds in the env (fusion): mean search time {env_mean:.1f} [{env_low:.1f}, {env_high:.1f}], "
+        f"the same seeds in the env (fusion+intent): mean search time {env_mean:.1f} [{env_low:.1f}, {env_high:.1f}], "
         f"wall time median {out['env_wall_seconds_median']:.3f} s per mission "
         f"(processes / env, median per mission: {out['wall_over_env_median']:.0f}x)"
     )

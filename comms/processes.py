@@ -195,9 +195,9 @@ def add_max_lead_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-lead",
         type=float,
-        default=10.0,
+        default=1.0,
         help="hold a drone's scans while its clock is more than this much simulated time ahead of the slowest "
-        "drone's (default: 10; inf: never), so that drones interleave as in the simulator whatever their CPU",
+        "drone's (default: 1; inf: never), so that drones interleave as in the simulator whatever their CPU",
     )
 
 
@@ -305,6 +305,9 @@ class WorldService:
         """Per drone, the ``req`` of its latest accepted start or scan query."""
         self.late: set[int] = set(late)
         """Drones that may join late: the mission starts without them, and they are awaited once seen."""
+        self.joining: set[int] = set()
+        """Late drones seen but not yet scanning: they are catching up on the others' keyframes, which the
+        others serve in their own loops, so the others' scans are not held for them meanwhile."""
 
     def start(self, drone: int) -> dict[str, Any]:
         x, y = self.mission.drones[drone].position
@@ -322,6 +325,7 @@ class WorldService:
         clocks = [self.drones[i].clock for i in self._awaited(live, seen) if i != drone and not self.drones[i].done]
         view = self.drones[drone]
         view.clock = max(view.clock, min(clocks, default=0.0))
+        self.joining.add(drone)
 
     def request(self, drone: int, data: bytes, key: bytes | None, mission: int) -> dict[str, Any] | None:
         """The start or scan query ``data`` of ``drone``, if authentic and newer than the last; else None.
@@ -345,6 +349,7 @@ class WorldService:
             raise ValueError(f"bad scan request {request!r}")
         view = self.drones[drone]
         view.clock = max(view.clock, now)
+        self.joining.discard(drone)
         return now
 
     def horizon(self, live: set[int], seen: set[int]) -> float:
@@ -352,8 +357,8 @@ class WorldService:
 
         The slowest drone's own request is always within it, so holding the others never deadlocks.
         """
-        clocks = [self.drones[i].clock for i in self._awaited(live, seen) if not self.drones[i].done]
-        return min(clocks, default=math.inf) + self.max_lead
+        searching = [i for i in self._awaited(live, seen) if not self.drones[i].done and i not in self.joining]
+        return min((self.drones[i].clock for i in searching), default=math.inf) + self.max_lead
 
     def scan(self, drone: int, request: dict[str, Any]) -> dict[str, Any]:
         """The report of the scans ``request`` (checked by :meth:`check_scan`) asks of ``drone``'s sensor."""
