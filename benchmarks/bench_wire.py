@@ -43,7 +43,6 @@ import contextlib
 import json
 import os
 import secrets
-import socket
 import statistics
 import subprocess
 import sys
@@ -56,21 +55,21 @@ import numpy as np
 import zenoh
 
 from comms.bus import CommModel
-from comms.codec import HEADER_SIZE, Decoder, decode, encode
+from comms.codec import HEADER_SIZE, TAG_SIZE, Decoder, decode, encode
 from comms.evidence import message_to_update
+from comms.launch import free_ports
 from comms.message import Kind, Message
 from comms.zenoh_bus import ZenohBus, make_config
 from envs import ThreatSearchEnv, rollout
 from swarm import PAPER_TARGET, SearchParams
 from swarm.fusion import Fusion
+from swarm.policies import team_policy_kwargs
 from swarm.threatmap import ThreatMap
 
 PARAMS = SearchParams()
 SHAPE = (PARAMS.b, PARAMS.b)
 KEYFRAME_BYTES = HEADER_SIZE + 8 * PARAMS.C
 """Size of an untagged keyframe of the grid: the whole map."""
-TAG = 32
-"""Bytes a mission key adds to every message (HMAC-SHA256)."""
 
 
 def clock() -> float:
@@ -114,7 +113,7 @@ def missions(n_drones: int, seeds: int) -> tuple[list[Message], float, int]:
     sim_time = 0.0
     counted = 0
     for seed in range(seeds):
-        rollout(env, seed=seed, suspect_radius=PARAMS.sensing_radius)
+        rollout(env, seed=seed, **team_policy_kwargs(PARAMS))
         sim_time += env.mission.time
         counted += sum(c.bytes_sent for c in env.bus.counters)
         if sum(len(data) for _, _, data in env.sent) != sum(c.bytes_sent for c in env.bus.counters):
@@ -155,12 +154,6 @@ def sizes(n_drones: int, seeds: int) -> tuple[dict[str, Any], list[Message]]:
 # --- 2. latency --------------------------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 def _config(listen: int, connect: int | None = None) -> zenoh.Config:
     return make_config(
         listen=[f"tcp/127.0.0.1:{listen}"],
@@ -173,7 +166,7 @@ def _config(listen: int, connect: int | None = None) -> zenoh.Config:
 def _bus(mission: int, drone: int, channel: str, connect: int | None = None) -> Iterator[tuple[ZenohBus, int]]:
     """An entered bus on a fresh port (retried if another process takes the port first)."""
     for _ in range(5):
-        port = _free_port()
+        (port,) = free_ports(1)
         bus = ZenohBus(_config(port, connect), mission, drone, channels=(channel,), queue=16384)
         try:
             bus.__enter__()
@@ -305,7 +298,8 @@ class _Link:
             raise RuntimeError("no replies: process B did not answer")
         out: dict[str, Any] = {"sent": n, "replied": len(done), "interval_s": interval}
         out["bytes_mean"] = statistics.mean(
-            HEADER_SIZE + 4 * m.cells.size + 8 * m.values.size + TAG for m in (pool[i % len(pool)] for i in range(n))
+            HEADER_SIZE + 4 * m.cells.size + 8 * m.values.size + TAG_SIZE
+            for m in (pool[i % len(pool)] for i in range(n))
         )
         parts = {
             "rtt_half": [(self.replies[s][2] - self.sent[s]) / 2 for s in done],
@@ -325,7 +319,8 @@ class _Link:
             raise RuntimeError("the last message of the throughput run got no reply")
         elapsed = self.replies[seqs[-1]][2] - start
         size = sum(
-            HEADER_SIZE + 4 * m.cells.size + 8 * m.values.size + TAG for m in (pool[i % len(pool)] for i in range(n))
+            HEADER_SIZE + 4 * m.cells.size + 8 * m.values.size + TAG_SIZE
+            for m in (pool[i % len(pool)] for i in range(n))
         )
         return {
             "messages": n,
