@@ -21,7 +21,8 @@ class ThreatSearchGymEnv(gym.Env):
 
     ## Action Space
     ``MultiDiscrete([3, b, b])``: ``(mode, x, y)``; mode 0 scans where the drone is, 1 flies to
-    ``(x, y)``, 2 moves there on the surface.
+    ``(x, y)``, 2 moves there on the surface. A scripted policy may also pass a ``swarm.actions``
+    macro-action (``Scan(n)``: a whole sensing phase as one step; ``Fly``, ``SurfaceMove``).
 
     ## Observation Space
     | key       | space                          | meaning                                  |
