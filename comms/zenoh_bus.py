@@ -124,6 +124,14 @@ def parse_key(key: str | zenoh.KeyExpr) -> ParsedKey:
     return ParsedKey(mission, drone, channel)
 
 
+def _origin_parameter(text: str) -> int | None:
+    """The drone id of a query's ``origin`` parameter (decimal, no leading zeros), or None."""
+    if not text.isascii() or not text.isdigit() or (len(text) > 1 and text[0] == "0") or len(text) > 5:
+        return None
+    drone = int(text)
+    return drone if drone <= MAX_DRONE else None
+
+
 def make_config(
     mode: str | None = "peer",
     connect: Iterable[str] = (),
@@ -248,8 +256,10 @@ class ZenohBus:
         self.rejected: collections.Counter[str] = collections.Counter()
         """What arrived and was dropped, by reason: ``bad_key`` (not one of this mission's keys),
         ``own_id`` (another session on this drone's id), ``not_put`` (a delete sample on a data key),
-        ``reply_failed`` (Zenoh refused a keyframe reply)."""
+        ``reply_failed`` (Zenoh refused a keyframe reply), ``bad_query`` (a keyframe query naming no valid
+        other drone)."""
         self._provider: Callable[[], bytes] | None = None
+        self._copy_provider: Callable[[int], bytes | None] | None = None
         self._stack: contextlib.ExitStack | None = None
         self._session: zenoh.Session | None = None
         self._subscribers: list[tuple[Channel, zenoh.Subscriber]] = []
@@ -348,6 +358,14 @@ class ZenohBus:
         """
         self._provider = provider
 
+    def set_copy_provider(self, provider: Callable[[int], bytes | None] | None) -> None:
+        """Answer a keyframe query that names another drone (``?origin=K``) with ``provider(K)``: this
+        drone's copy of ``K``'s evidence, for ``K`` restarted with an empty map (None: no answer).
+
+        Called as :meth:`set_keyframe_provider`'s provider is, inside :meth:`drain`.
+        """
+        self._copy_provider = provider
+
     def drain(self, max_items: int | None = None) -> list[tuple[str, int, bytes]]:
         """``(channel, sender, payload)`` of what arrived since the last drain, oldest first per channel.
 
@@ -409,19 +427,28 @@ class ZenohBus:
         while (query := self._queryable.try_recv()) is not None:
             # leaving the with-block finalizes the query, so the requester stops waiting for us
             with query:
-                if self._provider is None:
+                wanted = query.parameters.get("origin")
+                if wanted is not None:
+                    origin = _origin_parameter(wanted)
+                    if origin is None or origin == self.drone_id:
+                        self.rejected["bad_query"] += 1
+                        continue
+                    answer = None if self._copy_provider is None else self._copy_provider(origin)
+                else:
+                    if keyframe is None and self._provider is not None:
+                        keyframe = self._provider()
+                    answer = keyframe
+                if answer is None:
                     continue
-                if keyframe is None:
-                    keyframe = self._provider()
                 try:
-                    query.reply(drone_key(self.mission, self.drone_id, KEYFRAME), keyframe)
+                    query.reply(drone_key(self.mission, self.drone_id, KEYFRAME), answer)
                 except zenoh.ZError:
                     # the query is a remote's (its selector, its session): whatever Zenoh finds wrong
                     # with it must cost this reply, not the owner's loop; no case is known on 1.10
                     self.rejected["reply_failed"] += 1
                     continue
                 self.counters.messages_sent += 1
-                self.counters.bytes_sent += len(keyframe)
+                self.counters.bytes_sent += len(answer)
 
     def _update_peers(self) -> None:
         if self._liveliness is None:
@@ -441,17 +468,21 @@ class ZenohBus:
         self._update_peers()
         return set(self._peers)
 
-    def request_keyframes(self, timeout: float) -> dict[int, bytes]:
+    def request_keyframes(self, timeout: float, origin: int | None = None) -> dict[int, bytes]:
         """The keyframes of the other drones that answer within ``timeout`` seconds, by drone id.
 
-        Blocks until every drone reached has answered (each answers at its next :meth:`drain`) or
-        until ``timeout``. Error replies, Zenoh's own timeout among them, are skipped.
+        With ``origin``, each drone's copy of drone ``origin``'s evidence instead (see
+        :meth:`set_copy_provider`). Blocks until every drone reached has answered (each answers at its
+        next :meth:`drain`) or until ``timeout``. Error replies, Zenoh's own timeout among them, are skipped.
         """
         session = self._require_open()
         if not (isinstance(timeout, (int, float)) and timeout > 0):
             raise ValueError(f"timeout: must be > 0 seconds, got {timeout!r}")
+        selector = drone_key(self.mission, "*", KEYFRAME)
+        if origin is not None:
+            selector += f"?origin={_check_id('origin', origin, MAX_DRONE)}"
         replies = session.get(
-            drone_key(self.mission, "*", KEYFRAME),
+            selector,
             target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout,

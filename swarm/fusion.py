@@ -189,6 +189,40 @@ class Fusion:
         self._applied += 1
         return True
 
+    def copy_of(self, origin: int, time: float) -> EvidenceUpdate | None:
+        """What this drone holds of ``origin``'s evidence, as a keyframe in ``origin``'s name (None if nothing).
+
+        Its seq is the highest of the updates the values came from. It is for ``origin`` itself, restarted
+        with an empty map, to take back its earlier evidence (:meth:`restore_own`): sent to anyone else,
+        latest-wins would let it stand in for newer cells it does not carry.
+        """
+        state = self._origins.get(origin)
+        if state is None or not np.any(state.cell_seq >= 0):
+            return None
+        values = state.values.copy()
+        values.setflags(write=False)
+        cells = np.arange(self._size, dtype=np.int64)
+        cells.setflags(write=False)
+        return EvidenceUpdate(origin, int(state.cell_seq.max()), time, cells, values, True)
+
+    def restore_own(self, update: EvidenceUpdate) -> None:
+        """Take back this drone's own earlier evidence from a copy another drone held (:meth:`copy_of`).
+
+        For a drone restarted with an empty map: the copy becomes its own evidence, and the receivers,
+        which already hold it, are not sent it again. Raises ValueError, changing nothing, for an update of
+        another origin, a malformed one, one not newer than this run's numbers allow, or a map that already
+        holds own evidence.
+        """
+        cells, values = self._validated(update)
+        if update.origin != self.drone_id:
+            raise ValueError(f"update of drone {update.origin}: only drone {self.drone_id}'s own evidence restores")
+        if update.seq >= self._first_seq:
+            raise ValueError(f"seq {update.seq} is not below this run's first seq {self._first_seq}")
+        if np.any(self.threat_map.own):
+            raise ValueError("the map already holds own evidence: restore only into a fresh map")
+        self.threat_map.add_flat_evidence(cells, values, own=True)
+        self._last_sent[cells] = values
+
     def relay(self, update: EvidenceUpdate) -> bool:
         """Whether to forward ``update`` to the neighbours: the first time its (origin, seq) is seen.
 

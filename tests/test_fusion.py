@@ -370,6 +370,37 @@ def test_a_restarted_drone_starting_above_its_old_numbers_is_heard_and_never_cou
     np.testing.assert_allclose(receiver_map.logodds, restarted_map.own, rtol=0, atol=1e-12)
 
 
+def test_a_restarted_drone_takes_back_its_evidence_from_a_copy_another_drone_held():
+    swarm = Swarm(seed=9, keyframe_every=5, n=2)
+    for _ in range(3):
+        swarm.scan()
+        for update in swarm.updates():
+            swarm.fusions[1 - update.origin].receive(update)
+    before = swarm.maps[0].own.copy()
+    holder = swarm.fusions[1]
+    assert holder.copy_of(5, swarm.time) is None  # holds nothing of drone 5
+    copy = holder.copy_of(0, swarm.time)
+    assert copy is not None and copy.origin == 0 and copy.keyframe and copy.seq == 2
+    # drone 0 restarts: a fresh map, numbers above its old run's
+    restarted_map = ThreatMap(PARAMS, prior=PRIOR)
+    restarted = Fusion(0, restarted_map, keyframe_every=5, first_seq=1000)
+    with pytest.raises(ValueError, match="own evidence restores"):
+        restarted.restore_own(dataclasses.replace(copy, origin=1))
+    with pytest.raises(ValueError, match="first seq"):
+        Fusion(0, ThreatMap(PARAMS), first_seq=2).restore_own(copy)
+    restarted.restore_own(copy)
+    np.testing.assert_array_equal(restarted_map.own, before)
+    np.testing.assert_allclose(restarted_map.logodds, PRIOR + before, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="fresh map"):
+        restarted.restore_own(copy)
+    # its first update is a keyframe of the restored evidence: the holder's map does not move
+    held = holder.threat_map.logodds.copy()
+    update = restarted.outgoing(swarm.time)
+    assert update is not None and update.keyframe and update.seq == 1000
+    assert holder.receive(update) is False
+    np.testing.assert_array_equal(holder.threat_map.logodds, held)
+
+
 # --- what a drone sends -----------------------------------------------------------------------------
 
 

@@ -407,6 +407,44 @@ def test_late_joiner_gets_keyframes(mesh: Mesh) -> None:
         joiner.request_keyframes(timeout=0)
 
 
+def test_a_restarted_drone_gets_the_others_copies_of_its_evidence(mesh: Mesh) -> None:
+    owners = {0: mesh.open(0), 1: mesh.open(1)}
+    owners[0].set_keyframe_provider(lambda: b"own keyframe of 0")
+    owners[0].set_copy_provider(lambda origin: f"0's copy of {origin}".encode())
+    owners[1].set_copy_provider(lambda origin: None)  # holds nothing of it: no answer
+    stop = threading.Event()
+
+    def owners_loop() -> None:
+        deadline = time.monotonic() + 3 * DEADLINE
+        while not stop.is_set() and time.monotonic() < deadline:
+            for bus in owners.values():
+                bus.drain()
+            time.sleep(0.005)
+
+    loop = threading.Thread(target=owners_loop)
+    loop.start()
+    try:
+        restarted = mesh.open(2)
+        assert wait_until(lambda: restarted.peers() == {0, 1})
+        started = time.monotonic()
+        copies = restarted.request_keyframes(timeout=DEADLINE, origin=2)
+        elapsed = time.monotonic() - started
+        keyframes = restarted.request_keyframes(timeout=DEADLINE)
+        # a query naming the owner itself, or no valid drone, is dropped and counted
+        assert restarted.request_keyframes(timeout=DEADLINE, origin=0) == {}
+        session = restarted._require_open()
+        selector = drone_key(mesh.mission, "*", "keyframe") + "?origin=07"
+        list(session.get(selector, timeout=DEADLINE, allowed_destination=zenoh.Locality.REMOTE))
+    finally:
+        stop.set()
+        loop.join()
+    assert copies == {0: b"0's copy of 2"} and elapsed < DEADLINE / 2
+    assert keyframes == {0: b"own keyframe of 0"}
+    assert owners[0].rejected["bad_query"] == 2 and owners[1].rejected["bad_query"] == 1
+    with pytest.raises(ValueError, match="origin"):
+        restarted.request_keyframes(timeout=1.0, origin=-1)
+
+
 def test_keyframe_request_without_answers_ends_at_timeout(mesh: Mesh) -> None:
     a, b = mesh.open(0), mesh.open(1)
     a.set_keyframe_provider(lambda: b"never served: a does not drain")
