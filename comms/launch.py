@@ -66,6 +66,11 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --kill-drone: kill it S wall seconds after all children started (default: 1)",
     )
     faults.add_argument(
+        "--restart",
+        action="store_true",
+        help="with --kill-drone: start drone K's process again right after killing it (it resumes the mission)",
+    )
+    faults.add_argument(
         "--late-drone",
         type=int,
         default=None,
@@ -222,13 +227,16 @@ def run_launch(args: argparse.Namespace) -> dict[str, Any]:
                 progress = _Progress(monitor, args.drones, sys.stderr)
             agents: dict[int, _Child] = {}
 
-            def spawn_agent(i: int) -> None:
+            def spawn_agent(i: int, restart: bool = False) -> None:
                 keys = ["--key-env", "SWARM_SEARCH_WRONG_KEY"] if i == args.wrong_key_drone else _key_flags(args)
-                # every agent connects to the world; the late one to every other agent, which are all up
-                if i == args.late_drone:
+                # every agent connects to the world; the late or restarted one to every other agent, which
+                # are all up (a restarted one listens on a new port: the dead process's may still be held)
+                if i == args.late_drone or restart:
                     connect = [p for j, p in enumerate(ports) if j != 1 + i]
                 else:
                     connect = [p for j, p in enumerate(ports[: 1 + i]) if j - 1 != args.late_drone]
+                if restart:
+                    (ports[1 + i],) = free_ports(1)
                 net = _net_flags(ports[1 + i], connect)
                 argv = ["--id", str(i), "--period", str(args.period), *late_flags, *shared, *keys, *net]
                 _spawn(children, files, f"agent {i}", "agent_main", argv, env)
@@ -255,6 +263,10 @@ def run_launch(args: argparse.Namespace) -> dict[str, Any]:
                         victim.process.send_signal(signal.SIGKILL)
                         killed = victim
                     report["killed"] = {"drone": args.kill_drone, "after": time.monotonic() - began, "running": running}
+                    if args.restart:
+                        victim.process.wait()
+                        spawn_agent(args.kill_drone, restart=True)
+                        report["restarted"] = {"drone": args.kill_drone, "after": time.monotonic() - began}
                 dead = [c for c in agents.values() if c is not killed and c.process.poll() not in (None, 0)]
                 if dead:
                     error = f"{dead[0].name} exited early with {dead[0].process.returncode}: {dead[0].stderr_tail()}"
@@ -287,6 +299,7 @@ def run_launch(args: argparse.Namespace) -> dict[str, Any]:
         ]
         report["stderr"] = {c.name: c.stderr_tail() for c in children if c.process.returncode}
         report.setdefault("killed", None)
+        report.setdefault("restarted", None)
         report.setdefault("late", None)
         report["ok"] = error is None
         report["error"] = error

@@ -272,6 +272,8 @@ class _DroneView:
     """What the world knows of one drone."""
 
     clock: float = 0.0
+    cell: Cell | None = None
+    """Where its latest scan request was made (None before its first)."""
     done: bool = False
     report: dict[str, Any] = field(default_factory=dict)
 
@@ -310,11 +312,16 @@ class WorldService:
         others serve in their own loops, so the others' scans are not held for them meanwhile."""
 
     def start(self, drone: int) -> dict[str, Any]:
-        x, y = self.mission.drones[drone].position
+        """Where and when ``drone`` starts: at its start cell at 0, or, if it has scanned before (its
+        process was restarted), where it scanned last at its clock; a late drone at its joining time."""
+        view = self.drones[drone]
+        x, y = self.mission.drones[drone].position if view.cell is None else view.cell
         start: dict[str, Any] = {"x": x, "y": y, "b": self.params.b}
-        if drone in self.late:
-            # a late drone joins the mission at its current time (see :meth:`joined`), not at 0
-            start["time"] = self.drones[drone].clock
+        if drone in self.late or view.cell is not None:
+            # it joins the mission at its current time (see :meth:`joined`), not at 0
+            start["time"] = view.clock
+        if view.cell is not None:
+            self.joining.add(drone)
         return start
 
     def joined(self, drone: int, live: set[int], seen: set[int]) -> None:
@@ -349,6 +356,7 @@ class WorldService:
             raise ValueError(f"bad scan request {request!r}")
         view = self.drones[drone]
         view.clock = max(view.clock, now)
+        view.cell = (x, y)
         self.joining.discard(drone)
         return now
 
@@ -650,7 +658,13 @@ class Agent:
         self.keyframes_served: list[dict[str, Any]] = []
         """The keyframes this drone served on request: seq, time and :func:`evidence_digest` of each."""
         self.caught_up: dict[str, dict[str, Any]] = {}
-        """Late drone only: per other origin, the keyframe it fused on joining and what it then held."""
+        """Late or restarted drone only: per other origin, the keyframe it fused on joining and what it then held."""
+        self.resumed = False
+        """Whether the world started this drone where an earlier run of it left off (a restarted process)."""
+        self.copies_served: list[dict[str, Any]] = []
+        """The copies of other drones' evidence this drone served on request: origin, seq and digest of each."""
+        self.restored: dict[str, Any] | None = None
+        """Restarted drone only: the copy of its own earlier evidence it took back (seq, digest, holder)."""
 
     # ---- wiring
 
@@ -659,6 +673,7 @@ class Agent:
         with contextlib.ExitStack() as stack:
             self.bus = stack.enter_context(ZenohBus(conf, self.mission, self.id))
             self.bus.set_keyframe_provider(self._keyframe)
+            self.bus.set_copy_provider(self._copy)
             # the world link: a session of its own, since ZenohBus keeps its session to itself
             self.link = stack.enter_context(zenoh.open(link_conf))
             ring = zenoh.handlers.RingChannel
@@ -689,15 +704,43 @@ class Agent:
                 time.sleep(0.1)
         self.position = (int(start["x"]), int(start["y"]))
         self.stats.clock = float(start.get("time", 0.0))
+        # the world knows where this drone scanned last: an earlier run of it searched, then stopped
+        self.resumed = not self.late and self.stats.clock > 0
         # wait for the whole team, so that no early evidence goes to a peer not yet subscribed (a late
         # drone is not waited for: it catches up on the keyframes when it joins)
         others = set(range(self.args.drones)) - {self.id, self.args.late_drone}
         while not others <= self.bus.peers() and time.monotonic() < deadline:
             self.bus.drain()
             time.sleep(0.01)
-        if self.late:
+        if self.resumed:
+            self._take_back()
+        if self.late or self.resumed:
             self._catch_up()
         return True
+
+    def _take_back(self) -> None:
+        """Ask the others for their copies of this drone's own evidence and restore the newest.
+
+        A restarted process starts with an empty map; the others hold what its earlier run sent, and
+        without it this run's first keyframe would replace that evidence with nothing.
+        """
+        decoder = Decoder(self.shape, key=self.key)  # copies from several holders: no replay check here
+        best: tuple[int, int, Message] | None = None
+        for holder, data in self.bus.request_keyframes(timeout=5.0, origin=self.id).items():
+            message = decoder.decode(data)
+            if message is None or message.mission != self.mission or message.kind is not Kind.KEYFRAME:
+                continue
+            if message.origin == self.id and (best is None or message.seq > best[0]):
+                best = (message.seq, holder, message)
+        if best is None:
+            return
+        seq, holder, message = best
+        update = message_to_update(message)
+        try:
+            self.fusion.restore_own(update)
+        except ValueError:
+            return
+        self.restored = {"seq": seq, "holder": holder, "digest": evidence_digest(np.asarray(update.values))}
 
     def _catch_up(self) -> None:
         """Request the others' keyframes and fuse them now: the map a late drone starts from.
@@ -748,6 +791,14 @@ class Agent:
                 return obj
             self.replies_rejected += 1
         return None
+
+    def _copy(self, origin: int) -> bytes | None:
+        update = self.fusion.copy_of(origin, self.stats.clock)
+        if update is None:
+            return None
+        digest = evidence_digest(np.asarray(update.values))
+        self.copies_served.append({"origin": origin, "seq": update.seq, "digest": digest})
+        return encode(update_to_message(update, mission=self.mission, sender=self.id, shape=self.shape), self.key)
 
     def _keyframe(self) -> bytes:
         update = self.fusion.keyframe(self.stats.clock, broadcast=False)
@@ -974,6 +1025,9 @@ def agent_command(args: argparse.Namespace) -> int:
             line.update(keyframes_served=agent.keyframes_served)
             if agent.late:
                 line.update(late=True, caught_up=agent.caught_up)
+            if agent.resumed:
+                line.update(resumed=True, restored=agent.restored, caught_up=agent.caught_up)
+            line.update(copies_served=agent.copies_served)
             line.update(agent.counters())
             print(json.dumps(line), flush=True)
     return code

@@ -226,3 +226,26 @@ def test_a_drone_that_joins_late_catches_up_on_the_keyframes() -> None:
     assert processes_with(f"--mission {mission}") == []
     assert wall < 60
     print(f"late-join test wall time: {wall:.2f} s (launch: {report['wall_seconds']:.2f} s)")
+
+
+def test_a_restarted_drone_takes_back_its_evidence_and_resumes() -> None:
+    mission = str(random.randrange(10**6, 10**7))
+    # 0.2 s per unit of time, as in the late-join test: drone 1 is SIGKILLed 3 s in, mid-search, and
+    # started again at once; it resumes where it scanned last, at its clock
+    report = launch(
+        *("--mission", mission, "--drones", "3", "--seed", "0", "--insecure", "--time-scale", "0.2"),
+        *("--kill-drone", "1", "--kill-after", "3", "--restart"),
+        timeout=60.0,
+    )
+    assert report["ok"] and report["found"] and report["correct"] and not report["forced"]
+    assert report["killed"]["running"] and report["restarted"]["drone"] == 1
+    assert report["exit_codes"] == [0, 0, 0, 0]  # the new run of drone 1 ended cleanly
+    again = report["drones"][1]
+    assert again["resumed"] and again["status_seen"] and again["scans"] > 0
+    # it took back, bit for bit, the copy of its earlier evidence that a holder served, not an empty map
+    restored = again["restored"]
+    served = {(c["seq"], c["digest"]) for i in (0, 2) for c in report["drones"][i]["copies_served"] if c["origin"] == 1}
+    assert (restored["seq"], restored["digest"]) in served
+    assert restored["digest"] != evidence_digest(np.zeros((40, 40)))
+    assert sorted(again["caught_up"]) == ["0", "2"]
+    assert processes_with(f"--mission {mission}") == []
