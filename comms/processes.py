@@ -82,6 +82,8 @@ JUDGE_GRACE: Final = 10.0
 (a live drone's clock does pass it, with its next scan query: the wait only guards against a stuck drone)."""
 # control messages are few and small, and a lost declaration or status would stall the mission
 _BLOCK: Final = zenoh.CongestionControl.BLOCK
+POLL: Final = 0.0002
+"""Seconds between two looks at a pending query's replies."""
 PHASE_SCAN, PHASE_FLY, PHASE_MOVE = 0, 1, 2
 """Phase codes of pose messages."""
 
@@ -783,14 +785,22 @@ class Agent:
             timeout=timeout,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
-        for reply in replies:
+        while True:
+            try:
+                reply = replies.try_recv()
+            except zenoh.ZError:  # the stream has ended (every reply in, or the timeout)
+                return None
+            if reply is None:
+                # the world may hold this query a while: keep answering keyframe queries meanwhile
+                self.bus.serve()
+                time.sleep(POLL)
+                continue
             if reply.ok is None:
                 continue
             obj = unseal_from(reply.ok.payload.to_bytes(), self.key, self.mission, self.id)
             if obj is not None and obj.get("req") == req:
                 return obj
             self.replies_rejected += 1
-        return None
 
     def _copy(self, origin: int) -> bytes | None:
         update = self.fusion.copy_of(origin, self.stats.clock)
@@ -902,7 +912,11 @@ class Agent:
 
     def _advance(self, duration: float) -> None:
         if self.args.time_scale > 0:
-            time.sleep(self.args.time_scale * duration)
+            # in slices, answering keyframe queries between them: a flight in real time can last minutes
+            until = time.monotonic() + self.args.time_scale * duration
+            while (left := until - time.monotonic()) > 0:
+                time.sleep(min(left, 0.05))
+                self.bus.serve()
         self.stats.clock += duration
 
     def _maybe_declare(self) -> None:

@@ -420,6 +420,14 @@ class ZenohBus:
         self.counters.bytes_received += len(data)
         return channel, key.drone, data
 
+    def serve(self) -> None:
+        """Answer the pending keyframe queries only, for an owner waiting on something else (e.g. a reply).
+
+        :meth:`drain` does this too; samples stay in their rings for the next drain.
+        """
+        self._require_open()
+        self._answer_queries()
+
     def _answer_queries(self) -> None:
         if self._queryable is None or self.drone_id is None:
             return

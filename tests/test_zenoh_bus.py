@@ -445,6 +445,30 @@ def test_a_restarted_drone_gets_the_others_copies_of_its_evidence(mesh: Mesh) ->
         restarted.request_keyframes(timeout=1.0, origin=-1)
 
 
+def test_serve_answers_keyframe_queries_and_leaves_samples_for_the_next_drain(mesh: Mesh) -> None:
+    owner, joiner = mesh.open(0), mesh.open(1)
+    owner.set_keyframe_provider(lambda: b"keyframe of 0")
+    assert wait_until(lambda: owner.peers() == {1} and joiner.peers() == {0})
+    joiner.publish("pose", b"waiting in the ring")
+    stop = threading.Event()
+
+    def owner_waiting_on_a_reply() -> None:  # what an agent does while the world holds its scan query
+        deadline = time.monotonic() + 3 * DEADLINE
+        while not stop.is_set() and time.monotonic() < deadline:
+            owner.serve()
+            time.sleep(0.002)
+
+    loop = threading.Thread(target=owner_waiting_on_a_reply)
+    loop.start()
+    try:
+        keyframes = joiner.request_keyframes(timeout=DEADLINE)
+    finally:
+        stop.set()
+        loop.join()
+    assert keyframes == {0: b"keyframe of 0"}
+    assert collect(owner, 1) == [("pose", 1, b"waiting in the ring")]
+
+
 def test_keyframe_request_without_answers_ends_at_timeout(mesh: Mesh) -> None:
     a, b = mesh.open(0), mesh.open(1)
     a.set_keyframe_provider(lambda: b"never served: a does not drain")
