@@ -388,7 +388,7 @@ class WorldService:
         view = self.drones[drone]
         view.clock = max(view.clock, float(obj.get("time", 0.0)))
         view.done = view.done or bool(obj.get("done", False))
-        view.report = {k: obj[k] for k in ("sent", "received", "rejected", "accepted") if k in obj}
+        view.report = {k: obj[k] for k in ("sent", "received", "rejected", "accepted", "full_rings") if k in obj}
 
     def outcome(self, live: set[int], seen: set[int], force: bool) -> dict[str, Any] | None:
         """The status once the mission is decided, else None; ``force`` decides with what is known.
@@ -976,6 +976,7 @@ class Agent:
             "received": self.bus.counters.messages_received,
             "accepted": self.decoder.accepted,
             "rejected": self.decoder.total_rejected + sum(self.bus.rejected.values()),
+            "full_rings": self.bus.full_rings,
         }
 
     def _signature(self) -> dict[str, int]:

@@ -220,7 +220,8 @@ class ZenohBus:
     lease (10 s by default) when the process dies on a silent link.
 
     Not thread-safe: one thread calls the methods. Each subscription keeps the newest ``queue``
-    samples between two drains and drops older ones, uncounted (Zenoh does not report them).
+    samples between two drains and drops older ones; Zenoh does not report them, so :attr:`full_rings`
+    counts the drains that found a ring full.
     Samples from this drone's own session are not delivered; samples that other sessions put on
     this drone's id are dropped and counted as ``"own_id"``: another process uses the same id.
     """
@@ -258,6 +259,9 @@ class ZenohBus:
         ``own_id`` (another session on this drone's id), ``not_put`` (a delete sample on a data key),
         ``reply_failed`` (Zenoh refused a keyframe reply), ``bad_query`` (a keyframe query naming no valid
         other drone)."""
+        self.full_rings: int = 0
+        """Drains in which a subscription gave a whole ring (``queue`` samples): its ring was full, so
+        Zenoh may have dropped older samples (it does not say how many). Drain more often, or raise ``queue``."""
         self._provider: Callable[[], bytes] | None = None
         self._copy_provider: Callable[[int], bytes | None] | None = None
         self._stack: contextlib.ExitStack | None = None
@@ -378,6 +382,7 @@ class ZenohBus:
         self._answer_queries()
         self._update_peers()
         out: list[tuple[str, int, bytes]] = []
+        taken = collections.Counter[str]()
         pending = self._subscribers
         while pending:
             nonempty = []
@@ -388,6 +393,9 @@ class ZenohBus:
                 if sample is None:
                     continue
                 nonempty.append((channel, subscriber))
+                taken[channel] += 1
+                if taken[channel] == self.queue:
+                    self.full_rings += 1
                 item = self._accept(channel, sample)
                 if item is not None:
                     out.append(item)

@@ -311,6 +311,20 @@ def test_own_messages_are_not_drained(mesh: Mesh) -> None:
     assert a.rejected == {"own_id": 1}
 
 
+def test_a_full_ring_keeps_the_newest_samples_and_is_counted(mesh: Mesh) -> None:
+    a, b = mesh.open(0), mesh.open(1, channels=("evidence",), queue=8)
+    assert wait_until(lambda: a.peers() == {1} and b.peers() == {0})
+    for i in range(20):
+        a.publish("evidence", b"e%02d" % i)
+    time.sleep(0.3)  # loopback: all 20 are in well before (b cannot look without draining)
+    items = b.drain()
+    # the ring held 8: the 12 oldest were dropped by Zenoh, and the drain says its ring was full
+    assert [data for _, _, data in items] == [b"e%02d" % i for i in range(12, 20)]
+    assert b.full_rings == 1
+    a.publish("evidence", b"one more")
+    assert collect(b, 1) == [("evidence", 0, b"one more")] and b.full_rings == 1
+
+
 def test_drain_takes_at_most_max_items_in_turn_per_channel(mesh: Mesh) -> None:
     a, b = mesh.open(0), mesh.open(1, channels=("evidence", "pose"))
     assert wait_until(lambda: a.peers() == {1} and b.peers() == {0})
