@@ -51,10 +51,10 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=120.0, help="wall seconds before the mission is stopped")
     parser.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     parser.add_argument("--quiet", action="store_true", help="no progress line on stderr")
-    parser.add_argument(
-        "--wrong-key-drone", type=int, default=None, help="give this drone a different key (to test rejection)"
-    )
     faults = parser.add_argument_group("fault injection (tests)")
+    faults.add_argument(
+        "--wrong-key-drone", type=int, default=None, metavar="K", help="give drone K a different key (default: none)"
+    )
     faults.add_argument(
         "--kill-drone", type=int, default=None, metavar="K", help="SIGKILL drone K's process (default: none)"
     )
