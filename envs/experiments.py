@@ -60,9 +60,7 @@ class SwarmScenario:
 
     def kwargs(self) -> dict[str, Any]:
         """The policy's keyword arguments: :func:`swarm.policies.team_policy_kwargs` by default."""
-        if self.policy == "infotaxis":
-            return self.policy_kwargs
-        return {**team_policy_kwargs(self.params), **self.policy_kwargs}
+        return {**team_policy_kwargs(self.params, self.policy), **self.policy_kwargs}
 
     def links(self) -> tuple[CommModel | None, bool]:
         comm, intents = MODES[self.mode]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import abc
 import math
-from typing import Any, Protocol
+from typing import Any, Final, Protocol
 
 import numpy as np
 
@@ -148,11 +148,31 @@ class IntermittentInfotaxis(_Intermittent):
     With other drones' intents in the observation, the candidates are scored on the map as it
     will be once those drones have scanned where they announced (no detection expected), so
     that two drones do not pick the same region.
+
+    ``global_candidates`` adds that many candidates drawn uniformly over the whole grid to the ``A``
+    jumps (the paper: 0). A drone of a team whose maps are fused knows where the others have
+    searched; its neighbourhood is soon cleared, and a flight at ``V0`` across the sea costs a
+    fraction of a diffusion phase, so the unexplored region may be far away.
     """
+
+    def __init__(
+        self,
+        params: SearchParams,
+        rng: np.random.Generator,
+        suspect_radius: float | None = None,
+        flight_beyond: float | None = None,
+        global_candidates: int = 0,
+    ) -> None:
+        super().__init__(params, rng, suspect_radius, flight_beyond)
+        if isinstance(global_candidates, bool) or not isinstance(global_candidates, int) or global_candidates < 0:
+            raise ValueError(f"global_candidates={global_candidates!r} is out of range: it must be an integer >= 0")
+        self.global_candidates = global_candidates
 
     def _relocate(self, obs: Observation) -> Action:
         p = self.params
         cands = jump_candidates(self.rng, p, obs.position, exponential_lengths(p), p.A)
+        if self.global_candidates:
+            cands = np.concatenate([cands, self.rng.integers(0, p.b, size=(self.global_candidates, 2))])
         belief = obs.threat_map
         if obs.intents:
             belief = BeliefMap(p, obs.threat_map.p)
@@ -287,14 +307,26 @@ POLICIES: dict[str, type] = {
 """Policies by name: the paper's strategy (``intermittent``) and the baselines."""
 
 
-def team_policy_kwargs(params: SearchParams) -> dict[str, Any]:
-    """The keyword arguments of the intermittent policies for a drone of a team whose maps are fused.
+TEAM_GLOBAL_CANDIDATES: Final = 8
+"""Candidates drawn over the whole grid besides the ``A`` jumps, for a drone of a team (see
+:class:`IntermittentInfotaxis`)."""
 
-    A suspect beyond the sensing radius is reached by a flight, not a surface move (``flight_beyond``).
-    Measured at N = 8 with random targets (150 runs): fusion 86.6 [74.6, 98.6] against 92.6 [80.4, 104.7]
-    for investigating only suspects within the sensing radius; the paper's single drone is unchanged.
+
+def team_policy_kwargs(params: SearchParams, policy: str = "intermittent") -> dict[str, Any]:
+    """The keyword arguments of policy ``policy`` for a drone of a team whose maps are fused.
+
+    A suspect beyond the sensing radius is reached by a flight, not a surface move (``flight_beyond``;
+    at N = 8, random targets, 150 runs: fusion 86.6 [74.6, 98.6] against 92.6 [80.4, 104.7] for
+    investigating only suspects within the sensing radius). The paper's strategy also scores
+    :data:`TEAM_GLOBAL_CANDIDATES` candidates drawn over the whole grid (300 runs: fusion 84.9 [76.2,
+    93.5] against 95.1 [86.0, 104.3] without them). Pure infotaxis takes neither.
     """
-    return {"flight_beyond": params.sensing_radius}
+    if policy == "infotaxis":
+        return {}
+    kwargs: dict[str, Any] = {"flight_beyond": params.sensing_radius}
+    if policy == "intermittent":
+        kwargs["global_candidates"] = TEAM_GLOBAL_CANDIDATES
+    return kwargs
 
 
 def make_policy(name: str, params: SearchParams, rng: np.random.Generator, **kwargs: Any) -> Policy:

@@ -7,7 +7,7 @@ import pytest
 
 from swarm.actions import Fly, Observation, Scan, SurfaceMove
 from swarm.params import SearchParams
-from swarm.policies import make_policy, team_policy_kwargs
+from swarm.policies import TEAM_GLOBAL_CANDIDATES, make_policy, team_policy_kwargs
 from swarm.threatmap import BeliefMap
 
 PARAMS = SearchParams(b=60, a=2.0)
@@ -41,14 +41,33 @@ def test_suspect_radius_leaves_a_far_suspect_to_others():
 
 @pytest.mark.parametrize("name", ["intermittent", "random", "levy", "sweep"])
 def test_flight_beyond_flies_to_a_far_suspect_and_still_moves_to_a_near_one(name):
-    kwargs = team_policy_kwargs(PARAMS)
-    assert kwargs == {"flight_beyond": PARAMS.sensing_radius}
+    kwargs = team_policy_kwargs(PARAMS, name)
+    assert kwargs["flight_beyond"] == PARAMS.sensing_radius
     far = (10, 10 + int(PARAMS.sensing_radius / PARAMS.R0) + 2)
     assert act(far, name, **kwargs) == Fly(far)
     assert act((12, 11), name, **kwargs) == SurfaceMove((12, 11))
 
 
-@pytest.mark.parametrize(("field", "value"), [("suspect_radius", -1.0), ("flight_beyond", -0.5)])
+def test_global_candidates_reach_the_unexplored_region_across_a_cleared_sea():
+    # everything is cleared but the far quarter, which jumps of mean length L0 from (10, 10) do not reach
+    p = np.full((PARAMS.b, PARAMS.b), 1e-4)
+    p[30:, 30:] = 0.5
+    after_a_phase = Observation(POSITION, 100.0, BeliefMap(PARAMS, p), Scan(10), None)
+    assert team_policy_kwargs(PARAMS)["global_candidates"] == TEAM_GLOBAL_CANDIDATES
+    assert "global_candidates" not in team_policy_kwargs(PARAMS, "levy")
+    assert team_policy_kwargs(PARAMS, "infotaxis") == {}
+    far = 0
+    for seed in range(20):
+        local = make_policy("intermittent", PARAMS, np.random.default_rng(seed))
+        team = make_policy("intermittent", PARAMS, np.random.default_rng(seed), global_candidates=16)
+        assert max(local.act(after_a_phase).cell) < 30
+        far += min(team.act(after_a_phase).cell) >= 30
+    assert far >= 18  # a draw holds a candidate there with probability 0.99, and its gain wins
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("suspect_radius", -1.0), ("flight_beyond", -0.5), ("global_candidates", -1)]
+)
 def test_negative_distances_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         make_policy("intermittent", PARAMS, np.random.default_rng(0), **{field: value})
