@@ -18,7 +18,7 @@ import textwrap
 import threading
 import time
 import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import pytest
@@ -375,6 +375,30 @@ def test_world_endpoint_listens_but_cannot_publish(mesh: Mesh) -> None:
         a.publish("pose", memoryview(b"x"))  # type: ignore[arg-type]
 
 
+@contextlib.contextmanager
+def owners_looping(buses: Sequence[ZenohBus], step: Callable[[ZenohBus], object] = ZenohBus.drain) -> Iterator[None]:
+    """Run the owners' loops (``step`` on each bus: a drain, or a serve while waiting) in a thread meanwhile.
+
+    Keyframe queries are answered there, as in an agent's loop; the thread stops on the way out.
+    """
+    stop = threading.Event()
+
+    def loop() -> None:
+        deadline = time.monotonic() + 3 * DEADLINE
+        while not stop.is_set() and time.monotonic() < deadline:
+            for bus in buses:
+                step(bus)
+            time.sleep(0.002)
+
+    thread = threading.Thread(target=loop)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
 def test_late_joiner_gets_keyframes(mesh: Mesh) -> None:
     owners = {0: mesh.open(0), 1: mesh.open(1), 2: mesh.open(2)}
     calls = {0: 0, 1: 0}
@@ -390,26 +414,12 @@ def test_late_joiner_gets_keyframes(mesh: Mesh) -> None:
     owners[1].set_keyframe_provider(provider(1))  # drone 2 has no keyframe yet: it does not answer
 
     # queries are answered inside drain(), on the owners' loops, which run here in one thread
-    stop = threading.Event()
-
-    def owners_loop() -> None:
-        deadline = time.monotonic() + 3 * DEADLINE
-        while not stop.is_set() and time.monotonic() < deadline:
-            for bus in owners.values():
-                bus.drain()
-            time.sleep(0.005)
-
-    loop = threading.Thread(target=owners_loop)
-    loop.start()
-    try:
+    with owners_looping(list(owners.values())):
         joiner = mesh.open(3)
         assert wait_until(lambda: joiner.peers() == {0, 1, 2})
         started = time.monotonic()
         keyframes = joiner.request_keyframes(timeout=DEADLINE)
         elapsed = time.monotonic() - started
-    finally:
-        stop.set()
-        loop.join()
     assert keyframes == {0: b"keyframe of 0" * 1000, 1: b"keyframe of 1" * 1000}
     # every owner finalizes its query at its next drain, the provider-less one included: the
     # request ends long before its timeout
@@ -426,18 +436,7 @@ def test_a_restarted_drone_gets_the_others_copies_of_its_evidence(mesh: Mesh) ->
     owners[0].set_keyframe_provider(lambda: b"own keyframe of 0")
     owners[0].set_copy_provider(lambda origin: f"0's copy of {origin}".encode())
     owners[1].set_copy_provider(lambda origin: None)  # holds nothing of it: no answer
-    stop = threading.Event()
-
-    def owners_loop() -> None:
-        deadline = time.monotonic() + 3 * DEADLINE
-        while not stop.is_set() and time.monotonic() < deadline:
-            for bus in owners.values():
-                bus.drain()
-            time.sleep(0.005)
-
-    loop = threading.Thread(target=owners_loop)
-    loop.start()
-    try:
+    with owners_looping(list(owners.values())):
         restarted = mesh.open(2)
         assert wait_until(lambda: restarted.peers() == {0, 1})
         started = time.monotonic()
@@ -449,9 +448,6 @@ def test_a_restarted_drone_gets_the_others_copies_of_its_evidence(mesh: Mesh) ->
         session = restarted._require_open()
         selector = drone_key(mesh.mission, "*", "keyframe") + "?origin=07"
         list(session.get(selector, timeout=DEADLINE, allowed_destination=zenoh.Locality.REMOTE))
-    finally:
-        stop.set()
-        loop.join()
     assert copies == {0: b"0's copy of 2"} and elapsed < DEADLINE / 2
     assert keyframes == {0: b"own keyframe of 0"}
     assert owners[0].rejected["bad_query"] == 2 and owners[1].rejected["bad_query"] == 1
@@ -464,21 +460,9 @@ def test_serve_answers_keyframe_queries_and_leaves_samples_for_the_next_drain(me
     owner.set_keyframe_provider(lambda: b"keyframe of 0")
     assert wait_until(lambda: owner.peers() == {1} and joiner.peers() == {0})
     joiner.publish("pose", b"waiting in the ring")
-    stop = threading.Event()
-
-    def owner_waiting_on_a_reply() -> None:  # what an agent does while the world holds its scan query
-        deadline = time.monotonic() + 3 * DEADLINE
-        while not stop.is_set() and time.monotonic() < deadline:
-            owner.serve()
-            time.sleep(0.002)
-
-    loop = threading.Thread(target=owner_waiting_on_a_reply)
-    loop.start()
-    try:
+    # what an agent does while the world holds its scan query: serve, not drain
+    with owners_looping([owner], step=ZenohBus.serve):
         keyframes = joiner.request_keyframes(timeout=DEADLINE)
-    finally:
-        stop.set()
-        loop.join()
     assert keyframes == {0: b"keyframe of 0"}
     assert collect(owner, 1) == [("pose", 1, b"waiting in the ring")]
 
