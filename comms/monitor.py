@@ -301,18 +301,6 @@ def format_outcome(status: dict[str, Any]) -> str:
 # ---------------------------------------------------------------------------------------- monitor
 
 
-def _control_drone(key: str, mission: int, what: str) -> int | None:
-    """The drone of a ``swarm/<M>/drone/<id>/<what>`` key (decimal, no leading zeros), else None."""
-    chunks = key.split("/")
-    if len(chunks) != 5 or chunks[:3] != ["swarm", str(mission), "drone"] or chunks[4] != what:
-        return None
-    text = chunks[3]
-    if not text.isascii() or not text.isdigit() or (len(text) > 1 and text[0] == "0") or len(text) > 5:
-        return None
-    drone = int(text)
-    return drone if drone < 2**16 else None
-
-
 class Monitor:
     """A passive listener on mission ``mission``: its :class:`MissionView`, fed by :meth:`poll`.
 
@@ -507,10 +495,10 @@ class Monitor:
         }
 
     def _take_control(self, what: str, key: str, data: bytes) -> None:
-        drone = _control_drone(key, self.mission, what)
-        if drone is None:
-            self.rejected["bad_key"] += 1
+        parsed = self._parsed(key, what)
+        if parsed is None:
             return
+        drone = parsed.drone
         obj = unseal_from(data, self.key, self.mission, drone)
         if obj is None:
             self.rejected["bad_control"] += 1

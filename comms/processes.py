@@ -56,7 +56,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 import numpy as np
 import zenoh
@@ -64,7 +64,16 @@ import zenoh
 from comms.codec import TAG_SIZE, Decoder, encode
 from comms.evidence import message_to_update, update_to_message
 from comms.message import Kind, Message
-from comms.zenoh_bus import ZenohBus, add_network_arguments, alive_key, config_from_args, make_config
+from comms.zenoh_bus import (
+    CONTROLS,
+    ZenohBus,
+    add_network_arguments,
+    alive_key,
+    config_from_args,
+    drone_key,
+    make_config,
+    parse_key,
+)
 from swarm.actions import Action, Fly, Observation, Scan
 from swarm.fusion import Fusion
 from swarm.params import SearchParams
@@ -96,9 +105,11 @@ def world_key(mission: int, *chunks: object) -> str:
     return "/".join(("swarm", str(mission), "world", *map(str, chunks)))
 
 
-def control_key(mission: int, drone: int | str, what: str) -> str:
-    """A drone's control key: ``swarm/<mission>/drone/<drone>/<what>`` (``declare`` or ``report``)."""
-    return f"swarm/{mission}/drone/{drone}/{what}"
+def control_key(mission: int, drone: int | Literal["*"], what: str) -> str:
+    """A drone's control key: ``swarm/<mission>/drone/<drone>/<what>`` (one of :data:`CONTROLS`)."""
+    if what not in CONTROLS:
+        raise ValueError(f"what: must be one of {CONTROLS}, got {what!r}")
+    return drone_key(mission, drone, what)
 
 
 def seal(obj: dict[str, Any], key: bytes | None) -> bytes:
@@ -586,11 +597,10 @@ def _reply(mission: int, drone: int, request: dict[str, Any], answer: dict[str, 
 
 def _drone_of(key: str, n: int) -> int | None:
     """The drone id of a ``swarm/<M>/drone/<id>/...`` or ``swarm/<M>/alive/<id>`` key, if in [0, n)."""
-    chunks = key.split("/")
-    text = chunks[3] if len(chunks) > 3 and chunks[2] == "drone" else chunks[-1]
-    if not text.isdigit() or (len(text) > 1 and text[0] == "0"):
+    try:
+        drone = parse_key(key).drone
+    except ValueError:
         return None
-    drone = int(text)
     return drone if drone < n else None
 
 

@@ -50,6 +50,9 @@ KEYFRAME: Final = "keyframe"
 """Last chunk of a drone's keyframe queryable."""
 ALIVE: Final = "alive"
 """Chunk of the liveliness keys (and the channel :func:`parse_key` reports for them)."""
+CONTROLS: Final = ("declare", "report")
+"""A drone's control channels: its declaration and its clock and counters (sealed JSON, :mod:`comms.processes`)."""
+_DRONE_CHANNELS: Final = (*CHANNELS, KEYFRAME, *CONTROLS)
 
 MAX_MISSION: Final = 2**32 - 1
 """Largest mission id (u32 in the wire header)."""
@@ -71,7 +74,9 @@ _CONGESTION: Final = {
 # Decimal without sign or leading zeros: "07" and "7" are different Zenoh chunks, so only one
 # spelling of a number may be valid or a drone could appear twice under one id.
 _NUMBER: Final = r"(0|[1-9][0-9]{0,9})"
-_DRONE_KEY: Final = re.compile(rf"swarm/{_NUMBER}/drone/{_NUMBER}/(evidence|pose|intent|{KEYFRAME})", re.ASCII)
+_DRONE_KEY: Final = re.compile(
+    rf"swarm/{_NUMBER}/drone/{_NUMBER}/(evidence|pose|intent|{KEYFRAME}|declare|report)", re.ASCII
+)
 _ALIVE_KEY: Final = re.compile(rf"swarm/{_NUMBER}/{ALIVE}/{_NUMBER}", re.ASCII)
 
 
@@ -81,7 +86,7 @@ class ParsedKey(NamedTuple):
     mission: int
     drone: int
     channel: str
-    """One of :data:`CHANNELS`, :data:`KEYFRAME` or :data:`ALIVE`."""
+    """One of :data:`CHANNELS`, :data:`KEYFRAME`, :data:`CONTROLS` or :data:`ALIVE`."""
 
 
 def _check_id(name: str, value: int, maximum: int) -> int:
@@ -91,9 +96,10 @@ def _check_id(name: str, value: int, maximum: int) -> int:
 
 
 def drone_key(mission: int, drone: int | Literal["*"], channel: str) -> str:
-    """The key of ``drone``'s ``channel`` (one of :data:`CHANNELS` or :data:`KEYFRAME`); ``"*"`` for every drone."""
-    if channel not in (*CHANNELS, KEYFRAME):
-        raise ValueError(f"channel: must be one of {(*CHANNELS, KEYFRAME)}, got {channel!r}")
+    """The key of ``drone``'s ``channel`` (one of :data:`CHANNELS`, :data:`KEYFRAME` or :data:`CONTROLS`);
+    ``"*"`` for every drone."""
+    if channel not in _DRONE_CHANNELS:
+        raise ValueError(f"channel: must be one of {_DRONE_CHANNELS}, got {channel!r}")
     if drone != "*":
         _check_id("drone", drone, MAX_DRONE)
     return f"swarm/{_check_id('mission', mission, MAX_MISSION)}/drone/{drone}/{channel}"
@@ -124,9 +130,9 @@ def parse_key(key: str | zenoh.KeyExpr) -> ParsedKey:
     return ParsedKey(mission, drone, channel)
 
 
-def _origin_parameter(text: str) -> int | None:
-    """The drone id of a query's ``origin`` parameter (decimal, no leading zeros), or None."""
-    if not text.isascii() or not text.isdigit() or (len(text) > 1 and text[0] == "0") or len(text) > 5:
+def parse_drone_id(text: str) -> int | None:
+    """The drone id ``text`` spells as a key chunk does (decimal, no sign or leading zeros), or None."""
+    if not re.fullmatch(_NUMBER, text, re.ASCII):
         return None
     drone = int(text)
     return drone if drone <= MAX_DRONE else None
@@ -445,7 +451,7 @@ class ZenohBus:
             with query:
                 wanted = query.parameters.get("origin")
                 if wanted is not None:
-                    origin = _origin_parameter(wanted)
+                    origin = parse_drone_id(wanted)
                     if origin is None or origin == self.drone_id:
                         self.rejected["bad_query"] += 1
                         continue

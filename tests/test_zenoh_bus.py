@@ -24,8 +24,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from comms.processes import control_key
 from comms.zenoh_bus import (
     CHANNELS,
+    CONTROLS,
     MAX_DRONE,
     MAX_MISSION,
     ParsedKey,
@@ -35,6 +37,7 @@ from comms.zenoh_bus import (
     config_from_args,
     drone_key,
     make_config,
+    parse_drone_id,
     parse_key,
 )
 
@@ -132,9 +135,20 @@ def test_keys_round_trip() -> None:
     assert drone_key(7, 3, "evidence") == "swarm/7/drone/3/evidence"
     assert drone_key(7, "*", "keyframe") == "swarm/7/drone/*/keyframe"
     assert alive_key(7, 3) == "swarm/7/alive/3"
-    for channel in (*CHANNELS, "keyframe"):
+    for channel in (*CHANNELS, "keyframe", *CONTROLS):
         assert parse_key(drone_key(MAX_MISSION, MAX_DRONE, channel)) == ParsedKey(MAX_MISSION, MAX_DRONE, channel)
     assert parse_key(zenoh.KeyExpr(alive_key(0, 0))) == ParsedKey(0, 0, "alive")
+    assert control_key(7, "*", "declare") == "swarm/7/drone/*/declare"
+
+
+@pytest.mark.parametrize(("text", "drone"), [("0", 0), ("7", 7), ("65535", MAX_DRONE)])
+def test_parse_drone_id_reads_one_spelling_of_each_id(text: str, drone: int) -> None:
+    assert parse_drone_id(text) == drone
+
+
+@pytest.mark.parametrize("text", ["", "07", "-1", "+1", "1.0", "٣", "65536", "x", "1 "])
+def test_parse_drone_id_refuses_every_other_spelling(text: str) -> None:
+    assert parse_drone_id(text) is None
 
 
 @pytest.mark.parametrize(
@@ -168,6 +182,8 @@ def test_parse_key_rejects_foreign_keys(key: str) -> None:
 def test_key_builders_reject_bad_arguments() -> None:
     with pytest.raises(ValueError, match="channel"):
         drone_key(1, 2, "status")
+    with pytest.raises(ValueError, match="what"):
+        control_key(1, 2, "pose")
     with pytest.raises(ValueError, match="drone"):
         drone_key(1, MAX_DRONE + 1, "pose")
     with pytest.raises(ValueError, match="mission"):
