@@ -552,18 +552,11 @@ class _MapDrawing:
     """The fused map with every drone's track, position and intent on ``ax``; :meth:`update` redraws them."""
 
     def __init__(self, ax: Any, b: int) -> None:
+        from swarm.plots import map_axes
+
         self.ax = ax
-        self.image = ax.imshow(
-            np.full((b, b), 0.5),
-            origin="lower",
-            cmap="gray_r",
-            vmin=0.0,
-            vmax=1.0,
-            extent=(-0.5, b - 0.5, -0.5, b - 0.5),
-            interpolation="nearest",
-        )
-        ax.set_xlabel("x (cells)")
-        ax.set_ylabel("y (cells)")
+        # the title is set on every update
+        self.image = map_axes(ax, np.full((b, b), 0.5), "")
         self.drones: dict[int, tuple[Any, Any, Any]] = {}
         self.marks: list[Any] = []
 

@@ -15,7 +15,8 @@ from swarm.stats import IGMixture, inverse_gaussian_pdf
 from swarm.world import SearchResult
 
 
-def _map_axes(ax: Any, probabilities: np.ndarray, title: str) -> Any:
+def map_axes(ax: Any, probabilities: np.ndarray, title: str) -> Any:
+    """Draw a ``(b, b)`` map indexed ``[x, y]`` on ``ax`` (x along the horizontal axis); the image."""
     b = probabilities.shape[0]
     image = ax.imshow(
         probabilities.T,
@@ -27,8 +28,8 @@ def _map_axes(ax: Any, probabilities: np.ndarray, title: str) -> Any:
         interpolation="nearest",
     )
     ax.set_title(title, fontsize=9)
-    ax.set_xlabel("x (a.u.)")
-    ax.set_ylabel("y (a.u.)")
+    ax.set_xlabel("x (cells)")
+    ax.set_ylabel("y (cells)")
     return image
 
 
@@ -41,7 +42,7 @@ def plot_threat_maps(
     for column, (probabilities, title) in enumerate(zip(maps, titles)):
         for row in range(2):
             ax = axes[row, column]
-            image = _map_axes(ax, probabilities, title if row == 0 else f"zoom on {searcher}")
+            image = map_axes(ax, probabilities, title if row == 0 else f"zoom on {searcher}")
             ax.plot(*searcher, marker="+", color="tab:red", markersize=8)
             if row == 1:
                 ax.set_xlim(searcher[0] - zoom - 0.5, searcher[0] + zoom + 0.5)
@@ -70,7 +71,7 @@ def plot_run(result: SearchResult, params: SearchParams, path: Path | str) -> No
     ax_path.set_title(f"(a) search path, t = {result.search_time:.0f} a.u.", fontsize=9)
     ax_path.legend(fontsize=7, loc="best", framealpha=0.6)
     if result.maps is not None:
-        image = _map_axes(ax_map, result.maps[0].p, "(b) threat map at the end")
+        image = map_axes(ax_map, result.maps[0].p, "(b) threat map at the end")
         fig.colorbar(image, ax=ax_map, shrink=0.8)
     times, entropy = zip(*log.entropy)
     ax_h.plot(times, entropy, "-", color="tab:blue")

@@ -62,6 +62,16 @@ def exponential_lengths(params: SearchParams) -> Any:
     return lambda rng, k: rng.exponential(scale, size=k)
 
 
+def _distance(name: str, value: Any) -> float | None:
+    """``value`` as a distance in a.u. (None stays None), or ValueError naming ``name``."""
+    if value is None:
+        return None
+    distance = _number(name, value)
+    if distance < 0:
+        raise ValueError(f"{name}={value!r} is out of range: it must be >= 0")
+    return distance
+
+
 class _Intermittent(abc.ABC):
     """Alternates diffusion phases of ``n`` scans with relocations (section III.C).
 
@@ -86,12 +96,8 @@ class _Intermittent(abc.ABC):
         self.params = params
         self.rng = rng
         self._max_scans = max(1, math.ceil(params.t_max / params.tau0))
-        self.suspect_radius = None if suspect_radius is None else _number("suspect_radius", suspect_radius)
-        if self.suspect_radius is not None and self.suspect_radius < 0:
-            raise ValueError(f"suspect_radius={suspect_radius!r} is out of range: it must be >= 0")
-        self.flight_beyond = None if flight_beyond is None else _number("flight_beyond", flight_beyond)
-        if self.flight_beyond is not None and self.flight_beyond < 0:
-            raise ValueError(f"flight_beyond={flight_beyond!r} is out of range: it must be >= 0")
+        self.suspect_radius = _distance("suspect_radius", suspect_radius)
+        self.flight_beyond = _distance("flight_beyond", flight_beyond)
 
     def act(self, obs: Observation) -> Action:
         if not isinstance(obs.last_action, Scan):
