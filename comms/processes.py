@@ -530,15 +530,15 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
             for i, queryable in enumerate(scans):
                 while (query := queryable.try_recv()) is not None:
                     busy = True
-                    request = service.request(i, _query_bytes(query), key, mission)
+                    request = service.request(i, _query_bytes(query), key, mission)  # counts a rejection
                     try:
-                        if request is None:
-                            raise ValueError("not an authentic scan query")
-                        held[i].append((service.check_scan(i, request), request, query))
+                        if request is not None:
+                            held[i].append((service.check_scan(i, request), request, query))
+                            continue
                     except (ValueError, KeyError, TypeError):
-                        service.rejected += request is not None
-                        with query:
-                            pass
+                        service.rejected += 1
+                    with query:
+                        pass
             horizon = service.horizon(live, seen)
             for i, queue in enumerate(held):
                 while queue and queue[0][0] <= horizon:
