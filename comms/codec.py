@@ -1,68 +1,62 @@
-"""Binary wire format of :class:`~comms.message.Message`, version 1.
+"""Binary wire format of :class:`~comms.message.Message`, version 2 (every byte: ``docs/wire.md``).
 
-A message is a fixed 44-byte header followed by the payload, all little-endian, no padding:
+Sized for the links such drones have (an acoustic modem's 64-byte frames): a 30-byte header, a
+kind-specific payload, and a 16-byte tag. Little-endian, no padding.
 
-| offset           | size        | type      | field      | meaning                                         |
-|------------------|-------------|-----------|------------|-------------------------------------------------|
-| 0                | 4           | bytes     | magic      | ``b"SWRM"``                                     |
-| 4                | 1           | u8        | version    | ``1``                                           |
-| 5                | 1           | u8        | kind       | :class:`~comms.message.Kind` (1-4)              |
-| 6                | 2           | u16       | flags      | bit 0 ``TAGGED`` (reserved); others must be 0   |
-| 8                | 4           | u32       | mission    | mission id                                      |
-| 12               | 2           | u16       | sender     | drone that put the message on the wire          |
-| 14               | 2           | u16       | origin     | drone whose evidence/pose/intent it is          |
-| 16               | 8           | u64       | seq        | origin's sequence number, below 2**63           |
-| 24               | 8           | f64       | time       | simulated time                                  |
-| 32               | 2           | u16       | rows       | grid rows                                       |
-| 34               | 2           | u16       | cols       | grid columns                                    |
-| 36               | 4           | u32       | n_cells    | number of cell indices                          |
-| 40               | 4           | u32       | n_values   | number of values                                |
-| 44               | 4 n_cells   | i32[]     | cells      | flat row-major cell indices                     |
-| 44 + 4 n_cells   | 8 n_values  | f64[]     | values     | values (see the layout table of ``Message``)    |
+| offset | size | type | field   | meaning                                                      |
+|--------|------|------|---------|--------------------------------------------------------------|
+| 0      | 1    | u8   | head    | ``version << 4 | kind`` (version 2, :class:`~comms.message.Kind`) |
+| 1      | 1    | u8   | flags   | bit 0 ``TAGGED``; others must be 0                            |
+| 2      | 4    | u32  | mission | mission id                                                   |
+| 6      | 4    | u32  | params  | fingerprint of the mission's parameters                      |
+| 10     | 2    | u16  | sender  | drone that put the message on the wire                       |
+| 12     | 2    | u16  | origin  | drone whose scans/pose/intent it is                          |
+| 14     | 8    | u64  | seq     | origin's number of the message, below 2**63                  |
+| 22     | 8    | f64  | time    | mission time the origin made it                              |
 
-The values are float64, not the float32 of DESIGN.md: the decentralised fusion must reproduce the
-centralised map to 1e-9, and float32 keeps only about 7 significant digits of a log-likelihood
-sum. Cell indices are int32 (grids up to 2**31 cells), which makes a sparse update 12 bytes a
-cell rather than 16. Nothing is padded, so the values need not be 8-byte aligned in the buffer.
+Payloads (cells are ``(x, y)`` u16 pairs):
 
-Flags: bit 0 (``FLAG_TAGGED``): 32 bytes of HMAC-SHA256 over header and payload, with the
-mission's key, follow the values. :func:`encode` with a ``key`` sets it; :func:`decode` with a
-``key`` requires it (``untagged`` otherwise) and checks the tag in constant time before it reads
-the payload (``bad_tag``). A decoder without a key cannot check a tag and rejects a tagged
-message (``bad_flags``), as it rejects every flag it does not know.
+| kind   | payload                                                                                  |
+|--------|------------------------------------------------------------------------------------------|
+| PHASE  | ``x, y, scans`` (3 × u16), then one ``(x, y)`` per detection to the end                   |
+| LOG    | ``count`` (u16), then per batch ``seq`` (u64), ``x, y, scans, k`` (4 × u16), ``k`` cells    |
+| POSE   | ``x, y`` (2 × u16), ``phase`` (u8)                                                       |
+| INTENT | ``x, y, scans`` (3 × u16)                                                                |
 
-:func:`decode` checks, in this order, and raises :class:`DecodeError` with the first failing
-reason (:data:`REASONS`):
+Flags: bit 0 (``FLAG_TAGGED``): the first 16 bytes of HMAC-SHA256 over header and payload, under
+the mission's key, follow the payload (a tag truncated to 128 bits, as RFC 2104 and NIST SP 800-107
+allow: forging one takes about 2**128 tries, and a receiver accepts a tag only once it checked it,
+so there is no oracle to try them against). :func:`encode` with a ``key`` sets it; :func:`decode` with
+a ``key`` requires it (``untagged`` otherwise) and checks the tag in constant time before it reads
+the payload (``bad_tag``). A decoder without a key rejects a tagged message (``bad_flags``).
 
-| reason               | the bytes are rejected when                                              |
-|----------------------|--------------------------------------------------------------------------|
-| ``too_short``        | shorter than the header                                                  |
-| ``too_long``         | longer than ``max_bytes`` (checked before anything else is read)         |
-| ``bad_magic``        | the first four bytes are not ``b"SWRM"``                                 |
-| ``bad_version``      | version is not 1                                                         |
-| ``bad_kind``         | kind is not one of :class:`~comms.message.Kind`                          |
-| ``bad_flags``        | a flag bit is set that this decoder does not implement                   |
-| ``untagged``         | the decoder has a key and the message carries no tag                     |
-| ``length_mismatch``  | the length is not header + 4 n_cells + 8 n_values (+ 32 if tagged)       |
-| ``bad_tag``          | the tag is not the HMAC-SHA256 of header and payload under the key       |
-| ``bad_time``         | time is NaN or infinite                                                  |
-| ``bad_seq``          | seq is 2**63 or more (the top bit is reserved)                           |
-| ``bad_shape``        | rows or cols is 0                                                        |
-| ``shape_mismatch``   | an expected ``shape`` was given and the header's differs                 |
-| ``bad_layout``       | counts do not fit the kind (keyframe with cells or not rows*cols values, |
-|                      | evidence with n_cells != n_values, pose/intent without exactly 1 and 1)  |
-| ``index_out_of_range`` | a cell index is negative or >= rows*cols                               |
-| ``duplicate_index``  | a cell index appears twice                                               |
-| ``unsorted_index``   | cell indices are distinct but not in ascending order                     |
-| ``not_finite``       | a value is NaN or infinite                                               |
-| ``replay``           | (:class:`Decoder` with ``reject_replays``) the origin already sent this  |
-|                      | sequence number, or a later one, on this channel                         |
-| ``unexpected``       | any other exception while decoding (only :class:`Decoder` reports it)    |
+The values the receivers' maps get are computed from the scans, not carried: the grid size is not
+on the wire, the parameter fingerprint stands for it and for everything else the evidence of a scan
+depends on (``params_mismatch`` when it differs from the receiver's).
 
-``bad_layout`` to ``not_finite`` are the checks of the :class:`~comms.message.Message`
-constructor, reported under these codes (:class:`~comms.message.PayloadError`), so that a
-message is validated once. The checks
-that need state (the origin's last sequence number, later the tag's key) are the receiver's.
+:func:`decode` checks, in this order, and raises :class:`DecodeError` with the first failing reason:
+
+| reason            | the bytes are rejected when                                                 |
+|-------------------|-----------------------------------------------------------------------------|
+| ``too_short``     | shorter than the header                                                     |
+| ``too_long``      | longer than ``max_bytes`` (checked before anything else is read)            |
+| ``bad_version``   | the version nibble is not 2                                                 |
+| ``bad_kind``      | the kind nibble is not one of :class:`~comms.message.Kind`                  |
+| ``bad_flags``     | a flag bit is set that this decoder does not implement                      |
+| ``untagged``      | the decoder has a key and the message carries no tag                        |
+| ``length_mismatch`` | the length does not fit the kind's payload (and the tag)                  |
+| ``bad_tag``       | the tag is not the HMAC-SHA256 (first 16 bytes) of the rest under the key   |
+| ``bad_time``      | time is NaN or infinite                                                     |
+| ``bad_seq``       | seq is 2**63 or more (the top bit is reserved)                              |
+| ``params_mismatch`` | the fingerprint is not the receiver's                                     |
+| ``bad_layout``    | a LOG holds no batch, or its seq is not its newest batch's, ...             |
+| ``off_grid``      | a cell is off the receiver's grid                                           |
+| ``bad_scans``     | a batch of no scans, or an intent planning none                             |
+| ``unsorted``      | a LOG's batches are not in ascending seq, or detections not in ascending ``x*b+y`` |
+| ``bad_phase``     | a POSE's phase code is unknown                                              |
+| ``replay``        | (:class:`Decoder` with ``reject_replays``) the origin already sent this     |
+|                   | sequence number, or a later one, on this channel                            |
+| ``unexpected``    | any other exception while decoding (only :class:`Decoder` reports it)       |
 """
 
 from __future__ import annotations
@@ -77,22 +71,22 @@ from typing import Final, Literal, get_args
 import numpy as np
 
 from comms.message import SEQ_MAX, Kind, Message, PayloadError
+from swarm.fusion import ScanBatch
 
-MAGIC: Final = b"SWRM"
-VERSION: Final = 1
-FLAG_TAGGED: Final = 0x0001
-"""An HMAC-SHA256 tag of header and payload follows the values."""
-TAG_SIZE: Final = 32
+VERSION: Final = 2
+FLAG_TAGGED: Final = 0x01
+"""A 16-byte HMAC-SHA256 tag of header and payload follows the payload."""
+TAG_SIZE: Final = 16
 
-_HEADER: Final = struct.Struct("<4sBBHIHHQdHHII")
+_HEADER: Final = struct.Struct("<BBIIHHQd")
 HEADER_SIZE: Final = _HEADER.size
-DEFAULT_MAX_BYTES: Final = HEADER_SIZE + 8 * 1000 * 1000
-"""Largest message a decoder accepts by default: a keyframe of a 1000 x 1000 grid."""
-
-_INT32_MAX: Final = 2**31 - 1
-_KINDS: Final = frozenset(k.value for k in Kind)
-_CELLS: Final = np.dtype("<i4")
-_VALUES: Final = np.dtype("<f8")
+_XYN: Final = struct.Struct("<HHH")
+_POSE: Final = struct.Struct("<HHB")
+_LOG_COUNT: Final = struct.Struct("<H")
+_LOG_BATCH: Final = struct.Struct("<QHHHH")
+_CELL: Final = np.dtype("<u2")
+DEFAULT_MAX_BYTES: Final = 1 << 20
+"""Largest message a decoder accepts by default (a LOG of a long mission is a few kB)."""
 
 Buffer = bytes | bytearray | memoryview
 """What :func:`decode` reads: any contiguous bytes (a Zenoh payload's ``to_bytes()``, a socket's buffer)."""
@@ -100,7 +94,6 @@ Buffer = bytes | bytearray | memoryview
 Reason = Literal[
     "too_short",
     "too_long",
-    "bad_magic",
     "bad_version",
     "bad_kind",
     "bad_flags",
@@ -109,18 +102,18 @@ Reason = Literal[
     "bad_tag",
     "bad_time",
     "bad_seq",
-    "bad_shape",
-    "shape_mismatch",
+    "params_mismatch",
     "bad_layout",
-    "index_out_of_range",
-    "duplicate_index",
-    "unsorted_index",
-    "not_finite",
+    "off_grid",
+    "bad_scans",
+    "unsorted",
+    "bad_phase",
     "replay",
     "unexpected",
 ]
 """Why bytes were rejected (the table in the module docstring)."""
 REASONS: Final[tuple[Reason, ...]] = get_args(Reason)
+_KINDS: Final = frozenset(k.value for k in Kind)
 
 
 class DecodeError(ValueError):
@@ -135,130 +128,177 @@ class DecodeError(ValueError):
         """Short code of the first check that failed."""
 
 
-def encode(message: Message, key: bytes | None = None) -> bytes:
-    """The bytes of ``message`` (version 1), tagged with HMAC-SHA256 under ``key`` if given.
+def tag(key: bytes, body: bytes | memoryview) -> bytes:
+    """The message tag: HMAC-SHA256 of ``body`` under ``key``, truncated to :data:`TAG_SIZE` bytes."""
+    return hmac.new(key, body, hashlib.sha256).digest()[:TAG_SIZE]
 
-    Raises :class:`ValueError` if a cell index does not fit the int32 of the wire, which only a
-    grid of more than 2**31 cells allows.
-    """
-    cells = message.cells
-    if cells.size and cells.max() > _INT32_MAX:
-        raise ValueError(f"cells: index {int(cells.max())} does not fit the int32 of the wire format")
-    rows, cols = message.shape
+
+def _cells_bytes(cells: np.ndarray) -> bytes:
+    return cells.astype(_CELL).tobytes()
+
+
+def encode(message: Message, key: bytes | None = None) -> bytes:
+    """The bytes of ``message`` (version 2), tagged under ``key`` if given."""
     header = _HEADER.pack(
-        MAGIC,
-        VERSION,
-        message.kind,
+        VERSION << 4 | message.kind,
         0 if key is None else FLAG_TAGGED,
         message.mission,
+        message.params,
         message.sender,
         message.origin,
         message.seq,
         message.time,
-        rows,
-        cols,
-        cells.size,
-        message.values.size,
     )
-    body = b"".join((header, cells.astype(_CELLS).tobytes(), message.values.astype(_VALUES, copy=False).tobytes()))
-    if key is None:
-        return body
-    return body + hmac.new(key, body, hashlib.sha256).digest()
+    if message.kind is Kind.PHASE:
+        (batch,) = message.batches
+        payload = _XYN.pack(*batch.position, batch.scans) + _cells_bytes(batch.detections)
+    elif message.kind is Kind.LOG:
+        parts = [_LOG_COUNT.pack(len(message.batches))]
+        for batch in message.batches:
+            parts.append(_LOG_BATCH.pack(batch.seq, *batch.position, batch.scans, len(batch.detections)))
+            parts.append(_cells_bytes(batch.detections))
+        payload = b"".join(parts)
+    elif message.kind is Kind.POSE:
+        assert message.cell is not None
+        payload = _POSE.pack(*message.cell, message.value)
+    else:
+        assert message.cell is not None
+        payload = _XYN.pack(*message.cell, message.value)
+    body = header + payload
+    return body if key is None else body + tag(key, body)
 
 
 def decode(
     data: Buffer,
     *,
-    shape: tuple[int, int] | None = None,
+    b: int,
+    params: int | None = None,
     max_bytes: int = DEFAULT_MAX_BYTES,
     key: bytes | None = None,
 ) -> Message:
-    """The message in ``data``, or :class:`DecodeError` with the reason it is not one.
+    """The message in ``data`` for a receiver on a ``b x b`` grid, or :class:`DecodeError` saying why not.
 
-    ``shape``, if given, is the grid the receiver expects (``shape_mismatch`` otherwise);
-    ``max_bytes`` bounds the length before the payload is read; ``key``, if given, is the
-    mission's key: the message must carry a valid tag under it. The returned arrays are copies,
-    so ``data`` can be reused.
+    ``params``, if given, is the receiver's parameter fingerprint (``params_mismatch`` otherwise);
+    ``max_bytes`` bounds the length before anything is read; ``key``, if given, is the mission's key:
+    the message must carry a valid tag under it. The message holds copies, so ``data`` can be reused.
     """
     size = len(data)
-    if size < HEADER_SIZE:
-        raise DecodeError("too_short", f"{size} bytes, the header alone has {HEADER_SIZE}")
     if size > max_bytes:
         raise DecodeError("too_long", f"{size} bytes, at most {max_bytes} accepted")
-    magic, version, kind, flags, mission, sender, origin, seq, time, rows, cols, n_cells, n_values = (
-        _HEADER.unpack_from(data)
-    )
-    if magic != MAGIC:
-        raise DecodeError("bad_magic", f"{magic!r}")
-    if version != VERSION:
-        raise DecodeError("bad_version", f"version {version}, this decoder reads {VERSION}")
+    if size < HEADER_SIZE:
+        raise DecodeError("too_short", f"{size} bytes, the header alone has {HEADER_SIZE}")
+    head, flags, mission, fingerprint, sender, origin, seq, time = _HEADER.unpack_from(data)
+    if head >> 4 != VERSION:
+        raise DecodeError("bad_version", f"version {head >> 4}, this decoder reads {VERSION}")
+    kind = head & 0x0F
     if kind not in _KINDS:
         raise DecodeError("bad_kind", f"kind {kind}")
     known = 0 if key is None else FLAG_TAGGED
     if flags & ~known:
-        raise DecodeError("bad_flags", f"flags {flags:#06x}")
+        raise DecodeError("bad_flags", f"flags {flags:#04x}")
     tagged = bool(flags & FLAG_TAGGED)
     if key is not None and not tagged:
         raise DecodeError("untagged", "the mission has a key and the message no tag")
-    expected = HEADER_SIZE + _CELLS.itemsize * n_cells + _VALUES.itemsize * n_values + (TAG_SIZE if tagged else 0)
-    if size != expected:
-        raise DecodeError("length_mismatch", f"{size} bytes, the header announces {expected}")
+    end = size - (TAG_SIZE if tagged else 0)
+    if end < HEADER_SIZE:
+        raise DecodeError("length_mismatch", f"{size} bytes cannot hold a header and a tag")
+    view = memoryview(data)
     if tagged:
         assert key is not None
-        body = memoryview(data)[: size - TAG_SIZE]
-        if not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), bytes(data[size - TAG_SIZE :])):
+        if not hmac.compare_digest(tag(key, view[:end]), bytes(view[end:size])):
             raise DecodeError("bad_tag", "the tag does not match the mission's key")
     if not math.isfinite(time):
         raise DecodeError("bad_time", f"time {time}")
     if seq > SEQ_MAX:
         raise DecodeError("bad_seq", f"seq {seq} is above {SEQ_MAX}")
-    if rows == 0 or cols == 0:
-        raise DecodeError("bad_shape", f"shape {(rows, cols)}")
-    if shape is not None and (rows, cols) != tuple(shape):
-        raise DecodeError("shape_mismatch", f"shape {(rows, cols)}, expected {tuple(shape)}")
-    cells = np.frombuffer(data, _CELLS, n_cells, HEADER_SIZE)
-    values = np.frombuffer(data, _VALUES, n_values, HEADER_SIZE + _CELLS.itemsize * n_cells)
+    if params is not None and fingerprint != params:
+        raise DecodeError("params_mismatch", f"parameters {fingerprint:#010x}, this receiver's are {params:#010x}")
+    payload = view[HEADER_SIZE:end]
+    batches: tuple[ScanBatch, ...] = ()
+    cell = None
+    value = 0
+    if kind == Kind.PHASE:
+        if len(payload) < _XYN.size or (len(payload) - _XYN.size) % 4:
+            raise DecodeError("length_mismatch", f"a PHASE payload of {len(payload)} bytes")
+        x, y, scans = _XYN.unpack_from(payload)
+        batches = (ScanBatch(seq, (x, y), scans, _read_cells(payload, _XYN.size, (len(payload) - _XYN.size) // 4)),)
+    elif kind == Kind.LOG:
+        batches = _read_log(payload)
+    else:
+        layout = _POSE if kind == Kind.POSE else _XYN
+        if len(payload) != layout.size:
+            raise DecodeError(
+                "length_mismatch", f"a {Kind(kind).name} payload has {layout.size} bytes, not {len(payload)}"
+            )
+        x, y, value = layout.unpack_from(payload)
+        cell = (x, y)
     try:
-        return Message(Kind(kind), mission, sender, origin, seq, time, (rows, cols), cells, values)
+        return Message(Kind(kind), mission, fingerprint, sender, origin, seq, time, b, batches, cell, value)
     except PayloadError as error:
         raise DecodeError(error.reason, str(error)) from None
 
 
-_CHANNEL: Final = {Kind.EVIDENCE: "evidence", Kind.KEYFRAME: "evidence", Kind.POSE: "pose", Kind.INTENT: "intent"}
-"""Sequence numbers count per origin and channel; evidence and keyframes share one counter."""
+def _read_cells(payload: memoryview, offset: int, count: int) -> np.ndarray:
+    return np.frombuffer(payload, _CELL, 2 * count, offset).astype(np.int64).reshape(count, 2)
+
+
+def _read_log(payload: memoryview) -> tuple[ScanBatch, ...]:
+    if len(payload) < _LOG_COUNT.size:
+        raise DecodeError("length_mismatch", "a LOG payload without its count")
+    (count,) = _LOG_COUNT.unpack_from(payload)
+    offset = _LOG_COUNT.size
+    batches = []
+    for _ in range(count):
+        if offset + _LOG_BATCH.size > len(payload):
+            raise DecodeError("length_mismatch", f"a LOG of {count} batches ends at byte {offset}")
+        seq, x, y, scans, k = _LOG_BATCH.unpack_from(payload, offset)
+        offset += _LOG_BATCH.size
+        if offset + 4 * k > len(payload):
+            raise DecodeError("length_mismatch", f"a LOG batch of {k} detections ends past the payload")
+        if seq > SEQ_MAX:
+            raise DecodeError("bad_seq", f"batch seq {seq} is above {SEQ_MAX}")
+        batches.append(ScanBatch(seq, (x, y), scans, _read_cells(payload, offset, k)))
+        offset += 4 * k
+    if offset != len(payload):
+        raise DecodeError("length_mismatch", f"{len(payload) - offset} bytes after the LOG's {count} batches")
+    return tuple(batches)
+
+
+_CHANNEL: Final = {Kind.PHASE: "evidence", Kind.LOG: "log", Kind.POSE: "pose", Kind.INTENT: "intent"}
 
 
 class Decoder:
     """Decodes bytes from the network without ever raising, counting what it rejects.
 
-    One per receiving loop (it is not thread-safe). ``shape`` is the grid this receiver
-    expects (None accepts any) and ``max_bytes`` the length limit (see :func:`decode`).
+    One per receiving loop (it is not thread-safe). ``b`` is the receiver's grid, ``params`` its
+    parameter fingerprint (None accepts any) and ``max_bytes`` the length limit (see :func:`decode`).
+    ``reject_replays`` drops a message whose origin already sent that seq or a later one on the same
+    channel (PHASE, LOG, POSE and INTENT count apart): for a listener that keeps only the newest of
+    each; a drone's fusion needs no such check (it applies each batch once) and would lose the
+    batches of reordered phases to it.
 
-    >>> decoder = Decoder(shape=(100, 100))
+    >>> decoder = Decoder(b=100)
     >>> decoder.decode(b"junk") is None, decoder.rejected["too_short"], decoder.accepted
     (True, 1, 0)
     """
 
     def __init__(
         self,
-        shape: tuple[int, int] | None = None,
+        b: int,
         *,
+        params: int | None = None,
         max_bytes: int = DEFAULT_MAX_BYTES,
         key: bytes | None = None,
         reject_replays: bool = False,
     ) -> None:
-        if shape is not None:
-            if not (
-                isinstance(shape, (tuple, list))
-                and len(shape) == 2
-                and all(isinstance(v, (int, np.integer)) and 0 < v < 2**16 for v in shape)
-            ):
-                raise ValueError(f"shape: must be None or (rows, cols), each in [1, 65535], got {shape!r}")
-            shape = (int(shape[0]), int(shape[1]))
+        if isinstance(b, bool) or not isinstance(b, (int, np.integer)) or not 1 <= b <= 2**16 - 1:
+            raise ValueError(f"b: must be an integer in [1, 65535], got {b!r}")
         if max_bytes < HEADER_SIZE:
             raise ValueError(f"max_bytes: must be at least the header size {HEADER_SIZE}, got {max_bytes}")
-        self.shape: tuple[int, int] | None = shape
-        """Expected grid, or None for any."""
+        self.b = int(b)
+        """The receiver's grid size."""
+        self.params = params
+        """The receiver's parameter fingerprint, or None for any."""
         self.max_bytes: int = max_bytes
         """Longest message accepted."""
         self.accepted: int = 0
@@ -268,7 +308,6 @@ class Decoder:
         self.key = key
         """The mission's key (tags required and checked), or None (insecure)."""
         self.reject_replays = reject_replays
-        """Drop a message whose origin already sent that sequence number or a later one."""
         self._last_seq: dict[tuple[int, int, str], int] = {}
 
     @property
@@ -279,7 +318,7 @@ class Decoder:
     def decode(self, data: Buffer) -> Message | None:
         """The message in ``data``, or None (counted in :attr:`rejected`) if it is not one."""
         try:
-            message = decode(data, shape=self.shape, max_bytes=self.max_bytes, key=self.key)
+            message = decode(data, b=self.b, params=self.params, max_bytes=self.max_bytes, key=self.key)
             if self.reject_replays:
                 channel = (message.mission, message.origin, _CHANNEL[message.kind])
                 if message.seq <= self._last_seq.get(channel, -1):

@@ -6,6 +6,21 @@ through a passive :class:`~comms.monitor.Monitor` to show progress on stderr, wa
 outcome, prints the outcome table (or, with ``--json``, one JSON object as its last line) and stops
 every child still running: on the outcome, on a timeout, when a child dies early, on Ctrl-C or SIGTERM.
 Fault injection for the tests: ``--kill-drone``, ``--late-drone``, ``--wrong-key-drone``.
+
+A launched mission can be joined. ``--listen ENDPOINT`` (repeatable, ``tcp/HOST:PORT`` or
+``udp/HOST:PORT``) sets the world's endpoints, ``--base-port P`` puts the world on ``tcp/127.0.0.1:P``
+(besides any ``--listen``) and drone ``K`` on ``P + 1 + K``; without them the ports are free ones picked
+at start. Every port is checked (in range, free now) before anything starts. As soon as the world is
+started, one line on stderr gives its endpoints and a ``monitor`` command that joins; the JSON report
+holds them as ``endpoints`` (``world``: [...], ``agents``: {id: [...]}), with the children's command
+lines as ``argv``.
+
+Keys: ``--key-file``, ``--key-env`` and ``--insecure`` work as for ``world`` and ``agent``. With none of
+them, launch makes a fresh random key for the mission (32 random bytes, hex-encoded: the key is that
+64-character ASCII text) and hands it to its children in their environment (``SWARM_SEARCH_KEY``, read
+with ``--key-env``), never on a command line. ``--key-out FILE`` writes the mission's key (the bytes
+the children use, for ``monitor --key-file FILE``) with mode 0600 before any child starts. The report
+says where the key came from (``key_source``: generated, file, env or insecure), never the key.
 """
 
 from __future__ import annotations
@@ -34,13 +49,19 @@ from comms.processes import (
     exit_on_sigterm,
     key_from_args,
     mission_from_args,
-    params_from_args,
     parse_command,
 )
 from comms.zenoh_bus import make_config
+from swarm.options import param_flags, params_from_args
 
 PROGRESS_EVERY: Final = 0.5
 """Seconds between two progress lines on a terminal (ten times that otherwise)."""
+KEY_ENV: Final = "SWARM_SEARCH_KEY"
+"""Environment variable that hands a generated key to the children (they get ``--key-env`` with it)."""
+WRONG_KEY_ENV: Final = "SWARM_SEARCH_WRONG_KEY"
+"""Environment variable holding ``--wrong-key-drone``'s key."""
+LISTEN_PROTOCOLS: Final = ("tcp", "udp")
+"""Protocols ``--listen`` takes (each endpoint's port is checked free before the mission starts)."""
 
 
 def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,7 +71,32 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--period", type=float, default=5.0, help="simulated time between evidence messages")
     parser.add_argument("--timeout", type=float, default=120.0, help="wall seconds before the mission is stopped")
     parser.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
-    parser.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    parser.add_argument(
+        "--quiet", action="store_true", help="no progress line on stderr (the world's endpoints are still printed)"
+    )
+    net = parser.add_argument_group("joining the mission")
+    net.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        action="append",
+        default=[],
+        help="an endpoint the world listens on, tcp/HOST:PORT or udp/HOST:PORT (repeatable; default: a free "
+        "loopback port, or --base-port's)",
+    )
+    net.add_argument(
+        "--base-port",
+        type=int,
+        default=None,
+        metavar="P",
+        help="the world on tcp/127.0.0.1:P, drone K on P+1+K (default: free ports)",
+    )
+    net.add_argument(
+        "--key-out",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the mission's key to FILE (mode 0600) before the children start, for monitor --key-file",
+    )
     faults = parser.add_argument_group("fault injection (tests)")
     faults.add_argument(
         "--wrong-key-drone", type=int, default=None, metavar="K", help="give drone K a different key (default: none)"
@@ -97,25 +143,180 @@ def free_ports(count: int) -> list[int]:
 
 def _shared_flags(args: argparse.Namespace) -> list[str]:
     flags = ["--mission", str(args.mission), "--drones", str(args.drones), "--seed", str(args.seed)]
-    flags += ["--b", str(args.b), "--a", str(args.a), "--t-max", str(args.t_max), "--time-scale", str(args.time_scale)]
+    flags += [*param_flags(params_from_args(args)), "--time-scale", str(args.time_scale), "--policy", args.policy]
+    for item in args.policy_arg:
+        flags += ["--policy-arg", item]
     if args.target is not None:
         flags += ["--target", f"{args.target[0]},{args.target[1]}"]
     return flags
 
 
-def _key_flags(args: argparse.Namespace) -> list[str]:
-    if args.insecure:
-        return ["--insecure"]
-    if args.key_file is not None:
-        return ["--key-file", str(args.key_file.resolve())]
-    return ["--key-env", args.key_env]
+def loopback(port: int) -> str:
+    """``tcp/127.0.0.1:<port>``."""
+    return f"tcp/127.0.0.1:{port}"
 
 
-def _net_flags(port: int, connect: Sequence[int]) -> list[str]:
-    flags = ["--mode", "peer", "--no-multicast-scouting", "--listen", f"tcp/127.0.0.1:{port}"]
-    for other in connect:
-        flags += ["--connect", f"tcp/127.0.0.1:{other}"]
+def _net_flags(listen: Sequence[str], connect: Sequence[str]) -> list[str]:
+    flags = ["--mode", "peer", "--no-multicast-scouting"]
+    for endpoint in listen:
+        flags += ["--listen", endpoint]
+    for endpoint in connect:
+        flags += ["--connect", endpoint]
     return flags
+
+
+@dataclass
+class LaunchPlan:
+    """What :func:`plan_launch` checked and decided before any child starts."""
+
+    world_listen: list[str]
+    """The world's endpoints."""
+    world_connect: str
+    """The endpoint of the world that the agents and launch's monitor connect to."""
+    agent_ports: list[int]
+    """Drone ``K`` listens on ``tcp/127.0.0.1:agent_ports[K]``."""
+    key: bytes | None
+    """The mission's key, exactly as the children read it (None: ``--insecure``)."""
+    key_source: str
+    """``generated``, ``file``, ``env`` or ``insecure``."""
+    key_flags: list[str]
+    """The children's key flags: they never hold the key itself."""
+    env: dict[str, str]
+    """Variables added to the children's environment (a generated key's)."""
+
+
+def _split_endpoint(option: str, endpoint: str) -> tuple[str, str, int]:
+    """``(protocol, host, port)`` of ``PROTO/HOST:PORT`` (IPv6 hosts in brackets); ValueError names ``option``."""
+    protocol, slash, rest = endpoint.partition("/")
+    address = rest.split("#", 1)[0].split("?", 1)[0]  # Zenoh's metadata and config suffixes
+    host, colon, port_text = address.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not slash or protocol not in LISTEN_PROTOCOLS or not colon or not host or not port_text.isdigit():
+        raise ValueError(f"{option}={endpoint}: expected tcp/HOST:PORT or udp/HOST:PORT (e.g. tcp/127.0.0.1:7447)")
+    port = int(port_text)
+    if not 1 <= port <= 65535:
+        raise ValueError(f"{option}={endpoint}: the port must be in [1, 65535]")
+    return protocol, host, port
+
+
+def _connectable(endpoint: str) -> str:
+    """``endpoint`` with a wildcard host (``0.0.0.0``, ``[::]``) replaced by loopback, to connect to."""
+    protocol, _, rest = endpoint.partition("/")
+    for wildcard, local in (("0.0.0.0:", "127.0.0.1:"), ("[::]:", "[::1]:")):
+        if rest.startswith(wildcard):
+            return f"{protocol}/{local}{rest[len(wildcard) :]}"
+    return endpoint
+
+
+def _probe(stack: contextlib.ExitStack, option: str, protocol: str, host: str, port: int, what: str) -> None:
+    """Bind ``host:port`` (kept bound on ``stack``, so that two of ours cannot collide); ValueError names ``option``."""
+    kind = socket.SOCK_STREAM if protocol == "tcp" else socket.SOCK_DGRAM
+    try:
+        family, _, _, _, address = socket.getaddrinfo(host, port, type=kind)[0]
+    except (OSError, UnicodeError) as error:
+        raise ValueError(f"{option}: {what}: cannot resolve {host!r}: {error}") from None
+    probe = stack.enter_context(socket.socket(family, kind))
+    # as Zenoh's listener does: a port held only by connections in TIME_WAIT is free
+    probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        probe.bind(address)
+    except OSError as error:
+        raise ValueError(f"{option}: {what}: {protocol} port {port} on {host} is not free ({error.strerror})") from None
+
+
+def _plan_ports(args: argparse.Namespace) -> tuple[list[str], str, list[int]]:
+    """The world's endpoints, the one to connect to, the agents' ports: checked in range and free now."""
+    base = args.base_port
+    if base is not None and not 1 <= base <= 65535 - args.drones:
+        raise ValueError(f"--base-port={base}: must be in [1, {65535 - args.drones}] (drone K is on P+1+K <= 65535)")
+    listen = list(dict.fromkeys(args.listen))  # one listener per endpoint given
+    split = [_split_endpoint("--listen", endpoint) for endpoint in listen]
+    with contextlib.ExitStack() as probes:
+        for endpoint, (protocol, host, port) in zip(listen, split):
+            _probe(probes, "--listen", protocol, host, port, endpoint)
+        if base is None:
+            ports = free_ports(args.drones + (0 if listen else 1))
+            world = [] if listen else [loopback(ports.pop(0))]
+            return world + listen, _connectable(world[0] if world else listen[0]), ports
+        _probe(probes, f"--base-port={base}", "tcp", "127.0.0.1", base, "the world")
+        for k in range(args.drones):
+            _probe(probes, f"--base-port={base}", "tcp", "127.0.0.1", base + 1 + k, f"drone {k}")
+    world = list(dict.fromkeys([loopback(base), *listen]))
+    return world, _connectable(world[0]), [base + 1 + k for k in range(args.drones)]
+
+
+def _plan_key(args: argparse.Namespace) -> tuple[bytes | None, str, list[str], dict[str, str]]:
+    """The mission's key, its source, the children's key flags and environment (no key option: a fresh key)."""
+    if args.insecure:
+        return None, "insecure", ["--insecure"], {}
+    if args.key_file is not None or args.key_env is not None:
+        option = f"--key-file={args.key_file}" if args.key_file is not None else f"--key-env={args.key_env}"
+        try:
+            key = key_from_args(args)
+        except OSError as error:
+            raise ValueError(f"{option}: cannot read it: {error.strerror}") from None
+        except ValueError as error:
+            raise ValueError(f"{option}: {error}") from None
+        assert key is not None
+        if args.key_file is not None:
+            return key, "file", ["--key-file", str(args.key_file.resolve())], {}
+        return key, "env", ["--key-env", args.key_env], {}
+    # hex text: --key-env reads the variable as UTF-8, so the key is exactly these 64 ASCII bytes
+    text = secrets.token_bytes(32).hex()
+    return text.encode(), "generated", ["--key-env", KEY_ENV], {KEY_ENV: text}
+
+
+def _write_key(path: Path, key: bytes) -> None:
+    """``key`` into ``path``, mode 0600 (also when it existed: truncated first, then narrowed, then written)."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o600)
+    except OSError as error:
+        raise ValueError(f"--key-out={path}: cannot write it: {error.strerror}") from None
+    with os.fdopen(fd, "wb") as out:
+        os.fchmod(fd, 0o600)
+        out.write(key)
+
+
+def plan_launch(args: argparse.Namespace) -> LaunchPlan:
+    """Check the flags, the ports and the key, and write ``--key-out``, before any child starts.
+
+    Raises ValueError naming the option at fault.
+    """
+    no_key = argparse.Namespace(**{**vars(args), "key_file": None, "key_env": None, "insecure": True})
+    mission_from_args(no_key)  # the mission's checks; the key is launch's own business
+    if args.kill_drone is not None and not 0 <= args.kill_drone < args.drones:
+        raise ValueError(f"--kill-drone={args.kill_drone}: must be in [0, {args.drones})")
+    if not math.isfinite(args.kill_after) or args.kill_after < 0:
+        raise ValueError(f"--kill-after={args.kill_after}: must be a finite number of seconds >= 0")
+    if not math.isfinite(args.late_after) or args.late_after < 0:
+        raise ValueError(f"--late-after={args.late_after}: must be a finite number of seconds >= 0")
+    key, source, flags, env = _plan_key(args)
+    if args.key_out is not None and key is None:
+        raise ValueError(f"--key-out={args.key_out}: there is no key to write with --insecure")
+    world_listen, world_connect, agent_ports = _plan_ports(args)
+    if args.key_out is not None:
+        assert key is not None
+        _write_key(args.key_out, key)
+    return LaunchPlan(world_listen, world_connect, agent_ports, key, source, flags, env)
+
+
+def join_hint(args: argparse.Namespace, plan: LaunchPlan) -> str:
+    """The stderr line that gives the world's endpoints and a ``monitor`` command joining the mission."""
+    command = ["swarm-search", "monitor", "--mission", str(args.mission), *param_flags(params_from_args(args))]
+    command += ["-e", _connectable(plan.world_listen[0])]
+    note = ""
+    if plan.key_source == "insecure":
+        command.append("--insecure")
+    elif args.key_out is not None:
+        command += ["--key-file", str(args.key_out)]
+    elif plan.key_source == "file":
+        command += ["--key-file", str(args.key_file)]
+    elif plan.key_source == "env":
+        command += ["--key-env", str(args.key_env)]
+    else:
+        command += ["--key-file", "FILE"]
+        note = "; the generated key is not saved: give launch --key-out FILE to join"
+    return f"launch: world listening on {' '.join(plan.world_listen)} (join with: {' '.join(command)}{note})"
 
 
 @dataclass
@@ -203,44 +404,59 @@ class _Progress:
         self.out.flush()
 
 
-def run_launch(args: argparse.Namespace) -> dict[str, Any]:
-    """Start a world and ``args.drones`` agents on loopback, wait for the outcome; the launch's report."""
+def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict[str, Any]:
+    """Start a world and ``args.drones`` agents on loopback, wait for the outcome; the launch's report.
+
+    ``plan`` is :func:`plan_launch`'s (made here when None: ValueError for bad flags, before any child).
+    """
+    if plan is None:
+        plan = plan_launch(args)
     params = params_from_args(args)
-    key = key_from_args(args)
     began = time.monotonic()
-    ports = free_ports(1 + args.drones)
+    ports = list(plan.agent_ports)
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parent.parent)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, (root, env.get("PYTHONPATH"))))
-    env["SWARM_SEARCH_WRONG_KEY"] = secrets.token_hex(16)
+    env[WRONG_KEY_ENV] = secrets.token_hex(16)
+    env.update(plan.env)
     shared = _shared_flags(args)
     late_flags = [] if args.late_drone is None else ["--late-drone", str(args.late_drone)]
     report: dict[str, Any] = {"ok": False, "found": False, "correct": False, "search_time": None}
+    report["key_source"] = plan.key_source
+    report["key_out"] = None if args.key_out is None else str(args.key_out)
+    agent_endpoints = {str(i): [loopback(port)] for i, port in enumerate(ports)}
+    report["endpoints"] = {"world": list(plan.world_listen), "agents": agent_endpoints}
+    report["argv"] = {"world": None, "agents": {}}
     with contextlib.ExitStack() as files:
         with _children() as children:
-            world_flags = [*shared, "--max-lead", str(args.max_lead), *_key_flags(args), *late_flags]
-            _spawn(children, files, "world", "world_main", [*world_flags, *_net_flags(ports[0], [])], env)
+            world_flags = [*shared, "--max-lead", str(args.max_lead), *plan.key_flags, *late_flags]
+            world_argv = [*world_flags, *_net_flags(plan.world_listen, [])]
+            _spawn(children, files, "world", "world_main", world_argv, env)
+            report["argv"]["world"] = world_argv
+            print(join_hint(args, plan), file=sys.stderr, flush=True)
             progress = None
             if not args.quiet:
-                watch_conf = make_config(connect=[f"tcp/127.0.0.1:{ports[0]}"], multicast_scouting=False)
-                monitor = files.enter_context(Monitor(watch_conf, args.mission, params.b, key))
+                watch_conf = make_config(connect=[plan.world_connect], multicast_scouting=False)
+                monitor = files.enter_context(Monitor(watch_conf, args.mission, params, plan.key))
                 progress = _Progress(monitor, args.drones, sys.stderr)
             agents: dict[int, _Child] = {}
 
             def spawn_agent(i: int, restart: bool = False) -> None:
-                keys = ["--key-env", "SWARM_SEARCH_WRONG_KEY"] if i == args.wrong_key_drone else _key_flags(args)
+                keys = ["--key-env", WRONG_KEY_ENV] if i == args.wrong_key_drone else plan.key_flags
                 # every agent connects to the world; the late or restarted one to every other agent, which
                 # are all up (a restarted one listens on a new port: the dead process's may still be held)
                 if i == args.late_drone or restart:
-                    connect = [p for j, p in enumerate(ports) if j != 1 + i]
+                    others = [p for j, p in enumerate(ports) if j != i]
                 else:
-                    connect = [p for j, p in enumerate(ports[: 1 + i]) if j - 1 != args.late_drone]
+                    others = [p for j, p in enumerate(ports[:i]) if j != args.late_drone]
                 if restart:
-                    (ports[1 + i],) = free_ports(1)
-                net = _net_flags(ports[1 + i], connect)
+                    (ports[i],) = free_ports(1)
+                    report["endpoints"]["agents"][str(i)] = [loopback(ports[i])]
+                net = _net_flags([loopback(ports[i])], [plan.world_connect, *map(loopback, others)])
                 argv = ["--id", str(i), "--period", str(args.period), *late_flags, *shared, *keys, *net]
                 _spawn(children, files, f"agent {i}", "agent_main", argv, env)
                 agents[i] = children[-1]
+                report["argv"]["agents"][str(i)] = argv
 
             for i in range(args.drones):
                 if i != args.late_drone:
@@ -340,18 +556,12 @@ def launch_command(args: argparse.Namespace) -> int:
     """``launch`` on arguments parsed by a parser set up with :func:`add_launch_arguments` (e.g. a subcommand's)."""
     exit_on_sigterm()
     try:
-        mission_from_args(args)
-        if args.kill_drone is not None and not 0 <= args.kill_drone < args.drones:
-            raise ValueError(f"--kill-drone={args.kill_drone}: must be in [0, {args.drones})")
-        if not math.isfinite(args.kill_after) or args.kill_after < 0:
-            raise ValueError(f"--kill-after={args.kill_after}: must be a finite number of seconds >= 0")
-        if not math.isfinite(args.late_after) or args.late_after < 0:
-            raise ValueError(f"--late-after={args.late_after}: must be a finite number of seconds >= 0")
+        plan = plan_launch(args)
     except ValueError as error:
         print(f"launch: {error}", file=sys.stderr)
         return 2
     try:
-        report = run_launch(args)
+        report = run_launch(args, plan)
     except KeyboardInterrupt:
         # the children are already stopped (run_launch's finally): a plain message, not a traceback
         print("launch: interrupted, mission stopped", file=sys.stderr)

@@ -1,10 +1,15 @@
-"""The messages drones exchange: evidence (sparse and keyframes), poses and intents.
+"""The messages drones exchange: scan batches (one, or a whole log), poses and intents.
 
-A :class:`Message` is transport-independent: the in-process bus passes it as it is, the
-codec (:mod:`comms.codec`) turns it into bytes. Every field is validated on construction, so
-a ``Message`` that exists is one the codec can put on the wire (up to the ``int32`` limit on
-cell indices, see :func:`comms.codec.encode`) and a receiver can apply without further checks
-of its own, except the ones that need state (the sequence number against the last one seen).
+A :class:`Message` is transport-independent: the codec (:mod:`comms.codec`, byte layout in
+``docs/wire.md``) turns it into bytes, the in-process bus and Zenoh carry those. Every field is
+validated on construction, so a ``Message`` that exists is one the codec can put on the wire and a
+receiver can apply without further checks of its own, except the ones that need state (which
+batches it holds, the last pose or intent of an origin).
+
+Cells are ``(x, y)`` pairs, ``0 <= x, y < b``: the first index of the threat map's ``(b, b)`` array
+is ``x``. Evidence travels as the scans themselves (:class:`swarm.fusion.ScanBatch`), never as map
+values: every receiver recomputes what they add under the mission's parameters, whose fingerprint
+(:meth:`swarm.params.SearchParams.fingerprint`) each message carries.
 """
 
 from __future__ import annotations
@@ -17,36 +22,44 @@ from typing import Any
 
 import numpy as np
 
-_UINT16_MAX = 2**16 - 1
-_UINT32_MAX = 2**32 - 1
+from swarm.fusion import MAX_SCANS, EvidenceUpdate, ScanBatch, same_batch
+from swarm.sensor import Cell
+
+UINT16_MAX = 2**16 - 1
+UINT32_MAX = 2**32 - 1
 SEQ_MAX = 2**63 - 1
 """Largest sequence number: the wire field is a u64 whose top bit must be 0, so that receivers keep
 sequence numbers in int64 arrays."""
 
 
 class Kind(enum.IntEnum):
-    """What a message carries; the value is the ``kind`` byte on the wire.
+    """What a message carries; the value is the low nibble of its first byte on the wire.
 
-    - ``EVIDENCE``: the cells of the origin's own evidence that changed since its previous
-      evidence message, with their *cumulative* values (sums of the origin's own scans'
-      log-likelihood ratios), so that a duplicate or a resent message changes nothing.
-    - ``KEYFRAME``: the origin's whole own-evidence array, row-major; repairs lost updates.
-    - ``POSE``: the cell the drone is in and the code of its phase (as a float).
+    - ``PHASE``: one batch of the origin's scans (a sensing phase, or part of one).
+    - ``LOG``: every batch of the origin's (the keyframe: repairs lost phases, catches up late joiners).
+    - ``POSE``: the cell the drone is in and the code of its phase (:class:`Phase`).
     - ``INTENT``: the cell the drone means to go to and the number of scans it plans there.
     """
 
-    EVIDENCE = 1
-    KEYFRAME = 2
+    PHASE = 1
+    LOG = 2
     POSE = 3
     INTENT = 4
 
 
-class PayloadError(ValueError):
-    """``cells`` and ``values`` do not fit the message's kind and shape.
+class Phase(enum.IntEnum):
+    """What a drone is doing, as a pose message says it."""
 
-    ``reason`` is the :mod:`comms.codec` rejection code of the failed check (``bad_layout``,
-    ``index_out_of_range``, ``duplicate_index`` or ``not_finite``), so that the decoder reports
-    the same check the constructor makes instead of making it a second time.
+    SCAN = 0
+    FLY = 1
+    MOVE = 2
+
+
+class PayloadError(ValueError):
+    """The payload does not fit the message's kind or the grid.
+
+    ``reason`` is the :mod:`comms.codec` rejection code of the failed check, so that the decoder
+    reports the same check the constructor makes instead of making it a second time.
     """
 
     def __init__(self, reason: str, text: str) -> None:
@@ -68,259 +81,168 @@ def _uint(name: str, value: Any, maximum: int) -> int:
     return number
 
 
-def _frozen_array(name: str, value: Any, dtype: type[np.generic], kinds: str) -> np.ndarray:
-    array = np.asarray(value)
-    if array.ndim != 1:
-        raise ValueError(f"{name}: must be one-dimensional, got shape {array.shape}")
-    # an empty list arrives as float64: only non-empty arrays have a meaningful dtype
-    if array.size and array.dtype.kind not in kinds:
-        raise ValueError(f"{name}: must have a dtype of kind {kinds!r}, got {array.dtype}")
-    copy = np.array(array, dtype=dtype)
-    copy.setflags(write=False)
-    return copy
-
-
 @dataclass(frozen=True, eq=False, slots=True)
 class Message:
-    """One message on the wire, validated on construction.
+    """One message on the wire, validated on construction (invalid fields raise ValueError naming them).
 
-    Invalid fields raise :class:`ValueError` whose text starts with the field's name. The
-    arrays are stored as read-only copies (``int64`` cells, ``float64`` values), so neither the
-    sender changing its buffers afterwards nor a receiver can alter a message. Equality
-    compares the arrays by value; messages are not hashable.
+    | kind   | ``batches``                   | ``cell``            | ``value``                 |
+    |--------|-------------------------------|---------------------|---------------------------|
+    | PHASE  | one batch                     | None                | 0                         |
+    | LOG    | one or more, ascending seq    | None                | 0                         |
+    | POSE   | ``()``                        | where the drone is  | its :class:`Phase`        |
+    | INTENT | ``()``                        | where it will go    | scans it plans there      |
 
-    Layout of ``cells`` and ``values`` by kind (cells are flat row-major indices, each in
-    ``[0, rows*cols)``, without duplicates; values are finite):
-
-    | kind     | ``cells``                    | ``values``                         |
-    |----------|------------------------------|------------------------------------|
-    | EVIDENCE | the cells that changed       | cumulative own evidence there      |
-    | KEYFRAME | empty                        | all ``rows*cols`` cells, row-major |
-    | POSE     | ``[cell of the drone]``      | ``[phase code]``                   |
-    | INTENT   | ``[intended destination]``   | ``[number of scans planned there]``|
-
-    Build them with :meth:`evidence`, :meth:`keyframe`, :meth:`pose` and :meth:`intent`.
+    Build them with :meth:`phase`, :meth:`log`, :meth:`pose` and :meth:`intent`. Equality compares
+    batches by value; messages are not hashable.
     """
 
     kind: Kind
-    """What the message carries (:class:`Kind`)."""
     mission: int
-    """Mission id (uint32): messages of other missions are not for us."""
+    """Mission id (u32): messages of other missions are not for us."""
+    params: int
+    """Fingerprint (u32) of the parameters the origin's scans were made under."""
     sender: int
-    """Drone that put the message on the wire (uint16)."""
+    """Drone that put the message on the wire (u16); differs from ``origin`` when relayed."""
     origin: int
-    """Drone whose evidence, pose or intent it is (uint16); differs from ``sender`` when relayed."""
+    """Drone whose scans, pose or intent it is (u16)."""
     seq: int
-    """The origin's sequence number (uint64). EVIDENCE and KEYFRAME share one counter per origin
-    that strictly increases, so that a receiver keeps the latest and drops replays."""
+    """The origin's number of the message: the newest batch's seq for PHASE and LOG, a counter per
+    channel for POSE and INTENT (a receiver keeps the newest)."""
     time: float
-    """Simulated time at which the origin produced the message (finite)."""
-    shape: tuple[int, int]
-    """Grid ``(rows, cols)``, each in ``[1, 65535]``."""
-    cells: np.ndarray
-    """Flat row-major cell indices (read-only ``int64``)."""
-    values: np.ndarray
-    """Values at those cells, or the whole grid for a keyframe (read-only ``float64``)."""
+    """Mission time at which the origin made the message (finite)."""
+    b: int
+    """Grid size the cells are checked against (not on the wire: the fingerprint covers it)."""
+    batches: tuple[ScanBatch, ...] = ()
+    cell: Cell | None = None
+    value: int = 0
 
-    __hash__ = None  # type: ignore[assignment]  # equality is by array value
+    __hash__ = None  # type: ignore[assignment]  # equality is by value
 
     def __post_init__(self) -> None:
         try:
             kind = Kind(self.kind)
         except ValueError:
             raise ValueError(f"kind: must be one of {[k.value for k in Kind]}, got {self.kind!r}") from None
-        mission = _uint("mission", self.mission, _UINT32_MAX)
-        sender = _uint("sender", self.sender, _UINT16_MAX)
-        origin = _uint("origin", self.origin, _UINT16_MAX)
-        seq = _uint("seq", self.seq, SEQ_MAX)
+        fields: dict[str, Any] = {
+            "kind": kind,
+            "mission": _uint("mission", self.mission, UINT32_MAX),
+            "params": _uint("params", self.params, UINT32_MAX),
+            "sender": _uint("sender", self.sender, UINT16_MAX),
+            "origin": _uint("origin", self.origin, UINT16_MAX),
+            "seq": _uint("seq", self.seq, SEQ_MAX),
+            "b": _uint("b", self.b, UINT16_MAX),
+        }
         time = self.time
         if isinstance(time, bool) or not isinstance(time, (int, float, np.integer, np.floating)):
             raise ValueError(f"time: must be a real number, got {time!r}")
-        time = float(time)
-        if not math.isfinite(time):
-            raise ValueError(f"time: must be finite, got {time}")
-        shape = _shape(self.shape)
-        cells = _frozen_array("cells", self.cells, np.int64, "iu")
-        values = _frozen_array("values", self.values, np.float64, "iuf")
-
-        _check_payload(kind, shape, cells, values)
-
-        for name, value in (
-            ("kind", kind),
-            ("mission", mission),
-            ("sender", sender),
-            ("origin", origin),
-            ("seq", seq),
-            ("time", time),
-            ("shape", shape),
-            ("cells", cells),
-            ("values", values),
-        ):
+        if not math.isfinite(float(time)):
+            raise PayloadError("bad_time", f"time: must be finite, got {time}")
+        fields["time"] = float(time)
+        b = fields["b"]
+        if b < 1:
+            raise ValueError("b: must be at least 1")
+        if kind in (Kind.PHASE, Kind.LOG):
+            fields["batches"] = _batches(kind, self.batches, b)
+            if self.cell is not None or self.value != 0:
+                raise PayloadError("bad_layout", f"{kind.name} carries batches only, no cell or value")
+            if kind is Kind.PHASE and fields["batches"][0].seq != fields["seq"]:
+                raise PayloadError("bad_layout", "a PHASE message's seq is its batch's")
+            if kind is Kind.LOG and fields["batches"][-1].seq != fields["seq"]:
+                raise PayloadError("bad_layout", "a LOG message's seq is its newest batch's")
+        else:
+            if self.batches:
+                raise PayloadError("bad_layout", f"{kind.name} carries no batches")
+            if self.cell is None:
+                raise ValueError(f"cell: a {kind.name} message needs one")
+            fields["cell"] = _cell("cell", self.cell, b)
+            value = _uint("value", self.value, UINT16_MAX)
+            if kind is Kind.POSE and value not in set(Phase):
+                raise PayloadError("bad_phase", f"value: a POSE's phase must be one of {[p.value for p in Phase]}")
+            if kind is Kind.INTENT and value < 1:
+                raise PayloadError("bad_scans", "value: an INTENT plans at least one scan")
+            fields["value"] = value
+        for name, value in fields.items():
             object.__setattr__(self, name, value)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Message):
             return NotImplemented
         return (
-            self.kind == other.kind
-            and self.mission == other.mission
-            and self.sender == other.sender
-            and self.origin == other.origin
-            and self.seq == other.seq
-            and self.time == other.time
-            and self.shape == other.shape
-            and np.array_equal(self.cells, other.cells)
-            and np.array_equal(self.values, other.values)
+            (self.kind, self.mission, self.params, self.sender, self.origin, self.seq, self.time, self.b)
+            == (other.kind, other.mission, other.params, other.sender, other.origin, other.seq, other.time, other.b)
+            and self.cell == other.cell
+            and self.value == other.value
+            and len(self.batches) == len(other.batches)
+            and all(same_batch(x, y) for x, y in zip(self.batches, other.batches))
         )
 
-    def cell(self) -> tuple[int, int]:
-        """``(row, col)`` of the single cell of a POSE or INTENT message."""
-        if self.kind not in (Kind.POSE, Kind.INTENT):
-            raise ValueError(f"cell: a {self.kind.name} message has no single cell")
-        row, col = divmod(int(self.cells[0]), self.shape[1])
-        return row, col
+    def update(self) -> EvidenceUpdate:
+        """The evidence update a PHASE or LOG message carries."""
+        if self.kind not in (Kind.PHASE, Kind.LOG):
+            raise ValueError(f"kind: a {self.kind.name} message carries no evidence")
+        return EvidenceUpdate(self.origin, self.seq, self.time, self.batches, self.kind is Kind.LOG)
 
     @classmethod
     def evidence(
-        cls,
-        *,
-        mission: int,
-        origin: int,
-        seq: int,
-        time: float,
-        shape: tuple[int, int],
-        cells: Any,
-        values: Any,
-        sender: int | None = None,
+        cls, update: EvidenceUpdate, *, mission: int, params: int, b: int, sender: int | None = None
     ) -> Message:
-        """Sparse evidence: cumulative own evidence of ``origin`` at the flat ``cells`` that changed.
-
-        ``sender`` defaults to ``origin`` (a drone sending its own evidence).
-        """
-        return cls(
-            Kind.EVIDENCE, mission, origin if sender is None else sender, origin, seq, time, shape, cells, values
-        )
-
-    @classmethod
-    def keyframe(
-        cls,
-        *,
-        mission: int,
-        origin: int,
-        seq: int,
-        time: float,
-        evidence: np.ndarray,
-        sender: int | None = None,
-    ) -> Message:
-        """The whole own-evidence array of ``origin`` (2-D, its shape is the grid's)."""
-        evidence = np.asarray(evidence)
-        if evidence.ndim != 2:
-            raise ValueError(f"evidence: must be two-dimensional (rows, cols), got shape {evidence.shape}")
-        return cls(
-            Kind.KEYFRAME,
-            mission,
-            origin if sender is None else sender,
-            origin,
-            seq,
-            time,
-            (evidence.shape[0], evidence.shape[1]),
-            np.empty(0, np.int64),
-            evidence.ravel(),
-        )
+        """The PHASE (one batch, not a keyframe) or LOG message that carries ``update``."""
+        kind = Kind.LOG if update.keyframe or len(update.batches) != 1 else Kind.PHASE
+        sender = update.origin if sender is None else sender
+        return cls(kind, mission, params, sender, update.origin, update.seq, update.time, b, update.batches)
 
     @classmethod
     def pose(
-        cls,
-        *,
-        mission: int,
-        origin: int,
-        seq: int,
-        time: float,
-        shape: tuple[int, int],
-        cell: tuple[int, int],
-        phase: int,
-        sender: int | None = None,
+        cls, *, mission: int, params: int, origin: int, seq: int, time: float, b: int, cell: Cell, phase: Phase
     ) -> Message:
-        """Where drone ``origin`` is (``(row, col)``) and the code of its current phase."""
-        return cls._one_cell(Kind.POSE, mission, origin, seq, time, shape, cell, phase, sender)
+        """Where drone ``origin`` is and what it is doing."""
+        return cls(Kind.POSE, mission, params, origin, origin, seq, time, b, (), cell, int(phase))
 
     @classmethod
     def intent(
-        cls,
-        *,
-        mission: int,
-        origin: int,
-        seq: int,
-        time: float,
-        shape: tuple[int, int],
-        cell: tuple[int, int],
-        scans: int,
-        sender: int | None = None,
+        cls, *, mission: int, params: int, origin: int, seq: int, time: float, b: int, cell: Cell, scans: int
     ) -> Message:
-        """Where drone ``origin`` means to go (``(row, col)``) and how many scans it plans there."""
-        return cls._one_cell(Kind.INTENT, mission, origin, seq, time, shape, cell, scans, sender)
-
-    @classmethod
-    def _one_cell(
-        cls,
-        kind: Kind,
-        mission: int,
-        origin: int,
-        seq: int,
-        time: float,
-        shape: tuple[int, int],
-        cell: tuple[int, int],
-        value: float,
-        sender: int | None,
-    ) -> Message:
-        sender = origin if sender is None else sender
-        return cls(kind, mission, sender, origin, seq, time, shape, np.array([_flat(cell, shape)]), np.array([value]))
+        """Where drone ``origin`` means to go and how many scans it plans there."""
+        return cls(Kind.INTENT, mission, params, origin, origin, seq, time, b, (), cell, scans)
 
 
-def _check_payload(kind: Kind, shape: tuple[int, int], cells: np.ndarray, values: np.ndarray) -> None:
-    n = shape[0] * shape[1]
-    if kind == Kind.EVIDENCE:
-        if len(cells) != len(values):
-            raise PayloadError(
-                "bad_layout", f"values: EVIDENCE has one value per cell, got {len(cells)} cells, {len(values)} values"
-            )
-    elif kind == Kind.KEYFRAME:
-        if len(cells):
-            raise PayloadError("bad_layout", f"cells: KEYFRAME has no cells, got {len(cells)}")
-        if len(values) != n:
-            raise PayloadError("bad_layout", f"values: KEYFRAME of {shape} has {n} values, got {len(values)}")
-    elif len(cells) != 1 or len(values) != 1:
+def _cell(name: str, value: Any, b: int) -> Cell:
+    try:
+        x, y = (operator.index(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be two integers (x, y), got {value!r}") from None
+    if not (0 <= x < b and 0 <= y < b):
+        raise PayloadError("off_grid", f"{name}: {(x, y)} is off the {b}x{b} grid")
+    return int(x), int(y)
+
+
+def _batches(kind: Kind, value: Any, b: int) -> tuple[ScanBatch, ...]:
+    if not isinstance(value, tuple) or not all(isinstance(batch, ScanBatch) for batch in value):
+        raise ValueError("batches: must be a tuple of ScanBatch")
+    if not value or (kind is Kind.PHASE and len(value) != 1):
         raise PayloadError(
-            "bad_layout", f"cells: {kind.name} has one cell and one value, got {len(cells)} and {len(values)}"
+            "bad_layout", f"batches: a {kind.name} message has {'one' if kind is Kind.PHASE else 'some'}"
         )
-    if cells.size:
-        if cells.min() < 0 or cells.max() >= n:
-            raise PayloadError("index_out_of_range", f"cells: indices must be in [0, {n}) for shape {shape}")
-        # senders build sparse updates in order (np.flatnonzero), and receivers merge them as such
-        if not np.all(cells[1:] > cells[:-1]):
-            ordered = np.sort(cells)
-            if np.any(ordered[1:] == ordered[:-1]):
-                raise PayloadError("duplicate_index", "cells: duplicate cell index")
-            raise PayloadError("unsorted_index", "cells: indices must be in ascending order")
-    if not np.all(np.isfinite(values)):
-        raise PayloadError("not_finite", "values: must be finite")
-
-
-def _shape(value: Any) -> tuple[int, int]:
-    if not (isinstance(value, (tuple, list)) and len(value) == 2):
-        raise ValueError(f"shape: must be (rows, cols), got {value!r}")
-    rows, cols = (_uint("shape", n, _UINT16_MAX) for n in value)
-    if rows == 0 or cols == 0:
-        raise ValueError(f"shape: rows and cols must be positive, got {(rows, cols)}")
-    return rows, cols
-
-
-def _flat(cell: tuple[int, int], shape: tuple[int, int]) -> int:
-    rows, cols = _shape(shape)
-    if not (isinstance(cell, (tuple, list)) and len(cell) == 2):
-        raise ValueError(f"cell: must be (row, col), got {cell!r}")
-    row, col = (_uint("cell", v, _UINT16_MAX) for v in cell)
-    # without this check (row, col) = (0, cols) would silently alias (1, 0)
-    if row >= rows or col >= cols:
-        raise ValueError(f"cell: {(row, col)} is outside the grid {(rows, cols)}")
-    return row * cols + col
+    out = []
+    previous = -1
+    for batch in value:
+        seq = _uint("batch seq", batch.seq, SEQ_MAX)
+        if seq <= previous:
+            raise PayloadError("unsorted", "batches: seqs must be ascending and distinct")
+        previous = seq
+        position = _cell("batch position", batch.position, b)
+        scans = _uint("batch scans", batch.scans, UINT16_MAX)
+        if not 1 <= scans <= MAX_SCANS:
+            raise PayloadError("bad_scans", f"batch scans: must be in [1, {MAX_SCANS}], got {scans}")
+        cells = np.asarray(batch.detections)
+        if cells.ndim != 2 or cells.shape[1] != 2 or (cells.size and cells.dtype.kind not in "iu"):
+            raise ValueError(f"batch detections: must be (k, 2) integer cells, got {cells.dtype} {cells.shape}")
+        cells = np.array(cells, dtype=np.int64)
+        if cells.size and (cells.min() < 0 or cells.max() >= b):
+            raise PayloadError("off_grid", f"batch detections: cells must be on the {b}x{b} grid")
+        flat = cells[:, 0] * b + cells[:, 1]
+        if np.any(flat[1:] < flat[:-1]):
+            raise PayloadError("unsorted", "batch detections: must be in ascending order of x*b + y")
+        cells.setflags(write=False)
+        out.append(ScanBatch(seq, position, scans, cells))
+    return tuple(out)

@@ -62,7 +62,6 @@ frames at ``--fps``). A missing or malformed file exits with status 2 and names 
 from __future__ import annotations
 
 import argparse
-import base64
 import collections
 import contextlib
 import datetime
@@ -82,12 +81,8 @@ import numpy as np
 import zenoh
 
 from comms.codec import Decoder
-from comms.evidence import message_to_update
-from comms.message import Kind, Message
+from comms.message import Kind, Message, Phase
 from comms.processes import (
-    PHASE_FLY,
-    PHASE_MOVE,
-    PHASE_SCAN,
     add_key_arguments,
     control_key,
     key_from_args,
@@ -105,24 +100,23 @@ from comms.zenoh_bus import (
     drone_key,
     parse_key,
 )
-from swarm.fusion import EvidenceUpdate, Fusion
+from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
+from swarm.options import add_param_options, params_from_args
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import ThreatMap
 
 FORMAT: Final = "swarm-search-recording"
 """The header's ``format``."""
-VERSION: Final = 1
+VERSION: Final = 2
 """The header's ``version``: the one this module writes and reads."""
 SETTLE: Final = 0.5
 """Wall seconds the monitor keeps draining after the status (or the world's token going), for the
 messages still on their way: the status travels from the world, the last evidence from the drones."""
-PHASES: Final = {PHASE_SCAN: "scan", PHASE_FLY: "fly", PHASE_MOVE: "move"}
+PHASES: Final = {Phase.SCAN: "scan", Phase.FLY: "fly", Phase.MOVE: "move"}
 """Names of the pose messages' phase codes."""
 NO_OBSERVER: Final = -1
 """The monitor's :class:`~swarm.fusion.Fusion` id: no drone's, so that no origin's evidence is its own."""
-_CELLS: Final = np.dtype("<i4")
-_VALUES: Final = np.dtype("<f8")
 _DRONE_MESSAGES: Final = frozenset({"pose", "intent", "evidence"})
 _RING: Final = 4096
 """Capacity of each subscription's ring, and the most samples :meth:`Monitor.poll` takes from one."""
@@ -161,16 +155,21 @@ class DroneState:
     """``(t, cell)`` of every pose, ``t`` the recording's wall time."""
 
 
-def _pack(array: np.ndarray, dtype: np.dtype[Any]) -> str:
-    """``array`` as base64 text of its ``dtype`` bytes."""
-    return base64.b64encode(np.ascontiguousarray(array, dtype=dtype).tobytes()).decode("ascii")
+def batch_json(batch: ScanBatch) -> list[Any]:
+    """A scan batch as a recording holds it: ``[seq, x, y, scans, [x1, y1, x2, y2, ...]]``."""
+    return [batch.seq, *batch.position, batch.scans, batch.detections.reshape(-1).tolist()]
 
 
-def _unpack(text: str, dtype: np.dtype[Any]) -> np.ndarray:
-    """The array :func:`_pack` made (ValueError if ``text`` is not base64 of whole ``dtype`` items)."""
-    if not isinstance(text, str):
-        raise ValueError(f"expected base64 text, got {type(text).__name__}")
-    return np.frombuffer(base64.b64decode(text, validate=True), dtype=dtype)
+def batch_from_json(value: Any, b: int) -> ScanBatch:
+    """The batch :func:`batch_json` wrote (ValueError, KeyError or TypeError if it is not one)."""
+    seq, x, y, scans, flat = value
+    for name, number in (("seq", seq), ("scans", scans)):
+        if isinstance(number, bool) or not isinstance(number, int) or number < 0:
+            raise ValueError(f"batch {name} {number!r} is not a non-negative integer")
+    cells = np.array(flat, dtype=np.int64).reshape(-1, 2)
+    if cells.size and (cells.min() < 0 or cells.max() >= b):
+        raise ValueError(f"batch detections {flat!r} are not cells of the {b} x {b} grid")
+    return ScanBatch(seq, _cell((x, y), b), scans, cells)
 
 
 def _cell(value: Any, b: int) -> Cell:
@@ -188,10 +187,11 @@ class MissionView:
     is not well formed (only a damaged recording has such events).
     """
 
-    def __init__(self, mission: int, b: int) -> None:
+    def __init__(self, mission: int, params: SearchParams) -> None:
         self.mission = mission
-        self.b = b
-        self.threat_map = ThreatMap(SearchParams(b=b))
+        self.params = params
+        self.b = params.b
+        self.threat_map = ThreatMap(params)
         """The fused map: the prior (``P_0 = 1/2``) plus every drone's latest evidence."""
         self.fusion = Fusion(NO_OBSERVER, self.threat_map)
         self.drones: dict[int, DroneState] = {}
@@ -245,11 +245,9 @@ class MissionView:
             state.intent = (_cell(event["cell"], self.b), int(event["scans"]))
         else:
             state.messages += 1
-            cells = _unpack(event["cells"], _CELLS).astype(np.int64)
-            update = EvidenceUpdate(
-                int(event["drone"]), int(event["seq"]), clock, cells, _unpack(event["values"], _VALUES), False
-            )
-            self.fusion.receive(update)
+            batches = tuple(batch_from_json(batch, self.b) for batch in event["batches"])
+            if batches:
+                self.fusion.receive(EvidenceUpdate(int(event["drone"]), int(event["seq"]), clock, batches, False))
         state.clock = max(state.clock, clock)
 
     def mission_time(self) -> float:
@@ -310,13 +308,13 @@ class Monitor:
     """
 
     def __init__(
-        self, config: zenoh.Config, mission: int, b: int, key: bytes | None, record: IO[str] | None = None
+        self, config: zenoh.Config, mission: int, params: SearchParams, key: bytes | None, record: IO[str] | None = None
     ) -> None:
         self.config = config
         self.mission = mission
         self.key = key
-        self.view = MissionView(mission, b)
-        self.decoder = Decoder((b, b), key=key, reject_replays=True)
+        self.view = MissionView(mission, params)
+        self.decoder = Decoder(params.b, params=params.fingerprint(), key=key, reject_replays=True)
         self.rejected: collections.Counter[str] = collections.Counter()
         """Samples dropped by the monitor's own checks, by reason (the decoder counts its own)."""
         self.record = record
@@ -328,7 +326,7 @@ class Monitor:
         ``status``, :data:`~comms.zenoh_bus.ALIVE` or ``world``."""
         if record is not None:
             started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-            header = {"format": FORMAT, "version": VERSION, "mission": mission, "shape": [b, b]}
+            header = {"format": FORMAT, "version": VERSION, "mission": mission, "params": params.to_dict()}
             header.update(secure=key is not None, started=started)
             record.write(json.dumps(header) + "\n")
 
@@ -479,20 +477,12 @@ class Monitor:
     def _message_event(self, message: Message) -> dict[str, Any]:
         head = {"drone": message.origin, "seq": message.seq, "time": message.time}
         if message.kind is Kind.POSE:
-            phase = PHASES.get(int(message.values[0]), str(message.values[0]))
-            return {"type": "pose", **head, "cell": list(message.cell()), "phase": phase}
+            return {"type": "pose", **head, "cell": list(message.cell or ()), "phase": PHASES[Phase(message.value)]}
         if message.kind is Kind.INTENT:
-            return {"type": "intent", **head, "cell": list(message.cell()), "scans": int(message.values[0])}
-        update = message_to_update(message)
-        # the cells whose value is news (an origin holds 0 everywhere before its first update)
-        held = self.view.fusion.evidence_of(update.origin)
-        changed = update.values != (0.0 if held is None else held[update.cells])
-        return {
-            "type": "evidence",
-            **head,
-            "cells": _pack(update.cells[changed], _CELLS),
-            "values": _pack(update.values[changed], _VALUES),
-        }
+            return {"type": "intent", **head, "cell": list(message.cell or ()), "scans": message.value}
+        # the batches that are news to the view (a log repeats what is held)
+        fresh = [batch for batch in message.batches if not self.view.fusion.holds(message.origin, batch.seq)]
+        return {"type": "evidence", **head, "batches": [batch_json(batch) for batch in fresh]}
 
     def _take_control(self, what: str, key: str, data: bytes) -> None:
         parsed = self._parsed(key, what)
@@ -638,9 +628,10 @@ def open_live_plot(view: MissionView, err: IO[str]) -> LivePlot | None:
 
 
 def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags of ``monitor``: the mission and its key as the other processes have them, the network flags."""
+    """Flags of ``monitor``: the mission, its parameters and its key as the other processes have them, the
+    network flags."""
     parser.add_argument("--mission", type=int, default=1, help="mission id (u32; default: 1)")
-    parser.add_argument("--b", type=int, default=SearchParams.b, help="the mission's grid size b (default: 100)")
+    add_param_options(parser)
     add_key_arguments(parser)
     parser.add_argument("--record", type=Path, metavar="FILE", help="record the mission to FILE (JSON lines)")
     parser.add_argument("--plot", action="store_true", help="also show the map in a matplotlib window")
@@ -663,7 +654,7 @@ def monitor_command(args: argparse.Namespace) -> int:
     """``monitor`` on arguments parsed by a parser set up with :func:`add_monitor_arguments`."""
     try:
         key = key_from_args(args)
-        SearchParams(b=args.b)
+        params = params_from_args(args)
         if not (math.isfinite(args.interval) and args.interval > 0):
             raise ValueError(f"--interval={args.interval}: must be a finite number of seconds > 0")
         if args.duration is not None and not args.duration > 0:
@@ -678,7 +669,7 @@ def monitor_command(args: argparse.Namespace) -> int:
         except OSError as error:
             print(f"monitor: --record: {error}", file=sys.stderr)
             return 2
-        monitor = stack.enter_context(Monitor(conf, args.mission, args.b, key, record))
+        monitor = stack.enter_context(Monitor(conf, args.mission, params, key, record))
         monitor.catch_up()
         return watch(monitor, args.interval, args.duration, args.plot)
 
@@ -770,7 +761,7 @@ class Recording:
 
     def view(self) -> MissionView:
         """A fresh view of the recording's mission and grid."""
-        return MissionView(int(self.header["mission"]), int(self.header["shape"][0]))
+        return MissionView(int(self.header["mission"]), SearchParams(**self.header["params"]))
 
     def apply(self, view: MissionView, line: int, event: dict[str, Any]) -> None:
         """``view.apply(event)``, a malformed event raising :class:`RecordingError` naming its line."""
@@ -812,9 +803,9 @@ def load_recording(path: Path | str) -> Recording:
         raise RecordingError(f"{path}: line {number}: not a {FORMAT} header")
     if header.get("version") != VERSION:
         raise RecordingError(f"{path}: line {number}: version {header.get('version')!r}, this replay reads {VERSION}")
-    shape, mission = header.get("shape"), header.get("mission")
-    if not (isinstance(shape, list) and len(shape) == 2 and shape[0] == shape[1] and isinstance(shape[0], int)):
-        raise RecordingError(f"{path}: line {number}: shape {shape!r} is not [b, b]")
+    params, mission = header.get("params"), header.get("mission")
+    if not isinstance(params, dict):
+        raise RecordingError(f"{path}: line {number}: params {params!r} is not an object of the mission's parameters")
     if isinstance(mission, bool) or not isinstance(mission, int):
         raise RecordingError(f"{path}: line {number}: mission {mission!r} is not an integer")
     for number, event in objects[1:]:
@@ -824,8 +815,8 @@ def load_recording(path: Path | str) -> Recording:
     recording = Recording(path, header, objects[1:])
     try:
         recording.view()
-    except ValueError as error:
-        raise RecordingError(f"{path}: line {number}: {error}") from None
+    except (TypeError, ValueError) as error:
+        raise RecordingError(f"{path}: line {objects[0][0]}: {error}") from None
     return recording
 
 

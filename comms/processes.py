@@ -44,13 +44,12 @@ import argparse
 import collections
 import contextlib
 import hashlib
-import heapq
 import hmac
-import itertools
 import json
 import math
 import os
 import signal
+import struct
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -61,9 +60,9 @@ from typing import Any, Final, Literal
 import numpy as np
 import zenoh
 
-from comms.codec import TAG_SIZE, Decoder, encode
-from comms.evidence import message_to_update, update_to_message
-from comms.message import Kind, Message
+from comms.bus import CommModel
+from comms.message import Kind, Phase
+from comms.peer import DronePeer, Outgoing
 from comms.zenoh_bus import (
     CONTROLS,
     ZenohBus,
@@ -75,12 +74,13 @@ from comms.zenoh_bus import (
     parse_key,
 )
 from swarm.actions import Action, Fly, Observation, Scan
-from swarm.fusion import Fusion
+from swarm.fusion import ScanBatch
+from swarm.options import add_param_options, add_policy_options, params_from_args, policy_kwargs_from_args
 from swarm.params import SearchParams
 from swarm.policies import make_policy, team_policy_kwargs
 from swarm.sensor import Cell, ScanReport
-from swarm.threatmap import ThreatMap, logit
-from swarm.world import Mission
+from swarm.threatmap import scan_evidence
+from swarm.world import Mission, mission_seeds, scans_that_fit, travel_time, verdict
 
 QUERY_TIMEOUT: Final = 30.0
 """Seconds an agent waits for the world to answer one query (the world holds the scans of a drone ahead)."""
@@ -93,8 +93,8 @@ JUDGE_GRACE: Final = 10.0
 _BLOCK: Final = zenoh.CongestionControl.BLOCK
 POLL: Final = 0.0002
 """Seconds between two looks at a pending query's replies."""
-PHASE_SCAN, PHASE_FLY, PHASE_MOVE = 0, 1, 2
-"""Phase codes of pose messages."""
+SEAL_TAG_SIZE: Final = 32
+"""Bytes of HMAC-SHA256 after a sealed control object (not link-limited: the whole digest)."""
 
 
 # ----------------------------------------------------------------------------------------- keys
@@ -122,8 +122,8 @@ def unseal(data: bytes, key: bytes | None) -> dict[str, Any] | None:
     """The object :func:`seal` made, or None if the tag is wrong or the bytes are not a JSON object."""
     body = data
     if key is not None:
-        body, tag = data[:-TAG_SIZE], data[-TAG_SIZE:]
-        if len(data) < TAG_SIZE or not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), tag):
+        body, tag = data[:-SEAL_TAG_SIZE], data[-SEAL_TAG_SIZE:]
+        if len(data) < SEAL_TAG_SIZE or not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), tag):
             return None
     try:
         obj = json.loads(body)
@@ -157,10 +157,8 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drones", type=int, default=2, help="number of drones in the team (default: 2)")
     parser.add_argument("--seed", type=int, default=0, help="mission seed (default: 0)")
     parser.add_argument("--target", type=_cell_arg, default=None, help="target cell X,Y (default: drawn)")
-    params = parser.add_argument_group("model parameters (defaults: the paper's)")
-    params.add_argument("--b", type=int, default=SearchParams.b, help="grid size b (cells per side)")
-    params.add_argument("--a", type=float, default=SearchParams.a, help="sensor range constant a")
-    params.add_argument("--t-max", type=float, default=SearchParams.t_max, help="time budget t_max")
+    add_policy_options(parser)
+    add_param_options(parser)
     parser.add_argument(
         "--time-scale", type=float, default=0.0, help="wall seconds per unit of simulated time (0: as fast as possible)"
     )
@@ -175,9 +173,33 @@ def add_key_arguments(parser: argparse.ArgumentParser) -> None:
     keys.add_argument("--insecure", action="store_true", help="run without a key: messages are not authenticated")
 
 
-def params_from_args(args: argparse.Namespace) -> SearchParams:
-    """The :class:`SearchParams` of the mission flags (raises ValueError for invalid values)."""
-    return SearchParams(b=args.b, a=args.a, t_max=args.t_max)
+def team_of(args: argparse.Namespace, params: SearchParams) -> dict[str, Any]:
+    """What every drone of the mission must share: the parameters, the policy and its options (JSON).
+
+    The world compares an agent's with its own in the (authenticated) start exchange and refuses an
+    agent that differs; the world's status echoes it.
+    """
+    return {"params": params.to_dict(), "policy": args.policy, "policy_kwargs": policy_kwargs_from_args(args)}
+
+
+def team_difference(mine: dict[str, Any], theirs: Any) -> str | None:
+    """None if two :func:`team_of` agree, else a short account of what differs (``a: 3.0 here, 4.0 there``)."""
+    if not isinstance(theirs, dict):
+        return "no parameters given"
+    differ = []
+    for name in ("policy", "policy_kwargs"):
+        if mine.get(name) != theirs.get(name):
+            differ.append(f"{name}: {mine.get(name)!r} here, {theirs.get(name)!r} there")
+    ours, others = mine.get("params", {}), theirs.get("params")
+    if not isinstance(others, dict):
+        differ.append("params: missing")
+    else:
+        differ += [
+            f"{name}: {ours.get(name)!r} here, {others.get(name)!r} there"
+            for name in sorted(set(ours) | set(others))
+            if ours.get(name) != others.get(name)
+        ]
+    return "; ".join(differ) or None
 
 
 def key_from_args(args: argparse.Namespace) -> bytes | None:
@@ -227,7 +249,13 @@ def _add_late_drone(parser: argparse.ArgumentParser) -> None:
 def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``agent``."""
     parser.add_argument("--id", type=int, required=True, help="this drone's id, in [0, drones)")
-    parser.add_argument("--period", type=float, default=5.0, help="simulated time between evidence messages")
+    parser.add_argument(
+        "--period",
+        type=float,
+        default=CommModel.period,
+        help="publish scans made at one cell once the oldest is this old (default: %(default)s; they go out "
+        "anyway when the drone leaves the cell or declares)",
+    )
     parser.add_argument("--keyframe-every", type=int, default=20, help="every this many evidence messages is full")
     _add_late_drone(parser)
     add_mission_arguments(parser)
@@ -237,6 +265,7 @@ def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
 def mission_from_args(args: argparse.Namespace) -> tuple[SearchParams, bytes | None]:
     """The parameters and the key of the mission flags, checked (ValueError names the flag at fault)."""
     params = params_from_args(args)
+    make_policy(args.policy, params, np.random.default_rng(0), **policy_kwargs_from_args(args))
     key = key_from_args(args)
     if not 1 <= args.drones <= 1000:
         raise ValueError(f"--drones={args.drones}: must be in [1, 1000]")
@@ -302,8 +331,11 @@ class WorldService:
         target: Cell | None,
         max_lead: float = math.inf,
         late: Sequence[int] = (),
+        team: dict[str, Any] | None = None,
     ) -> None:
         self.params = params
+        self.team = team if team is not None else {"params": params.to_dict()}
+        """What the drones must share (:func:`team_of`): an agent that differs is refused at its start."""
         self.max_lead = max_lead
         """How far (simulated time) a drone's clock may run ahead of the slowest awaited drone's."""
         # Mission draws the target, the starts and each drone's sensor streams exactly as the simulator does
@@ -318,15 +350,22 @@ class WorldService:
         """Drones in whose name a message came that the key does not authenticate."""
         self.last_request = [-1] * n_drones
         """Per drone, the ``req`` of its latest accepted start or scan query."""
+        self.refused: set[int] = set()
+        """Drones whose parameters or policy differed from the mission's: not awaited."""
         self.late: set[int] = set(late)
         """Drones that may join late: the mission starts without them, and they are awaited once seen."""
         self.joining: set[int] = set()
         """Late drones seen but not yet scanning: they are catching up on the others' keyframes, which the
         others serve in their own loops, so the others' scans are not held for them meanwhile."""
 
-    def start(self, drone: int) -> dict[str, Any]:
+    def start(self, drone: int, request: dict[str, Any]) -> dict[str, Any]:
         """Where and when ``drone`` starts: at its start cell at 0, or, if it has scanned before (its
-        process was restarted), where it scanned last at its clock; a late drone at its joining time."""
+        process was restarted), where it scanned last at its clock; a late drone at its joining time.
+        A drone whose parameters or policy (the request's ``team``) differ from the mission's is refused."""
+        difference = team_difference(self.team, request.get("team"))
+        if difference is not None:
+            self.refused.add(drone)
+            return {"refused": f"its parameters differ from the mission's ({difference})"}
         view = self.drones[drone]
         x, y = self.mission.drones[drone].position if view.cell is None else view.cell
         start: dict[str, Any] = {"x": x, "y": y, "b": self.params.b}
@@ -416,8 +455,8 @@ class WorldService:
             if not force and any(self.drones[i].clock < first[0] for i in waiting):
                 return None
             now, by, cell = first
-            miss = max(abs(cell[0] - self.mission.target[0]), abs(cell[1] - self.mission.target[1]))
-            found = {"found": True, "correct": miss == 0, "within_one": miss <= 1, "declared_by": by}
+            correct, within_one = verdict(cell, self.mission.target)
+            found = {"found": True, "correct": correct, "within_one": within_one, "declared_by": by}
             return self._status(live, seen, search_time=now, declared_cell=list(cell), **found)
         if waiting and not force:
             return None
@@ -430,7 +469,7 @@ class WorldService:
         """Drones not waited for: in their name only messages the key rejects came (an intruder, or a
         drone whose key is wrong); a forged message in the name of a drone that authenticated does not
         make it untrusted, so that nobody without the key can stop the world waiting for a drone."""
-        return self.forged - self.authentic
+        return (self.forged - self.authentic) | self.refused
 
     def _awaited(self, live: set[int], seen: set[int]) -> list[int]:
         return [
@@ -462,6 +501,7 @@ class WorldService:
                 for i, view in enumerate(self.drones)
             ],
             "rejected": self.rejected,
+            "team": self.team,
         }
 
 
@@ -476,7 +516,9 @@ def world_command(args: argparse.Namespace) -> int:
     try:
         params, key = mission_from_args(args)
         late = () if args.late_drone is None else (args.late_drone,)
-        service = WorldService(params, args.seed, args.drones, args.target, max_lead=args.max_lead, late=late)
+        service = WorldService(
+            params, args.seed, args.drones, args.target, max_lead=args.max_lead, late=late, team=team_of(args, params)
+        )
         conf = config_from_args(args)
     except ValueError as error:
         print(f"world: {error}", file=sys.stderr)
@@ -525,7 +567,7 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                     with query:
                         request = service.request(i, _query_bytes(query), key, mission)
                         if request is not None:
-                            reply = _reply(mission, i, request, service.start(i))
+                            reply = _reply(mission, i, request, service.start(i, request))
                             query.reply(world_key(mission, "start", i), seal(reply, key))
             for i, queryable in enumerate(scans):
                 while (query := queryable.try_recv()) is not None:
@@ -607,15 +649,18 @@ def _drone_of(key: str, n: int) -> int | None:
 # ---------------------------------------------------------------------------------------- agent
 
 
-def evidence_digest(values: np.ndarray) -> str:
-    """SHA-256 of an evidence grid as little-endian float64 (flat): equal digests, equal evidence."""
-    return hashlib.sha256(np.ascontiguousarray(values, dtype="<f8").reshape(-1).tobytes()).hexdigest()
+def batches_digest(batches: Sequence[ScanBatch]) -> str:
+    """SHA-256 of scan batches (seq, cell, scans, detections, in seq order): equal digests, equal evidence."""
+    digest = hashlib.sha256()
+    for batch in sorted(batches, key=lambda batch: batch.seq):
+        digest.update(struct.pack("<QHHH", batch.seq, *batch.position, batch.scans))
+        digest.update(np.ascontiguousarray(batch.detections, dtype="<i8").tobytes())
+        digest.update(b";")
+    return digest.hexdigest()
 
 
-def policy_seed(seed: int, n_drones: int, drone: int) -> np.random.SeedSequence:
-    """Drone ``drone``'s policy seed, as :class:`swarm.world.Mission` spawns it."""
-    streams = np.random.SeedSequence(seed).spawn(1 + n_drones)
-    return streams[1 + drone].spawn(2)[1]
+class MissionRefused(Exception):
+    """The world will not have this drone in its mission (its parameters or policy differ)."""
 
 
 @dataclass
@@ -630,7 +675,8 @@ class AgentStats:
 
 
 class Agent:
-    """One drone: its map, fusion and policy, driven over a :class:`ZenohBus` and a world link."""
+    """One drone as a process: its :class:`~comms.peer.DronePeer` and policy, over a :class:`ZenohBus` and a
+    world link (the peer holds the map, fusion and message rules the environment's drones have)."""
 
     def __init__(self, args: argparse.Namespace, params: SearchParams, key: bytes | None) -> None:
         self.args = args
@@ -638,26 +684,29 @@ class Agent:
         self.key = key
         self.id: int = args.id
         self.mission: int = args.mission
-        self.shape = (params.b, params.b)
-        self.threat_map = ThreatMap(params)
-        # every counter this drone puts on the wire starts at the wall-clock microsecond: the receivers drop
-        # numbers they have seen passed, so a restarted drone must start above its previous run's
+        # every counter this drone puts on the wire starts at the wall-clock microsecond: the receivers keep
+        # what they hold by number, so a restarted drone must start above its previous run's
         first = time.time_ns() // 1000
-        self.fusion = Fusion(self.id, self.threat_map, keyframe_every=args.keyframe_every, first_seq=first)
-        rng = np.random.default_rng(policy_seed(args.seed, args.drones, self.id))
-        self.policy = make_policy("intermittent", params, rng, **team_policy_kwargs(params))
-        self.decoder = Decoder(self.shape, key=key, reject_replays=True)
-        self.stop_logodds = logit(1.0 - params.eps)
-        self.intents: dict[int, tuple[Cell, int]] = {}
-        self._held: list[tuple[float, int, Message]] = []
-        """Received messages not yet due: a heap by the time they were made."""
-        self._arrivals = itertools.count()
-        self.seq = dict.fromkeys(("pose", "intent", "query"), first)
+        self.peer = DronePeer(
+            params,
+            self.id,
+            mission=self.mission,
+            key=key,
+            keyframe_every=args.keyframe_every,
+            period=args.period,
+            first_seq=first,
+        )
+        self.threat_map = self.peer.threat_map
+        _, seeds = mission_seeds(args.seed, args.drones)
+        rng = np.random.default_rng(seeds[self.id][1])
+        self.team = team_of(args, params)
+        kwargs = {**team_policy_kwargs(params, args.policy), **self.team["policy_kwargs"]}
+        self.policy = make_policy(args.policy, params, rng, **kwargs)
+        self.query_seq = first
         self.stats = AgentStats(self.id)
         self.position: Cell = (0, 0)
         self.last_action: Action | None = None
         self.last_flight: float | None = None
-        self.last_published = -math.inf
         self.world_gone = False
         self.status_rejected = 0
         self.replies_rejected = 0
@@ -666,17 +715,17 @@ class Agent:
         self.peers_gone: set[int] = set()
         """Peers whose liveliness token was up and went while this drone still ran (e.g. a killed drone)."""
         self.late: bool = args.late_drone == self.id
-        """Whether this drone joins after the others started: it then catches up on their keyframes."""
+        """Whether this drone joins after the others started: it then catches up on their logs."""
         self.keyframes_served: list[dict[str, Any]] = []
-        """The keyframes this drone served on request: seq, time and :func:`evidence_digest` of each."""
+        """The logs this drone served on request: seq, time and :func:`batches_digest` of each."""
         self.caught_up: dict[str, dict[str, Any]] = {}
-        """Late or restarted drone only: per other origin, the keyframe it fused on joining and what it then held."""
+        """Late or restarted drone only: per other origin, the log it fused on joining and what it then held."""
         self.resumed = False
         """Whether the world started this drone where an earlier run of it left off (a restarted process)."""
         self.copies_served: list[dict[str, Any]] = []
-        """The copies of other drones' evidence this drone served on request: origin, seq and digest of each."""
+        """The copies of other drones' batches this drone served on request: origin, seq and digest of each."""
         self.restored: dict[str, Any] | None = None
-        """Restarted drone only: the copy of its own earlier evidence it took back (seq, digest, holder)."""
+        """Restarted drone only: the batches of its earlier run it took back (seq, digest, holders)."""
 
     # ---- wiring
 
@@ -711,15 +760,17 @@ class Agent:
                 return False
             if time.monotonic() > deadline:
                 raise TimeoutError("the world did not answer the start query")
-            start = self._query("start", {}, timeout=1.0)
+            start = self._query("start", {"team": self.team}, timeout=1.0)
             if start is None:
                 time.sleep(0.1)
+        if "refused" in start:
+            raise MissionRefused(f"the world refused this drone: {start['refused']}")
         self.position = (int(start["x"]), int(start["y"]))
         self.stats.clock = float(start.get("time", 0.0))
         # the world knows where this drone scanned last: an earlier run of it searched, then stopped
         self.resumed = not self.late and self.stats.clock > 0
         # wait for the whole team, so that no early evidence goes to a peer not yet subscribed (a late
-        # drone is not waited for: it catches up on the keyframes when it joins)
+        # drone is not waited for: it catches up on the logs when it joins)
         others = set(range(self.args.drones)) - {self.id, self.args.late_drone}
         while not others <= self.bus.peers() and time.monotonic() < deadline:
             self.bus.drain()
@@ -731,64 +782,66 @@ class Agent:
         return True
 
     def _take_back(self) -> None:
-        """Ask the others for their copies of this drone's own evidence and restore the newest.
+        """Ask the others for their copies of this drone's own batches and take back all they hold.
 
-        A restarted process starts with an empty map; the others hold what its earlier run sent, and
-        without it this run's first keyframe would replace that evidence with nothing.
+        A restarted process starts with an empty map; the others hold the batches its earlier run sent,
+        and each holder may miss some: the union of their copies is taken back.
         """
-        decoder = Decoder(self.shape, key=self.key)  # copies from several holders: no replay check here
-        best: tuple[int, int, Message] | None = None
-        for holder, data in self.bus.request_keyframes(timeout=5.0, origin=self.id).items():
-            message = decoder.decode(data)
-            if message is None or message.mission != self.mission or message.kind is not Kind.KEYFRAME:
+        holders = []
+        for holder, data in sorted(self.bus.request_keyframes(timeout=5.0, origin=self.id).items()):
+            message = self.peer.decoder.decode(data)
+            if message is None or message.mission != self.mission or message.kind is not Kind.LOG:
                 continue
-            if message.origin == self.id and (best is None or message.seq > best[0]):
-                best = (message.seq, holder, message)
-        if best is None:
-            return
-        seq, holder, message = best
-        update = message_to_update(message)
-        try:
-            self.fusion.restore_own(update)
-        except ValueError:
-            return
-        self.restored = {"seq": seq, "holder": holder, "digest": evidence_digest(np.asarray(update.values))}
+            if message.origin != self.id:
+                continue
+            try:
+                self.peer.fusion.restore_own(message.update())
+            except ValueError:
+                continue
+            holders.append(holder)
+        if holders:
+            log = self.peer.fusion.log
+            self.restored = {"seq": log[-1].seq, "batches": len(log), "digest": batches_digest(log), "holders": holders}
 
     def _catch_up(self) -> None:
-        """Request the others' keyframes and fuse them now: the map a late drone starts from.
+        """Request the others' logs and fuse them now: the map a late drone starts from.
 
-        Its clock moves to the latest keyframe's time (it joins the mission now, and the keyframes are
-        the others' present evidence). What it holds of each origin right after is recorded (``caught_up``)
-        with the digest of the keyframe, which the origin records too (``keyframes_served``).
+        Its clock moves to the latest log's time (it joins the mission now, and the logs are the others'
+        present evidence). What it holds of each origin right after is recorded (``caught_up``) with the
+        digest of the log, which the origin records too (``keyframes_served``).
         """
-        frames = self.bus.request_keyframes(timeout=5.0)
-        updates = []
-        for sender, data in sorted(frames.items()):
-            message = self.decoder.decode(data)
-            if message is None or message.mission != self.mission or message.kind is not Kind.KEYFRAME:
+        messages = []
+        for sender, data in sorted(self.bus.request_keyframes(timeout=5.0).items()):
+            message = self.peer.decoder.decode(data)
+            if message is None or message.mission != self.mission or message.kind is not Kind.LOG:
                 continue
-            if message.origin != sender:
-                continue
-            updates.append(message_to_update(message))
-        if updates:
-            self.stats.clock = max(self.stats.clock, max(update.time for update in updates))
-        for update in updates:
-            self.fusion.receive(update)
-            held = self.fusion.evidence_of(update.origin)
-            if held is None:  # an update of this drone's own origin: fusion ignores it
-                continue
-            self.caught_up[str(update.origin)] = {
-                "seq": update.seq,
-                "time": update.time,
-                "digest": evidence_digest(np.asarray(update.values)),
-                "held_digest": evidence_digest(held),
-                "max_abs_diff": float(np.max(np.abs(held - np.asarray(update.values)))),
+            if message.origin == sender and message.origin != self.id:
+                messages.append(message)
+        if messages:
+            self.stats.clock = max(self.stats.clock, max(message.time for message in messages))
+        for message in messages:
+            self.peer.fusion.receive(message.update())
+            held = self.peer.fusion.evidence_of(message.origin)
+            assert held is not None
+            logged = np.zeros(self.params.C)
+            for batch in message.batches:
+                evidence = scan_evidence(self.threat_map.model, batch.position, batch.scans, batch.detections)
+                logged.reshape(self.params.b, self.params.b)[evidence.region] += evidence.window
+                logged.reshape(self.params.b, self.params.b)[tuple(evidence.far_cells.T)] += evidence.far_values
+            self.caught_up[str(message.origin)] = {
+                "seq": message.seq,
+                "time": message.time,
+                "digest": batches_digest(message.batches),
+                "batches": len(message.batches),
+                "held_batches": self.peer.fusion.batches_of(message.origin),
+                "max_abs_diff": float(np.max(np.abs(held - logged))),
             }
         self._maybe_declare()
 
     def _query(self, what: str, payload: dict[str, Any], timeout: float = QUERY_TIMEOUT) -> dict[str, Any] | None:
         """The world's authentic reply to the ``what`` query ``payload`` (None if none came in ``timeout``)."""
-        req = self._next("query")
+        self.query_seq += 1
+        req = self.query_seq
         replies = self.link.get(
             world_key(self.mission, what, self.id),
             payload=seal({**payload, **self._signature(), "req": req}, self.key),
@@ -813,34 +866,30 @@ class Agent:
             self.replies_rejected += 1
 
     def _copy(self, origin: int) -> bytes | None:
-        update = self.fusion.copy_of(origin, self.stats.clock)
+        update = self.peer.fusion.copy_of(origin, self.stats.clock)
         if update is None:
             return None
-        digest = evidence_digest(np.asarray(update.values))
-        self.copies_served.append({"origin": origin, "seq": update.seq, "digest": digest})
-        return encode(update_to_message(update, mission=self.mission, sender=self.id, shape=self.shape), self.key)
+        self.copies_served.append({"origin": origin, "seq": update.seq, "digest": batches_digest(update.batches)})
+        return self.peer.copy_of(origin, self.stats.clock)
 
-    def _keyframe(self) -> bytes:
-        update = self.fusion.keyframe(self.stats.clock, broadcast=False)
-        served = {"seq": update.seq, "time": update.time, "digest": evidence_digest(np.asarray(update.values))}
-        self.keyframes_served.append(served)
-        return encode(update_to_message(update, mission=self.mission, sender=self.id, shape=self.shape), self.key)
+    def _keyframe(self) -> bytes | None:
+        data = self.peer.keyframe(self.stats.clock)
+        if data is not None:
+            log = self.peer.fusion.log
+            served = {"seq": log[-1].seq, "time": self.stats.clock, "digest": batches_digest(log)}
+            self.keyframes_served.append(served)
+        return data
 
     # ---- receiving
 
     def _receive(self) -> bool:
         """Drain the bus and the world link; whether the mission is over for this drone."""
         for _channel, _sender, data in self.bus.drain():
-            message = self.decoder.decode(data)
-            if message is None or message.mission != self.mission or message.origin == self.id:
-                continue
-            heapq.heappush(self._held, (message.time, next(self._arrivals), message))
-        while self._held and self._held[0][0] <= self.stats.clock:
-            message = heapq.heappop(self._held)[2]
-            if message.kind is Kind.INTENT:
-                self.intents[message.origin] = (message.cell(), int(message.values[0]))
-            elif message.kind in (Kind.EVIDENCE, Kind.KEYFRAME) and self.fusion.receive(message_to_update(message)):
-                self._maybe_declare()
+            self.peer.hear(data)
+        changed, relays = self.peer.take_in(self.stats.clock)
+        self._send(relays)
+        if changed:
+            self._maybe_declare()
         while (sample := self.status_sub.try_recv()) is not None:
             status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None)
             if status is None:
@@ -854,6 +903,17 @@ class Agent:
         self.peers_seen |= peers
         return self.stats.status is not None or self.world_gone
 
+    def _send(self, messages: list[Outgoing]) -> None:
+        for message in messages:
+            self.bus.publish(message.channel, message.data)
+            if message.kind in (Kind.PHASE, Kind.LOG):
+                self._publish_pose(Phase.SCAN)
+
+    def _publish_pose(self, phase: Phase) -> None:
+        """Where this drone is and what it does, to a monitor; its clock and counters, to the world."""
+        self._send([self.peer.pose(self.stats.clock, self.position, phase)])
+        self._report(done=False)
+
     # ---- acting
 
     def _search(self) -> None:
@@ -865,30 +925,31 @@ class Agent:
                 threat_map=self.threat_map,
                 last_action=self.last_action,
                 last_flight_length=self.last_flight,
-                intents=tuple(self.intents.values()),
+                intents=self.peer.announced(),
             )
             action = self.policy.act(obs)
             if isinstance(action, Scan):
                 if not self._scan(action):
                     return
                 continue
-            speed = p.V0 if isinstance(action, Fly) else p.v0
-            length = p.R0 * math.dist(self.position, action.cell)
-            if self.stats.clock + length / speed > p.t_max:
+            duration = travel_time(p, self.position, action)
+            if self.stats.clock + duration > p.t_max:
                 return
+            if action.cell != self.position:
+                self._send(self.peer.leaving(self.stats.clock))
             if isinstance(action, Fly):
-                self.last_flight = length
-            self._publish_intent(action.cell)
-            self._advance(length / speed)
+                self.last_flight = p.R0 * math.dist(self.position, action.cell)
+            self._send([self.peer.intent(self.stats.clock, action.cell)])
+            self._advance(duration)
             self.position = action.cell
             self.last_action = action
-            self._publish_pose(PHASE_FLY if isinstance(action, Fly) else PHASE_MOVE)
+            self._publish_pose(Phase.FLY if isinstance(action, Fly) else Phase.MOVE)
 
     def _scan(self, action: Scan) -> bool:
         """Scan ``action.count`` times, one query each; False when the time budget is spent."""
         p = self.params
         for _ in range(action.count):
-            if self.stats.clock + p.tau0 > p.t_max + 1e-9:
+            if scans_that_fit(p, self.stats.clock, p.t_max) < 1:
                 return False
             request = {"x": self.position[0], "y": self.position[1], "n": 1, "time": self.stats.clock}
             reply = self._query("scan", request)
@@ -898,11 +959,10 @@ class Agent:
                     return False
                 raise TimeoutError("the world did not answer a scan query")
             report = _report_from_json(reply)
-            _, stopped = self.threat_map.integrate(self.position, 1, report, self.stop_logodds)
+            done, stopped = self.threat_map.integrate(self.position, 1, report, self.peer.stop_logodds)
             self._advance(p.tau0)
             self.stats.scans += 1
-            if self.stats.clock - self.last_published >= self.args.period:
-                self._publish_evidence()
+            self._send(self.peer.scanned(self.stats.clock, self.position, done, report.cells[report.scan < done]))
             if stopped:
                 self._maybe_declare()
             # between scans, take in what the others sent: they may declare, or their evidence may
@@ -930,62 +990,25 @@ class Agent:
         self.stats.clock += duration
 
     def _maybe_declare(self) -> None:
-        if self.stats.declared or self.threat_map.logodds.max() < self.stop_logodds:
+        if self.stats.declared or not self.peer.should_declare():
             return
         x, y = self.threat_map.argmax()
         self.stats.declared = True
         # the evidence behind the declaration goes out first: the others and a monitor then hold it
-        self._publish_evidence()
+        self._send(self.peer.leaving(self.stats.clock))
         self.link.put(
             control_key(self.mission, self.id, "declare"),
             seal({**self._signature(), "x": x, "y": y, "time": self.stats.clock}, self.key),
             congestion_control=_BLOCK,
         )
 
-    def _publish_evidence(self) -> None:
-        self.last_published = self.stats.clock
-        update = self.fusion.outgoing(self.stats.clock)
-        if update is not None:
-            message = update_to_message(update, mission=self.mission, sender=self.id, shape=self.shape)
-            self.bus.publish("evidence", encode(message, self.key))
-        self._publish_pose(PHASE_SCAN)
-
-    def _publish_pose(self, phase: int) -> None:
-        message = Message.pose(
-            mission=self.mission,
-            origin=self.id,
-            seq=self._next("pose"),
-            time=self.stats.clock,
-            shape=self.shape,
-            cell=self.position,
-            phase=phase,
-        )
-        self.bus.publish("pose", encode(message, self.key))
-        self._report(done=False)
-
-    def _publish_intent(self, cell: Cell) -> None:
-        scans = max(1, round(self.params.n))
-        message = Message.intent(
-            mission=self.mission,
-            origin=self.id,
-            seq=self._next("intent"),
-            time=self.stats.clock,
-            shape=self.shape,
-            cell=cell,
-            scans=scans,
-        )
-        self.bus.publish("intent", encode(message, self.key))
-
-    def _next(self, channel: str) -> int:
-        self.seq[channel] += 1
-        return self.seq[channel]
-
     def counters(self) -> dict[str, int]:
+        decoder = self.peer.decoder
         return {
             "sent": self.bus.counters.messages_sent,
             "received": self.bus.counters.messages_received,
-            "accepted": self.decoder.accepted,
-            "rejected": self.decoder.total_rejected + sum(self.bus.rejected.values()),
+            "accepted": decoder.accepted,
+            "rejected": decoder.total_rejected + sum(self.bus.rejected.values()),
             "full_rings": self.bus.full_rings,
         }
 
@@ -1040,6 +1063,9 @@ def agent_command(args: argparse.Namespace) -> int:
     try:
         stats = agent.run(conf, link_conf)
         code = 0 if stats.status is not None or agent.world_gone else 1
+    except MissionRefused as error:
+        print(f"agent: {error}", file=sys.stderr)
+        code = 2
     finally:
         # printed on every way out (SIGTERM included), so launch can read the counters
         with contextlib.suppress(Exception):

@@ -8,7 +8,7 @@ The bytes are the codec's (:func:`comms.codec.encode`), the same ones the in-pro
 | ``swarm/<mission>/drone/<id>/evidence``    | the drone's evidence messages (put)                     |
 | ``swarm/<mission>/drone/<id>/pose``        | the drone's pose messages (put)                         |
 | ``swarm/<mission>/drone/<id>/intent``      | the drone's intent messages (put)                       |
-| ``swarm/<mission>/drone/<id>/keyframe``    | queryable: the drone's current full map, on request     |
+| ``swarm/<mission>/drone/<id>/keyframe``    | queryable: the drone's LOG (all its scan batches)        |
 | ``swarm/<mission>/alive/<id>``             | liveliness token: present while the drone's bus is open |
 
 ``<mission>`` and ``<id>`` are decimal integers without leading zeros, in the ranges of the wire
@@ -42,9 +42,8 @@ from typing import Final, Literal, NamedTuple, get_args
 import zenoh
 
 from comms.bus import LinkCounters
+from comms.peer import Channel
 
-Channel = Literal["evidence", "pose", "intent"]
-"""A stream a drone publishes on."""
 CHANNELS: Final[tuple[Channel, ...]] = get_args(Channel)
 KEYFRAME: Final = "keyframe"
 """Last chunk of a drone's keyframe queryable."""

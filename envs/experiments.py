@@ -9,6 +9,10 @@ Four ways of flying N drones with the paper's strategy:
 | `fusion+intent` | the same                                | yes     |
 | `limited`       | `R_comm = 25`, 20 % of messages lost    | no      |
 
+A link preset of :data:`comms.bus.LINKS` (``acoustic``, ``lora``, ``wifi``, ``ideal``) gives the
+links of the modes that have them a rate, frames, a duty cycle and a propagation delay (their radius
+and loss stay); ``independent`` has no links, so a preset changes nothing there.
+
 Run ``i`` of every configuration uses seed ``base + i``: the same targets and starts, and each
 drone the same sensor and policy streams, whatever the mode (common random numbers).
 """
@@ -23,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from comms.bus import CommModel
+from comms.bus import LINKS, CommModel, with_link
 from envs.policies import rollout
 from envs.threat_search import ThreatSearchEnv
 from swarm.montecarlo import MonteCarloResult, monte_carlo
@@ -52,11 +56,16 @@ class SwarmScenario:
     policy_kwargs: dict[str, Any] = field(default_factory=dict)
     target: Cell | None = None
     comm: CommModel | None = None
-    """Overrides the mode's comm model (e.g. another radius or loss)."""
+    """Overrides the mode's comm model (e.g. another radius or loss), link preset included."""
+    link: str | None = None
+    """A link preset of :data:`comms.bus.LINKS` for the mode's comm model (None: the mode's own);
+    ignored by modes without links and when ``comm`` is given (``comm`` is then the whole model)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode={self.mode!r} is unknown: mode must be one of {', '.join(MODES)}")
+        if self.link is not None and self.link not in LINKS:
+            raise ValueError(f"link={self.link!r} is unknown: link must be one of {', '.join(LINKS)}")
 
     def kwargs(self) -> dict[str, Any]:
         """The policy's keyword arguments: :func:`swarm.policies.team_policy_kwargs` by default."""
@@ -66,6 +75,8 @@ class SwarmScenario:
         comm, intents = MODES[self.mode]
         if self.comm is not None and comm is not None:
             comm = self.comm
+        elif self.link is not None and comm is not None:
+            comm = with_link(comm, self.link)
         return comm, intents
 
     def run(self, seed: int) -> dict[str, Any]:
@@ -83,7 +94,11 @@ class SwarmScenario:
             row["messages_received"] = sum(c.messages_received for c in env.bus.counters)
             row["messages_lost"] = sum(c.messages_lost for c in env.bus.counters)
             row["bytes_sent"] = sum(c.bytes_sent for c in env.bus.counters)
-            row["messages_rejected"] = sum(d.total_rejected for d in env.decoders)
+            row["frames_sent"] = sum(c.frames_sent for c in env.bus.counters)
+            row["messages_refused"] = sum(c.messages_refused for c in env.bus.counters)
+            row["queue_delay"] = sum(c.queue_delay for c in env.bus.counters)
+            row["max_queue_delay"] = max(c.max_queue_delay for c in env.bus.counters)
+            row["messages_rejected"] = sum(p.decoder.total_rejected for p in env.peers)
         return row
 
     def describe(self) -> dict[str, Any]:
@@ -95,6 +110,7 @@ class SwarmScenario:
             "n_drones": self.n_drones,
             "target": list(self.target) if self.target else "random",
             "comm": None if comm is None else comm.__dict__,
+            "link": self.link,
             "intents": intents,
         }
 
@@ -116,8 +132,15 @@ def scaling(
     base_seed: int = 0,
     workers: int | None = None,
     progress: bool = True,
+    link: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Mean search time and success versus N for each mode; writes scaling.json/.md/.png in ``out``."""
+    """Mean search time and success versus N for each mode; writes scaling.json/.md/.png in ``out``.
+
+    ``link``: a preset of :data:`comms.bus.LINKS` for the modes with links (None: their own), recorded
+    in every row and in the table's caption.
+    """
+    if link is not None and link not in LINKS:
+        raise ValueError(f"link={link!r} is unknown: link must be one of {', '.join(LINKS)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     params = params or SearchParams()
@@ -129,7 +152,7 @@ def scaling(
             if n == 1 and one is not None:
                 result = one  # one drone has nobody to talk to: every mode is the same mission
             else:
-                scenario = SwarmScenario(params=params, n_drones=n, mode=mode, target=target)
+                scenario = SwarmScenario(params=params, n_drones=n, mode=mode, target=target, link=link)
                 label = f"{mode} N={n}" if progress else False
                 result = swarm_monte_carlo(scenario, runs, base_seed, workers, label)
                 if n == 1:
@@ -140,6 +163,7 @@ def scaling(
             rows.append(
                 {
                     "mode": mode,
+                    "link": link,
                     "n_drones": n,
                     "runs": summary["runs"],
                     "mean_search_time": summary["mean_search_time"],
@@ -161,14 +185,18 @@ def scaling(
             row["over_independent"] = ratio
             row["over_independent_ci95"] = [low, high]
     (out / "scaling.json").write_text(json.dumps(rows, indent=2) + "\n")
-    (out / "scaling.md").write_text(_table(rows, params, target, base_seed))
+    (out / "scaling.md").write_text(_table(rows, params, target, base_seed, link))
     _plot(rows, out / "scaling.png")
     return rows
 
 
-def _table(rows: list[dict[str, Any]], params: SearchParams, target: Cell | None, base_seed: int) -> str:
+def _table(
+    rows: list[dict[str, Any]], params: SearchParams, target: Cell | None, base_seed: int, link: str | None = None
+) -> str:
+    links = "the modes' own links" if link is None else f"link preset {link}"
     lines = [
-        f"Scaling at a = {params.a:g}, b = {params.b}, target {target or 'random'}, base seed {base_seed}; "
+        f"Scaling at a = {params.a:g}, b = {params.b}, target {target or 'random'}, base seed {base_seed}, "
+        f"{links}; "
         "T(1)/T(N) beside the ideal N and the √N reference for independent searchers; "
         "T_independent(N)/T(N), the mean search time of independent drones over this mode's at the same N, "
         "with its paired-bootstrap 95% interval (run i of every mode has the same seed).",

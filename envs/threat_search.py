@@ -77,7 +77,6 @@ the latest frame is kept in `last_frame`). `render_drone`: whose map the frames 
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -86,11 +85,8 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from comms.bus import CommModel, Delivery, InProcessBus
-from comms.codec import Decoder, encode
-from comms.evidence import message_to_update, update_to_message
-from comms.message import Kind, Message
+from comms.peer import DronePeer, Outgoing
 from swarm.actions import Action, Fly, Scan, SurfaceMove
-from swarm.fusion import Fusion
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.world import Mission, SearchResult
@@ -182,19 +178,24 @@ class ThreatSearchEnv(ParallelEnv):
         self.num_cycles = 0
         self._entropy = [d.threat_map.entropy() for d in self.mission.drones]
         self._last_mode = [0] * self.n_drones
-        self._intents: list[dict[int, tuple[int, Cell, int]]] = [{} for _ in range(self.n_drones)]
-        self._intent_seq = [0] * self.n_drones
-        self.fusion: list[Fusion] | None = None
+        self.peers: list[DronePeer] = []
+        """The drones' :class:`~comms.peer.DronePeer` (with a comm model): maps, fusion, decoders, intents."""
         if self.comm is not None:
             streams = np.random.SeedSequence(mission_seed).spawn(self.n_drones + 2)
             self.bus = InProcessBus(self.comm, self.n_drones, np.random.default_rng(streams[-1]))
-            self.fusion = [
-                Fusion(i, d.threat_map, keyframe_every=self.comm.keyframe_every)
+            self.peers = [
+                DronePeer(
+                    self.params,
+                    i,
+                    mission=self.mission_id,
+                    threat_map=d.threat_map,
+                    keyframe_every=self.comm.keyframe_every,
+                    period=self.comm.period,
+                    relay=self.comm.relay,
+                )
                 for i, d in enumerate(self.mission.drones)
             ]
-            self.decoders = [Decoder((self.params.b, self.params.b)) for _ in range(self.n_drones)]
-            self._last_published = [-math.inf] * self.n_drones
-            self.mission.on_scan(self._publish_evidence)
+            self.mission.on_scan(self._scanned)
         self.last_frame = None
         ready = set(self.mission.ready())
         if self.render_mode == "human":
@@ -220,9 +221,11 @@ class ThreatSearchEnv(ParallelEnv):
         for i in mission.ready():
             agent = self.possible_agents[i]
             action = self._to_action(i, actions.get(agent))
+            if self.peers and not isinstance(action, Scan) and mission.drones[i].position != action.cell:
+                self._send(i, self.peers[i].leaving(mission.time))
             mission.submit(i, action)
             if self.intents and not isinstance(action, Scan):
-                self._publish_intent(i, action.cell)
+                self._send(i, [self.peers[i].intent(mission.time, action.cell)])
         ready = set(mission.advance())
         self.num_cycles += 1
         rewards = {}
@@ -334,66 +337,35 @@ class ThreatSearchEnv(ParallelEnv):
                 info.update(
                     messages_sent=link.messages_sent,
                     messages_received=link.messages_received,
-                    messages_rejected=self.decoders[i].total_rejected,
+                    messages_rejected=self.peers[i].decoder.total_rejected,
                     bytes_sent=link.bytes_sent,
                     bytes_received=link.bytes_received,
                 )
             if self.intents:
-                info["intents"] = tuple((cell, scans) for _, cell, scans in self._intents[i].values())
+                info["intents"] = self.peers[i].announced()
             infos[agent] = info
         return infos
 
-    def _broadcast(self, sender: int, message: Message, now: float) -> None:
+    def _send(self, sender: int, messages: list[Outgoing]) -> None:
         mission = self._require_mission()
         positions = [d.position for d in mission.drones]
-        for delivery in self.bus.broadcast(sender, encode(message), now, positions, self.params.R0):
-            mission.call_at(delivery.time, functools.partial(self._deliver, delivery))
+        for message in messages:
+            for delivery in self.bus.broadcast(sender, message.data, mission.time, positions, self.params.R0):
+                mission.call_at(delivery.time, functools.partial(self._deliver, delivery))
 
-    def _publish_evidence(self, i: int, now: float) -> None:
-        assert self.fusion is not None and self.comm is not None
-        if now - self._last_published[i] < self.comm.period:
-            return
-        self._last_published[i] = now
-        update = self.fusion[i].outgoing(now)
-        if update is not None:
-            shape = (self.params.b, self.params.b)
-            self._broadcast(i, update_to_message(update, mission=self.mission_id, sender=i, shape=shape), now)
-
-    def _publish_intent(self, i: int, cell: Cell) -> None:
-        mission = self._require_mission()
-        scans = max(1, round(self.params.n))
-        self._intent_seq[i] += 1
-        message = Message.intent(
-            mission=self.mission_id,
-            origin=i,
-            seq=self._intent_seq[i],
-            time=mission.time,
-            shape=(self.params.b, self.params.b),
-            cell=cell,
-            scans=scans,
-        )
-        self._broadcast(i, message, mission.time)
+    def _scanned(self, i: int, now: float, scans: int, detections: np.ndarray) -> None:
+        position = self._require_mission().drones[i].position
+        self._send(i, self.peers[i].scanned(now, position, scans, detections))
 
     def _deliver(self, delivery: Delivery, now: float) -> None:
-        assert self.fusion is not None
         j = delivery.receiver
         self.bus.delivered(delivery)
-        message = self.decoders[j].decode(delivery.data)
-        if message is None or message.mission != self.mission_id:
-            return
-        if message.kind is Kind.INTENT:
-            known = self._intents[j].get(message.origin)
-            if message.origin != j and (known is None or message.seq > known[0]):
-                self._intents[j][message.origin] = (message.seq, message.cell(), int(message.values[0]))
-            return
-        if message.kind not in (Kind.EVIDENCE, Kind.KEYFRAME):
-            return
-        update = message_to_update(message)
-        if self.fusion[j].receive(update):
+        peer = self.peers[j]
+        peer.hear(delivery.data)
+        changed, relays = peer.take_in(now)
+        if changed:
             self._require_mission().check_declaration(j, now)
-        if self.comm is not None and self.comm.relay and self.fusion[j].relay(update):
-            shape = (self.params.b, self.params.b)
-            self._broadcast(j, update_to_message(update, mission=self.mission_id, sender=j, shape=shape), now)
+        self._send(j, relays)
 
 
 def _mode_code(action: Action | None) -> int:

@@ -8,77 +8,17 @@ status 2 and the validation message.
 from __future__ import annotations
 
 import argparse
-import ast
-import inspect
-import itertools
 import json
 import sys
-import textwrap
 from collections.abc import Sequence
-from dataclasses import fields
-from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, get_args
+from typing import TYPE_CHECKING, Any
 
-from swarm.params import PRESETS, SearchParams, preset
-from swarm.policies import POLICIES
+from swarm.options import add_param_options, add_policy_options, params_from_args, policy_kwargs_from_args
 from swarm.world import PAPER_TARGET
 
 if TYPE_CHECKING:
     from swarm.montecarlo import MonteCarloResult
-
-
-@lru_cache(maxsize=1)
-def _field_docs() -> dict[str, str]:
-    """Attribute docstrings of :class:`SearchParams`, read from its source."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(SearchParams)))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs: dict[str, str] = {}
-    for node, following in itertools.pairwise(body):
-        if (
-            isinstance(node, ast.AnnAssign)
-            and isinstance(node.target, ast.Name)
-            and isinstance(following, ast.Expr)
-            and isinstance(following.value, ast.Constant)
-            and isinstance(following.value.value, str)
-        ):
-            docs[node.target.id] = " ".join(following.value.value.split())
-    return docs
-
-
-def _option(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def add_param_options(parser: argparse.ArgumentParser) -> None:
-    """Add one option per :class:`SearchParams` field, plus ``--preset``."""
-    group = parser.add_argument_group("model parameters (defaults: the paper's)")
-    group.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="named parameter set")
-    docs = _field_docs()
-    hints = inspect.get_annotations(SearchParams, eval_str=True)
-    for f in fields(SearchParams):
-        kind = hints[f.name]
-        choices = get_args(kind) or None
-        convert = int if kind is int else (str if choices else float)
-        group.add_argument(
-            _option(f.name),
-            dest=f"param_{f.name}",
-            type=convert,
-            choices=choices,
-            default=None,
-            metavar=None if choices else f.name.upper(),
-            help=f"{docs.get(f.name, '')} (default: {f.default})",
-        )
-
-
-def params_from_args(args: argparse.Namespace) -> SearchParams:
-    """The :class:`SearchParams` an argument namespace asks for (raises ``ValueError``)."""
-    changes = {
-        f.name: getattr(args, f"param_{f.name}")
-        for f in fields(SearchParams)
-        if getattr(args, f"param_{f.name}") is not None
-    }
-    return preset(args.preset, **changes)
 
 
 def _target(text: str) -> tuple[int, int] | None:
@@ -91,28 +31,8 @@ def _target(text: str) -> tuple[int, int] | None:
     return x, y
 
 
-def _policy_kwargs(items: Sequence[str]) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--policy-arg {item!r}: give KEY=VALUE (e.g. neighbours=4)")
-        try:
-            kwargs[key] = json.loads(value)
-        except json.JSONDecodeError:
-            kwargs[key] = value
-    return kwargs
-
-
 def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", choices=sorted(POLICIES), default="intermittent", help="search policy")
-    parser.add_argument(
-        "--policy-arg",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="policy keyword argument, e.g. neighbours=4 (infotaxis), mu=2 (levy), spacing=10 (sweep)",
-    )
+    add_policy_options(parser)
     parser.add_argument(
         "--target",
         type=_target,
@@ -159,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     smc.add_argument("--drones", type=int, default=4, help="number of drones (default: 4)")
     smc.add_argument("--mode", default="fusion", help="independent, fusion, fusion+intent or limited (default: fusion)")
     _add_comm_options(smc)
-    smc.add_argument("--policy", choices=sorted(POLICIES), default="intermittent", help="search policy")
+    add_policy_options(smc)
     smc.add_argument("--target", type=_target, default=None, help="target X,Y or 'random' (default: random)")
     _add_monte_carlo_options(smc, runs=300)
     add_param_options(smc)
@@ -169,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--runs", type=int, default=300, help="runs per point (default: 300)")
     sc.add_argument("--drones", type=int, nargs="+", default=[1, 2, 4, 8], help="values of N (default: 1 2 4 8)")
     sc.add_argument("--modes", nargs="+", default=None, help="modes (default: all four)")
+    _add_link_option(sc)
     sc.add_argument("--target", type=_target, default=None, help="target X,Y or 'random' (default: random)")
     sc.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
     sc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
@@ -199,10 +120,25 @@ def _add_monte_carlo_options(parser: argparse.ArgumentParser, runs: int) -> None
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _add_link_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    from comms.bus import LINKS
+
+    parser.add_argument(
+        "--link",
+        choices=list(LINKS),
+        default=None,
+        metavar="PRESET",
+        help=f"link preset ({', '.join(LINKS)}): its bit rate, frame size and overhead, duty cycle and "
+        "propagation replace those of the mode's links (radius and loss stay the mode's); "
+        "irrelevant in mode independent, which has no links (default: the mode's own links)",
+    )
+
+
 def _add_comm_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("links (override the mode's comm model)")
+    _add_link_option(group)
     group.add_argument("--comm-radius", type=float, default=None, help="comm radius R_comm in a.u.")
-    group.add_argument("--loss", type=float, default=None, help="probability that a message copy is lost")
+    group.add_argument("--loss", type=float, default=None, help="probability that one frame of a message copy is lost")
     group.add_argument("--latency", type=float, default=None, help="delivery delay in simulated time")
     group.add_argument("--relay", action="store_true", help="drones forward evidence (multi-hop)")
     group.add_argument("--period", type=float, default=None, help="simulated time between evidence messages")
@@ -217,7 +153,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         seed=args.seed,
         n_drones=args.drones,
         policy=args.policy,
-        policy_kwargs=_policy_kwargs(args.policy_arg),
+        policy_kwargs=policy_kwargs_from_args(args),
         target=args.target,
         keep_maps=bool(args.plot),
     )
@@ -268,7 +204,7 @@ def _cmd_mc(args: argparse.Namespace) -> int:
     scenario = Scenario(
         params=params_from_args(args),
         policy=args.policy,
-        policy_kwargs=_policy_kwargs(args.policy_arg),
+        policy_kwargs=policy_kwargs_from_args(args),
         n_drones=args.drones,
         target=args.target,
     )
@@ -288,13 +224,15 @@ def _report_monte_carlo(result: MonteCarloResult, args: argparse.Namespace) -> i
 def _cmd_swarm_mc(args: argparse.Namespace) -> int:
     # The environment layer is imported only by the commands that drive it: `import swarm`
     # stays free of PettingZoo and Zenoh.
-    from comms.bus import CommModel
+    from comms.bus import CommModel, with_link
     from envs.experiments import MODES, SwarmScenario, swarm_monte_carlo
 
     if args.mode not in MODES:
         raise ValueError(f"--mode {args.mode!r} is unknown: use one of {', '.join(MODES)}")
     comm = None
     base, _ = MODES[args.mode]
+    if base is not None and args.link is not None:
+        base = with_link(base, args.link)  # then the explicit options below win
     overrides = {
         key: value
         for key, value in (
@@ -316,8 +254,10 @@ def _cmd_swarm_mc(args: argparse.Namespace) -> int:
         n_drones=args.drones,
         mode=args.mode,
         policy=args.policy,
+        policy_kwargs=policy_kwargs_from_args(args),
         target=args.target,
         comm=comm,
+        link=args.link,
     )
     label = False if args.no_progress else f"{args.mode} N={args.drones}"
     result = swarm_monte_carlo(scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=label)
@@ -341,6 +281,7 @@ def _cmd_scaling(args: argparse.Namespace) -> int:
         base_seed=args.seed,
         workers=args.workers,
         progress=not args.no_progress,
+        link=args.link,
     )
     print((Path(args.out) / "scaling.md").read_text())
     return 0

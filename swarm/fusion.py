@@ -1,16 +1,22 @@
-"""Decentralised fusion of the drones' evidence without double counting (DESIGN.md, "Decentralised fusion").
+"""Decentralised fusion by measurement sharing, without double counting (docs/design.md, "Fusion and the wire").
+
+Log-likelihood ratios of independent scans add (eqs. 2-3 in log-odds), so what a drone's scans
+did to its map is fully described by *the scans themselves*: the cell they were made from, how many
+there were, and the cells where they detected. A drone shares those (:class:`ScanBatch`) instead of
+the map cells they changed, and every receiver adds their evidence with the same kernels the sender
+used (:func:`swarm.threatmap.scan_evidence`), under the mission's parameters.
 
 Drone ``i``'s map is ``ℓ = ℓ_0 + E_i + Σ_j E_j``: the prior, its own evidence ``E_i``
-(:attr:`ThreatMap.own <swarm.threatmap.ThreatMap.own>`) and, for every other drone ``j``, the latest
-copy of ``E_j`` it has received. Messages (:class:`EvidenceUpdate`) carry *cumulative* own evidence
-for the cells that changed since the sender's previous message, with a full keyframe every
-``keyframe_every`` messages. The receiver keeps, per origin and per cell, the value and the sequence
-number it came with, and a cell takes a message's value only if that message is newer than the one the
-cell holds (latest wins per cell). Because values replace rather than add:
+(:attr:`ThreatMap.own <swarm.threatmap.ThreatMap.own>`) and, for every other drone ``j``, the sum of
+the batches of ``j`` it holds. Each batch has a sequence number, unique per origin; a receiver
+applies a batch once, whatever copy brings it, so that:
 
 - duplicates, reordered, resent and relayed copies never count twice;
-- a lost sparse message leaves the cells it carried one version old (never wrong by more than that
-  origin's newer evidence), until a later message covering them or the next keyframe arrives.
+- a lost batch is missing until a later message carries it: every ``keyframe_every``-th message is
+  a *log* (:attr:`EvidenceUpdate.keyframe`), all the batches of its origin, which late joiners and
+  restarted drones also ask for;
+- a receiver holding every batch has the centralised map ``ℓ_0 + Σ_i E_i`` to rounding (1e-9 is
+  tested), since addition commutes.
 
 Multi-hop: on a message a drone calls :meth:`Fusion.receive` (which validates it) and then
 :meth:`Fusion.relay` to decide whether to forward it, unchanged, to its neighbours.
@@ -20,40 +26,66 @@ The wire format (``comms``) converts to and from :class:`EvidenceUpdate`; this m
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm.threatmap import ThreatMap
+from swarm.sensor import Cell
+from swarm.threatmap import ScanEvidence, ThreatMap, scan_evidence
 
 RELAY_WINDOW = 64
 """Per origin, :meth:`Fusion.relay` remembers which of the last ``RELAY_WINDOW`` sequence numbers
 (counting back from the highest it has relayed) it forwarded; anything older is never forwarded."""
+
+MAX_SCANS = 2**16 - 1
+"""Most scans one batch holds (the wire's u16); a drone that scans longer at one cell starts a new batch."""
 
 _WINDOW_MASK = (1 << RELAY_WINDOW) - 1
 _MAX_SEQ = int(np.iinfo(np.int64).max)
 
 
 @dataclass(frozen=True, eq=False)
-class EvidenceUpdate:
-    """One drone's own evidence at some cells, as it stood when the message was made.
+class ScanBatch:
+    """Consecutive scans of one drone from one cell, and where they detected.
 
-    Equality is identity: the fields hold arrays, which have no single truth value. The updates
-    :class:`Fusion` makes hold read-only arrays, so one object can safely go to many receivers.
+    Equality is identity (the detections are an array); :func:`same_batch` compares by value.
     """
 
-    origin: int
-    """Id of the drone whose own evidence this is (not the relaying sender)."""
     seq: int
-    """The origin's sequence number, one per update, from 0."""
+    """The origin's number for this batch, unique per origin (not necessarily consecutive)."""
+    position: Cell
+    """The cell ``(x, y)`` the scans were made from."""
+    scans: int
+    """How many scans, in ``[1, MAX_SCANS]``."""
+    detections: np.ndarray
+    """``(k, 2)`` int64 cells ``(x, y)``, one row per detection (a cell detected in two scans appears twice),
+    in ascending order of ``x * b + y``."""
+
+
+def same_batch(first: ScanBatch, second: ScanBatch) -> bool:
+    """Whether two batches hold the same scans."""
+    return (
+        first.seq == second.seq
+        and first.position == second.position
+        and first.scans == second.scans
+        and np.array_equal(first.detections, second.detections)
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class EvidenceUpdate:
+    """Batches of one origin's scans, as one message carries them."""
+
+    origin: int
+    """Id of the drone whose scans these are (not the relaying sender)."""
+    seq: int
+    """The message's number: the newest batch's seq (a receiver orders nothing by it; relays dedupe by it)."""
     time: float
-    """Simulation time at which the update was made."""
-    cells: np.ndarray
-    """Flat row-major cell indices (int64), distinct and ascending."""
-    values: np.ndarray
-    """The origin's cumulative own log-likelihood ratios at ``cells`` (float64), not increments."""
+    """Simulation time at which the origin made the message (its batches are no later)."""
+    batches: tuple[ScanBatch, ...]
+    """One batch, or the origin's whole log."""
     keyframe: bool
-    """Whether ``cells`` is every cell ``0 .. b*b-1`` and ``values`` the whole own evidence, flattened."""
+    """Whether ``batches`` is every batch the origin has made (or a holder has of it)."""
 
 
 def centralised_logodds(prior: np.ndarray, owns: list[np.ndarray]) -> np.ndarray:
@@ -67,22 +99,30 @@ def centralised_logodds(prior: np.ndarray, owns: list[np.ndarray]) -> np.ndarray
 @dataclass
 class _OriginState:
     values: np.ndarray
-    """Latest own evidence of the origin per cell (flat)."""
-    cell_seq: np.ndarray
-    """Sequence number of the update each cell's value came from; -1 before any."""
+    """The sum of the origin's batches held, ``(b, b)``."""
+    batches: dict[int, ScanBatch] = field(default_factory=dict)
+    """The batches held, by seq."""
+
+
+@dataclass
+class _Pending:
+    position: Cell
+    scans: int
+    detections: list[np.ndarray]
+    since: float
+    """Time the first of these scans ended."""
 
 
 class Fusion:
-    """One drone's fusion state: what it has sent of its own evidence and holds of the others'.
+    """One drone's fusion state: its own batches (sent and pending) and the others' it holds.
 
-    Evidence of other drones is added to ``threat_map`` through
-    :meth:`ThreatMap.add_cell_evidence <swarm.threatmap.ThreatMap.add_cell_evidence>`; the drone's
-    own scans keep going to :meth:`ThreatMap.integrate <swarm.threatmap.ThreatMap.integrate>`, and
-    :meth:`outgoing` picks up what they changed.
+    The drone's own scans go to :meth:`ThreatMap.integrate <swarm.threatmap.ThreatMap.integrate>` as
+    before; :meth:`note_scans` records what was integrated, and :meth:`outgoing` turns it into a batch
+    to send. Evidence of other drones is added to ``threat_map`` by :meth:`receive`.
 
-    ``first_seq`` is the sequence number of the first update: a drone process that may be restarted
-    starts above its previous run's numbers (e.g. at the wall-clock microsecond), since the receivers
-    keep only updates newer than what they hold.
+    ``first_seq`` is the sequence number of the first batch: a drone process that may be restarted
+    starts above its previous run's numbers (e.g. at the wall-clock microsecond), since receivers apply
+    a number once.
     """
 
     def __init__(self, drone_id: int, threat_map: ThreatMap, keyframe_every: int = 20, first_seq: int = 0) -> None:
@@ -94,20 +134,21 @@ class Fusion:
         self.threat_map = threat_map
         self.keyframe_every = keyframe_every
         self._b = threat_map.params.b
-        self._size = self._b * self._b
-        self._last_sent = np.zeros(self._size)
         self._first_seq = first_seq
         self._next_seq = first_seq
+        self._log: list[ScanBatch] = []
+        self._pending: _Pending | None = None
+        self._messages = 0
         self._origins: dict[int, _OriginState] = {}
         # Per origin: (highest seq relayed, bit i set = seq highest - i relayed).
-        self._relayed: dict[int, tuple[int, int]] = {}
+        self._relayed: dict[tuple[int, bool], tuple[int, int]] = {}
         self._received = 0
         self._applied = 0
 
     @property
     def sent(self) -> int:
-        """Updates made by :meth:`outgoing` and :meth:`keyframe`."""
-        return self._next_seq - self._first_seq
+        """Updates made by :meth:`outgoing`."""
+        return self._messages
 
     @property
     def received(self) -> int:
@@ -121,170 +162,216 @@ class Fusion:
 
     @property
     def ignored(self) -> int:
-        """Received updates that left the map as it was: own origin, duplicates, older or no news."""
+        """Received updates that left the map as it was: own origin, or only batches already held."""
         return self._received - self._applied
 
+    @property
+    def log(self) -> tuple[ScanBatch, ...]:
+        """This drone's own batches so far (taken back ones included), oldest first."""
+        return tuple(self._log)
+
+    def pending(self) -> tuple[Cell, int, float] | None:
+        """The own scans not yet in a batch: their cell, how many, and when the first ended (None if none)."""
+        pending = self._pending
+        return None if pending is None else (pending.position, pending.scans, pending.since)
+
+    def note_scans(self, time: float, position: Cell, scans: int, detections: np.ndarray) -> None:
+        """Record ``scans`` own scans from ``position`` ending at ``time``, already integrated in the map.
+
+        ``detections`` are the cells they detected, one row per detection, as the map integrated them.
+        Scans from another cell than the pending ones' must come after :meth:`outgoing` took those.
+        """
+        cells = np.asarray(detections, dtype=np.int64).reshape(-1, 2)
+        pending = self._pending
+        if pending is not None and (pending.position != position or pending.scans + scans > MAX_SCANS):
+            raise ValueError(f"scans from {position} do not extend the pending batch: call outgoing() first")
+        if isinstance(scans, bool) or not isinstance(scans, int) or not 1 <= scans <= MAX_SCANS:
+            raise ValueError(f"scans={scans!r} is out of range: it must be an integer in [1, {MAX_SCANS}]")
+        if pending is None:
+            self._pending = _Pending(position, scans, [cells], time)
+        else:
+            pending.scans += scans
+            pending.detections.append(cells)
+
     def outgoing(self, time: float) -> EvidenceUpdate | None:
-        """The own evidence that changed since the previous update, or a keyframe when one is due.
+        """The pending own scans as a new batch (None if there are none), or the whole log when one is due.
 
-        Every ``keyframe_every``-th update, the first one included, is a keyframe. Returns None when
-        no keyframe is due and no own cell changed; the sequence number then stays, so a drone that
-        stops scanning sends no more keyframes either.
+        Every ``keyframe_every``-th update is the log (:attr:`EvidenceUpdate.keyframe`), which repairs
+        what receivers lost.
         """
-        if self.sent % self.keyframe_every == 0:
-            return self.keyframe(time)
-        own = self.threat_map.own.reshape(-1)
-        # Exact comparison: any change, however small, is news to the receivers, who replace values.
-        changed = np.flatnonzero(own != self._last_sent)
-        if not changed.size:
+        if self._pending is None:
             return None
-        values = own[changed]
-        self._last_sent[changed] = values
-        return self._make(time, changed, values, keyframe=False)
+        batch = self._close()
+        self._messages += 1
+        if self._messages % self.keyframe_every == 0:
+            return EvidenceUpdate(self.drone_id, batch.seq, time, self.log, True)
+        return EvidenceUpdate(self.drone_id, batch.seq, time, (batch,), False)
 
-    def keyframe(self, time: float, *, broadcast: bool = True) -> EvidenceUpdate:
-        """A keyframe of the whole own evidence now; it takes a new seq.
+    def keyframe(self, time: float) -> EvidenceUpdate | None:
+        """The whole own log now, for one receiver (a late joiner's request); None before any batch."""
+        if not self._log:
+            return None
+        return EvidenceUpdate(self.drone_id, self._log[-1].seq, time, self.log, True)
 
-        ``broadcast=False`` makes one for a single receiver (a late joiner's request): the next
-        :meth:`outgoing` update then still carries every change since the last update all
-        receivers were sent.
-        """
-        values = self.threat_map.own.reshape(-1).copy()
-        if broadcast:
-            self._last_sent[:] = values
-        return self._make(time, np.arange(self._size, dtype=np.int64), values, keyframe=True)
-
-    def _make(self, time: float, cells: np.ndarray, values: np.ndarray, keyframe: bool) -> EvidenceUpdate:
-        cells.setflags(write=False)
-        values.setflags(write=False)
-        update = EvidenceUpdate(self.drone_id, self._next_seq, time, cells, values, keyframe)
+    def _close(self) -> ScanBatch:
+        pending = self._pending
+        assert pending is not None
+        cells = np.concatenate(pending.detections) if len(pending.detections) > 1 else pending.detections[0]
+        order = np.argsort(cells[:, 0] * self._b + cells[:, 1], kind="stable")
+        detections = np.ascontiguousarray(cells[order])
+        detections.setflags(write=False)
+        batch = ScanBatch(self._next_seq, pending.position, pending.scans, detections)
         self._next_seq += 1
-        return update
+        self._log.append(batch)
+        self._pending = None
+        return batch
 
     def receive(self, update: EvidenceUpdate) -> bool:
-        """Take in another drone's evidence, latest wins per cell; returns whether the map changed.
+        """Take in another drone's batches, each once; returns whether the map changed.
 
-        A cell takes the update's value if the update's seq is higher than that of the value the
-        cell holds for this origin; the map then moves by (new - held). Updates of this drone's
-        own origin are ignored. Raises ValueError, changing nothing, if the update is malformed.
+        Batches of this drone's own origin are ignored. Raises ValueError, changing nothing, if the
+        update is malformed.
         """
-        cells, values = self._validated(update)
+        origin = self._validated(update)
         self._received += 1
-        if update.origin == self.drone_id:
+        if origin == self.drone_id:
             return False
-        state = self._origins.get(update.origin)
+        state = self._origins.get(origin)
         if state is None:
-            state = _OriginState(np.zeros(self._size), np.full(self._size, -1, dtype=np.int64))
-            self._origins[update.origin] = state
-        newer = update.seq > state.cell_seq[cells]
-        cells, values = cells[newer], values[newer]
-        delta = values - state.values[cells]
-        state.values[cells] = values
-        state.cell_seq[cells] = update.seq
-        # Keyframes mostly repeat what is held: only cells whose value moved need the map's refresh.
-        moved = delta != 0.0
-        if not moved.any():
-            return False
-        self.threat_map.add_flat_evidence(cells[moved], delta[moved])
-        self._applied += 1
-        return True
+            state = self._origins[origin] = _OriginState(np.zeros((self._b, self._b)))
+        changed = False
+        for batch in update.batches:
+            if batch.seq in state.batches:
+                continue
+            state.batches[batch.seq] = batch
+            evidence = self._evidence(batch)
+            _add(state.values, evidence)
+            self.threat_map.add_scans(evidence)
+            changed = True
+        if changed:
+            self._applied += 1
+        return changed
+
+    def _evidence(self, batch: ScanBatch) -> ScanEvidence:
+        return scan_evidence(self.threat_map.model, batch.position, batch.scans, batch.detections)
 
     def copy_of(self, origin: int, time: float) -> EvidenceUpdate | None:
-        """What this drone holds of ``origin``'s evidence, as a keyframe in ``origin``'s name (None if nothing).
+        """What this drone holds of ``origin``'s batches, as a log in ``origin``'s name (None if nothing).
 
-        Its seq is the highest of the updates the values came from. It is for ``origin`` itself, restarted
-        with an empty map, to take back its earlier evidence (:meth:`restore_own`): sent to anyone else,
-        latest-wins would let it stand in for newer cells it does not carry.
+        It is for ``origin`` itself, restarted with an empty map, to take back its earlier evidence
+        (:meth:`restore_own`).
         """
         state = self._origins.get(origin)
-        if state is None or not np.any(state.cell_seq >= 0):
+        if state is None or not state.batches:
             return None
-        values = state.values.copy()
-        values.setflags(write=False)
-        cells = np.arange(self._size, dtype=np.int64)
-        cells.setflags(write=False)
-        return EvidenceUpdate(origin, int(state.cell_seq.max()), time, cells, values, True)
+        batches = tuple(state.batches[seq] for seq in sorted(state.batches))
+        return EvidenceUpdate(origin, batches[-1].seq, time, batches, True)
 
     def restore_own(self, update: EvidenceUpdate) -> None:
-        """Take back this drone's own earlier evidence from a copy another drone held (:meth:`copy_of`).
+        """Take back this drone's own earlier batches from copies other drones held (:meth:`copy_of`).
 
-        For a drone restarted with an empty map: the copy becomes its own evidence, and the receivers,
-        which already hold it, are not sent it again. Raises ValueError, changing nothing, for an update of
-        another origin, a malformed one, one not newer than this run's numbers allow, or a map that already
-        holds own evidence.
+        For a drone restarted with an empty map: the batches become its own evidence and part of its
+        log, and the receivers, which already hold them, do not apply them again. Several copies may
+        be given one after the other; a batch already taken back is skipped. Raises ValueError,
+        changing nothing, for an update of another origin, a malformed one, or batches numbered at or
+        above this run's first seq.
         """
-        cells, values = self._validated(update)
-        if update.origin != self.drone_id:
-            raise ValueError(f"update of drone {update.origin}: only drone {self.drone_id}'s own evidence restores")
-        if update.seq >= self._first_seq:
-            raise ValueError(f"seq {update.seq} is not below this run's first seq {self._first_seq}")
-        if np.any(self.threat_map.own):
-            raise ValueError("the map already holds own evidence: restore only into a fresh map")
-        self.threat_map.add_flat_evidence(cells, values, own=True)
-        self._last_sent[cells] = values
+        origin = self._validated(update)
+        if origin != self.drone_id:
+            raise ValueError(f"update of drone {origin}: only drone {self.drone_id}'s own evidence restores")
+        held = {own.seq for own in self._log}
+        fresh = [batch for batch in update.batches if batch.seq not in held]
+        if any(batch.seq >= self._first_seq for batch in fresh):
+            raise ValueError(f"a batch is not numbered below this run's first seq {self._first_seq}")
+        for batch in fresh:
+            self.threat_map.add_scans(self._evidence(batch), own=True)
+        self._log = sorted([*self._log, *fresh], key=lambda batch: batch.seq)
 
     def relay(self, update: EvidenceUpdate) -> bool:
-        """Whether to forward ``update`` to the neighbours: the first time its (origin, seq) is seen.
+        """Whether to forward ``update`` to the neighbours: the first time its (origin, seq, kind) is seen.
 
         Call it after :meth:`receive` has accepted the update. Never for this drone's own updates.
-        Memory is bounded: per origin the highest seq relayed and which of the
-        :data:`RELAY_WINDOW` seqs below it were; an update older than that window is not forwarded
-        (its cells are superseded by the newer updates already passed on, or by the next keyframe).
+        Memory is bounded: per origin the highest seq relayed and which of the :data:`RELAY_WINDOW`
+        seqs below it were; an update older than that window is not forwarded (the origin's next
+        log carries its batches).
         """
         origin, seq = _origin_and_seq(update)
         if origin == self.drone_id:
             return False
-        highest, mask = self._relayed.get(origin, (-1, 0))
+        channel = (origin, update.keyframe)
+        highest, mask = self._relayed.get(channel, (-1, 0))
         if seq > highest:
             shift = seq - highest
             # A big jump forgets the whole window; shifting by it would build a huge integer.
             mask = 1 if shift >= RELAY_WINDOW else ((mask << shift) | 1) & _WINDOW_MASK
-            self._relayed[origin] = (seq, mask)
+            self._relayed[channel] = (seq, mask)
             return True
         age = highest - seq
         if age >= RELAY_WINDOW or (mask >> age) & 1:
             return False
-        self._relayed[origin] = (highest, mask | (1 << age))
+        self._relayed[channel] = (highest, mask | (1 << age))
         return True
 
     def others(self) -> np.ndarray:
         """The summed evidence held of all other origins, ``b x b``."""
-        total = np.zeros(self._size)
+        total = np.zeros((self._b, self._b))
         for state in self._origins.values():
             total += state.values
-        return total.reshape(self._b, self._b)
+        return total
 
     def evidence_of(self, origin: int) -> np.ndarray | None:
         """The evidence held of ``origin`` (flat, read-only view), or None if none arrived yet."""
         state = self._origins.get(origin)
         if state is None:
             return None
-        view = state.values.view()
+        view = state.values.reshape(-1).view()
         view.setflags(write=False)
         return view
 
-    def _validated(self, update: EvidenceUpdate) -> tuple[np.ndarray, np.ndarray]:
-        """The update's cells (int64) and values (float64), or ValueError saying what is wrong."""
-        _origin_and_seq(update)
-        cells = np.asarray(update.cells)
-        values = np.asarray(update.values)
-        if cells.ndim != 1 or cells.dtype.kind not in "iu":
-            raise ValueError(f"update cells must be a 1-D integer array, got {cells.dtype} of shape {cells.shape}")
-        if values.ndim != 1 or values.dtype.kind not in "fiu":
-            raise ValueError(f"update values must be a 1-D real array, got {values.dtype} of shape {values.shape}")
-        if values.size != cells.size:
-            raise ValueError(f"update has {cells.size} cells but {values.size} values")
-        if cells.size and (cells.min() < 0 or cells.max() >= self._size):
-            raise ValueError(f"update cell index out of range: cells must be in [0, {self._size})")
-        cells = cells.astype(np.int64, copy=False)
-        if np.any(np.diff(cells) <= 0):
-            raise ValueError("update cells must be distinct and ascending")
-        values = values.astype(np.float64, copy=False)
-        if not np.all(np.isfinite(values)):
-            raise ValueError("update values must be finite")
-        if update.keyframe and cells.size != self._size:
-            raise ValueError(f"keyframe has {cells.size} cells, not all {self._size}")
-        return cells, values
+    def holds(self, origin: int, seq: int) -> bool:
+        """Whether this drone holds ``origin``'s batch ``seq`` (its own origin: whether it made it)."""
+        if origin == self.drone_id:
+            return any(batch.seq == seq for batch in self._log)
+        state = self._origins.get(origin)
+        return state is not None and seq in state.batches
+
+    def batches_of(self, origin: int) -> int:
+        """How many of ``origin``'s batches this drone holds."""
+        state = self._origins.get(origin)
+        return 0 if state is None else len(state.batches)
+
+    def _validated(self, update: EvidenceUpdate) -> int:
+        """The update's origin, or ValueError saying what is wrong with it."""
+        origin, _ = _origin_and_seq(update)
+        if not isinstance(update.batches, tuple) or not update.batches:
+            raise ValueError("update batches must be a non-empty tuple of ScanBatch")
+        b = self._b
+        for batch in update.batches:
+            if not isinstance(batch, ScanBatch):
+                raise ValueError(f"update batch {batch!r} is not a ScanBatch")
+            if isinstance(batch.seq, bool) or not isinstance(batch.seq, (int, np.integer)):
+                raise ValueError(f"batch seq={batch.seq!r} is not an integer")
+            if not 0 <= batch.seq <= _MAX_SEQ:
+                raise ValueError(f"batch seq={batch.seq!r} is out of range: it must be in [0, 2**63)")
+            x, y = batch.position
+            if not (0 <= x < b and 0 <= y < b):
+                raise ValueError(f"batch position {batch.position} is off the {b}x{b} grid")
+            if isinstance(batch.scans, bool) or not isinstance(batch.scans, (int, np.integer)):
+                raise ValueError(f"batch scans={batch.scans!r} is not an integer")
+            if not 1 <= batch.scans <= MAX_SCANS:
+                raise ValueError(f"batch scans={batch.scans} is out of range: it must be in [1, {MAX_SCANS}]")
+            cells = np.asarray(batch.detections)
+            if cells.ndim != 2 or cells.shape[1] != 2 or (cells.size and cells.dtype.kind not in "iu"):
+                raise ValueError(f"batch detections must be (k, 2) integer cells, got {cells.dtype} {cells.shape}")
+            if cells.size and (cells.min() < 0 or cells.max() >= b):
+                raise ValueError(f"batch detections must be cells of the {b}x{b} grid")
+        return origin
+
+
+def _add(values: np.ndarray, evidence: ScanEvidence) -> None:
+    values[evidence.region] += evidence.window
+    if evidence.far_cells.size:
+        values[evidence.far_cells[:, 0], evidence.far_cells[:, 1]] += evidence.far_values
 
 
 def _origin_and_seq(update: EvidenceUpdate) -> tuple[int, int]:

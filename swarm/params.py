@@ -7,6 +7,8 @@ radius, the filter's per-cell false-alarm probability) are properties.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
@@ -158,6 +160,12 @@ class SearchParams:
         return self.n * self.tau0
 
     @property
+    def stop_logodds(self) -> float:
+        """Log-odds ``logit(1 - ε)`` at which a cell's probability reaches ``1 - ε``: the declaration."""
+        p = 1.0 - self.eps
+        return math.log(p) - math.log1p(-p)
+
+    @property
     def sensing_radius(self) -> float:
         """Radius of the sensing disc ``3a`` (false alarms are uniform over its cells)."""
         return self.sensing_radius_factor * self.a
@@ -198,6 +206,15 @@ class SearchParams:
     def to_dict(self) -> dict[str, Any]:
         """The fields as a plain dict (JSON-serialisable)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def fingerprint(self) -> int:
+        """A 32-bit digest of every field: two drones whose maps could disagree on the same scans differ.
+
+        Receivers compare it to their own before they apply another drone's scans (the wire carries it),
+        since a scan's evidence is computed from the parameters, not sent.
+        """
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
 
 
 PRESETS: dict[str, dict[str, Any]] = {

@@ -10,6 +10,7 @@ up to date in that window so that the expected gain and the entropy never need a
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -184,6 +185,12 @@ class ThreatMap(ProbabilityMap):
         else:
             self._stale = [(slice(None), slice(None))]
 
+    def add_scans(self, evidence: ScanEvidence, own: bool = False) -> None:
+        """Add the evidence of scans made elsewhere (:func:`scan_evidence`), e.g. another drone's."""
+        self.add_evidence(evidence.region, evidence.window, own)
+        if evidence.far_cells.size:
+            self.add_cell_evidence(evidence.far_cells, evidence.far_values, own)
+
     def integrate(
         self, position: Cell, n_scans: int, report: ScanReport, stop_logodds: float = math.inf
     ) -> tuple[int, bool]:
@@ -198,7 +205,9 @@ class ThreatMap(ProbabilityMap):
         x0, y0 = region[0].start, region[1].start
         window = self.logodds[region]
         extra = self.model.detection_llr(report.cells - position)
-        delta, far, far_extra = self._scan_delta(position, (x0, y0), n_scans * miss, report.cells, extra)
+        delta, far, far_extra = _add_detections(
+            self.model, self.params.b, position, (x0, y0), n_scans * miss, report.cells, extra
+        )
         if (window + delta).max() < stop_logodds and not self._may_cross_at_detections(
             miss, (x0, y0), n_scans, report, extra, stop_logodds
         ):
@@ -211,7 +220,9 @@ class ThreatMap(ProbabilityMap):
             count = end - done
             window = self.logodds[region]
             extra = self.model.detection_llr(cells - position)
-            delta, far, far_extra = self._scan_delta(position, (x0, y0), count * miss, cells, extra)
+            delta, far, far_extra = _add_detections(
+                self.model, self.params.b, position, (x0, y0), count * miss, cells, extra
+            )
             reached = (window + delta).max() >= stop_logodds or (
                 far.size > 0 and (self.logodds[far[:, 0], far[:, 1]] + far_extra).max() >= stop_logodds
             )
@@ -226,25 +237,6 @@ class ThreatMap(ProbabilityMap):
             if reached:
                 return done, True
         return done, False
-
-    def _scan_delta(
-        self, position: Cell, corner: Cell, delta: np.ndarray, cells: np.ndarray, extra: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Add detections at ``cells`` (adding ``extra`` each) to the window's ``delta``; returns
-        ``delta`` and the detected cells beyond the window with their summed ``extra``."""
-        if not cells.size:
-            return delta, NO_CELLS, _NO_VALUES
-        near = np.all(np.abs(cells - position) <= self.model.update_reach, axis=1)
-        local = cells[near] - corner
-        # The same cell may be detected in several scans of a batch: accumulate, not assign.
-        np.add.at(delta, (local[:, 0], local[:, 1]), extra[near])
-        far = ~near
-        if not far.any():
-            return delta, NO_CELLS, _NO_VALUES
-        keys, row = np.unique(cells[far, 0] * self.params.b + cells[far, 1], return_inverse=True)
-        far_extra = np.zeros(keys.size)
-        np.add.at(far_extra, row, extra[far])
-        return delta, np.stack(np.divmod(keys, self.params.b), axis=1), far_extra
 
     def _may_cross_at_detections(
         self, miss: np.ndarray, corner: Cell, n_scans: int, report: ScanReport, extra: np.ndarray, stop_logodds: float
@@ -295,6 +287,57 @@ class ThreatMap(ProbabilityMap):
         stride = self._p_padded.shape[1]
         self._p_padded.reshape(-1)[(rows + self.pad) * stride + (columns + self.pad)] = p
         self._h.reshape(-1)[flat_cells] = entropy_from(values, p) / _LN2
+
+
+@dataclass(frozen=True, eq=False)
+class ScanEvidence:
+    """The log-likelihood ratios that some scans from one cell add to a map (eqs. 2-3 in log-odds)."""
+
+    region: tuple[slice, slice]
+    """The grid region of the update window."""
+    window: np.ndarray
+    """What the scans add to each cell of ``region``."""
+    far_cells: np.ndarray
+    """Detected cells beyond the window ``(k, 2)``, distinct."""
+    far_values: np.ndarray
+    """What the detections add at ``far_cells``."""
+
+
+def scan_evidence(model: ScanModel, position: Cell, n_scans: int, detections: np.ndarray) -> ScanEvidence:
+    """The evidence of ``n_scans`` scans from ``position`` that detected at ``detections``.
+
+    ``detections`` are ``(k, 2)`` cells, one row per detection (a cell detected in two scans appears
+    twice): log-likelihood ratios of independent scans add, so this is all a receiver needs to rebuild
+    what :meth:`ThreatMap.integrate` added to the scanning drone's own map, to rounding.
+    """
+    b = model.params.b
+    region, miss = _update_window(model, b, position)
+    cells = np.asarray(detections, dtype=np.int64).reshape(-1, 2)
+    extra = model.detection_llr(cells - np.asarray(position))
+    window, far, far_extra = _add_detections(
+        model, b, position, (region[0].start, region[1].start), n_scans * miss, cells, extra
+    )
+    return ScanEvidence(region, window, far, far_extra)
+
+
+def _add_detections(
+    model: ScanModel, b: int, position: Cell, corner: Cell, delta: np.ndarray, cells: np.ndarray, extra: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Add detections at ``cells`` (adding ``extra`` each) to the window's ``delta``; returns ``delta``
+    and the detected cells beyond the window with their summed ``extra``."""
+    if not cells.size:
+        return delta, NO_CELLS, _NO_VALUES
+    near = np.all(np.abs(cells - position) <= model.update_reach, axis=1)
+    local = cells[near] - corner
+    # The same cell may be detected in several scans of a batch: accumulate, not assign.
+    np.add.at(delta, (local[:, 0], local[:, 1]), extra[near])
+    far = ~near
+    if not far.any():
+        return delta, NO_CELLS, _NO_VALUES
+    keys, row = np.unique(cells[far, 0] * b + cells[far, 1], return_inverse=True)
+    far_extra = np.zeros(keys.size)
+    np.add.at(far_extra, row, extra[far])
+    return delta, np.stack(np.divmod(keys, b), axis=1), far_extra
 
 
 def _update_window(model: ScanModel, b: int, position: Cell) -> tuple[tuple[slice, slice], np.ndarray]:

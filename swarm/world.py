@@ -29,10 +29,44 @@ from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.params import SearchParams
 from swarm.policies import Policy, make_policy
 from swarm.sensor import Cell, Sensor, SensorStreams
-from swarm.threatmap import ThreatMap, logit
+from swarm.threatmap import ThreatMap
 
 PAPER_TARGET: Cell = (35, 60)
 """The target cell of the paper's demonstration and Monte Carlo runs (section IV)."""
+
+
+def mission_seeds(
+    seed: int, n_drones: int
+) -> tuple[np.random.SeedSequence, list[tuple[np.random.SeedSequence, np.random.SeedSequence]]]:
+    """The seed tree of a mission: the scenario's seed (target, starts) and each drone's (sensor, policy) seeds.
+
+    Every driver of a mission (:class:`Mission`, the environment, a drone process) takes its seeds from here,
+    so that the same ``seed`` gives the same mission wherever it runs.
+    """
+    scenario, *streams = np.random.SeedSequence(int(seed)).spawn(1 + n_drones)
+    return scenario, [(sensor, policy) for sensor, policy in (stream.spawn(2) for stream in streams)]
+
+
+def verdict(declared: Cell, target: Cell) -> tuple[bool, bool]:
+    """``(correct, within_one)``: the declared cell is the target's, or one of its 8 neighbours at most."""
+    miss = max(abs(declared[0] - target[0]), abs(declared[1] - target[1]))
+    return miss == 0, miss <= 1
+
+
+def travel_time(params: SearchParams, start: Cell, action: Fly | SurfaceMove) -> float:
+    """Duration of a flight (at ``V0``) or a surface move (at ``v0``) from ``start`` to ``action.cell``."""
+    speed = params.V0 if isinstance(action, Fly) else params.v0
+    return params.R0 * math.dist(start, action.cell) / speed
+
+
+def scans_that_fit(params: SearchParams, now: float, horizon: float) -> int:
+    """How many scans of ``τ0`` started at ``now`` end by ``horizon`` (e.g. ``t_max``)."""
+    return math.floor((horizon - now) / params.tau0 + 1e-9)
+
+
+ScanListener = Callable[[int, float, int, np.ndarray], None]
+"""``listener(drone, time, scans, detections)``: ``scans`` scans of ``drone`` ending at ``time`` were
+integrated in its map, detecting at ``detections`` (``(k, 2)`` cells, one row per detection)."""
 
 
 @dataclass
@@ -159,14 +193,13 @@ class Mission:
             raise ValueError("batch_scans=True needs n_drones=1: drones of a team scan one scan per event")
         self.batch_scans = n_drones == 1 if batch_scans is None else batch_scans
         self.sensor = Sensor(params)
-        scenario, *streams = np.random.SeedSequence(self.seed).spawn(1 + n_drones)
+        scenario, streams = mission_seeds(self.seed, n_drones)
         scenario_rng = np.random.default_rng(scenario)
         self.target = _cell(params, "target", target) if target is not None else _random_cell(scenario_rng, params)
         if starts is None:
             starts = [_random_cell(scenario_rng, params) for _ in range(n_drones)]
         self.drones: list[DroneState] = []
-        for i, stream in enumerate(streams):
-            sensor_seed, policy_seed = stream.spawn(2)
+        for i, (sensor_seed, policy_seed) in enumerate(streams):
             start = _cell(params, f"starts[{i}]", starts[i])
             drone = DroneState(
                 position=start,
@@ -181,10 +214,10 @@ class Mission:
             self.drones.append(drone)
         self.time = 0.0
         self.declaration: tuple[float, int, Cell] | None = None
-        self._stop_logodds = logit(1.0 - params.eps)
+        self._stop_logodds = params.stop_logodds
         self._events: list[tuple[float, float, int, int, Any]] = []
         self._order = itertools.count()
-        self._scan_listeners: list[Callable[[int, float], None]] = []
+        self._scan_listeners: list[ScanListener] = []
 
     @property
     def over(self) -> bool:
@@ -197,8 +230,8 @@ class Mission:
             return []
         return [i for i, d in enumerate(self.drones) if not d.busy and not d.stopped]
 
-    def on_scan(self, listener: Callable[[int, float], None]) -> None:
-        """Call ``listener(drone, time)`` after each scan event has updated that drone's map."""
+    def on_scan(self, listener: ScanListener) -> None:
+        """Call ``listener(drone, time, scans, detections)`` after each scan event has updated that drone's map."""
         self._scan_listeners.append(listener)
 
     def call_at(self, time: float, callback: Callable[[float], None]) -> None:
@@ -222,8 +255,7 @@ class Mission:
             if isinstance(action.count, bool) or not isinstance(action.count, int) or action.count < 1:
                 raise ValueError(f"Scan.count={action.count!r} is out of range: count must be an integer >= 1")
             drone.busy = True
-            fit = math.floor((p.t_max - now) / p.tau0 + 1e-9)
-            count = min(action.count, fit)
+            count = min(action.count, scans_that_fit(p, now, p.t_max))
             if count < 1:
                 drone.busy, drone.stopped = False, True
                 return
@@ -236,8 +268,7 @@ class Mission:
             raise ValueError(f"action={action!r} is not a Scan, Fly or SurfaceMove")
         cell = _cell(p, "action cell", action.cell)
         drone.busy = True
-        speed = p.V0 if isinstance(action, Fly) else p.v0
-        end = now + p.R0 * math.dist(drone.position, cell) / speed
+        end = now + travel_time(p, drone.position, type(action)(cell))
         if end > p.t_max:
             drone.busy, drone.stopped = False, True
             return
@@ -287,7 +318,7 @@ class Mission:
     def _scan(self, i: int, start: float, batch: int, left: int, action: Scan, horizon: float) -> None:
         p = self.params
         drone = self.drones[i]
-        count = min(batch, math.floor((horizon - start) / p.tau0 + 1e-9))
+        count = min(batch, scans_that_fit(p, start, horizon))
         if count < 1:
             drone.busy = False
             return
@@ -300,8 +331,10 @@ class Mission:
         if self.record:
             drone.log.path.append((now, *drone.position, "scan"))
             drone.log.entropy.append((now, drone.threat_map.entropy()))
-        for listener in self._scan_listeners:
-            listener(i, now)
+        if self._scan_listeners:
+            detections = report.cells[report.scan < done]
+            for listener in self._scan_listeners:
+                listener(i, now, done, detections)
         if stopped:
             self._declare(i, now)
             return
@@ -338,7 +371,7 @@ class Mission:
                 maps=maps,
             )
         now, i, cell = self.declaration
-        miss = max(abs(cell[0] - self.target[0]), abs(cell[1] - self.target[1]))
+        correct, within_one = verdict(cell, self.target)
         return SearchResult(
             seed=self.seed,
             target=self.target,
@@ -346,8 +379,8 @@ class Mission:
             declared=True,
             declared_cell=cell,
             declared_by=i,
-            correct=miss == 0,
-            within_one=miss <= 1,
+            correct=correct,
+            within_one=within_one,
             drones=logs,
             maps=maps,
         )
