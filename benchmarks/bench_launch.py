@@ -1,6 +1,6 @@
 """Seeded missions of drones as separate processes (Zenoh on loopback) beside the same missions in the env.
 
-    python benchmarks/bench_launch.py [--drones 4] [--missions 20] [--insecure] [--json]
+    python benchmarks/bench_launch.py [--drones 4] [--missions 20] [--insecure] [--lockstep] [--json]
 
 Runs ``swarm-search launch --drones N --seed s --key-file K --json`` for ``s = 0 .. missions-1`` (a fresh
 random mission key in a temporary file; ``--insecure`` runs without one) and reports how many found the
@@ -9,8 +9,11 @@ target and declared the correct cell, the mean search time with its 95 % interva
 seeds through ``ThreatSearchEnv`` as the agents fly (full fusion and intents: mode ``fusion+intent``),
 one mission at a time in this process: their mean
 search time, their wall time per mission, and the paired difference of search times (process minus env,
-seed by seed) with its 95 % interval. Processes are not bit-for-bit reproducible (what a drone has
-received when it decides depends on scheduling), so the missions agree in distribution, not one by one.
+seed by seed) with its 95 % interval. Free-running processes are not bit-for-bit reproducible (what a
+drone has received when it decides depends on scheduling), so those missions agree in distribution, not
+one by one. With ``--lockstep`` the world grants each drone's steps by conservative synchronisation, and
+every mission must be the env's: ``identical`` counts the missions whose search time and declared cell
+equal the env's, ``identical_messages`` those whose number of evidence and intent messages does too.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=240.0, help="per mission, seconds")
     parser.add_argument("--insecure", action="store_true", help="run the missions without a key")
     parser.add_argument("--max-lead", type=float, default=None, help="launch's --max-lead (default: launch's)")
+    parser.add_argument("--lockstep", action="store_true", help="run the missions in lockstep (launch --lockstep)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
@@ -54,6 +58,8 @@ def main() -> None:
         keys = ["--insecure"] if args.insecure else ["--key-file", str(key_file)]
         if args.max_lead is not None:
             keys += ["--max-lead", str(args.max_lead)]
+        if args.lockstep:
+            keys.append("--lockstep")
         for seed in range(args.missions):
             command = [str(SCRIPT), "launch", "--drones", str(args.drones), "--seed", str(seed), *keys, "--json"]
             done = subprocess.run(
@@ -73,10 +79,20 @@ def main() -> None:
     both = [(r["search_time"], e["search_time"]) for r, e in zip(rows, env_rows) if r["found"] and e["declared"]]
     diff, diff_low, diff_high = _ci([p - e for p, e in both])
     walls = [r["wall_seconds"] for r in rows]
+    same = [
+        r["found"] == bool(e["declared"])
+        and r["search_time"] == e["search_time"]
+        and (not r["found"] or list(r["declared_cell"]) == [e["declared_x"], e["declared_y"]])
+        for r, e in zip(rows, env_rows)
+    ]
+    messages = [sum(d.get("published", 0) for d in r["drones"]) == e["messages_sent"] for r, e in zip(rows, env_rows)]
     out = {
         "benchmark": "launch",
         "drones": args.drones,
         "missions": args.missions,
+        "lockstep": args.lockstep,
+        "identical": sum(same),
+        "identical_messages": sum(s and m for s, m in zip(same, messages)),
         "secure": not args.insecure,
         "found": len(found),
         "correct": sum(bool(r["correct"]) for r in rows),
@@ -107,6 +123,10 @@ def main() -> None:
     )
     print(
         f"paired difference, processes minus env: {diff:.1f} [{diff_low:.1f}, {diff_high:.1f}] ({len(both)} missions)"
+    )
+    print(
+        f"identical to the env (search time and declared cell): {out['identical']} of {args.missions}; with the "
+        f"same number of messages too: {out['identical_messages']}" + (" (lockstep)" if args.lockstep else "")
     )
 
 

@@ -1,39 +1,38 @@
-"""Benchmark of the wire: message sizes in seeded missions, and evidence latency between two processes.
+"""Benchmark of the wire: message sizes in seeded missions, fusion's exactness, and evidence latency.
 
     python benchmarks/bench_wire.py                        # human-readable
     python benchmarks/bench_wire.py --json                 # one JSON object
     python benchmarks/bench_wire.py --seeds 5 --messages 2000 --interval 0.001
 
 1. ``sizes``: ``--seeds`` seeded missions of 4 and 8 drones (``--drones``) through ``ThreatSearchEnv``
-   with full fusion (``CommModel()``: every drone hears every other, a keyframe every 20 evidence
-   messages, at most one evidence message per 5 units of simulated time) and intents, run by the
-   paper's policy as ``benchmarks/bench_env.py`` runs them. Every broadcast is recorded as the bytes
-   the in-process bus carries (the codec's, untagged: a mission key adds 32 bytes to each) and decoded
-   again to sort it by kind; the totals are checked against the bus's per-drone counters. Per kind:
-   messages, mean and median bytes per message, and messages and bytes per drone per unit of simulated
-   time (the summed bytes over drones times the summed mission times). ``naive`` is what sending the
-   whole map (a keyframe) in place of every evidence message would cost, and ``sparse_over_naive``
-   the ratio of the evidence bytes actually sent to that.
-2. ``latency``: two OS processes on loopback over Zenoh (peers, ``tcp/127.0.0.1``, multicast
-   scouting off). Process A (this one) puts ``--messages`` sparse evidence messages taken from a
-   recorded mission, tagged with a mission key, one every ``--interval`` seconds, through
-   :meth:`ZenohBus.publish <comms.zenoh_bus.ZenohBus.publish>`; process B drains its
-   :class:`~comms.zenoh_bus.ZenohBus` in a busy loop, decodes each with a keyed
-   :class:`~comms.codec.Decoder`, fuses it into a :class:`~swarm.fusion.Fusion` over a 100 x 100
-   :class:`~swarm.threatmap.ThreatMap`, and replies with an 88-byte tagged pose message. The same
-   for ``--keyframes`` keyframes (every ``--keyframe-interval`` seconds). CLOCK_MONOTONIC is one clock
-   for all processes of a Linux machine, so besides RTT/2 the one-way times are measured directly: A
-   stamps the message (its ``time`` field) before encoding it, B stamps when its drain returned it and
-   when it is fused, and A when the reply is drained. Reported in microseconds: p50, p99 and max of
-   ``rtt_half``, ``a_to_b_received`` (encode + tag + put + Zenoh + drain), ``a_to_b_fused`` (the same
-   plus check of the tag, decode and fusion: the evidence latency) and ``b_fused_to_a`` (the reply's
-   way back). ``throughput``: the same sparse messages put back to back; messages/s from the first put
-   to the reply to the last (bounded by B's decode and fusion). Both processes busy-poll by default
-   (``--poll-sleep 0``): the lowest medians; a short sleep on an empty drain (``--poll-sleep 1e-4``) adds
-   about as much to the medians and, on a loaded machine, shortens the tails. Load on the machine (its
-   1-minute load average is reported) stretches the tails most.
+   (random targets) with full fusion (``CommModel()``: every drone hears every other; a drone's scans at one cell go out
+   as one PHASE message when it leaves the cell; every 20th evidence message is its whole LOG) and
+   intents, run by the team policy as ``swarm-search scaling`` runs it. Every broadcast is recorded as
+   the bytes the in-process bus carries and encoded again with a 32-byte mission key, so that the sizes
+   include the 16-byte tag a keyed mission adds; the untagged totals are checked against the bus's
+   counters. Per kind: messages, mean and max bytes, messages and bytes per drone per unit of simulated
+   time. ``phase_message_bytes_mean`` / ``_max`` are the tagged PHASE messages' sizes, and
+   ``evidence_bytes_per_phase`` every evidence byte (PHASE and LOG) over the sensing phases made (the
+   batches in the drones' logs). ``keyframe_bytes_mean`` is the mean size of a drone's whole LOG at the
+   end of its mission (tagged): the largest keyframe of the mission, and what a late joiner is served.
+   ``v1_equivalent_bytes_mean`` is what the version-1 wire would have
+   sent for the same phases: a 44-byte header, 12 bytes per map cell the phase changed, a 32-byte tag.
+2. ``fusion_max_abs_error``: at the end of each mission every drone's pending scans are flushed and
+   every message delivered to every drone; the largest difference between a drone's map and the
+   centralised one (prior plus every drone's own evidence), over drones and missions.
+3. ``latency``: two OS processes on loopback over Zenoh (peers, ``tcp/127.0.0.1``, multicast scouting
+   off). Process A (this one) puts ``--messages`` tagged PHASE messages taken from a recorded mission,
+   one every ``--interval`` seconds, stamping each (its ``time`` field) before encoding it; process B
+   drains its :class:`~comms.zenoh_bus.ZenohBus` in a busy loop, checks and decodes each with a keyed
+   :class:`~comms.codec.Decoder`, fuses it into a :class:`~swarm.fusion.Fusion`, and replies with a tagged
+   POSE of the same seq. CLOCK_MONOTONIC is one clock for all processes of a Linux machine, so B measures
+   the one-way times itself: ``a_to_b_received`` (encode + tag + put + Zenoh + drain) and
+   ``a_to_b_fused`` (the same plus tag check, decode and fusion: the evidence latency); A measures
+   ``rtt_half``. Reported in microseconds: p50, p99, max. ``throughput``: the same messages back to
+   back, messages/s from the first put to the reply to the last. Both processes busy-poll by default
+   (``--poll-sleep 0``). Load on the machine (its 1-minute load average is reported) stretches the tails.
 
-The wall time of 4-drone missions as processes against the env is ``benchmarks/bench_launch.py``'s.
+The wall time of missions as processes against the env is ``benchmarks/bench_launch.py``'s.
 """
 
 from __future__ import annotations
@@ -55,21 +54,20 @@ import numpy as np
 import zenoh
 
 from comms.bus import CommModel
-from comms.codec import HEADER_SIZE, TAG_SIZE, Decoder, decode, encode
-from comms.evidence import message_to_update
+from comms.codec import TAG_SIZE, Decoder, decode, encode
 from comms.launch import free_ports
-from comms.message import Kind, Message
+from comms.message import Kind, Message, Phase
 from comms.zenoh_bus import ZenohBus, make_config
 from envs import ThreatSearchEnv, rollout
-from swarm import PAPER_TARGET, SearchParams
-from swarm.fusion import Fusion
+from swarm import SearchParams
+from swarm.fusion import Fusion, centralised_logodds
 from swarm.policies import team_policy_kwargs
-from swarm.threatmap import ThreatMap
+from swarm.threatmap import ThreatMap, scan_evidence
 
 PARAMS = SearchParams()
-SHAPE = (PARAMS.b, PARAMS.b)
-KEYFRAME_BYTES = HEADER_SIZE + 8 * PARAMS.C
-"""Size of an untagged keyframe of the grid: the whole map."""
+FINGERPRINT = PARAMS.fingerprint()
+V1_HEADER, V1_CELL, V1_TAG = 44, 12, 32
+"""Sizes of the version-1 wire (cell values on the wire), for the comparison."""
 
 
 def clock() -> float:
@@ -77,7 +75,7 @@ def clock() -> float:
     return time.clock_gettime(time.CLOCK_MONOTONIC)
 
 
-# --- 1. sizes ----------------------------------------------------------------------------------------
+# --- 1. sizes and 2. exactness ----------------------------------------------------------------------
 
 
 class RecordingEnv(ThreatSearchEnv):
@@ -100,58 +98,78 @@ def _stats(sizes: list[int], n_drones: int, sim_time: float) -> dict[str, float]
     return {
         "messages": len(sizes),
         "mean_bytes": statistics.mean(sizes) if sizes else 0.0,
-        "median_bytes": statistics.median(sizes) if sizes else 0.0,
+        "max_bytes": max(sizes, default=0),
         "messages_per_drone_second": len(sizes) / (n_drones * sim_time),
         "bytes_per_drone_second": sum(sizes) / (n_drones * sim_time),
     }
 
 
-def missions(n_drones: int, seeds: int) -> tuple[list[Message], float, int]:
-    """The messages broadcast in ``seeds`` seeded missions, the summed mission time, and bytes by counters."""
-    env = RecordingEnv(n_drones=n_drones, params=PARAMS, comm=CommModel(), intents=True, target=PAPER_TARGET)
-    out: list[Message] = []
+def _v1_bytes(message: Message) -> int:
+    """The version-1 size of a PHASE's evidence: the map cells its batch changes, 12 bytes each."""
+    (batch,) = message.batches
+    evidence = scan_evidence(ThreatMap(PARAMS).model, batch.position, batch.scans, batch.detections)
+    changed = int(np.count_nonzero(evidence.window)) + len(evidence.far_cells)
+    return V1_HEADER + V1_CELL * changed + V1_TAG
+
+
+def _fused_error(env: RecordingEnv) -> float:
+    """Flush every drone, deliver everything to everyone; the largest |fused - centralised| over the drones."""
+    peers = env.peers
+    now = env.mission.time
+    for i, peer in enumerate(peers):
+        for outgoing in peer.flush(now):
+            for j, other in enumerate(peers):
+                if j != i:
+                    other.hear(outgoing.data)
+        for _, _, data in env.sent:
+            peer.hear(data)
+    for peer in peers:
+        peer.take_in(float("inf"))
+    drones = env.mission.drones
+    central = centralised_logodds(drones[0].threat_map.prior, [d.threat_map.own for d in drones])
+    return max(float(np.max(np.abs(d.threat_map.logodds - central))) for d in drones)
+
+
+def missions(n_drones: int, seeds: int, key: bytes) -> dict[str, Any]:
+    """Tagged message sizes, phases made and fusion's error over ``seeds`` seeded missions."""
+    env = RecordingEnv(n_drones=n_drones, params=PARAMS, comm=CommModel(), intents=True)
+    by_kind: dict[str, list[int]] = {kind.name.lower(): [] for kind in Kind}
+    v1: list[int] = []
     sim_time = 0.0
-    counted = 0
+    phases = 0
+    error = 0.0
+    final_logs: list[int] = []
+    pool: list[Message] = []
     for seed in range(seeds):
         rollout(env, seed=seed, **team_policy_kwargs(PARAMS))
         sim_time += env.mission.time
-        counted += sum(c.bytes_sent for c in env.bus.counters)
         if sum(len(data) for _, _, data in env.sent) != sum(c.bytes_sent for c in env.bus.counters):
             raise RuntimeError("the recorded broadcasts and the bus's counters disagree")
-        out += [decode(data, shape=SHAPE) for _, _, data in env.sent]
-    return out, sim_time, counted
-
-
-def sizes(n_drones: int, seeds: int) -> tuple[dict[str, Any], list[Message]]:
-    """Size statistics of ``seeds`` missions of ``n_drones`` drones, and their messages."""
-    messages, sim_time, counted = missions(n_drones, seeds)
-    by_kind: dict[str, list[int]] = {kind.name.lower(): [] for kind in Kind}
-    cells: list[int] = []
-    for message in messages:
-        by_kind[message.kind.name.lower()].append(HEADER_SIZE + 4 * message.cells.size + 8 * message.values.size)
-        if message.kind is Kind.EVIDENCE:
-            cells.append(message.cells.size)
-    evidence = by_kind["evidence"] + by_kind["keyframe"]
-    naive = len(evidence) * KEYFRAME_BYTES
-    out: dict[str, Any] = {
+        for _, _, data in env.sent:
+            message = decode(data, b=PARAMS.b, params=FINGERPRINT)
+            by_kind[message.kind.name.lower()].append(len(encode(message, key)))
+            if message.kind is Kind.PHASE:
+                v1.append(_v1_bytes(message))
+                pool.append(message)
+        error = max(error, _fused_error(env))
+        phases += sum(len(peer.fusion.log) for peer in env.peers)
+        final_logs += [len(data) for data in (peer.keyframe(env.mission.time) for peer in env.peers) if data]
+    evidence = by_kind["phase"] + by_kind["log"]
+    return {
         "drones": n_drones,
         "seeds": seeds,
         "sim_time": sim_time,
-        "bytes_by_bus_counters": counted,
+        "phases": phases,
         **{kind: _stats(s, n_drones, sim_time) for kind, s in by_kind.items() if s},
-        "sparse_cells_mean": statistics.mean(cells) if cells else 0.0,
-        "sparse_cells_median": statistics.median(cells) if cells else 0.0,
-        "evidence_and_keyframes": _stats(evidence, n_drones, sim_time),
-        "all": _stats([len(encode(m)) for m in messages], n_drones, sim_time),
-        "keyframe_bytes": KEYFRAME_BYTES,
-        "naive_bytes_per_drone_second": naive / (n_drones * sim_time),
-        "naive_every_period_bytes_per_drone_second": KEYFRAME_BYTES / CommModel().period,
-        "sparse_over_naive": sum(evidence) / naive,
+        "evidence_bytes_per_phase": sum(evidence) / max(phases, 1),
+        "v1_equivalent_bytes_mean": statistics.mean(v1) if v1 else 0.0,
+        "final_log_bytes_mean": statistics.mean(final_logs) + TAG_SIZE if final_logs else 0.0,
+        "fusion_max_abs_error": error,
+        "_pool": pool,
     }
-    return out, messages
 
 
-# --- 2. latency --------------------------------------------------------------------------------------
+# --- 3. latency --------------------------------------------------------------------------------------
 
 
 def _config(listen: int, connect: int | None = None) -> zenoh.Config:
@@ -182,12 +200,19 @@ def _bus(mission: int, drone: int, channel: str, connect: int | None = None) -> 
     raise RuntimeError("no free port in 5 tries")
 
 
+def _pose(mission: int, seq: int, stamp: float) -> Message:
+    return Message.pose(
+        mission=mission, params=FINGERPRINT, origin=1, seq=seq, time=stamp, b=PARAMS.b, cell=(0, 0), phase=Phase.SCAN
+    )
+
+
 def echo(args: argparse.Namespace) -> None:
-    """Process B: decode, fuse and answer every evidence message until A's bus goes away."""
+    """Process B: check, decode, fuse and answer every evidence message until A's bus goes away."""
     key = bytes.fromhex(args.key)
-    decoder = Decoder(SHAPE, key=key)
+    decoder = Decoder(PARAMS.b, params=FINGERPRINT, key=key)
     fusion = Fusion(1, ThreatMap(PARAMS))
     busy = 0.0
+    one_way: dict[int, tuple[float, float]] = {}
     with _bus(args.mission, 1, "evidence", connect=args.connect) as (bus, _):
         deadline = clock() + args.child_timeout
         seen = False
@@ -197,13 +222,13 @@ def echo(args: argparse.Namespace) -> None:
             for _, _, data in items:
                 start = clock()
                 message = decoder.decode(data)
-                if message is None or message.kind not in (Kind.EVIDENCE, Kind.KEYFRAME):
+                if message is None or message.kind not in (Kind.PHASE, Kind.LOG):
                     continue
-                fusion.receive(message_to_update(message))
+                fusion.receive(message.update())
                 fused = clock()
                 busy += fused - start
-                reply = Message(Kind.POSE, args.mission, 1, 1, message.seq, fused, SHAPE, [0], [received])
-                bus.publish("pose", encode(reply, key))
+                one_way[message.seq] = (received - message.time, fused - message.time)
+                bus.publish("pose", encode(_pose(args.mission, message.seq, fused), key))
             if items:
                 continue
             if args.poll_sleep:
@@ -221,6 +246,7 @@ def echo(args: argparse.Namespace) -> None:
                 "fused": fusion.received,
                 "applied": fusion.applied,
                 "decode_and_fuse_seconds_total": busy,
+                "one_way": {str(seq): times for seq, times in one_way.items()},
             }
         )
     )
@@ -240,11 +266,12 @@ class _Link:
 
     def __init__(self, bus: ZenohBus, mission: int, key: bytes, poll_sleep: float) -> None:
         self.bus, self.mission, self.key, self.poll_sleep = bus, mission, key, poll_sleep
-        self.decoder = Decoder(SHAPE, key=key)
+        self.decoder = Decoder(PARAMS.b, params=FINGERPRINT, key=key)
         self.seq = 0
         self.sent: dict[int, float] = {}
-        self.replies: dict[int, tuple[float, float, float]] = {}
-        """seq -> (B's drain time, B's fused time, A's drain time of the reply)."""
+        self.sizes: dict[int, int] = {}
+        self.replies: dict[int, float] = {}
+        """seq -> A's drain time of the reply."""
 
     def poll(self) -> None:
         items = self.bus.drain()
@@ -254,28 +281,19 @@ class _Link:
             back = clock()
             reply = self.decoder.decode(data)
             if reply is not None and reply.kind is Kind.POSE:
-                self.replies[reply.seq] = (float(reply.values[0]), reply.time, back)
+                self.replies[reply.seq] = back
 
     def put(self, message: Message) -> int:
-        """Put ``message`` with the next seq and the time stamp now; its seq."""
+        """Put ``message``'s batch with the next seq and the time stamp now; its seq."""
         seq, self.seq = self.seq, self.seq + 1
+        (batch,) = message.batches
+        renumbered = type(batch)(seq, batch.position, batch.scans, batch.detections)
         stamp = clock()
-        if message.kind is Kind.KEYFRAME:
-            out = Message.keyframe(
-                mission=self.mission, origin=0, seq=seq, time=stamp, evidence=message.values.reshape(SHAPE)
-            )
-        else:
-            out = Message.evidence(
-                mission=self.mission,
-                origin=0,
-                seq=seq,
-                time=stamp,
-                shape=SHAPE,
-                cells=message.cells,
-                values=message.values,
-            )
-        self.bus.publish("evidence", encode(out, self.key))
+        out = Message(Kind.PHASE, self.mission, FINGERPRINT, 0, 0, seq, stamp, PARAMS.b, (renumbered,))
+        data = encode(out, self.key)
+        self.bus.publish("evidence", data)
         self.sent[seq] = stamp
+        self.sizes[seq] = len(data)
         return seq
 
     def wait(self, seqs: list[int], timeout: float) -> None:
@@ -283,8 +301,8 @@ class _Link:
         while not all(s in self.replies for s in seqs) and clock() < deadline:
             self.poll()
 
-    def series(self, pool: list[Message], n: int, interval: float) -> dict[str, Any]:
-        """``n`` messages of ``pool`` (cyclically), one every ``interval`` seconds; one-way times."""
+    def series(self, pool: list[Message], n: int, interval: float) -> list[int]:
+        """``n`` messages of ``pool`` (cyclically), one every ``interval`` seconds; their seqs."""
         seqs = []
         start = clock()
         for i in range(n):
@@ -293,22 +311,9 @@ class _Link:
                 self.poll()
             seqs.append(self.put(pool[i % len(pool)]))
         self.wait(seqs, timeout=10.0)
-        done = [s for s in seqs if s in self.replies]
-        if not done:
+        if not any(s in self.replies for s in seqs):
             raise RuntimeError("no replies: process B did not answer")
-        out: dict[str, Any] = {"sent": n, "replied": len(done), "interval_s": interval}
-        out["bytes_mean"] = statistics.mean(
-            HEADER_SIZE + 4 * m.cells.size + 8 * m.values.size + TAG_SIZE
-            for m in (pool[i % len(pool)] for i in range(n))
-        )
-        parts = {
-            "rtt_half": [(self.replies[s][2] - self.sent[s]) / 2 for s in done],
-            "a_to_b_received": [self.replies[s][0] - self.sent[s] for s in done],
-            "a_to_b_fused": [self.replies[s][1] - self.sent[s] for s in done],
-            "b_fused_to_a": [self.replies[s][2] - self.replies[s][1] for s in done],
-        }
-        out.update({name: _percentiles(values) for name, values in parts.items()})
-        return out
+        return seqs
 
     def throughput(self, pool: list[Message], n: int) -> dict[str, Any]:
         start = clock()
@@ -317,24 +322,17 @@ class _Link:
         self.wait(seqs, timeout=30.0)
         if seqs[-1] not in self.replies:
             raise RuntimeError("the last message of the throughput run got no reply")
-        elapsed = self.replies[seqs[-1]][2] - start
-        size = sum(
-            HEADER_SIZE + 4 * m.cells.size + 8 * m.values.size + TAG_SIZE
-            for m in (pool[i % len(pool)] for i in range(n))
-        )
+        elapsed = self.replies[seqs[-1]] - start
         return {
             "messages": n,
             "replied": sum(s in self.replies for s in seqs),
             "messages_per_second": n / elapsed,
-            "mb_per_second": size / elapsed / 1e6,
             "put_messages_per_second": n / put,
         }
 
 
-def latency(messages: list[Message], args: argparse.Namespace) -> dict[str, Any]:
-    """Process A's measurements against a process B started here (and always stopped)."""
-    sparse = [m for m in messages if m.kind is Kind.EVIDENCE and m.cells.size]
-    keyframes = [m for m in messages if m.kind is Kind.KEYFRAME]
+def latency(pool: list[Message], args: argparse.Namespace) -> dict[str, Any]:
+    """Process A's and B's measurements, B started here (and always stopped)."""
     key = secrets.token_bytes(32)
     mission = secrets.randbelow(2**32)
     child: subprocess.Popen[str] | None = None
@@ -355,75 +353,92 @@ def latency(messages: list[Message], args: argparse.Namespace) -> dict[str, Any]
             while not any(s in link.replies for s in warm):
                 if clock() > deadline:
                     raise RuntimeError("process B does not answer")
-                warm.append(link.put(sparse[len(warm) % len(sparse)]))
+                warm.append(link.put(pool[len(warm) % len(pool)]))
                 link.wait(warm, timeout=0.05)
-            link.series(sparse, 200, args.interval)  # warm-up, not reported
-            out = {
-                "sparse": link.series(sparse, args.messages, args.interval),
-                "keyframe": link.series(keyframes, args.keyframes, args.keyframe_interval),
-                "throughput_sparse": link.throughput(sparse, args.messages),
-                "throughput_keyframe": link.throughput(keyframes, args.keyframes),
-                "poll_sleep_s": args.poll_sleep,
-            }
+            link.series(pool, 200, args.interval)  # warm-up, not reported
+            timed = link.series(pool, args.messages, args.interval)
+            throughput = link.throughput(pool, args.messages)
         # A's bus is closed: its liveliness token is gone, B sees it, prints its counts and exits
         stdout, _ = child.communicate(timeout=10)
     finally:
         if child is not None and child.poll() is None:
             child.kill()
             child.wait()
-    out["process_b"] = json.loads(stdout.strip().splitlines()[-1]) if stdout.strip() else None
-    return out
+    b = json.loads(stdout.strip().splitlines()[-1]) if stdout.strip() else {}
+    one_way = {int(seq): times for seq, times in b.pop("one_way", {}).items()}
+    done = [s for s in timed if s in link.replies and s in one_way]
+    if not done:
+        raise RuntimeError("process B reported no timed message")
+    return {
+        "sent": len(timed),
+        "replied": len(done),
+        "interval_s": args.interval,
+        "bytes_mean": statistics.mean(link.sizes[s] for s in timed),
+        "rtt_half": _percentiles([(link.replies[s] - link.sent[s]) / 2 for s in done]),
+        "a_to_b_received": _percentiles([one_way[s][0] for s in done]),
+        "a_to_b_fused": _percentiles([one_way[s][1] for s in done]),
+        "throughput": throughput,
+        "poll_sleep_s": args.poll_sleep,
+        "process_b": b,
+    }
 
 
 # --- main --------------------------------------------------------------------------------------------
 
 
+def summary(sizes: dict[int, dict[str, Any]], latency: dict[str, Any] | None) -> dict[str, Any]:
+    """The headline figures over every swarm size (the keys the README and the issue quote)."""
+    phases = [r["phase"] for r in sizes.values() if "phase" in r]
+    count = sum(p["messages"] for p in phases)
+    out = {
+        "phase_message_bytes_mean": sum(p["mean_bytes"] * p["messages"] for p in phases) / max(count, 1),
+        "phase_message_bytes_max": max((p["max_bytes"] for p in phases), default=0),
+        "keyframe_bytes_mean": statistics.mean(r["final_log_bytes_mean"] for r in sizes.values()),
+        "evidence_bytes_per_phase": sum(r["evidence_bytes_per_phase"] * r["phases"] for r in sizes.values())
+        / max(sum(r["phases"] for r in sizes.values()), 1),
+        "v1_equivalent_bytes_mean": sum(r["v1_equivalent_bytes_mean"] * r["phase"]["messages"] for r in sizes.values())
+        / max(count, 1),
+        "fusion_max_abs_error": max(r["fusion_max_abs_error"] for r in sizes.values()),
+        "tag_bytes": TAG_SIZE,
+    }
+    out["v1_over_v2"] = out["v1_equivalent_bytes_mean"] / out["phase_message_bytes_mean"]
+    if latency is not None:
+        out["evidence_latency_p50_us"] = latency["a_to_b_fused"]["p50_us"]
+        out["evidence_latency_p99_us"] = latency["a_to_b_fused"]["p99_us"]
+    return out
+
+
 def _print(results: dict[str, Any]) -> None:
     for n, r in results["sizes"].items():
-        print(f"{n} drones, {r['seeds']} missions, {r['sim_time']:.0f} units of simulated time in all:")
-        for kind in ("evidence", "keyframe", "intent", "pose"):
+        print(f"{n} drones, {r['seeds']} missions, {r['sim_time']:.0f} units of simulated time, {r['phases']} phases:")
+        for kind in ("phase", "log", "intent", "pose"):
             if kind in r:
                 k = r[kind]
                 print(
-                    f"  {kind:<9} {k['messages']:>6} msgs  mean {k['mean_bytes']:>8.0f} B  median"
-                    f" {k['median_bytes']:>8.0f} B  {k['messages_per_drone_second']:.3f} msg/drone/s"
-                    f"  {k['bytes_per_drone_second']:>7.0f} B/drone/s"
+                    f"  {kind:<7} {k['messages']:>6} msgs  mean {k['mean_bytes']:>7.1f} B  max {k['max_bytes']:>6} B"
+                    f"  {k['messages_per_drone_second']:.3f} msg/drone/s  {k['bytes_per_drone_second']:>7.1f} B/drone/s"
                 )
         print(
-            f"  sparse messages carry {r['sparse_cells_mean']:.0f} cells on average (median"
-            f" {r['sparse_cells_median']:.0f}); a keyframe is {r['keyframe_bytes']} B"
+            f"  evidence (PHASE + LOG) {r['evidence_bytes_per_phase']:.1f} B per phase; the v1 wire:"
+            f" {r['v1_equivalent_bytes_mean']:.0f} B per PHASE; fusion error {r['fusion_max_abs_error']:.2e}"
         )
-        e = r["evidence_and_keyframes"]
-        print(
-            f"  evidence + keyframes {e['bytes_per_drone_second']:.0f} B/drone/s; the whole map instead of each:"
-            f" {r['naive_bytes_per_drone_second']:.0f} B/drone/s (every period:"
-            f" {r['naive_every_period_bytes_per_drone_second']:.0f}); sparse/naive = {r['sparse_over_naive']:.3f}"
-        )
+    s = results["summary"]
+    print(
+        f"PHASE mean {s['phase_message_bytes_mean']:.1f} B (max {s['phase_message_bytes_max']}), LOG mean"
+        f" {s['keyframe_bytes_mean']:.0f} B, tag {s['tag_bytes']} B included; v1/v2 = {s['v1_over_v2']:.0f}x;"
+        f" fused vs centralised max |error| {s['fusion_max_abs_error']:.2e}"
+    )
     if "latency" in results:
         lat = results["latency"]
-        for name in ("sparse", "keyframe"):
-            s = lat[name]
-            print(
-                f"{name}: {s['replied']}/{s['sent']} messages of {s['bytes_mean']:.0f} B (tagged), one every"
-                f" {1e3 * s['interval_s']:.1f} ms; microseconds p50 / p99 / max:"
-            )
-            for part in ("rtt_half", "a_to_b_received", "a_to_b_fused", "b_fused_to_a"):
-                p = s[part]
-                print(f"  {part:<16} {p['p50_us']:>8.0f} {p['p99_us']:>8.0f} {p['max_us']:>8.0f}")
-        for name in ("sparse", "keyframe"):
-            t = lat[f"throughput_{name}"]
-            print(
-                f"throughput ({name}, back to back): {t['messages_per_second']:.0f} messages/s,"
-                f" {t['mb_per_second']:.1f} MB/s fused at B ({t['replied']}/{t['messages']} replies);"
-                f" puts at A {t['put_messages_per_second']:.0f}/s"
-            )
-        b = lat["process_b"]
-        if b:
-            print(
-                f"process B: {b['accepted']} accepted, {b['rejected']} rejected, {b['applied']} changed its map;"
-                f" tag check, decode and fusion {1e6 * b['decode_and_fuse_seconds_total'] / max(b['accepted'], 1):.0f}"
-                " us per message (mean)"
-            )
+        print(
+            f"latency: {lat['replied']}/{lat['sent']} PHASE messages of {lat['bytes_mean']:.0f} B (tagged), one every"
+            f" {1e3 * lat['interval_s']:.1f} ms; microseconds p50 / p99 / max:"
+        )
+        for part in ("rtt_half", "a_to_b_received", "a_to_b_fused"):
+            p = lat[part]
+            print(f"  {part:<16} {p['p50_us']:>8.0f} {p['p99_us']:>8.0f} {p['max_us']:>8.0f}")
+        t = lat["throughput"]
+        print(f"throughput (back to back): {t['messages_per_second']:.0f} messages/s fused at B")
     print(f"{results['cpus']} CPUs, load average {results['load_average_1min']:.2f} (1 min, at the end)")
 
 
@@ -431,14 +446,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=5, help="missions per swarm size (default: 5)")
     parser.add_argument("--drones", type=int, nargs="+", default=[4, 8], help="swarm sizes (default: 4 8)")
-    parser.add_argument("--messages", type=int, default=2000, help="sparse messages timed (default: 2000)")
-    parser.add_argument("--interval", type=float, default=1e-3, help="seconds between sparse messages (1e-3)")
-    parser.add_argument("--keyframes", type=int, default=500, help="keyframes timed (default: 500)")
-    parser.add_argument("--keyframe-interval", type=float, default=2e-3, help="seconds between keyframes (2e-3)")
+    parser.add_argument("--messages", type=int, default=2000, help="PHASE messages timed (default: 2000)")
+    parser.add_argument("--interval", type=float, default=1e-3, help="seconds between timed messages (1e-3)")
     parser.add_argument(
         "--poll-sleep", type=float, default=0.0, help="seconds both processes sleep on an empty drain (0: busy poll)"
     )
-    parser.add_argument("--no-latency", action="store_true", help="only the sizes")
+    parser.add_argument("--no-latency", action="store_true", help="only the sizes and exactness")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--mission", type=int, help=argparse.SUPPRESS)
@@ -451,12 +464,17 @@ def main() -> None:
         return
 
     results: dict[str, Any] = {"benchmark": "wire", "cpus": os.cpu_count(), "sizes": {}}
-    recorded: list[Message] = []
+    key = secrets.token_bytes(32)
+    pool: list[Message] = []
     for n in args.drones:
-        results["sizes"][n], messages = sizes(n, args.seeds)
-        recorded = recorded or messages
-    if not args.no_latency:
-        results["latency"] = latency(recorded, args)
+        results["sizes"][n] = missions(n, args.seeds, key)
+        pool = pool or results["sizes"][n]["_pool"]
+        del results["sizes"][n]["_pool"]
+    lat = None if args.no_latency else latency(pool, args)
+    if lat is not None:
+        results["latency"] = lat
+    results["summary"] = summary(results["sizes"], lat)
+    results.update(results["summary"])
     results["load_average_1min"] = os.getloadavg()[0]  # other processes on the machine stretch the tails
     if args.json:
         print(json.dumps(results))

@@ -34,29 +34,33 @@ The values the receivers' maps get are computed from the scans, not carried: the
 on the wire, the parameter fingerprint stands for it and for everything else the evidence of a scan
 depends on (``params_mismatch`` when it differs from the receiver's).
 
-:func:`decode` checks, in this order, and raises :class:`DecodeError` with the first failing reason:
+:func:`decode` checks, in this order, and raises :class:`DecodeError` with the first failing reason
+(``docs/wire.md`` §5 has the same table with every detail):
 
-| reason            | the bytes are rejected when                                                 |
-|-------------------|-----------------------------------------------------------------------------|
-| ``too_short``     | shorter than the header                                                     |
-| ``too_long``      | longer than ``max_bytes`` (checked before anything else is read)            |
-| ``bad_version``   | the version nibble is not 2                                                 |
-| ``bad_kind``      | the kind nibble is not one of :class:`~comms.message.Kind`                  |
-| ``bad_flags``     | a flag bit is set that this decoder does not implement                      |
-| ``untagged``      | the decoder has a key and the message carries no tag                        |
-| ``length_mismatch`` | the length does not fit the kind's payload (and the tag)                  |
-| ``bad_tag``       | the tag is not the HMAC-SHA256 (first 16 bytes) of the rest under the key   |
-| ``bad_time``      | time is NaN or infinite                                                     |
-| ``bad_seq``       | seq is 2**63 or more (the top bit is reserved)                              |
-| ``params_mismatch`` | the fingerprint is not the receiver's                                     |
-| ``bad_layout``    | a LOG holds no batch, or its seq is not its newest batch's, ...             |
-| ``off_grid``      | a cell is off the receiver's grid                                           |
-| ``bad_scans``     | a batch of no scans, or an intent planning none                             |
-| ``unsorted``      | a LOG's batches are not in ascending seq, or detections not in ascending ``x*b+y`` |
-| ``bad_phase``     | a POSE's phase code is unknown                                              |
-| ``replay``        | (:class:`Decoder` with ``reject_replays``) the origin already sent this     |
-|                   | sequence number, or a later one, on this channel                            |
-| ``unexpected``    | any other exception while decoding (only :class:`Decoder` reports it)       |
+| reason            | the bytes are rejected when                                                  |
+|-------------------|------------------------------------------------------------------------------|
+| ``too_long``      | longer than ``max_bytes`` (checked before anything else is read)             |
+| ``too_short``     | shorter than the header                                                      |
+| ``bad_version``   | the version nibble is not 2                                                  |
+| ``bad_kind``      | the kind nibble is not one of :class:`~comms.message.Kind`                   |
+| ``bad_flags``     | a flag bit is set that this decoder does not implement                       |
+| ``untagged``      | the decoder has a key and the message carries no tag                         |
+| ``length_mismatch`` | a tagged message is shorter than header and tag                            |
+| ``bad_tag``       | the tag is not the HMAC-SHA256 (first 16 bytes) of the rest under the key    |
+| ``bad_time``      | time is NaN or infinite                                                      |
+| ``bad_seq``       | seq is 2**63 or more (the top bit is reserved)                               |
+| ``params_mismatch`` | the fingerprint is not the receiver's                                      |
+| ``length_mismatch`` | the payload does not fit its kind (a LOG is read batch by batch; a batch's |
+|                   | seq of 2**63 or more is ``bad_seq`` as it is read)                           |
+| ``bad_layout``    | a LOG of no batch, or of more than 65535; a batch of more than 65535 detections |
+| ``unsorted``, ``off_grid``, ``bad_scans`` | batch by batch: a seq not above the previous batch's, the cell off |
+|                   | the grid, no scans, a detection off the grid, detections not in ascending ``x*b+y`` |
+| ``bad_layout``    | a LOG whose seq is not its newest batch's                                    |
+| ``off_grid``, ``bad_phase``, ``bad_scans`` | a POSE's or INTENT's cell off the grid; then an unknown phase |
+|                   | code, or an intent planning no scan                                          |
+| ``replay``        | (:class:`Decoder` with ``reject_replays``) the origin already sent this      |
+|                   | sequence number, or a later one, on this channel                             |
+| ``unexpected``    | any other exception while decoding (only :class:`Decoder` reports it)        |
 """
 
 from __future__ import annotations

@@ -46,10 +46,12 @@ from comms.monitor import Monitor
 from comms.processes import (
     add_max_lead_argument,
     add_mission_arguments,
+    add_peer_arguments,
     exit_on_sigterm,
     key_from_args,
     mission_from_args,
     parse_command,
+    peer_flags,
 )
 from comms.zenoh_bus import make_config
 from swarm.options import param_flags, params_from_args
@@ -68,7 +70,7 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``launch``."""
     add_mission_arguments(parser)
     add_max_lead_argument(parser)
-    parser.add_argument("--period", type=float, default=5.0, help="simulated time between evidence messages")
+    add_peer_arguments(parser)
     parser.add_argument("--timeout", type=float, default=120.0, help="wall seconds before the mission is stopped")
     parser.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     parser.add_argument(
@@ -146,6 +148,8 @@ def _shared_flags(args: argparse.Namespace) -> list[str]:
     flags += [*param_flags(params_from_args(args)), "--time-scale", str(args.time_scale), "--policy", args.policy]
     for item in args.policy_arg:
         flags += ["--policy-arg", item]
+    if args.lockstep:
+        flags.append("--lockstep")
     if args.target is not None:
         flags += ["--target", f"{args.target[0]},{args.target[1]}"]
     return flags
@@ -453,7 +457,7 @@ def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict
                     (ports[i],) = free_ports(1)
                     report["endpoints"]["agents"][str(i)] = [loopback(ports[i])]
                 net = _net_flags([loopback(ports[i])], [plan.world_connect, *map(loopback, others)])
-                argv = ["--id", str(i), "--period", str(args.period), *late_flags, *shared, *keys, *net]
+                argv = ["--id", str(i), *peer_flags(args), *late_flags, *shared, *keys, *net]
                 _spawn(children, files, f"agent {i}", "agent_main", argv, env)
                 agents[i] = children[-1]
                 report["argv"]["agents"][str(i)] = argv

@@ -186,10 +186,15 @@ class Message:
     def evidence(
         cls, update: EvidenceUpdate, *, mission: int, params: int, b: int, sender: int | None = None
     ) -> Message:
-        """The PHASE (one batch, not a keyframe) or LOG message that carries ``update``."""
+        """The PHASE (one batch, not a keyframe) or LOG message that carries ``update``.
+
+        A LOG carries at most 65535 batches (a u16 count): the newest, if an origin has made more (a
+        mission of more than 65535 sensing phases); its seq stays the newest batch's.
+        """
         kind = Kind.LOG if update.keyframe or len(update.batches) != 1 else Kind.PHASE
         sender = update.origin if sender is None else sender
-        return cls(kind, mission, params, sender, update.origin, update.seq, update.time, b, update.batches)
+        batches = update.batches[-UINT16_MAX:]
+        return cls(kind, mission, params, sender, update.origin, update.seq, update.time, b, batches)
 
     @classmethod
     def pose(
@@ -223,6 +228,8 @@ def _batches(kind: Kind, value: Any, b: int) -> tuple[ScanBatch, ...]:
         raise PayloadError(
             "bad_layout", f"batches: a {kind.name} message has {'one' if kind is Kind.PHASE else 'some'}"
         )
+    if len(value) > UINT16_MAX:
+        raise PayloadError("bad_layout", f"batches: a LOG holds at most {UINT16_MAX}, got {len(value)}")
     out = []
     previous = -1
     for batch in value:
@@ -238,6 +245,8 @@ def _batches(kind: Kind, value: Any, b: int) -> tuple[ScanBatch, ...]:
         if cells.ndim != 2 or cells.shape[1] != 2 or (cells.size and cells.dtype.kind not in "iu"):
             raise ValueError(f"batch detections: must be (k, 2) integer cells, got {cells.dtype} {cells.shape}")
         cells = np.array(cells, dtype=np.int64)
+        if len(cells) > UINT16_MAX:
+            raise PayloadError("bad_layout", f"batch detections: at most {UINT16_MAX}, got {len(cells)}")
         if cells.size and (cells.min() < 0 or cells.max() >= b):
             raise PayloadError("off_grid", f"batch detections: cells must be on the {b}x{b} grid")
         flat = cells[:, 0] * b + cells[:, 1]

@@ -19,8 +19,8 @@ and name ``M`` and the drone of its key. Whatever fails is dropped and counted b
 :data:`~comms.codec.REASONS`, plus ``bad_key``, ``not_put``, ``other_mission``, ``bad_control``,
 ``bad_status`` and ``unexpected``); nothing a sender puts on the wire can stop the monitor.
 
-The view (:class:`MissionView`) is the fused map ``prior + Σ_j E_j`` over every drone ``j``, latest
-evidence wins per cell as in :class:`swarm.fusion.Fusion`, with each drone's last pose (cell, phase,
+The view (:class:`MissionView`) is the fused map ``prior + Σ_j E_j`` over every drone ``j``, each scan
+batch applied once as in :class:`swarm.fusion.Fusion`, with each drone's last pose (cell, phase,
 clock), intent, declaration, counters and liveliness. Every ``--interval`` seconds it prints a status
 block (redrawn in place on a terminal, appended otherwise)::
 
@@ -35,19 +35,20 @@ goes on).
 Recording (``--record FILE``): JSON lines. The first line is the header, then one event per line, each
 with ``t``, the monitor's wall seconds since it started (to the millisecond), in the order the monitor
 took them in; replaying the events through :meth:`MissionView.apply` rebuilds the monitor's view exactly,
-bit for bit. Evidence events carry only the cells whose value changed for the monitor (sparse; a
-keyframe that repeats what is held is an event without cells).
+bit for bit. Evidence events carry only the scan batches new to the monitor (a log that repeats what
+is held is an event without batches).
 
 | line / ``type`` | fields                                                                              |
 |-----------------|-------------------------------------------------------------------------------------|
-| header          | ``format`` (``"swarm-search-recording"``), ``version`` (1), ``mission``, ``shape``  |
-|                 | ``[b, b]``, ``secure`` (a key checked the messages), ``started`` (ISO 8601, UTC)    |
+| header          | ``format`` (``"swarm-search-recording"``), ``version`` (2), ``mission``, ``params`` |
+|                 | (the mission's SearchParams as an object), ``secure`` (a key checked the messages), |
+|                 | ``started`` (ISO 8601, UTC)                                                         |
 | ``alive``       | ``drone``, ``up``: a drone's liveliness token appeared or went                      |
 | ``world``       | ``up``: the world's token appeared or went                                          |
 | ``pose``        | ``drone``, ``seq``, ``time``, ``cell`` ``[x, y]``, ``phase`` (scan, fly, move)      |
 | ``intent``      | ``drone``, ``seq``, ``time``, ``cell``, ``scans``                                   |
-| ``evidence``    | ``drone``, ``seq``, ``time``, ``cells``, ``values``: base64 of little-endian int32  |
-|                 | flat indices ``x*b + y`` and of float64 cumulative evidence there (exact, compact)  |
+| ``evidence``    | ``drone``, ``seq``, ``time``, ``batches``: ``[seq, x, y, scans, [x1, y1, ...]]``    |
+|                 | per batch (the scans' cell, count and detections; receivers recompute the evidence) |
 | ``report``      | ``drone``, ``time``, ``done``, ``counters`` (sent, received, accepted, rejected)    |
 | ``declare``     | ``drone``, ``time``, ``cell``                                                       |
 | ``status``      | ``status``: the world's outcome as it published it                                  |
@@ -67,6 +68,7 @@ import contextlib
 import datetime
 import json
 import math
+import operator
 import os
 import signal
 import sys
@@ -166,6 +168,8 @@ def batch_from_json(value: Any, b: int) -> ScanBatch:
     for name, number in (("seq", seq), ("scans", scans)):
         if isinstance(number, bool) or not isinstance(number, int) or number < 0:
             raise ValueError(f"batch {name} {number!r} is not a non-negative integer")
+    if not isinstance(flat, list) or any(isinstance(v, bool) or not isinstance(v, int) for v in flat):
+        raise ValueError(f"batch detections {flat!r} are not a list of integers")
     cells = np.array(flat, dtype=np.int64).reshape(-1, 2)
     if cells.size and (cells.min() < 0 or cells.max() >= b):
         raise ValueError(f"batch detections {flat!r} are not cells of the {b} x {b} grid")
@@ -173,7 +177,7 @@ def batch_from_json(value: Any, b: int) -> ScanBatch:
 
 
 def _cell(value: Any, b: int) -> Cell:
-    x, y = (int(v) for v in value)
+    x, y = (operator.index(v) for v in value)  # a damaged recording's 5.5 or "5" is not a cell
     if not (0 <= x < b and 0 <= y < b):
         raise ValueError(f"cell {value!r} is outside the {b} x {b} grid")
     return x, y
@@ -192,7 +196,7 @@ class MissionView:
         self.params = params
         self.b = params.b
         self.threat_map = ThreatMap(params)
-        """The fused map: the prior (``P_0 = 1/2``) plus every drone's latest evidence."""
+        """The fused map: the prior (``P_0 = 1/2``) plus the evidence of every drone's batches held."""
         self.fusion = Fusion(NO_OBSERVER, self.threat_map)
         self.drones: dict[int, DroneState] = {}
         self.world_alive: bool | None = None

@@ -13,11 +13,15 @@ declares, and, if ``period`` is finite, whenever the oldest of them is ``period`
 messages of their own.
 
 Receiving. :meth:`DronePeer.hear` decodes and validates bytes (tag, parameter fingerprint, grid) and
-holds what is for this drone; :meth:`DronePeer.take_in` applies, in the order they were made, the
-messages made at or before the drone's clock: a drone acts on no evidence from its future, so a
-declaration made on another drone's evidence is no earlier than that evidence. Evidence goes to
-:class:`~swarm.fusion.Fusion` (each batch applied once, whatever the copy); an intent is kept if it is
-the newest of its origin's; a pose is not the drone's business (a monitor's).
+holds what is for this drone. :meth:`DronePeer.take_in` is called at the drone's own event points — the
+end of each of its scans (before the scan is integrated) and the end of each flight or surface move —
+and applies the messages held that were made *strictly before* that time, in a canonical order (time,
+origin, channel, seq) that does not depend on when or in which order they arrived. A drone therefore
+acts on no evidence from its future, and what it knows at each point depends only on what was sent,
+not on the transport: the simulator and a mission of processes in lockstep (``world --lockstep``)
+give the same map bit for bit. Evidence goes to :class:`~swarm.fusion.Fusion` (each batch applied once,
+whatever the copy); an intent is kept if it is the newest of its origin's; a pose is not the drone's
+business (a monitor's).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ import numpy as np
 
 from comms.codec import Decoder, encode
 from comms.message import Kind, Message, Phase
-from swarm.fusion import MAX_SCANS, Fusion
+from swarm.fusion import MAX_DETECTIONS, MAX_SCANS, Fusion
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import ThreatMap
@@ -54,6 +58,10 @@ class Outgoing:
     channel: Channel
     data: bytes
     kind: Kind
+
+
+_RANK: Final = {Kind.PHASE: 0, Kind.LOG: 0, Kind.INTENT: 1}
+"""Order of the kinds made at one time by one drone: its evidence before its intent."""
 
 
 def intent_scans(params: SearchParams) -> int:
@@ -101,8 +109,10 @@ class DronePeer:
         self.other_mission = 0
         """Valid messages of another mission (dropped)."""
         self._seq = dict.fromkeys(("pose", "intent"), first_seq)
-        self._held: list[tuple[float, int, Message]] = []
+        self._held: list[tuple[float, int, int, int, int, Message]] = []
         self._arrivals = itertools.count()
+        self.heard: dict[int, int] = {}
+        """Per other drone, the evidence and intent messages heard from it (valid, this mission)."""
 
     # ---- sending
 
@@ -111,7 +121,9 @@ class DronePeer:
         that detected at ``detections``; the messages to send now."""
         out = []
         pending = self.fusion.pending()
-        if pending is not None and (pending[0] != position or pending[1] + scans > MAX_SCANS):
+        if pending is not None and (
+            pending[0] != position or pending[1] + scans > MAX_SCANS or pending[3] + len(detections) > MAX_DETECTIONS
+        ):
             out += self.flush(now)
         self.fusion.note_scans(now, position, scans, detections)
         since = self.fusion.pending()
@@ -121,7 +133,12 @@ class DronePeer:
         return out
 
     def leaving(self, now: float) -> list[Outgoing]:
-        """The drone is about to leave its cell (or to declare): its pending scans go out."""
+        """The drone is about to leave its cell: its pending scans go out."""
+        return self.flush(now)
+
+    def declaring(self, now: float) -> list[Outgoing]:
+        """The drone declares: the scans behind the declaration go out first (the others and a monitor
+        then hold them)."""
         return self.flush(now)
 
     def flush(self, now: float) -> list[Outgoing]:
@@ -197,19 +214,22 @@ class DronePeer:
             return None
         if message.origin == self.id or message.kind is Kind.POSE:
             return message
-        heapq.heappush(self._held, (message.time, next(self._arrivals), message))
+        if message.sender == message.origin:
+            self.heard[message.origin] = self.heard.get(message.origin, 0) + 1
+        rank = _RANK[message.kind]
+        heapq.heappush(self._held, (message.time, message.origin, rank, message.seq, next(self._arrivals), message))
         return message
 
     def take_in(self, now: float) -> tuple[bool, list[Outgoing]]:
-        """Apply the held messages made at or before ``now``, oldest first.
+        """At one of the drone's event points: apply the held messages made before ``now``, in canonical order.
 
         Returns whether the map changed and the relays to send (with ``relay``: evidence forwarded
         unchanged but for the sender, the first time its origin and seq are seen).
         """
         changed = False
         relays = []
-        while self._held and self._held[0][0] <= now:
-            message = heapq.heappop(self._held)[2]
+        while self._held and self._held[0][0] < now:
+            message = heapq.heappop(self._held)[-1]
             if message.kind is Kind.INTENT:
                 known = self.intents.get(message.origin)
                 if known is None or message.seq > known[0]:
@@ -234,7 +254,7 @@ class DronePeer:
 
     def announced(self) -> tuple[tuple[Cell, int], ...]:
         """The other drones' newest intents, ``(cell, scans)``, as a policy's observation takes them."""
-        return tuple((cell, scans) for _, cell, scans in self.intents.values())
+        return tuple((cell, scans) for _, (_, cell, scans) in sorted(self.intents.items()))
 
     def should_declare(self) -> bool:
         """Whether a cell of the map has reached ``1 - ε``."""

@@ -162,6 +162,12 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--time-scale", type=float, default=0.0, help="wall seconds per unit of simulated time (0: as fast as possible)"
     )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the world grants each drone's steps so that no drone acts at mission time t before it holds every "
+        "message sent before t: the mission is then the simulator's, bit for bit (default: free-running)",
+    )
     add_key_arguments(parser)
 
 
@@ -179,23 +185,29 @@ def team_of(args: argparse.Namespace, params: SearchParams) -> dict[str, Any]:
     The world compares an agent's with its own in the (authenticated) start exchange and refuses an
     agent that differs; the world's status echoes it.
     """
-    return {"params": params.to_dict(), "policy": args.policy, "policy_kwargs": policy_kwargs_from_args(args)}
+    return {
+        "params": params.to_dict(),
+        "policy": args.policy,
+        "policy_kwargs": policy_kwargs_from_args(args),
+        "lockstep": bool(getattr(args, "lockstep", False)),
+    }
 
 
 def team_difference(mine: dict[str, Any], theirs: Any) -> str | None:
-    """None if two :func:`team_of` agree, else a short account of what differs (``a: 3.0 here, 4.0 there``)."""
+    """None if two :func:`team_of` agree, else what differs, the mission's (``mine``) first (``a: mission 4.0,
+    this drone 3.0``)."""
     if not isinstance(theirs, dict):
         return "no parameters given"
     differ = []
-    for name in ("policy", "policy_kwargs"):
+    for name in ("policy", "policy_kwargs", "lockstep"):
         if mine.get(name) != theirs.get(name):
-            differ.append(f"{name}: {mine.get(name)!r} here, {theirs.get(name)!r} there")
+            differ.append(f"{name}: mission {mine.get(name)!r}, this drone {theirs.get(name)!r}")
     ours, others = mine.get("params", {}), theirs.get("params")
     if not isinstance(others, dict):
         differ.append("params: missing")
     else:
         differ += [
-            f"{name}: {ours.get(name)!r} here, {others.get(name)!r} there"
+            f"{name}: mission {ours.get(name)!r}, this drone {others.get(name)!r}"
             for name in sorted(set(ours) | set(others))
             if ours.get(name) != others.get(name)
         ]
@@ -246,9 +258,9 @@ def _add_late_drone(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags of ``agent``."""
-    parser.add_argument("--id", type=int, required=True, help="this drone's id, in [0, drones)")
+def add_peer_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--period`` and ``--keyframe-every``: a drone's publishing cadence (:class:`~comms.peer.DronePeer`),
+    with :class:`~comms.bus.CommModel`'s defaults, so that processes publish as the simulator's drones do."""
     parser.add_argument(
         "--period",
         type=float,
@@ -256,7 +268,23 @@ def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
         help="publish scans made at one cell once the oldest is this old (default: %(default)s; they go out "
         "anyway when the drone leaves the cell or declares)",
     )
-    parser.add_argument("--keyframe-every", type=int, default=20, help="every this many evidence messages is full")
+    parser.add_argument(
+        "--keyframe-every",
+        type=int,
+        default=CommModel.keyframe_every,
+        help="every this many evidence messages is the drone's whole log (default: %(default)s)",
+    )
+
+
+def peer_flags(args: argparse.Namespace) -> list[str]:
+    """The options of :func:`add_peer_arguments` as given, for a child process."""
+    return ["--period", repr(args.period), "--keyframe-every", str(args.keyframe_every)]
+
+
+def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``agent``."""
+    parser.add_argument("--id", type=int, required=True, help="this drone's id, in [0, drones)")
+    add_peer_arguments(parser)
     _add_late_drone(parser)
     add_mission_arguments(parser)
     add_network_arguments(parser)
@@ -272,6 +300,8 @@ def mission_from_args(args: argparse.Namespace) -> tuple[SearchParams, bytes | N
     late = getattr(args, "late_drone", None)
     if late is not None and not 0 <= late < args.drones:
         raise ValueError(f"--late-drone={late}: must be in [0, {args.drones})")
+    if late is not None and args.lockstep:
+        raise ValueError("--late-drone: a late drone cannot join a mission in --lockstep (it would miss its steps)")
     return params, key
 
 
@@ -317,6 +347,8 @@ class _DroneView:
     cell: Cell | None = None
     """Where its latest scan request was made (None before its first)."""
     done: bool = False
+    published: int = 0
+    """Evidence and intent messages it says it has published (its latest query or report)."""
     report: dict[str, Any] = field(default_factory=dict)
 
 
@@ -332,8 +364,11 @@ class WorldService:
         max_lead: float = math.inf,
         late: Sequence[int] = (),
         team: dict[str, Any] | None = None,
+        lockstep: bool = False,
     ) -> None:
         self.params = params
+        self.lockstep = lockstep
+        """Grant steps by conservative synchronisation (:meth:`lockstep_bound`) instead of ``max_lead``."""
         self.team = team if team is not None else {"params": params.to_dict()}
         """What the drones must share (:func:`team_of`): an agent that differs is refused at its start."""
         self.max_lead = max_lead
@@ -401,16 +436,55 @@ class WorldService:
         self.authentic.add(drone)
         return obj
 
-    def check_scan(self, drone: int, request: Any) -> float:
-        """The time of a valid scan request (and the drone's clock is at least that), else ValueError."""
-        x, y, n, now = int(request["x"]), int(request["y"]), int(request["n"]), float(request["time"])
-        if not (0 <= x < self.params.b and 0 <= y < self.params.b) or not 1 <= n <= 10_000 or not math.isfinite(now):
-            raise ValueError(f"bad scan request {request!r}")
+    def check_step(self, drone: int, what: str, request: Any) -> tuple[float, float]:
+        """``(start, end)`` of a valid scan or sync request (and the drone's clock is at least its start),
+        else ValueError. A sync request (lockstep: the drone has reached ``time``) starts and ends there."""
+        now = float(request["time"])
+        published = request.get("published", 0)
+        if not math.isfinite(now) or isinstance(published, bool) or not isinstance(published, int) or published < 0:
+            raise ValueError(f"bad {what} request {request!r}")
+        if what == "scan":
+            x, y, n = int(request["x"]), int(request["y"]), int(request["n"])
+            if not (0 <= x < self.params.b and 0 <= y < self.params.b) or not 1 <= n <= 10_000:
+                raise ValueError(f"bad scan request {request!r}")
+            end = now + n * self.params.tau0
+            self.drones[drone].cell = (x, y)
+        elif what == "sync" and self.lockstep:
+            end = now
+        else:
+            raise ValueError(f"a {what} request outside lockstep")
         view = self.drones[drone]
         view.clock = max(view.clock, now)
-        view.cell = (x, y)
+        view.published = max(view.published, published)
         self.joining.discard(drone)
-        return now
+        return now, end
+
+    def lockstep_bound(self, drone: int, pending: dict[int, float], live: set[int], seen: set[int]) -> float:
+        """The latest end a step of ``drone`` may have to be granted in lockstep.
+
+        Every other drone still searching has published all it will ever send before the end of its own
+        pending step (or, with none pending, before its clock): a step ending no later than the earliest
+        of those can be granted, knowing every message made before its end (conservative
+        synchronisation). The drones whose steps end earliest are always granted: it never deadlocks.
+        """
+        others = [i for i in self._awaited(live, seen) if i != drone and not self.drones[i].done]
+        return min((pending.get(i, self.drones[i].clock) for i in others), default=math.inf)
+
+    def declared_by(self) -> float:
+        """The time of the earliest declaration (inf before any): in lockstep no step ends after it, as no
+        event of the simulator's does."""
+        return min(self.declarations)[0] if self.declarations else math.inf
+
+    def step(self, drone: int, what: str, request: dict[str, Any]) -> dict[str, Any]:
+        """The reply to a granted scan or sync request; in lockstep with ``need``: per other drone, how many
+        messages it had published (the drone waits to have heard them all before its step's end)."""
+        answer = self.scan(drone, request) if what == "scan" else {}
+        if what == "sync":
+            view = self.drones[drone]
+            view.clock = max(view.clock, float(request["time"]))
+        if self.lockstep:
+            answer["need"] = {str(i): view.published for i, view in enumerate(self.drones) if i != drone}
+        return answer
 
     def horizon(self, live: set[int], seen: set[int]) -> float:
         """Latest request time served now: ``max_lead`` past the clock of the slowest drone still searching.
@@ -438,10 +512,18 @@ class WorldService:
         view = self.drones[drone]
         view.clock = max(view.clock, float(obj.get("time", 0.0)))
         view.done = view.done or bool(obj.get("done", False))
+        published = obj.get("published", 0)
+        if isinstance(published, int) and not isinstance(published, bool) and published >= 0:
+            view.published = max(view.published, published)
         view.report = {k: obj[k] for k in ("sent", "received", "rejected", "accepted", "full_rings") if k in obj}
 
-    def outcome(self, live: set[int], seen: set[int], force: bool) -> dict[str, Any] | None:
+    def outcome(
+        self, live: set[int], seen: set[int], force: bool, pending: dict[int, float] | None = None
+    ) -> dict[str, Any] | None:
         """The status once the mission is decided, else None; ``force`` decides with what is known.
+
+        ``pending`` gives the end of each drone's step held by the world (lockstep): such a drone can
+        declare no earlier than that.
 
         ``live`` are the drones whose token is up, ``seen`` those whose token ever was: a drone not yet
         seen is still awaited, a drone seen and gone (e.g. its process killed: on loopback its token goes
@@ -452,7 +534,8 @@ class WorldService:
         waiting = [i for i in self._awaited(live, seen) if not self.drones[i].done]
         if self.declarations:
             first = min(self.declarations)
-            if not force and any(self.drones[i].clock < first[0] for i in waiting):
+            ahead = pending or {}
+            if not force and any(max(self.drones[i].clock, ahead.get(i, -math.inf)) < first[0] for i in waiting):
                 return None
             now, by, cell = first
             correct, within_one = verdict(cell, self.mission.target)
@@ -517,7 +600,14 @@ def world_command(args: argparse.Namespace) -> int:
         params, key = mission_from_args(args)
         late = () if args.late_drone is None else (args.late_drone,)
         service = WorldService(
-            params, args.seed, args.drones, args.target, max_lead=args.max_lead, late=late, team=team_of(args, params)
+            params,
+            args.seed,
+            args.drones,
+            args.target,
+            max_lead=args.max_lead,
+            late=late,
+            team=team_of(args, params),
+            lockstep=args.lockstep,
         )
         conf = config_from_args(args)
     except ValueError as error:
@@ -537,9 +627,12 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         starts = [
             stack.enter_context(session.declare_queryable(world_key(mission, "start", i), ring(64))) for i in range(n)
         ]
-        scans = [
-            stack.enter_context(session.declare_queryable(world_key(mission, "scan", i), ring(64))) for i in range(n)
-        ]
+        steps = {
+            what: [
+                stack.enter_context(session.declare_queryable(world_key(mission, what, i), ring(64))) for i in range(n)
+            ]
+            for what in ("scan", "sync")
+        }
         controls = {
             what: stack.enter_context(session.declare_subscriber(control_key(mission, "*", what), ring(4096)))
             for what in ("declare", "report")
@@ -552,8 +645,8 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         seen: set[int] = set()
         judge_by: float | None = None
         status: dict[str, Any] | None = None
-        # scan queries of drones too far ahead, by drone, oldest first: (request time, request, query)
-        held: list[collections.deque[tuple[float, dict[str, Any], zenoh.Query]]] = [
+        # scan and sync queries not granted yet, by drone, oldest first: (start, end, what, request, query)
+        held: list[collections.deque[tuple[float, float, str, dict[str, Any], zenoh.Query]]] = [
             collections.deque() for _ in range(n)
         ]
         while status is None:
@@ -569,26 +662,32 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                         if request is not None:
                             reply = _reply(mission, i, request, service.start(i, request))
                             query.reply(world_key(mission, "start", i), seal(reply, key))
-            for i, queryable in enumerate(scans):
-                while (query := queryable.try_recv()) is not None:
-                    busy = True
-                    request = service.request(i, _query_bytes(query), key, mission)  # counts a rejection
-                    try:
-                        if request is not None:
-                            held[i].append((service.check_scan(i, request), request, query))
-                            continue
-                    except (ValueError, KeyError, TypeError):
-                        service.rejected += 1
-                    with query:
-                        pass
+            for what, queryables in steps.items():
+                for i, queryable in enumerate(queryables):
+                    while (query := queryable.try_recv()) is not None:
+                        busy = True
+                        request = service.request(i, _query_bytes(query), key, mission)  # counts a rejection
+                        try:
+                            if request is not None:
+                                held[i].append((*service.check_step(i, what, request), what, request, query))
+                                continue
+                        except (ValueError, KeyError, TypeError):
+                            service.rejected += 1
+                        with query:
+                            pass
             horizon = service.horizon(live, seen)
+            pending = {i: queue[0][1] for i, queue in enumerate(held) if queue}
             for i, queue in enumerate(held):
-                while queue and queue[0][0] <= horizon:
+                while queue and (
+                    queue[0][1] <= min(service.lockstep_bound(i, pending, live, seen), service.declared_by())
+                    if service.lockstep
+                    else queue[0][0] <= horizon
+                ):
                     busy = True
-                    _, request, query = queue.popleft()
+                    _, _, what, request, query = queue.popleft()
                     with query:
-                        reply = _reply(mission, i, request, service.scan(i, request))
-                        query.reply(world_key(mission, "scan", i), seal(reply, key))
+                        reply = _reply(mission, i, request, service.step(i, what, request))
+                        query.reply(world_key(mission, what, i), seal(reply, key))
             for what, subscriber in controls.items():
                 while (sample := subscriber.try_recv()) is not None:
                     busy = True
@@ -614,11 +713,11 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
             # every drone that joined has gone: nobody is left to declare
             gone = bool(seen) and not live
             force = gone or (judge_by is not None and time.monotonic() > judge_by)
-            status = service.outcome(live, seen, force)
+            status = service.outcome(live, seen, force, {i: queue[0][1] for i, queue in enumerate(held) if queue})
             if not busy:
                 time.sleep(0.0005)
         for queue in held:
-            for _, _, query in queue:
+            for *_, query in queue:
                 with query:  # the mission is over: release the drones still waiting
                     pass
         status.update(forced=force, mission=mission)
@@ -703,6 +802,8 @@ class Agent:
         kwargs = {**team_policy_kwargs(params, args.policy), **self.team["policy_kwargs"]}
         self.policy = make_policy(args.policy, params, rng, **kwargs)
         self.query_seq = first
+        self.published = 0
+        """Evidence and intent messages this drone has published (the world counts them for lockstep)."""
         self.stats = AgentStats(self.id)
         self.position: Cell = (0, 0)
         self.last_action: Action | None = None
@@ -773,7 +874,7 @@ class Agent:
         # drone is not waited for: it catches up on the logs when it joins)
         others = set(range(self.args.drones)) - {self.id, self.args.late_drone}
         while not others <= self.bus.peers() and time.monotonic() < deadline:
-            self.bus.drain()
+            self._receive()
             time.sleep(0.01)
         if self.resumed:
             self._take_back()
@@ -883,13 +984,9 @@ class Agent:
     # ---- receiving
 
     def _receive(self) -> bool:
-        """Drain the bus and the world link; whether the mission is over for this drone."""
+        """Drain the bus (what arrives is held by the peer) and the world link; whether the mission is over."""
         for _channel, _sender, data in self.bus.drain():
             self.peer.hear(data)
-        changed, relays = self.peer.take_in(self.stats.clock)
-        self._send(relays)
-        if changed:
-            self._maybe_declare()
         while (sample := self.status_sub.try_recv()) is not None:
             status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None)
             if status is None:
@@ -903,9 +1000,32 @@ class Agent:
         self.peers_seen |= peers
         return self.stats.status is not None or self.world_gone
 
+    def _point(self, need: Any = None) -> None:
+        """One of this drone's event points (the end of a scan or of a move), at its clock: take in what
+        the others sent before it, as :class:`~comms.peer.DronePeer` and the simulator do.
+
+        ``need`` (lockstep: the world's grant) is, per other drone, how many messages it had published when
+        the grant was made: they are waited for, so that every message made before this point is held.
+        """
+        self._receive()
+        if need:
+            wanted = {int(drone): int(count) for drone, count in need.items()}
+            deadline = time.monotonic() + QUERY_TIMEOUT
+            while any(self.peer.heard.get(drone, 0) < count for drone, count in wanted.items()):
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"lockstep: the messages the world counted ({wanted}) did not all arrive")
+                time.sleep(POLL)
+                self._receive()
+        changed, relays = self.peer.take_in(self.stats.clock)
+        self._send(relays)
+        if changed:
+            self._maybe_declare()
+
     def _send(self, messages: list[Outgoing]) -> None:
         for message in messages:
             self.bus.publish(message.channel, message.data)
+            if message.kind is not Kind.POSE:
+                self.published += 1
             if message.kind in (Kind.PHASE, Kind.LOG):
                 self._publish_pose(Phase.SCAN)
 
@@ -943,6 +1063,14 @@ class Agent:
             self._advance(duration)
             self.position = action.cell
             self.last_action = action
+            grant = None
+            if self.args.lockstep:
+                grant = self._query("sync", {"time": self.stats.clock, "published": self.published})
+                if grant is None:
+                    if self._world_ended(timeout=2.0):
+                        return
+                    raise TimeoutError("the world did not answer a sync query")
+            self._point(None if grant is None else grant.get("need"))
             self._publish_pose(Phase.FLY if isinstance(action, Fly) else Phase.MOVE)
 
     def _scan(self, action: Scan) -> bool:
@@ -952,15 +1080,18 @@ class Agent:
             if scans_that_fit(p, self.stats.clock, p.t_max) < 1:
                 return False
             request = {"x": self.position[0], "y": self.position[1], "n": 1, "time": self.stats.clock}
-            reply = self._query("scan", request)
+            reply = self._query("scan", {**request, "published": self.published})
             if reply is None:
                 # no answer is normal when the world has just ended the mission (its token goes with it)
                 if self._world_ended(timeout=2.0):
                     return False
                 raise TimeoutError("the world did not answer a scan query")
             report = _report_from_json(reply)
-            done, stopped = self.threat_map.integrate(self.position, 1, report, self.peer.stop_logodds)
             self._advance(p.tau0)
+            self._point(reply.get("need"))
+            if self.stats.declared:  # on what it received: the scan is not made
+                return True
+            done, stopped = self.threat_map.integrate(self.position, 1, report, self.peer.stop_logodds)
             self.stats.scans += 1
             self._send(self.peer.scanned(self.stats.clock, self.position, done, report.cells[report.scan < done]))
             if stopped:
@@ -994,8 +1125,7 @@ class Agent:
             return
         x, y = self.threat_map.argmax()
         self.stats.declared = True
-        # the evidence behind the declaration goes out first: the others and a monitor then hold it
-        self._send(self.peer.leaving(self.stats.clock))
+        self._send(self.peer.declaring(self.stats.clock))
         self.link.put(
             control_key(self.mission, self.id, "declare"),
             seal({**self._signature(), "x": x, "y": y, "time": self.stats.clock}, self.key),
@@ -1016,7 +1146,8 @@ class Agent:
         return {"mission": self.mission, "drone": self.id}
 
     def _report(self, done: bool) -> None:
-        body = {**self._signature(), "time": self.stats.clock, "done": done, **self.counters()}
+        body = {**self._signature(), "time": self.stats.clock, "done": done, "published": self.published}
+        body.update(self.counters())
         self.link.put(control_key(self.mission, self.id, "report"), seal(body, self.key), congestion_control=_BLOCK)
 
     def _wait_status(self) -> None:
@@ -1070,6 +1201,7 @@ def agent_command(args: argparse.Namespace) -> int:
         # printed on every way out (SIGTERM included), so launch can read the counters
         with contextlib.suppress(Exception):
             line = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
+            line.update(published=agent.published)
             line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
             line.update(peers_gone=sorted(agent.peers_gone))
             line.update(status_rejected=agent.status_rejected, replies_rejected=agent.replies_rejected)

@@ -60,14 +60,14 @@ MAX_DRONE: Final = 2**16 - 1
 MODES: Final = ("peer", "client", "router")
 """Zenoh session modes."""
 
-# An evidence message is an increment of the receivers' maps: a dropped one leaves them wrong until
-# the next keyframe, so its put waits while the link's queue is full (Zenoh closes a link that stays
-# full, after 5 s by default). A pose or intent is superseded by the next one: dropping it is cheaper
-# than stalling the owner's loop. On a loaded machine DROP does lose bursts of 100 kB messages.
+# An evidence message carries scans the receivers have nowhere else until the next log, and an intent
+# changes their decisions (and in lockstep each is counted and waited for): their puts wait while the
+# link's queue is full (Zenoh closes a link that stays full, after 5 s by default). A pose is superseded
+# by the next one and only a monitor reads it: dropping it is cheaper than stalling the owner's loop.
 _CONGESTION: Final = {
     "evidence": zenoh.CongestionControl.BLOCK,
     "pose": zenoh.CongestionControl.DROP,
-    "intent": zenoh.CongestionControl.DROP,
+    "intent": zenoh.CongestionControl.BLOCK,
 }
 
 # Decimal without sign or leading zeros: "07" and "7" are different Zenoh chunks, so only one

@@ -45,6 +45,11 @@ MODES: dict[str, tuple[CommModel | None, bool]] = {
 """Mode name: (comm model, intents)."""
 
 
+SIMULATION_KEY = b"swarm-search simulation"
+"""The key of simulated missions: their messages are tagged as a keyed mission of processes tags them, so
+that links with a rate carry their real size (the tag changes nothing else)."""
+
+
 @dataclass(frozen=True)
 class SwarmScenario:
     """``n_drones`` drones under ``mode`` running ``policy`` through :class:`ThreatSearchEnv`."""
@@ -85,6 +90,7 @@ class SwarmScenario:
             n_drones=self.n_drones,
             params=self.params,
             comm=comm,
+            key=SIMULATION_KEY,
             intents=intents and self.n_drones > 1,
             target=self.target,
         )

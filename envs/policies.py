@@ -19,7 +19,7 @@ from swarm.actions import Action, Fly, Observation, Scan
 from swarm.params import SearchParams
 from swarm.policies import make_policy
 from swarm.sensor import Cell
-from swarm.threatmap import BeliefMap
+from swarm.threatmap import BeliefMap, ProbabilityMap
 from swarm.world import SearchResult
 
 
@@ -30,7 +30,9 @@ class EnvPolicy:
     :class:`swarm.World` uses, so that the env reproduces World's missions. With ``whole_phases``
     (the default) :meth:`act` returns the policy's :mod:`swarm.actions` macro-action itself, else the
     ``(mode, x, y)`` array of the action space; both give the same missions, the first with one env
-    step per sensing phase rather than per scan.
+    step per sensing phase rather than per scan. ``threat_map``, if given, is the drone's own map, read
+    in place of the observation's ``belief`` (float32): a scripted drone then decides on exactly what
+    :class:`swarm.World`'s and a drone process's policies read.
     """
 
     def __init__(
@@ -39,10 +41,12 @@ class EnvPolicy:
         params: SearchParams,
         seed: int | np.random.SeedSequence,
         whole_phases: bool = True,
+        threat_map: ProbabilityMap | None = None,
         **kwargs: Any,
     ) -> None:
         self.params = params
         self.whole_phases = whole_phases
+        self._live = threat_map
         self.policy = make_policy(name, params, np.random.default_rng(seed), **kwargs)
         self._belief = BeliefMap(params)
         self._macro: Action | None = None
@@ -58,12 +62,13 @@ class EnvPolicy:
             return np.array([MODE_SCAN, *position], dtype=np.int64)
         if isinstance(self._macro, Fly) and self._from is not None:
             self._last_flight = self.params.R0 * math.dist(self._from, position)
-        self._belief.set_probabilities(observation["belief"])
+        if self._live is None:
+            self._belief.set_probabilities(observation["belief"])
         action = self.policy.act(
             Observation(
                 position=position,
                 time=float(observation["time"][0]),
-                threat_map=self._belief,
+                threat_map=self._belief if self._live is None else self._live,
                 last_action=self._macro,
                 last_flight_length=self._last_flight,
                 intents=tuple(info.get("intents", ())),
@@ -79,12 +84,26 @@ class EnvPolicy:
         return np.array([mode, *action.cell], dtype=np.int64)
 
 
-def make_policies(env: ThreatSearchEnv, name: str = "intermittent", **kwargs: Any) -> dict[str, EnvPolicy]:
+def make_policies(
+    env: ThreatSearchEnv, name: str = "intermittent", live_maps: bool = False, **kwargs: Any
+) -> dict[str, EnvPolicy]:
     """One :class:`EnvPolicy` per drone, seeded as :class:`swarm.World` seeds its policies.
 
-    Call after ``env.reset(seed=...)``: the seeds follow from the episode's seed.
+    Call after ``env.reset(seed=...)``: the seeds follow from the episode's seed. ``live_maps``: each
+    policy reads its drone's own map rather than the observation's float32 copy.
     """
-    return {agent: EnvPolicy(name, env.params, env.policy_seed(agent), **kwargs) for agent in env.possible_agents}
+    mission = env.mission
+    assert mission is not None, "call env.reset() first"
+    return {
+        agent: EnvPolicy(
+            name,
+            env.params,
+            env.policy_seed(agent),
+            threat_map=mission.drones[env.agent_index[agent]].threat_map if live_maps else None,
+            **kwargs,
+        )
+        for agent in env.possible_agents
+    }
 
 
 def rollout(
@@ -92,11 +111,16 @@ def rollout(
     seed: int | None = None,
     policy: str = "intermittent",
     whole_phases: bool = True,
+    live_maps: bool = True,
     **kwargs: Any,
 ) -> SearchResult:
-    """Reset ``env`` with ``seed`` and run policy ``policy`` on every drone to the episode's end."""
+    """Reset ``env`` with ``seed`` and run policy ``policy`` on every drone to the episode's end.
+
+    ``live_maps`` (the default): the scripted policies read their drones' own maps, as :class:`swarm.World`'s
+    and the drone processes' do (see :class:`EnvPolicy`).
+    """
     observations, infos = env.reset(seed=seed)
-    policies = make_policies(env, policy, whole_phases=whole_phases, **kwargs)
+    policies = make_policies(env, policy, live_maps=live_maps, whole_phases=whole_phases, **kwargs)
     while env.agents:
         actions = {
             agent: policies[agent].act(observations[agent], infos[agent])

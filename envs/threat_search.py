@@ -58,7 +58,7 @@ at `t_max` of simulated time or after `max_cycles` steps.
 
 ``` python
 ThreatSearchEnv(n_drones=1, params=None, comm=None, intents=False, target=None,
-                max_cycles=100_000, render_mode=None, render_drone=0)
+                max_cycles=100_000, render_mode=None, render_drone=0, key=None)
 ```
 
 `n_drones`: number of drones. `params`: `swarm.SearchParams` (the paper's by default).
@@ -67,7 +67,9 @@ drones that never communicate. `intents`: drones also broadcast the destination 
 and a scripted policy scores its candidates against the others' announced scans (needs
 `comm`). `target`: fixed target cell, or `None` for a uniformly random one per episode.
 `max_cycles`: step limit. `render_mode`: `"rgb_array"`, `"ansi"` or `"human"` (no window:
-the latest frame is kept in `last_frame`). `render_drone`: whose map the frames show.
+the latest frame is kept in `last_frame`). `render_drone`: whose map the frames show. `key`: the
+mission's key: messages are tagged (16 bytes each, as a keyed mission of processes sends them) and
+checked, so that a link with a rate carries their real size.
 
 ### Version History
 
@@ -115,6 +117,7 @@ class ThreatSearchEnv(ParallelEnv):
         max_cycles: int = 100_000,
         render_mode: str | None = None,
         render_drone: int = 0,
+        key: bytes | None = None,
     ) -> None:
         if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
             raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be an integer >= 1")
@@ -126,6 +129,7 @@ class ThreatSearchEnv(ParallelEnv):
             raise ValueError(f"render_drone={render_drone!r} is out of range: it must be in [0, {n_drones - 1}]")
         self.params = params or SearchParams()
         self.comm = comm
+        self.key = key
         self.intents = intents
         self.target = target
         self.max_cycles = max_cycles
@@ -178,6 +182,7 @@ class ThreatSearchEnv(ParallelEnv):
         self.num_cycles = 0
         self._entropy = [d.threat_map.entropy() for d in self.mission.drones]
         self._last_mode = [0] * self.n_drones
+        self._declared = False
         self.peers: list[DronePeer] = []
         """The drones' :class:`~comms.peer.DronePeer` (with a comm model): maps, fusion, decoders, intents."""
         if self.comm is not None:
@@ -188,6 +193,7 @@ class ThreatSearchEnv(ParallelEnv):
                     self.params,
                     i,
                     mission=self.mission_id,
+                    key=self.key,
                     threat_map=d.threat_map,
                     keyframe_every=self.comm.keyframe_every,
                     period=self.comm.period,
@@ -196,6 +202,7 @@ class ThreatSearchEnv(ParallelEnv):
                 for i, d in enumerate(self.mission.drones)
             ]
             self.mission.on_scan(self._scanned)
+            self.mission.on_point(self._point)
         self.last_frame = None
         ready = set(self.mission.ready())
         if self.render_mode == "human":
@@ -227,6 +234,15 @@ class ThreatSearchEnv(ParallelEnv):
             if self.intents and not isinstance(action, Scan):
                 self._send(i, [self.peers[i].intent(mission.time, action.cell)])
         ready = set(mission.advance())
+        if mission.declaration is not None and self.peers and not self._declared:
+            # the declarer's last scans go out as a drone process's do; the clock has stopped, so the
+            # copies are handed over at once (held by the receivers, as at the end of any mission)
+            now, i, _ = mission.declaration
+            self._declared = True
+            positions = [d.position for d in mission.drones]
+            for message in self.peers[i].declaring(now):
+                for delivery in self.bus.broadcast(i, message.data, now, positions, self.params.R0):
+                    self._deliver(delivery, now)
         self.num_cycles += 1
         rewards = {}
         for agent in self.agents:
@@ -358,14 +374,14 @@ class ThreatSearchEnv(ParallelEnv):
         self._send(i, self.peers[i].scanned(now, position, scans, detections))
 
     def _deliver(self, delivery: Delivery, now: float) -> None:
-        j = delivery.receiver
         self.bus.delivered(delivery)
-        peer = self.peers[j]
-        peer.hear(delivery.data)
-        changed, relays = peer.take_in(now)
+        self.peers[delivery.receiver].hear(delivery.data)
+
+    def _point(self, i: int, now: float) -> None:
+        changed, relays = self.peers[i].take_in(now)
         if changed:
-            self._require_mission().check_declaration(j, now)
-        self._send(j, relays)
+            self._require_mission().check_declaration(i, now)
+        self._send(i, relays)
 
 
 def _mode_code(action: Action | None) -> int:

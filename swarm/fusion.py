@@ -26,6 +26,7 @@ The wire format (``comms``) converts to and from :class:`EvidenceUpdate`; this m
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,8 @@ RELAY_WINDOW = 64
 
 MAX_SCANS = 2**16 - 1
 """Most scans one batch holds (the wire's u16); a drone that scans longer at one cell starts a new batch."""
+MAX_DETECTIONS = 2**16 - 1
+"""Most detections one batch holds (the wire's u16), for the same reason."""
 
 _WINDOW_MASK = (1 << RELAY_WINDOW) - 1
 _MAX_SEQ = int(np.iinfo(np.int64).max)
@@ -111,6 +114,7 @@ class _Pending:
     detections: list[np.ndarray]
     since: float
     """Time the first of these scans ended."""
+    detections_count: int
 
 
 class Fusion:
@@ -170,10 +174,11 @@ class Fusion:
         """This drone's own batches so far (taken back ones included), oldest first."""
         return tuple(self._log)
 
-    def pending(self) -> tuple[Cell, int, float] | None:
-        """The own scans not yet in a batch: their cell, how many, and when the first ended (None if none)."""
+    def pending(self) -> tuple[Cell, int, float, int] | None:
+        """The own scans not yet in a batch: their cell, how many, when the first ended and how many
+        detections they made (None if none)."""
         pending = self._pending
-        return None if pending is None else (pending.position, pending.scans, pending.since)
+        return None if pending is None else (pending.position, pending.scans, pending.since, pending.detections_count)
 
     def note_scans(self, time: float, position: Cell, scans: int, detections: np.ndarray) -> None:
         """Record ``scans`` own scans from ``position`` ending at ``time``, already integrated in the map.
@@ -183,15 +188,22 @@ class Fusion:
         """
         cells = np.asarray(detections, dtype=np.int64).reshape(-1, 2)
         pending = self._pending
-        if pending is not None and (pending.position != position or pending.scans + scans > MAX_SCANS):
+        if pending is not None and (
+            pending.position != position
+            or pending.scans + scans > MAX_SCANS
+            or pending.detections_count + len(cells) > MAX_DETECTIONS
+        ):
             raise ValueError(f"scans from {position} do not extend the pending batch: call outgoing() first")
         if isinstance(scans, bool) or not isinstance(scans, int) or not 1 <= scans <= MAX_SCANS:
             raise ValueError(f"scans={scans!r} is out of range: it must be an integer in [1, {MAX_SCANS}]")
+        if len(cells) > MAX_DETECTIONS:
+            raise ValueError(f"{len(cells)} detections is out of range: a batch holds at most {MAX_DETECTIONS}")
         if pending is None:
-            self._pending = _Pending(position, scans, [cells], time)
+            self._pending = _Pending(position, scans, [cells], time, len(cells))
         else:
             pending.scans += scans
             pending.detections.append(cells)
+            pending.detections_count += len(cells)
 
     def outgoing(self, time: float) -> EvidenceUpdate | None:
         """The pending own scans as a new batch (None if there are none), or the whole log when one is due.
@@ -280,7 +292,11 @@ class Fusion:
         if origin != self.drone_id:
             raise ValueError(f"update of drone {origin}: only drone {self.drone_id}'s own evidence restores")
         held = {own.seq for own in self._log}
-        fresh = [batch for batch in update.batches if batch.seq not in held]
+        fresh = []
+        for batch in update.batches:
+            if batch.seq not in held:
+                held.add(batch.seq)
+                fresh.append(batch)
         if any(batch.seq >= self._first_seq for batch in fresh):
             raise ValueError(f"a batch is not numbered below this run's first seq {self._first_seq}")
         for batch in fresh:
@@ -353,7 +369,10 @@ class Fusion:
                 raise ValueError(f"batch seq={batch.seq!r} is not an integer")
             if not 0 <= batch.seq <= _MAX_SEQ:
                 raise ValueError(f"batch seq={batch.seq!r} is out of range: it must be in [0, 2**63)")
-            x, y = batch.position
+            try:
+                x, y = (operator.index(v) for v in batch.position)
+            except (TypeError, ValueError):
+                raise ValueError(f"batch position {batch.position!r} is not two integers") from None
             if not (0 <= x < b and 0 <= y < b):
                 raise ValueError(f"batch position {batch.position} is off the {b}x{b} grid")
             if isinstance(batch.scans, bool) or not isinstance(batch.scans, (int, np.integer)):

@@ -88,6 +88,8 @@ class SearchParams:
                 raise ValueError(f"{name}={value!r} is not a number")
             if not math.isfinite(value):
                 raise ValueError(f"{name}={value!r} is out of range: {name} must be finite")
+            # a = 3 and a = 3.0 are one mission: stored as floats, their fingerprints agree too
+            object.__setattr__(self, name, float(value))
             return float(value)
 
         for name in ("b", "A"):

@@ -218,6 +218,7 @@ class Mission:
         self._events: list[tuple[float, float, int, int, Any]] = []
         self._order = itertools.count()
         self._scan_listeners: list[ScanListener] = []
+        self._point_listeners: list[Callable[[int, float], None]] = []
 
     @property
     def over(self) -> bool:
@@ -233,6 +234,16 @@ class Mission:
     def on_scan(self, listener: ScanListener) -> None:
         """Call ``listener(drone, time, scans, detections)`` after each scan event has updated that drone's map."""
         self._scan_listeners.append(listener)
+
+    def on_point(self, listener: Callable[[int, float], None]) -> None:
+        """Call ``listener(drone, time)`` at each of a drone's own event points: before a scan ending at
+        ``time`` is integrated, and when a flight or surface move ends at ``time``.
+
+        This is where a drone takes in what it has received (the environment's
+        :meth:`DronePeer.take_in <comms.peer.DronePeer.take_in>`); a listener may make it declare
+        (:meth:`check_declaration`), and the scan is then not made.
+        """
+        self._point_listeners.append(listener)
 
     def call_at(self, time: float, callback: Callable[[float], None]) -> None:
         """Run ``callback(time)`` when the clock reaches ``time`` (e.g. a message delivery)."""
@@ -314,6 +325,8 @@ class Mission:
             drone.log.path.append((end, *drone.position, "fly" if isinstance(action, Fly) else "move"))
         drone.last_action = action
         drone.busy = False
+        for point in self._point_listeners:
+            point(i, end)
 
     def _scan(self, i: int, start: float, batch: int, left: int, action: Scan, horizon: float) -> None:
         p = self.params
@@ -322,6 +335,12 @@ class Mission:
         if count < 1:
             drone.busy = False
             return
+        if self._point_listeners:
+            declared = self.declaration
+            for point in self._point_listeners:
+                point(i, start + count * p.tau0)
+            if self.declaration is not declared:  # what the drone received made it declare: no scan
+                return
         report = self.sensor.sample(drone.sensor_streams, drone.position, self.target, count)
         done, stopped = drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
         now = start + done * p.tau0

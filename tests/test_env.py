@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium
 import numpy as np
 import pettingzoo
@@ -180,6 +182,11 @@ def test_full_fusion_matches_the_centralised_map():
         obs, _, _, _, infos = env.step(actions)
     drones = env.mission.drones
     central = centralised_logodds(drones[0].threat_map.prior, [d.threat_map.own for d in drones])
+    # a drone takes in what it heard at its own event points: the messages made at the mission's last
+    # point are still held when it ends; once they are taken in, every drone holds every batch
+    for peer in env.peers:
+        peer.take_in(math.inf)
+        assert peer.held == 0
     for d in drones:
         np.testing.assert_allclose(d.threat_map.logodds, central, rtol=0, atol=1e-9)
     assert all(d.log.scans > 0 for d in drones) and sum(d.log.scans for d in drones) > 20

@@ -17,7 +17,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -28,10 +28,13 @@ from comms.launch import KEY_ENV, launch_main, plan_launch
 from comms.monitor import Monitor
 from comms.processes import parse_command
 from comms.zenoh_bus import make_config
+from swarm.params import SearchParams
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
 TINY = ["--b", "30", "--a", "3", "--timeout", "45"]
+TINY_PARAMS = SearchParams(b=30, a=3.0)
+"""The parameters TINY gives the mission (a monitor needs them: the messages carry their fingerprint)."""
 
 
 def free_port_block(n: int) -> int:
@@ -57,10 +60,10 @@ def listening(port: int) -> Iterator[socket.socket]:
         yield sock
 
 
-def run(*flags: str, timeout: float = 60.0) -> tuple[int, dict, str]:
-    """``launch --json`` with ``flags`` in a subprocess: its exit code, its report, its stderr."""
+def run(*flags: str, timeout: float = 60.0, base: Sequence[str] = TINY) -> tuple[int, dict, str]:
+    """``launch --json`` with ``base`` and ``flags`` in a subprocess: its exit code, its report, its stderr."""
     done = subprocess.run(
-        [sys.executable, "-c", LAUNCH, *TINY, "--json", *flags],
+        [sys.executable, "-c", LAUNCH, *base, "--json", *flags],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -166,17 +169,27 @@ def test_a_generated_key_stays_off_the_command_lines_and_key_out_lets_a_monitor_
             key = key_out.read_bytes()
             assert re.fullmatch(rb"[0-9a-f]{64}", key)
             conf = make_config(connect=[endpoint], multicast_scouting=False)
-            with Monitor(conf, int(mission), 30, key) as monitor, Monitor(conf, int(mission), 30, b"x" * 64) as other:
+            with (
+                Monitor(conf, int(mission), TINY_PARAMS, key) as monitor,
+                Monitor(conf, int(mission), TINY_PARAMS, b"x" * 64) as other,
+                Monitor(conf, int(mission), TINY_PARAMS.with_(a=4.0), key) as mismatched,
+            ):
                 deadline = time.monotonic() + 20
                 seen = 0
-                while time.monotonic() < deadline and (seen < 3 or not other.rejections()):
-                    monitor.poll()
-                    other.poll()
+                watchers = (monitor, other, mismatched)
+                while time.monotonic() < deadline and (
+                    seen < 3 or not other.rejections() or not mismatched.rejections()
+                ):
+                    for watcher in watchers:
+                        watcher.poll()
                     seen = sum(state.messages for state in monitor.view.drones.values())
                     time.sleep(0.05)
                 # the mission's key accepts all of it; another key none of it
                 assert seen >= 3 and monitor.rejections() == {}
                 assert sum(state.messages for state in other.view.drones.values()) == 0 and other.rejections()
+                # the right key but other parameters: every message is refused on its parameter fingerprint
+                assert sum(state.messages for state in mismatched.view.drones.values()) == 0
+                assert set(mismatched.rejections()) == {"params_mismatch"}
                 # the children run: the key is in none of their command lines (only the variable's name)
                 children = cmdlines_with(f"--mission {mission}")
                 assert len(children) == 4  # launch, the world, two agents
@@ -194,6 +207,26 @@ def test_a_generated_key_stays_off_the_command_lines_and_key_out_lets_a_monitor_
     assert key.decode() not in out and key.decode() not in err  # nor in the report nor on stderr
     assert cmdlines_with(f"--mission {mission}") == []
     print(f"join test wall time: {time.monotonic() - began:.2f} s (launch: {report['wall_seconds']:.2f} s)")
+
+
+def test_every_model_and_policy_option_reaches_the_world_and_the_agents() -> None:
+    code, report, err = run(
+        *("--drones", "2", "--lam", "0.1", "--a", "4", "--zeta", "0.8", "--policy", "levy", "--b", "40"),
+        base=["--timeout", "45"],
+    )
+    assert code == 0 and report["ok"] and report["found"] and report["correct"], report
+    assert report["exit_codes"] == [0, 0, 0] and not report["forced"]
+    # the world's status echoes the team it ran: those parameters (the rest the paper's) and the policy
+    params = SearchParams(b=40, a=4.0, lam=0.1, zeta=0.8)
+    team = report["team"]
+    assert team["params"] == params.to_dict() and team["policy"] == "levy" and team["policy_kwargs"] == {}
+    # no agent was refused: every one was given the same options as the world
+    assert [drone["trusted"] for drone in report["world_drones"]] == [True, True]
+    for argv in (report["argv"]["world"], *report["argv"]["agents"].values()):
+        flags = " ".join(argv)
+        assert all(f in flags for f in ("--b 40", "--a 4.0", "--lam 0.1", "--zeta 0.8", "--policy levy"))
+    # the join hint gives a monitor the same parameters
+    assert "--b 40 --a 4.0 --lam 0.1 --zeta 0.8" in err.splitlines()[0]
 
 
 def test_each_launch_makes_its_own_key_and_hands_it_over_in_the_environment(tmp_path: Path) -> None:

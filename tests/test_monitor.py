@@ -1,4 +1,5 @@
-"""``monitor`` and ``replay``: a real mission watched and recorded, forged traffic dropped, bad recordings refused.
+"""``monitor`` and ``replay``: a real mission watched, recorded and replayed bit for bit; forged traffic
+dropped; bad recordings refused.
 
 Sessions are peers on ``tcp/127.0.0.1`` with multicast scouting off; each test has its own mission id and
 every wait a deadline.
@@ -6,7 +7,6 @@ every wait a deadline.
 
 from __future__ import annotations
 
-import base64
 import contextlib
 import io
 import json
@@ -25,14 +25,19 @@ from PIL import Image
 
 from comms.codec import encode
 from comms.launch import free_ports
-from comms.message import Message
-from comms.monitor import Monitor, load_recording, open_live_plot, replay_main, watch
+from comms.message import Message, Phase
+from comms.monitor import NO_OBSERVER, MissionView, Monitor, load_recording, open_live_plot, replay_main, watch
 from comms.processes import control_key, seal, world_key
 from comms.zenoh_bus import MAX_MISSION, ZenohBus, drone_key, make_config
+from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
+from swarm.params import SearchParams
+from swarm.threatmap import ThreatMap
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = Path(sys.executable).parent / "swarm-search"
 SMALL = ["--b", "40", "--a", "3", "--t-max", "2000"]
+PARAMS = SearchParams(b=40, a=3.0, t_max=2000.0)
+"""The parameters SMALL gives a process: the messages carry their fingerprint, a monitor needs the same."""
 KEY = b"0123456789abcdef0123456789abcdef"
 DEADLINE = 5.0
 
@@ -64,6 +69,55 @@ def net(port: int, *connect: int) -> list[str]:
     return flags
 
 
+def batch(seq: int, position: tuple[int, int] = (5, 6), scans: int = 2, detections: tuple = ((5, 7),)) -> ScanBatch:
+    """A scan batch of ``scans`` scans from ``position`` that detected at ``detections`` (sorted by x*b + y)."""
+    cells = np.array(sorted(detections, key=lambda c: c[0] * PARAMS.b + c[1]), dtype=np.int64).reshape(-1, 2)
+    return ScanBatch(seq, position, scans, cells)
+
+
+def evidence_bytes(
+    mission: int,
+    batches: tuple[ScanBatch, ...],
+    key: bytes | None,
+    *,
+    origin: int = 0,
+    keyframe: bool = False,
+    time: float = 1.0,
+    params: int = PARAMS.fingerprint(),
+) -> bytes:
+    """A PHASE (one batch) or LOG (``keyframe``) message of ``origin``'s ``batches``, encoded under ``key``."""
+    update = EvidenceUpdate(origin, batches[-1].seq, time, batches, keyframe)
+    return encode(Message.evidence(update, mission=mission, params=params, b=PARAMS.b), key)
+
+
+def reference_map(*updates: EvidenceUpdate) -> np.ndarray:
+    """The log-odds of a fresh map that fused ``updates`` (what a monitor's view must then hold)."""
+    fusion = Fusion(NO_OBSERVER, ThreatMap(PARAMS))
+    for update in updates:
+        fusion.receive(update)
+    return fusion.threat_map.logodds.copy()
+
+
+def replayed(lines: list[str], path: Path) -> MissionView:
+    """The view a recording's ``lines`` rebuild (written to ``path`` and read as replay reads it)."""
+    path.write_text("".join(lines))
+    recording = load_recording(path)
+    view = recording.view()
+    for line, event in recording.events:
+        recording.apply(view, line, event)
+    return view
+
+
+def assert_same_view(replay: MissionView, live: MissionView) -> None:
+    """The replayed view is the live one: the map bit for bit, every drone's state, the status."""
+    assert replay.threat_map.logodds.tobytes() == live.threat_map.logodds.tobytes()
+    assert replay.threat_map.p.tobytes() == live.threat_map.p.tobytes()
+    assert replay.drones == live.drones
+    for drone in live.drones:
+        assert replay.fusion.batches_of(drone) == live.fusion.batches_of(drone)
+    assert (replay.status, replay.world_alive, replay.t) == (live.status, live.world_alive, live.t)
+
+
 @contextlib.contextmanager
 def processes() -> Iterator[list[subprocess.Popen[bytes]]]:
     """A list to start processes into; each one still running on the way out is killed."""
@@ -85,7 +139,7 @@ def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, t
     ports = free_ports(4)  # monitor, world, agent 0, agent 1
     began = time.monotonic()
     with processes() as started, out.open("wb") as stdout, err.open("wb") as stderr:
-        monitor = [str(SCRIPT), "monitor", "--mission", str(mission), "--b", "40", "--key-file", str(key_file)]
+        monitor = [str(SCRIPT), "monitor", "--mission", str(mission), *SMALL, "--key-file", str(key_file)]
         monitor += ["--record", str(record), "--interval", "0.2", "--duration", "60", *net(ports[0])]
         started.append(subprocess.Popen(monitor, stdout=stdout, stderr=stderr, cwd=ROOT))
         # the monitor prints its first block once subscribed: the mission starts after it
@@ -107,7 +161,7 @@ def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, t
     assert "outcome: found" in text and "(correct)" in text
 
     recording = load_recording(record)
-    assert recording.header["mission"] == mission and recording.header["shape"] == [40, 40]
+    assert recording.header["mission"] == mission and recording.header["params"] == PARAMS.to_dict()
     assert recording.header["secure"]
     view = recording.view()
     for line, event in recording.events:
@@ -123,9 +177,13 @@ def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, t
     assert declared is not None and declared[0] == tuple(status["declared_cell"])
     end = recording.events[-1][1]
     assert end["type"] == "end" and end["reason"] == "status" and end["rejected"] == {}
-    # compact: evidence events carry only the cells that changed, never a whole 1600-cell map
+    # compact: evidence events carry only the batches new to the monitor (a log repeats what is held), so
+    # that each batch of each drone is recorded once
     evidence = [event for _, event in recording.events if event["type"] == "evidence"]
-    assert evidence and max(len(base64.b64decode(event["cells"])) // 4 for event in evidence) < 1600
+    assert evidence
+    for drone in (0, 1):
+        seqs = [batch[0] for event in evidence if event["drone"] == drone for batch in event["batches"]]
+        assert seqs and len(seqs) == len(set(seqs)) == view.fusion.batches_of(drone)
 
     figures = tmp_path / "figures"
     began_replay = time.monotonic()
@@ -144,24 +202,50 @@ def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, t
     print(f"mission watched in {wall:.2f} s, replay drawn in {replay_wall:.2f} s")
 
 
-def test_monitor_drops_forged_and_garbage_messages(mission: int) -> None:
+def test_the_replay_of_a_live_recording_is_the_live_view_bit_for_bit(mission: int, tmp_path: Path) -> None:
+    # the monitor in this process (its live view at hand), a real mission of a world and two agents
+    key_file = tmp_path / "mission.key"
+    key_file.write_bytes(KEY)
+    shared = ["--mission", str(mission), "--drones", "2", "--seed", "1", *SMALL, "--key-file", str(key_file)]
+    ports = free_ports(4)  # monitor, world, agent 0, agent 1
+    conf = make_config(listen=[f"tcp/127.0.0.1:{ports[0]}"], multicast_scouting=False)
+    record = io.StringIO()
+    shown = io.StringIO()
+    with processes() as started, Monitor(conf, mission, PARAMS, KEY, record) as monitor:
+        world = "import sys; from comms.processes import world_main; sys.exit(world_main(sys.argv[1:]))"
+        agent = "import sys; from comms.processes import agent_main; sys.exit(agent_main(sys.argv[1:]))"
+        quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": ROOT}
+        started.append(subprocess.Popen([sys.executable, "-c", world, *shared, *net(ports[1], ports[0])], **quiet))
+        for i in range(2):
+            flags = ["--id", str(i), "--period", "0", *shared, *net(ports[2 + i], *ports[: 2 + i])]
+            started.append(subprocess.Popen([sys.executable, "-c", agent, *flags], **quiet))
+        assert watch(monitor, interval=0.5, duration=60, out=shown) == 0, shown.getvalue()
+        assert [p.wait(timeout=20) for p in started] == [0, 0, 0]
+    live = monitor.view
+    assert live.status is not None and live.status["found"] and monitor.rejections() == {}
+    assert sorted(live.drones) == [0, 1] and all(live.fusion.batches_of(i) > 0 for i in (0, 1))
+    assert np.any(live.threat_map.logodds != 0.0)
+    assert_same_view(replayed(record.getvalue().splitlines(keepends=True), tmp_path / "mission.jsonl"), live)
+
+
+def test_monitor_drops_forged_and_garbage_messages(mission: int, tmp_path: Path) -> None:
     (port,) = free_ports(1)
-    shape = (40, 40)
-
-    def evidence(seq: int, key: bytes | None, mission_id: int = mission) -> bytes:
-        message = Message.evidence(
-            mission=mission_id, origin=0, seq=seq, time=1.0, shape=shape, cells=[5], values=[2.0]
-        )
-        return encode(message, key)
-
     conf = make_config(listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
     peer_conf = make_config(connect=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
-    with Monitor(conf, mission, 40, KEY) as monitor, zenoh.open(peer_conf) as session:
+    record = io.StringIO()
+    with Monitor(conf, mission, PARAMS, KEY, record) as monitor, zenoh.open(peer_conf) as session:
         seq = iter(range(10**6))
 
         def pose() -> None:
             message = Message.pose(
-                mission=mission, origin=0, seq=next(seq), time=0.0, shape=shape, cell=(3, 4), phase=0
+                mission=mission,
+                params=PARAMS.fingerprint(),
+                origin=0,
+                seq=next(seq),
+                time=0.0,
+                b=PARAMS.b,
+                cell=(3, 4),
+                phase=Phase.SCAN,
             )
             session.put(drone_key(mission, 0, "pose"), encode(message, KEY))
             monitor.poll()
@@ -172,50 +256,81 @@ def test_monitor_drops_forged_and_garbage_messages(mission: int) -> None:
         forged = {
             drone_key(mission, 0, "evidence"): [
                 b"junk",  # too_short
-                evidence(1, b"not the mission's key" * 2),  # bad_tag
-                evidence(2, None),  # untagged
-                evidence(3, KEY, mission_id=mission + 1),  # other_mission: well signed, wrong mission
+                evidence_bytes(mission, (batch(1),), b"not the mission's key" * 2),  # bad_tag
+                evidence_bytes(mission, (batch(2),), None),  # untagged
+                # well signed, but another mission's, or scans made under other parameters
+                evidence_bytes(mission + 1, (batch(3),), KEY),  # other_mission
+                evidence_bytes(mission, (batch(4),), KEY, params=PARAMS.with_(a=4.0).fingerprint()),
             ],
-            f"swarm/{mission}/drone/007/evidence": [evidence(4, KEY)],  # bad_key: a second spelling of drone 7
+            f"swarm/{mission}/drone/007/evidence": [evidence_bytes(mission, (batch(5),), KEY)],  # bad_key
             control_key(mission, 0, "declare"): [seal({"mission": mission, "drone": 0, "x": 1, "y": 1}, b"x" * 32)],
             world_key(mission, "status"): [seal({"mission": mission, "found": True}, None)],  # bad_status
         }
         for key_expr, payloads in forged.items():
             for payload in payloads:
                 session.put(key_expr, payload)
-        expected = {"too_short": 1, "bad_tag": 1, "untagged": 1, "other_mission": 1, "bad_key": 1}
-        expected.update(bad_control=1, bad_status=1)
+        expected = {"too_short": 1, "bad_tag": 1, "untagged": 1, "other_mission": 1, "params_mismatch": 1}
+        expected.update(bad_key=1, bad_control=1, bad_status=1)
         assert wait_until(lambda: monitor.rejections() == expected, step=monitor.poll), monitor.rejections()
         assert np.array_equal(monitor.view.threat_map.logodds, before)  # nothing forged reached the map
         assert monitor.view.status is None and monitor.view.drones[0].declared is None
+        assert monitor.view.fusion.batches_of(0) == 0
 
-        # a genuine message is taken in; the same bytes again are a replay, and change nothing
-        genuine = evidence(10, KEY)
+        # a genuine message is taken in (its scans' evidence, as any receiver computes it); the same bytes
+        # again are a replay, and change nothing
+        first = EvidenceUpdate(0, 10, 1.0, (batch(10),), False)
+        genuine = evidence_bytes(mission, first.batches, KEY)
         session.put(drone_key(mission, 0, "evidence"), genuine)
-        assert wait_until(lambda: monitor.view.threat_map.logodds[0, 5] == 2.0, step=monitor.poll)
+        assert wait_until(lambda: monitor.view.fusion.batches_of(0) == 1, step=monitor.poll)
         after = monitor.view.threat_map.logodds.copy()
+        assert np.array_equal(after, reference_map(first)) and np.any(after != before)
         session.put(drone_key(mission, 0, "evidence"), genuine)
         assert wait_until(lambda: monitor.rejections().get("replay") == 1, step=monitor.poll)
         assert np.array_equal(monitor.view.threat_map.logodds, after)
-        assert np.count_nonzero(after) == 1
+
+        # a log repeats the batch held and brings a new one: only the new one counts, and is recorded; a
+        # phase that carries a batch the log brought is accepted and changes nothing
+        second = batch(11, position=(30, 20), scans=3, detections=((30, 21), (30, 21), (31, 20)))
+        log = EvidenceUpdate(0, 11, 2.0, (batch(10), second), True)
+        session.put(drone_key(mission, 0, "evidence"), evidence_bytes(mission, log.batches, KEY, keyframe=True))
+        assert wait_until(lambda: monitor.view.fusion.batches_of(0) == 2, step=monitor.poll)
+        assert np.array_equal(monitor.view.threat_map.logodds, reference_map(first, log))
+        held = monitor.view.threat_map.logodds.copy()
+        accepted = monitor.decoder.accepted
+        session.put(drone_key(mission, 0, "evidence"), evidence_bytes(mission, (second,), KEY, time=2.0))
+        assert wait_until(lambda: monitor.decoder.accepted == accepted + 1, step=monitor.poll)
+        assert np.array_equal(monitor.view.threat_map.logodds, held)
 
         # the forged status did not end the watch: only the duration does, and the view says what was dropped
         shown = io.StringIO()
         assert watch(monitor, interval=0.1, duration=0.3, out=shown) == 1
-        assert "rejected 8" in shown.getvalue() and "replay 1" in shown.getvalue()
+        assert "rejected 9" in shown.getvalue() and "replay 1" in shown.getvalue()
         assert "ended (duration) without the world's status" in shown.getvalue()
+
+    lines = record.getvalue().splitlines(keepends=True)
+    events = [json.loads(line) for line in lines[1:]]
+    recorded = [event["batches"] for event in events if event["type"] == "evidence"]
+    # what each evidence event carries: the new batch, the log's new batch only, nothing
+    assert recorded == [
+        [[10, 5, 6, 2, [5, 7]]],
+        [[11, 30, 20, 3, [30, 21, 30, 21, 31, 20]]],
+        [],
+    ]
+    assert events[-1]["type"] == "end" and events[-1]["rejected"] == {**expected, "replay": 1}
+    assert_same_view(replayed(lines, tmp_path / "recording.jsonl"), monitor.view)
 
 
 def test_a_monitor_joining_mid_mission_catches_up_on_the_drones_keyframes(mission: int) -> None:
     port, peer = free_ports(2)
-    grid = np.zeros((40, 40))
-    grid[3, 4], grid[20, 30] = 1.5, -0.25
-    keyframe = encode(Message.keyframe(mission=mission, origin=1, seq=7, time=50.0, evidence=grid), KEY)
+    log = EvidenceUpdate(
+        1, 7, 50.0, (batch(3, (3, 4), 5, ((3, 5), (3, 5))), batch(7, (20, 30), 8, ((19, 30), (20, 31)))), True
+    )
+    keyframe = encode(Message.evidence(log, mission=mission, params=PARAMS.fingerprint(), b=PARAMS.b), KEY)
     conf = make_config(listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
     drone_conf = make_config(
         listen=[f"tcp/127.0.0.1:{peer}"], connect=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False
     )
-    with Monitor(conf, mission, 40, KEY) as monitor, ZenohBus(drone_conf, mission, 1) as drone:
+    with Monitor(conf, mission, PARAMS, KEY) as monitor, ZenohBus(drone_conf, mission, 1) as drone:
         drone.set_keyframe_provider(lambda: keyframe)
         assert wait_until(lambda: 1 in monitor.view.drones and monitor.view.drones[1].alive, step=monitor.poll)
         stop = threading.Event()
@@ -233,22 +348,40 @@ def test_a_monitor_joining_mid_mission_catches_up_on_the_drones_keyframes(missio
             stop.set()
             server.join()
         assert answered == 1 and monitor.rejections() == {}
-        np.testing.assert_array_equal(monitor.view.threat_map.logodds, grid)
+        # the drone's whole log at once: the map holds both batches, as a drone fusing the log would
+        assert monitor.view.fusion.batches_of(1) == 2 and monitor.view.drones[1].clock == 50.0
+        np.testing.assert_array_equal(monitor.view.threat_map.logodds, reference_map(log))
 
 
 def test_plot_without_a_display_warns_and_goes_on(monkeypatch: pytest.MonkeyPatch) -> None:
-    from comms.monitor import MissionView
-
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr(sys, "platform", "linux")
     err = io.StringIO()
-    assert open_live_plot(MissionView(1, 10), err) is None
+    assert open_live_plot(MissionView(1, SearchParams(b=10)), err) is None
     assert "no display" in err.getvalue()
 
 
-HEADER = {"format": "swarm-search-recording", "version": 1, "mission": 3, "shape": [10, 10], "secure": True}
-EVIDENCE = {"t": 0.1, "type": "evidence", "drone": 0, "seq": 0, "time": 1.0, "values": "AAAAAAAA8D8="}  # [1.0]
+HEADER = {
+    "format": "swarm-search-recording",
+    "version": 2,
+    "mission": 3,
+    "params": SearchParams(b=10).to_dict(),
+    "secure": True,
+}
+EVIDENCE = {"t": 0.1, "type": "evidence", "drone": 0, "seq": 0, "time": 1.0, "batches": [[0, 5, 5, 2, [5, 6]]]}
+
+
+def test_a_well_formed_recording_replays(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the EVIDENCE event the malformed cases below spoil is itself fine
+    path = tmp_path / "recording.jsonl"
+    path.write_text(json.dumps(HEADER) + "\n" + json.dumps(EVIDENCE) + "\n")
+    assert replay_main([str(path), "--out", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "final.png").exists() and capsys.readouterr().err == ""
+
+
+def _bad_evidence(**fields: object) -> list[str]:
+    return [json.dumps(HEADER), json.dumps({**EVIDENCE, **fields})]
 
 
 @pytest.mark.parametrize(
@@ -258,16 +391,21 @@ EVIDENCE = {"t": 0.1, "type": "evidence", "drone": 0, "seq": 0, "time": 1.0, "va
         ([], "empty: no header"),
         (["{not json"], "line 1: not JSON"),
         (['{"format": "something else"}'], "line 1: not a swarm-search-recording header"),
-        ([json.dumps({**HEADER, "version": 9})], "line 1: version 9"),
-        ([json.dumps({**HEADER, "shape": [10, 12]})], "line 1: shape [10, 12] is not [b, b]"),
+        ([json.dumps({**HEADER, "version": 1})], "line 1: version 1, this replay reads 2"),
+        ([json.dumps({**HEADER, "params": [10, 10]})], "line 1: params [10, 10] is not an object"),
+        ([json.dumps({**HEADER, "params": {"b": 1}})], "line 1: b=1 is out of range"),
+        ([json.dumps({**HEADER, "params": {"b": 10, "wind": 3}})], "argument 'wind'"),
+        ([json.dumps({**HEADER, "mission": "3"})], "line 1: mission '3' is not an integer"),
         ([json.dumps(HEADER), "[1, 2]"], "line 2: not a JSON object"),
         ([json.dumps(HEADER), '{"type": "pose", "t": "soon"}'], "line 2: an event needs a time t"),
         ([json.dumps(HEADER), '{"t": 0.1, "type": "pose", "drone": 0}'], "line 2: malformed 'pose' event"),
-        (
-            [json.dumps(HEADER), json.dumps({**EVIDENCE, "cells": base64.b64encode(np.int32(100).tobytes()).decode()})],
-            "line 2: malformed 'evidence' event",
-        ),
-        ([json.dumps(HEADER), json.dumps({**EVIDENCE, "cells": "not base64!"})], "line 2: malformed 'evidence' event"),
+        (_bad_evidence(batches=[[0, 10, 5, 2, []]]), "line 2: malformed 'evidence' event"),
+        (_bad_evidence(batches=[[0, 5, 5, 2, [5, 10]]]), "line 2: malformed 'evidence' event"),
+        (_bad_evidence(batches=[[0, 5, 5, 2, [5, 6, 7]]]), "line 2: malformed 'evidence' event"),
+        (_bad_evidence(batches=[[0, 5, 5, 0, []]]), "line 2: malformed 'evidence' event"),
+        (_bad_evidence(batches=[[-1, 5, 5, 2, []]]), "line 2: malformed 'evidence' event"),
+        (_bad_evidence(batches=[[0, 5, 5]]), "line 2: malformed 'evidence' event"),
+        (_bad_evidence(batches="not a list of batches"), "line 2: malformed 'evidence' event"),
         ([json.dumps(HEADER), '{"t": 0.1, "type": "teleport"}'], "line 2: malformed 'teleport' event"),
     ],
     ids=[
@@ -276,12 +414,20 @@ EVIDENCE = {"t": 0.1, "type": "evidence", "drone": 0, "seq": 0, "time": 1.0, "va
         "not-json",
         "foreign",
         "version",
-        "shape",
+        "params-not-object",
+        "params-invalid",
+        "params-unknown",
+        "mission",
         "not-object",
         "time",
         "pose",
-        "cell",
-        "base64",
+        "batch-off-grid",
+        "detection-off-grid",
+        "detections-odd",
+        "no-scans",
+        "negative-seq",
+        "batch-short",
+        "batches-not-list",
         "type",
     ],
 )

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -17,12 +18,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comms.processes import WorldService, agent_main, evidence_digest, policy_seed, seal, unseal, world_main
+from comms.launch import free_ports
+from comms.processes import WorldService, agent_main, batches_digest, seal, unseal, world_main
 from swarm.params import SearchParams
-from swarm.world import Mission
+from swarm.world import Mission, mission_seeds
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
+WORLD = "import sys; from comms.processes import world_main; sys.exit(world_main(sys.argv[1:]))"
+AGENT = "import sys; from comms.processes import agent_main; sys.exit(agent_main(sys.argv[1:]))"
 SMALL = ["--b", "40", "--a", "3", "--t-max", "2000"]
 
 
@@ -37,8 +41,16 @@ def launch(*flags: str, timeout: float = 90.0, expect: int = 0) -> dict:
     )
     assert done.stdout.strip(), done.stderr
     report = json.loads(done.stdout.strip().splitlines()[-1])
-    assert done.returncode == expect, report
+    assert done.returncode == expect, f"error: {report.get('error')}; stderr: {done.stderr[-2000:]}"
     return report
+
+
+def net(port: int, *connect: int) -> list[str]:
+    """Network flags of a process listening on 127.0.0.1:``port`` and connecting to the ``connect`` ports."""
+    flags = ["--mode", "peer", "--no-multicast-scouting", "--listen", f"tcp/127.0.0.1:{port}"]
+    for other in connect:
+        flags += ["--connect", f"tcp/127.0.0.1:{other}"]
+    return flags
 
 
 def processes_with(marker: str) -> list[int]:
@@ -69,9 +81,13 @@ def test_world_uses_the_missions_seed_layout() -> None:
     service = WorldService(params, seed=5, n_drones=3, target=None)
     mission = Mission(params, seed=5, n_drones=3)
     assert service.mission.target == mission.target
-    assert [service.start(i)["x"] for i in range(3)] == [d.position[0] for d in mission.drones]
+    team = {"params": params.to_dict()}
+    starts = [service.start(i, {"team": team}) for i in range(3)]
+    assert [(start["x"], start["y"]) for start in starts] == [d.position for d in mission.drones]
+    # drone i's policy seed, as an agent process takes it, is the simulator's
+    _, seeds = mission_seeds(5, 3)
     for i, drone in enumerate(mission.drones):
-        assert np.array_equal(policy_seed(5, 3, i).generate_state(4), drone.policy_seed.generate_state(4))
+        assert np.array_equal(seeds[i][1].generate_state(4), drone.policy_seed.generate_state(4))
 
 
 def test_world_serves_only_authentic_fresh_queries_and_a_forgery_cannot_make_a_drone_untrusted() -> None:
@@ -96,6 +112,70 @@ def test_a_mission_without_a_key_needs_insecure(capsys: pytest.CaptureFixture[st
     assert world_main(["--drones", "2", *SMALL]) == 2
     assert agent_main(["--id", "0", "--drones", "2", *SMALL]) == 2
     assert "needs a key" in capsys.readouterr().err
+
+
+def test_the_world_refuses_a_start_whose_team_differs() -> None:
+    params = SearchParams(b=40, a=3.0)
+    team = {"params": params.to_dict(), "policy": "intermittent", "policy_kwargs": {}}
+    service = WorldService(params, seed=5, n_drones=3, target=None, team=team)
+    assert "refused" not in service.start(0, {"team": team})
+    refusals = {
+        1: {"team": {**team, "params": params.with_(lam=0.1).to_dict(), "policy": "levy"}},
+        2: {},  # no team at all
+    }
+    reasons = {drone: service.start(drone, request)["refused"] for drone, request in refusals.items()}
+    assert "lam: mission 0.05, this drone 0.1" in reasons[1]
+    assert "policy: mission 'intermittent', this drone 'levy'" in reasons[1]
+    assert "no parameters given" in reasons[2]
+    # a refused drone is not waited for; the one that was let in is
+    assert service.untrusted == {1, 2}
+    status = service.outcome(live={0, 1, 2}, seen={0, 1, 2}, force=False)
+    assert status is None  # drone 0 still searches
+    status = service.outcome(live={0, 1, 2}, seen={0, 1, 2}, force=True)
+    assert status is not None and status["team"] == team
+    assert [drone["trusted"] for drone in status["drones"]] == [True, False, False]
+
+
+def test_a_drone_whose_parameters_differ_is_refused_and_says_why() -> None:
+    ports = free_ports(3)  # the world, agent 0, agent 1
+    mission = str(random.randrange(10**6, 10**7))  # marks these processes in the process table
+    shared = ["--mission", mission, "--drones", "2", "--seed", "0", "--b", "40", "--t-max", "2000", "--insecure"]
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True, "cwd": ROOT}
+    commands = [
+        [sys.executable, "-c", WORLD, *shared, "--a", "4", *net(ports[0])],
+        [sys.executable, "-c", AGENT, "--id", "0", *shared, "--a", "4", *net(ports[1], ports[0])],
+        # drone 1 was given another sensor range: the world must not let it into the mission
+        [sys.executable, "-c", AGENT, "--id", "1", *shared, "--a", "3", *net(ports[2], ports[0], ports[1])],
+    ]
+    began = time.monotonic()
+    started = [subprocess.Popen(command, **pipes) for command in commands]
+    try:
+        outputs = [process.communicate(timeout=45) for process in reversed(started)][::-1]
+    finally:
+        for process in started:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    wall = time.monotonic() - began
+    (world_out, world_err), (good_out, good_err), (bad_out, bad_err) = outputs
+    # the refused agent is told at its start, and exits 2 with one line naming the parameter and both values
+    assert started[2].returncode == 2, (bad_out, bad_err)
+    refusal = [line for line in bad_err.splitlines() if line.startswith("agent: ")]
+    assert len(refusal) == 1 and "Traceback" not in bad_err, bad_err
+    assert refusal[0].startswith("agent: the world refused this drone: ")
+    assert re.search(r"\ba: mission 4\.0, this drone 3\.0\b", refusal[0]), refusal[0]
+    counters = json.loads(bad_out.strip().splitlines()[-1])  # still printed on the way out
+    assert counters["drone"] == 1 and counters["scans"] == 0 and not counters["declared"]
+    # the mission went on without it: the drone of the mission's team found the target, the world did not
+    # wait for the refused one, and its status names the team it ran
+    assert [process.returncode for process in started[:2]] == [0, 0], (world_err, good_err)
+    status = json.loads(world_out.strip().splitlines()[-1])
+    assert status["found"] and status["correct"] and status["declared_by"] == 0 and not status["forced"]
+    assert [drone["trusted"] for drone in status["drones"]] == [True, False]
+    assert status["team"]["params"] == SearchParams(b=40, a=4.0, t_max=2000.0).to_dict()
+    assert json.loads(good_out.strip().splitlines()[-1])["scans"] > 0
+    assert wall < 30
+    assert processes_with(f"--mission {mission}") == []
 
 
 def test_launch_two_drones_find_the_target() -> None:
@@ -171,6 +251,7 @@ def test_a_drone_killed_mid_mission_is_noticed_and_the_others_finish() -> None:
     report = launch(
         *("--mission", mission, "--drones", "4", "--seed", "0", "--insecure", "--time-scale", "0.2"),
         *("--kill-drone", "1", "--kill-after", "3"),
+        *("--period", "5"),  # evidence every 5 units of time: the mission is decided well within the timeout
         timeout=60.0,
     )
     wall = time.monotonic() - began
@@ -202,6 +283,7 @@ def test_a_drone_that_joins_late_catches_up_on_the_keyframes() -> None:
     report = launch(
         *("--mission", mission, "--drones", "3", "--seed", "0", "--insecure", "--time-scale", "0.2"),
         *("--late-drone", "2", "--late-after", "2"),
+        *("--period", "1"),  # scans go out (and into the logs) every unit of time, not only on leaving a cell
         timeout=60.0,
     )
     wall = time.monotonic() - began
@@ -210,19 +292,19 @@ def test_a_drone_that_joins_late_catches_up_on_the_keyframes() -> None:
     assert report["late"]["drone"] == 2 and report["exit_codes"] == [0, 0, 0, 0]
     late = report["drones"][2]
     assert late["late"] and late["status_seen"] and late["scans"] > 0  # it joined and searched
-    # on joining it requested the others' keyframes and fused them: for each origin, what it then held of
-    # that origin's evidence is, bit for bit (SHA-256 of the float64 grid), the keyframe the origin served,
-    # which the origin digested itself when it made it (its own evidence at the keyframe's time)
+    # on joining it requested the others' logs and fused them: for each origin, what it then held of that
+    # origin's scans is exactly the log the origin served (the same batches: the digest the origin took
+    # of its log when it served it, as many batches held as the log has, and the evidence they add)
     caught_up = late["caught_up"]
     assert sorted(caught_up) == ["0", "1"]
-    zeros = evidence_digest(np.zeros((40, 40)))
     for origin in (0, 1):
         fused = caught_up[str(origin)]
         served = {(k["seq"], k["time"], k["digest"]) for k in report["drones"][origin]["keyframes_served"]}
         assert (fused["seq"], fused["time"], fused["digest"]) in served
-        assert fused["held_digest"] == fused["digest"] and fused["max_abs_diff"] == 0.0
-        # mid-mission: the origin had searched (its evidence is not the empty map) and the mission went on
-        assert fused["digest"] != zeros and 0 < fused["time"] < report["search_time"]
+        assert fused["held_batches"] == fused["batches"] and fused["max_abs_diff"] == 0.0, fused
+        # mid-mission: the origin had searched (its log is not empty) and the mission went on
+        assert fused["batches"] > 0 and fused["digest"] != batches_digest(())
+        assert 0 < fused["time"] < report["search_time"]
     assert processes_with(f"--mission {mission}") == []
     assert wall < 60
     print(f"late-join test wall time: {wall:.2f} s (launch: {report['wall_seconds']:.2f} s)")
@@ -235,6 +317,7 @@ def test_a_restarted_drone_takes_back_its_evidence_and_resumes() -> None:
     report = launch(
         *("--mission", mission, "--drones", "3", "--seed", "0", "--insecure", "--time-scale", "0.2"),
         *("--kill-drone", "1", "--kill-after", "3", "--restart"),
+        *("--period", "1"),  # as in the late-join test: the others hold drone 1's scans when it is killed
         timeout=60.0,
     )
     assert report["ok"] and report["found"] and report["correct"] and not report["forced"]
@@ -242,10 +325,15 @@ def test_a_restarted_drone_takes_back_its_evidence_and_resumes() -> None:
     assert report["exit_codes"] == [0, 0, 0, 0]  # the new run of drone 1 ended cleanly
     again = report["drones"][1]
     assert again["resumed"] and again["status_seen"] and again["scans"] > 0
-    # it took back, bit for bit, the copy of its earlier evidence that a holder served, not an empty map
+    # it took back, bit for bit, the batches of its earlier run that the others held: the copy one holder
+    # served, or the union of the holders' copies (each may miss some), never an empty log
     restored = again["restored"]
-    served = {(c["seq"], c["digest"]) for i in (0, 2) for c in report["drones"][i]["copies_served"] if c["origin"] == 1}
-    assert (restored["seq"], restored["digest"]) in served
-    assert restored["digest"] != evidence_digest(np.zeros((40, 40)))
+    copies = {i: [c for c in report["drones"][i]["copies_served"] if c["origin"] == 1] for i in (0, 2)}
+    assert restored["holders"] and set(restored["holders"]) <= {i for i in (0, 2) if copies[i]}
+    served = {(c["seq"], c["digest"]) for i in restored["holders"] for c in copies[i]}
+    if (restored["seq"], restored["digest"]) not in served:
+        # the union of several copies: newest batch the newest any holder had
+        assert len(restored["holders"]) > 1 and restored["seq"] == max(seq for seq, _ in served)
+    assert restored["batches"] > 0 and restored["digest"] != batches_digest(())
     assert sorted(again["caught_up"]) == ["0", "2"]
     assert processes_with(f"--mission {mission}") == []
