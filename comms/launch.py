@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import IO, Any, Final
 
 from comms.monitor import Monitor
-from comms.processes import (
+from comms.options import (
     add_max_lead_argument,
     add_mission_arguments,
     add_peer_arguments,
@@ -370,7 +370,8 @@ def _spawn(
     argv: list[str],
     env: dict[str, str],
 ) -> None:
-    code = f"import sys; from comms.processes import {entry}; sys.exit({entry}(sys.argv[1:]))"
+    module = entry.removesuffix("_main")
+    code = f"import sys; from comms.{module} import {entry}; sys.exit({entry}(sys.argv[1:]))"
     # files, not pipes: a child never blocks on a full pipe that nobody reads until the end
     out = files.enter_context(tempfile.TemporaryFile())  # noqa: SIM115  # closed by the caller's stack
     err = files.enter_context(tempfile.TemporaryFile())  # noqa: SIM115

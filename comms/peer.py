@@ -3,7 +3,7 @@
 A peer holds what a drone knows and decides what it says: its threat map, its fusion state, its
 decoder, the other drones' intents, and the rules for sending and receiving. The environment
 (:mod:`envs.threat_search`) drives N peers over the simulated bus on the mission clock; a drone
-process (:mod:`comms.processes`) drives one over Zenoh. Neither has rules of its own: both hand the
+process (:mod:`comms.agent`) drives one over Zenoh. Neither has rules of its own: both hand the
 peer the bytes that arrive and send the bytes it returns.
 
 Sending. The drone's own scans (already integrated in its map) are noted with :meth:`DronePeer.scanned`;

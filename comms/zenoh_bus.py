@@ -1,18 +1,10 @@
 """The Zenoh transport: one drone's (or the world's) endpoint on the swarm's network.
 
 The bytes are the codec's (:func:`comms.codec.encode`), the same ones the in-process bus
-(:mod:`comms.bus`) carries; this module moves them and never looks inside. Keys:
-
-| key                                        | what                                                    |
-|--------------------------------------------|---------------------------------------------------------|
-| ``swarm/<mission>/drone/<id>/evidence``    | the drone's evidence messages (put)                     |
-| ``swarm/<mission>/drone/<id>/pose``        | the drone's pose messages (put)                         |
-| ``swarm/<mission>/drone/<id>/intent``      | the drone's intent messages (put)                       |
-| ``swarm/<mission>/drone/<id>/keyframe``    | queryable: the drone's LOG (all its scan batches)        |
-| ``swarm/<mission>/alive/<id>``             | liveliness token: present while the drone's bus is open |
-
-``<mission>`` and ``<id>`` are decimal integers without leading zeros, in the ranges of the wire
-header (u32 and u16). Anything else that arrives is counted in :attr:`ZenohBus.rejected` and dropped.
+(:mod:`comms.bus`) carries; this module moves them and never looks inside. Its keys are
+:mod:`comms.protocol`'s: a drone's ``evidence``, ``pose`` and ``intent`` puts, its ``keyframe``
+queryable and its liveliness token. Anything else that arrives is counted in :attr:`ZenohBus.rejected`
+and dropped.
 
 A :class:`ZenohBus` is driven by its owner's loop: Zenoh's threads only put what arrives into ring
 buffers, and :meth:`ZenohBus.drain` takes it out (and answers keyframe queries) on the owner's
@@ -33,30 +25,29 @@ import argparse
 import collections
 import contextlib
 import json
-import re
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Final, Literal, NamedTuple, get_args
+from typing import Final
 
 import zenoh
 
 from comms.bus import LinkCounters
 from comms.peer import Channel
+from comms.protocol import (
+    ALIVE,
+    CHANNELS,
+    KEYFRAME,
+    MAX_DRONE,
+    MAX_MISSION,
+    ParsedKey,
+    alive_key,
+    check_id,
+    drone_key,
+    parse_drone_id,
+    parse_key,
+)
 
-CHANNELS: Final[tuple[Channel, ...]] = get_args(Channel)
-KEYFRAME: Final = "keyframe"
-"""Last chunk of a drone's keyframe queryable."""
-ALIVE: Final = "alive"
-"""Chunk of the liveliness keys (and the channel :func:`parse_key` reports for them)."""
-CONTROLS: Final = ("declare", "report")
-"""A drone's control channels: its declaration and its clock and counters (sealed JSON, :mod:`comms.processes`)."""
-_DRONE_CHANNELS: Final = (*CHANNELS, KEYFRAME, *CONTROLS)
-
-MAX_MISSION: Final = 2**32 - 1
-"""Largest mission id (u32 in the wire header)."""
-MAX_DRONE: Final = 2**16 - 1
-"""Largest drone id (u16 in the wire header)."""
 MODES: Final = ("peer", "client", "router")
 """Zenoh session modes."""
 
@@ -64,77 +55,15 @@ MODES: Final = ("peer", "client", "router")
 # changes their decisions (and in lockstep each is counted and waited for): their puts wait while the
 # link's queue is full (Zenoh closes a link that stays full, after 5 s by default). A pose is superseded
 # by the next one and only a monitor reads it: dropping it is cheaper than stalling the owner's loop.
+CONTROL_CONGESTION: Final = zenoh.CongestionControl.BLOCK
+"""Congestion control of the control messages (declarations, reports, the status): few and small, and a
+lost one would stall the mission."""
+
 _CONGESTION: Final = {
     "evidence": zenoh.CongestionControl.BLOCK,
     "pose": zenoh.CongestionControl.DROP,
     "intent": zenoh.CongestionControl.BLOCK,
 }
-
-# Decimal without sign or leading zeros: "07" and "7" are different Zenoh chunks, so only one
-# spelling of a number may be valid or a drone could appear twice under one id.
-_NUMBER: Final = r"(0|[1-9][0-9]{0,9})"
-_DRONE_KEY: Final = re.compile(
-    rf"swarm/{_NUMBER}/drone/{_NUMBER}/(evidence|pose|intent|{KEYFRAME}|declare|report)", re.ASCII
-)
-_ALIVE_KEY: Final = re.compile(rf"swarm/{_NUMBER}/{ALIVE}/{_NUMBER}", re.ASCII)
-
-
-class ParsedKey(NamedTuple):
-    """The parts of one of this module's keys."""
-
-    mission: int
-    drone: int
-    channel: str
-    """One of :data:`CHANNELS`, :data:`KEYFRAME`, :data:`CONTROLS` or :data:`ALIVE`."""
-
-
-def _check_id(name: str, value: int, maximum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= maximum:
-        raise ValueError(f"{name}: must be an integer in [0, {maximum}], got {value!r}")
-    return value
-
-
-def drone_key(mission: int, drone: int | Literal["*"], channel: str) -> str:
-    """The key of ``drone``'s ``channel`` (one of :data:`CHANNELS`, :data:`KEYFRAME` or :data:`CONTROLS`);
-    ``"*"`` for every drone."""
-    if channel not in _DRONE_CHANNELS:
-        raise ValueError(f"channel: must be one of {_DRONE_CHANNELS}, got {channel!r}")
-    if drone != "*":
-        _check_id("drone", drone, MAX_DRONE)
-    return f"swarm/{_check_id('mission', mission, MAX_MISSION)}/drone/{drone}/{channel}"
-
-
-def alive_key(mission: int, drone: int | Literal["*"]) -> str:
-    """The key of ``drone``'s liveliness token; ``"*"`` for every drone."""
-    if drone != "*":
-        _check_id("drone", drone, MAX_DRONE)
-    return f"swarm/{_check_id('mission', mission, MAX_MISSION)}/{ALIVE}/{drone}"
-
-
-def parse_key(key: str | zenoh.KeyExpr) -> ParsedKey:
-    """``(mission, drone, channel)`` of a key made by :func:`drone_key` or :func:`alive_key`.
-
-    Raises :class:`ValueError` for any other key, including wildcards, numbers out of range and
-    numbers with leading zeros.
-    """
-    text = str(key)
-    if match := _DRONE_KEY.fullmatch(text):
-        mission, drone, channel = int(match[1]), int(match[2]), match[3]
-    elif match := _ALIVE_KEY.fullmatch(text):
-        mission, drone, channel = int(match[1]), int(match[2]), ALIVE
-    else:
-        raise ValueError(f"not a swarm key: {text!r}")
-    if mission > MAX_MISSION or drone > MAX_DRONE:
-        raise ValueError(f"id out of range in {text!r}")
-    return ParsedKey(mission, drone, channel)
-
-
-def parse_drone_id(text: str) -> int | None:
-    """The drone id ``text`` spells as a key chunk does (decimal, no sign or leading zeros), or None."""
-    if not re.fullmatch(_NUMBER, text, re.ASCII):
-        return None
-    drone = int(text)
-    return drone if drone <= MAX_DRONE else None
 
 
 def make_config(
@@ -240,7 +169,7 @@ class ZenohBus:
         queue: int = 4096,
     ) -> None:
         if drone_id is not None:
-            _check_id("drone_id", drone_id, MAX_DRONE)
+            check_id("drone_id", drone_id, MAX_DRONE)
         channels = tuple(channels)
         if any(channel not in CHANNELS for channel in channels) or len(set(channels)) != len(channels):
             raise ValueError(f"channels: must be distinct items of {CHANNELS}, got {channels!r}")
@@ -248,7 +177,7 @@ class ZenohBus:
             raise ValueError(f"queue: must be an integer >= 1, got {queue!r}")
         self.config: zenoh.Config = config
         """Configuration the session is opened with."""
-        self.mission: int = _check_id("mission", mission, MAX_MISSION)
+        self.mission: int = check_id("mission", mission, MAX_MISSION)
         """Mission id, the second chunk of every key."""
         self.drone_id: int | None = drone_id
         """This drone's id, or None for an endpoint that only listens (the world, a monitor)."""
@@ -501,7 +430,7 @@ class ZenohBus:
             raise ValueError(f"timeout: must be > 0 seconds, got {timeout!r}")
         selector = drone_key(self.mission, "*", KEYFRAME)
         if origin is not None:
-            selector += f"?origin={_check_id('origin', origin, MAX_DRONE)}"
+            selector += f"?origin={check_id('origin', origin, MAX_DRONE)}"
         replies = session.get(
             selector,
             target=zenoh.QueryTarget.ALL,

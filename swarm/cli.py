@@ -306,14 +306,14 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in PROCESS_COMMANDS:
-        from comms import launch, monitor, processes
+        from comms import agent, launch, monitor, recording, world
 
         entry = {
-            "world": processes.world_main,
-            "agent": processes.agent_main,
+            "world": world.world_main,
+            "agent": agent.agent_main,
             "launch": launch.launch_main,
             "monitor": monitor.monitor_main,
-            "replay": monitor.replay_main,
+            "replay": recording.replay_main,
         }
         return entry[argv[0]](argv[1:])
     parser = build_parser()

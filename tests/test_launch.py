@@ -26,7 +26,7 @@ import pytest
 from comms import launch as launch_module
 from comms.launch import KEY_ENV, launch_main, plan_launch
 from comms.monitor import Monitor
-from comms.processes import parse_command
+from comms.options import parse_command
 from comms.zenoh_bus import make_config
 from swarm.params import SearchParams
 

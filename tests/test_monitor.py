@@ -26,9 +26,10 @@ from PIL import Image
 from comms.codec import encode
 from comms.launch import free_ports
 from comms.message import Message, Phase
-from comms.monitor import NO_OBSERVER, MissionView, Monitor, load_recording, open_live_plot, replay_main, watch
-from comms.processes import control_key, seal, world_key
-from comms.zenoh_bus import MAX_MISSION, ZenohBus, drone_key, make_config
+from comms.monitor import Monitor, open_live_plot, watch
+from comms.protocol import MAX_MISSION, control_key, drone_key, seal, world_key
+from comms.recording import NO_OBSERVER, MissionView, load_recording, replay_main
+from comms.zenoh_bus import ZenohBus, make_config
 from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
 from swarm.params import SearchParams
 from swarm.threatmap import ThreatMap
@@ -145,8 +146,8 @@ def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, t
         # the monitor prints its first block once subscribed: the mission starts after it
         up = wait_until(lambda: out.stat().st_size > 0 or started[0].poll() is not None, timeout=15.0)
         assert up and started[0].poll() is None, f"the monitor did not start: {err.read_text()}"
-        world = "import sys; from comms.processes import world_main; sys.exit(world_main(sys.argv[1:]))"
-        agent = "import sys; from comms.processes import agent_main; sys.exit(agent_main(sys.argv[1:]))"
+        world = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"
+        agent = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": ROOT}
         started.append(subprocess.Popen([sys.executable, "-c", world, *shared, *net(ports[1], ports[0])], **quiet))
         for i in range(2):
@@ -212,8 +213,8 @@ def test_the_replay_of_a_live_recording_is_the_live_view_bit_for_bit(mission: in
     record = io.StringIO()
     shown = io.StringIO()
     with processes() as started, Monitor(conf, mission, PARAMS, KEY, record) as monitor:
-        world = "import sys; from comms.processes import world_main; sys.exit(world_main(sys.argv[1:]))"
-        agent = "import sys; from comms.processes import agent_main; sys.exit(agent_main(sys.argv[1:]))"
+        world = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"
+        agent = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": ROOT}
         started.append(subprocess.Popen([sys.executable, "-c", world, *shared, *net(ports[1], ports[0])], **quiet))
         for i in range(2):

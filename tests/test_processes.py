@@ -18,15 +18,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from comms.agent import agent_main, batches_digest
 from comms.launch import free_ports
-from comms.processes import WorldService, agent_main, batches_digest, seal, unseal, world_main
+from comms.protocol import seal, unseal
+from comms.world import WorldService, world_main
 from swarm.params import SearchParams
 from swarm.world import Mission, mission_seeds
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
-WORLD = "import sys; from comms.processes import world_main; sys.exit(world_main(sys.argv[1:]))"
-AGENT = "import sys; from comms.processes import agent_main; sys.exit(agent_main(sys.argv[1:]))"
+WORLD = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"
+AGENT = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
 SMALL = ["--b", "40", "--a", "3", "--t-max", "2000"]
 
 

@@ -483,7 +483,7 @@ def test_the_documented_fingerprint_recipe_is_search_params_fingerprint() -> Non
 
 
 def test_the_sealed_json_example() -> None:
-    from comms.processes import SEAL_TAG_SIZE, seal, unseal_from
+    from comms.protocol import SEAL_TAG_SIZE, seal, unseal_from
 
     text = section("## 6.")
     example = text[text.index("Example: drone 2") :]
@@ -498,8 +498,7 @@ def test_the_sealed_json_example() -> None:
 
 
 def test_every_documented_key_is_the_implementations() -> None:
-    from comms.processes import control_key, world_key
-    from comms.zenoh_bus import CHANNELS, CONTROLS, KEYFRAME, alive_key, drone_key, parse_key
+    from comms.protocol import CHANNELS, CONTROLS, KEYFRAME, alive_key, control_key, drone_key, parse_key, world_key
 
     keys = [row["key"] for row in table(section("## 1."))]
     made = {drone_key(7, 2, channel) for channel in (*CHANNELS, KEYFRAME)}

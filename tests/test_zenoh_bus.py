@@ -24,22 +24,19 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from comms.processes import control_key
-from comms.zenoh_bus import (
+from comms.protocol import (
     CHANNELS,
     CONTROLS,
     MAX_DRONE,
     MAX_MISSION,
     ParsedKey,
-    ZenohBus,
-    add_network_arguments,
     alive_key,
-    config_from_args,
+    control_key,
     drone_key,
-    make_config,
     parse_drone_id,
     parse_key,
 )
+from comms.zenoh_bus import ZenohBus, add_network_arguments, config_from_args, make_config
 
 DEADLINE = 5.0
 """Seconds any wait may take; on loopback everything takes milliseconds."""

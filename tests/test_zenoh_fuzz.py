@@ -25,7 +25,7 @@ from test_zenoh_bus import DEADLINE, Mesh, wait_until
 from comms.codec import REASONS, encode
 from comms.message import Kind
 from comms.peer import DronePeer
-from comms.zenoh_bus import MAX_MISSION
+from comms.protocol import MAX_MISSION
 
 KEY = b"zenoh-fuzz-mission-key-012345678"
 MUTATED = 3000

@@ -1,0 +1,526 @@
+"""``agent``: one drone of a mission as its own process over Zenoh.
+
+The drone's knowledge and message rules are its :class:`~comms.peer.DronePeer` (the same the environment's
+drones have); this module drives it over a :class:`~comms.zenoh_bus.ZenohBus` and a second Zenoh session,
+the world link, for the world's queries and the control messages (:mod:`comms.protocol`). The policy is
+``--policy`` with :func:`swarm.policies.team_policy_kwargs`, seeded from the mission's seed tree
+(:func:`swarm.world.mission_seeds`), as the simulator seeds it.
+
+At each of its event points (the end of a scan, the end of a move) the drone takes in what the others sent
+before it (:meth:`DronePeer.take_in <comms.peer.DronePeer.take_in>`); in lockstep it first waits for the
+messages the world counted in its grant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import json
+import math
+import struct
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Final
+
+import numpy as np
+import zenoh
+
+from comms.message import Kind, Phase
+from comms.options import add_agent_arguments, exit_on_sigterm, mission_from_args, parse_command
+from comms.peer import DronePeer, Outgoing
+from comms.protocol import control_key, report_from_json, seal, team_of, unseal_from, world_key
+from comms.zenoh_bus import (
+    CONTROL_CONGESTION,
+    ZenohBus,
+    config_from_args,
+    make_config,
+)
+from swarm.actions import Action, Fly, Observation, Scan
+from swarm.fusion import ScanBatch
+from swarm.params import SearchParams
+from swarm.policies import make_policy, team_policy_kwargs
+from swarm.sensor import Cell
+from swarm.threatmap import scan_evidence
+from swarm.world import mission_seeds, scans_that_fit, travel_time
+
+QUERY_TIMEOUT: Final = 30.0
+"""Seconds an agent waits for the world to answer one query (the world holds the scans of a drone ahead)."""
+
+JOIN_TIMEOUT: Final = 15.0
+"""Seconds an agent waits for the world and its peers at start."""
+
+POLL: Final = 0.0002
+"""Seconds between two looks at a pending query's replies."""
+
+
+def batches_digest(batches: Sequence[ScanBatch]) -> str:
+    """SHA-256 of scan batches (seq, cell, scans, detections, in seq order): equal digests, equal evidence."""
+    digest = hashlib.sha256()
+    for batch in sorted(batches, key=lambda batch: batch.seq):
+        digest.update(struct.pack("<QHHH", batch.seq, *batch.position, batch.scans))
+        digest.update(np.ascontiguousarray(batch.detections, dtype="<i8").tobytes())
+        digest.update(b";")
+    return digest.hexdigest()
+
+
+class MissionRefused(Exception):
+    """The world will not have this drone in its mission (its parameters or policy differ)."""
+
+
+@dataclass
+class AgentStats:
+    """What an agent prints when it exits."""
+
+    drone: int
+    clock: float = 0.0
+    scans: int = 0
+    declared: bool = False
+    status: dict[str, Any] | None = None
+
+
+class Agent:
+    """One drone as a process: its :class:`~comms.peer.DronePeer` and policy, over a :class:`ZenohBus` and a
+    world link (the peer holds the map, fusion and message rules the environment's drones have)."""
+
+    def __init__(self, args: argparse.Namespace, params: SearchParams, key: bytes | None) -> None:
+        self.args = args
+        self.params = params
+        self.key = key
+        self.id: int = args.id
+        self.mission: int = args.mission
+        # every counter this drone puts on the wire starts at the wall-clock microsecond: the receivers keep
+        # what they hold by number, so a restarted drone must start above its previous run's
+        first = time.time_ns() // 1000
+        self.peer = DronePeer(
+            params,
+            self.id,
+            mission=self.mission,
+            key=key,
+            keyframe_every=args.keyframe_every,
+            period=args.period,
+            first_seq=first,
+        )
+        self.threat_map = self.peer.threat_map
+        _, seeds = mission_seeds(args.seed, args.drones)
+        rng = np.random.default_rng(seeds[self.id][1])
+        self.team = team_of(args, params)
+        kwargs = {**team_policy_kwargs(params, args.policy), **self.team["policy_kwargs"]}
+        self.policy = make_policy(args.policy, params, rng, **kwargs)
+        self.query_seq = first
+        self.published = 0
+        """Evidence and intent messages this drone has published (the world counts them for lockstep)."""
+        self.stats = AgentStats(self.id)
+        self.position: Cell = (0, 0)
+        self.last_action: Action | None = None
+        self.last_flight: float | None = None
+        self.world_gone = False
+        self.status_rejected = 0
+        self.replies_rejected = 0
+        """World replies dropped: not authentic, or answering another request."""
+        self.peers_seen: set[int] = set()
+        self.peers_gone: set[int] = set()
+        """Peers whose liveliness token was up and went while this drone still ran (e.g. a killed drone)."""
+        self.late: bool = args.late_drone == self.id
+        """Whether this drone joins after the others started: it then catches up on their logs."""
+        self.keyframes_served: list[dict[str, Any]] = []
+        """The logs this drone served on request: seq, time and :func:`batches_digest` of each."""
+        self.caught_up: dict[str, dict[str, Any]] = {}
+        """Late or restarted drone only: per other origin, the log it fused on joining and what it then held."""
+        self.resumed = False
+        """Whether the world started this drone where an earlier run of it left off (a restarted process)."""
+        self.copies_served: list[dict[str, Any]] = []
+        """The copies of other drones' batches this drone served on request: origin, seq and digest of each."""
+        self.restored: dict[str, Any] | None = None
+        """Restarted drone only: the batches of its earlier run it took back (seq, digest, holders)."""
+
+    # ---- wiring
+
+    def run(self, conf: zenoh.Config, link_conf: zenoh.Config) -> AgentStats:
+        """Join, search and wait for the status; ``link_conf`` opens the world link's session."""
+        with contextlib.ExitStack() as stack:
+            self.bus = stack.enter_context(ZenohBus(conf, self.mission, self.id))
+            self.bus.set_keyframe_provider(self._keyframe)
+            self.bus.set_copy_provider(self._copy)
+            # the world link: a session of its own, since ZenohBus keeps its session to itself
+            self.link = stack.enter_context(zenoh.open(link_conf))
+            ring = zenoh.handlers.RingChannel
+            self.status_sub = stack.enter_context(
+                self.link.declare_subscriber(world_key(self.mission, "status"), ring(16))
+            )
+            self.world_alive = stack.enter_context(
+                self.link.liveliness().declare_subscriber(world_key(self.mission, "alive"), ring(16), history=True)
+            )
+            if self._join():
+                self._search()
+            self._wait_status()
+        return self.stats
+
+    def _join(self) -> bool:
+        """Take the start from the world and wait for the team; False if the mission ended first."""
+        deadline = time.monotonic() + JOIN_TIMEOUT
+        start = None
+        while start is None:
+            # what arrives meanwhile is drained (and the world may end the mission before answering:
+            # it never answers a drone whose key it does not know)
+            if self._receive():
+                return False
+            if time.monotonic() > deadline:
+                raise TimeoutError("the world did not answer the start query")
+            start = self._query("start", {"team": self.team}, timeout=1.0)
+            if start is None:
+                time.sleep(0.1)
+        if "refused" in start:
+            raise MissionRefused(f"the world refused this drone: {start['refused']}")
+        self.position = (int(start["x"]), int(start["y"]))
+        self.stats.clock = float(start.get("time", 0.0))
+        # the world knows where this drone scanned last: an earlier run of it searched, then stopped
+        self.resumed = not self.late and self.stats.clock > 0
+        # wait for the whole team, so that no early evidence goes to a peer not yet subscribed (a late
+        # drone is not waited for: it catches up on the logs when it joins)
+        others = set(range(self.args.drones)) - {self.id, self.args.late_drone}
+        while not others <= self.bus.peers() and time.monotonic() < deadline:
+            self._receive()
+            time.sleep(0.01)
+        if self.resumed:
+            self._take_back()
+        if self.late or self.resumed:
+            self._catch_up()
+        return True
+
+    def _take_back(self) -> None:
+        """Ask the others for their copies of this drone's own batches and take back all they hold.
+
+        A restarted process starts with an empty map; the others hold the batches its earlier run sent,
+        and each holder may miss some: the union of their copies is taken back.
+        """
+        holders = []
+        for holder, data in sorted(self.bus.request_keyframes(timeout=5.0, origin=self.id).items()):
+            message = self.peer.decoder.decode(data)
+            if message is None or message.mission != self.mission or message.kind is not Kind.LOG:
+                continue
+            if message.origin != self.id:
+                continue
+            try:
+                self.peer.fusion.restore_own(message.update())
+            except ValueError:
+                continue
+            holders.append(holder)
+        if holders:
+            log = self.peer.fusion.log
+            self.restored = {"seq": log[-1].seq, "batches": len(log), "digest": batches_digest(log), "holders": holders}
+
+    def _catch_up(self) -> None:
+        """Request the others' logs and fuse them now: the map a late drone starts from.
+
+        Its clock moves to the latest log's time (it joins the mission now, and the logs are the others'
+        present evidence). What it holds of each origin right after is recorded (``caught_up``) with the
+        digest of the log, which the origin records too (``keyframes_served``).
+        """
+        messages = []
+        for sender, data in sorted(self.bus.request_keyframes(timeout=5.0).items()):
+            message = self.peer.decoder.decode(data)
+            if message is None or message.mission != self.mission or message.kind is not Kind.LOG:
+                continue
+            if message.origin == sender and message.origin != self.id:
+                messages.append(message)
+        if messages:
+            self.stats.clock = max(self.stats.clock, max(message.time for message in messages))
+        for message in messages:
+            self.peer.fusion.receive(message.update())
+            held = self.peer.fusion.evidence_of(message.origin)
+            assert held is not None
+            logged = np.zeros(self.params.C)
+            for batch in message.batches:
+                evidence = scan_evidence(self.threat_map.model, batch.position, batch.scans, batch.detections)
+                logged.reshape(self.params.b, self.params.b)[evidence.region] += evidence.window
+                logged.reshape(self.params.b, self.params.b)[tuple(evidence.far_cells.T)] += evidence.far_values
+            self.caught_up[str(message.origin)] = {
+                "seq": message.seq,
+                "time": message.time,
+                "digest": batches_digest(message.batches),
+                "batches": len(message.batches),
+                "held_batches": self.peer.fusion.batches_of(message.origin),
+                "max_abs_diff": float(np.max(np.abs(held - logged))),
+            }
+        self._maybe_declare()
+
+    def _query(self, what: str, payload: dict[str, Any], timeout: float = QUERY_TIMEOUT) -> dict[str, Any] | None:
+        """The world's authentic reply to the ``what`` query ``payload`` (None if none came in ``timeout``)."""
+        self.query_seq += 1
+        req = self.query_seq
+        replies = self.link.get(
+            world_key(self.mission, what, self.id),
+            payload=seal({**payload, **self._signature(), "req": req}, self.key),
+            timeout=timeout,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        while True:
+            try:
+                reply = replies.try_recv()
+            except zenoh.ZError:  # the stream has ended (every reply in, or the timeout)
+                return None
+            if reply is None:
+                # the world may hold this query a while: keep answering keyframe queries meanwhile
+                self.bus.serve()
+                time.sleep(POLL)
+                continue
+            if reply.ok is None:
+                continue
+            obj = unseal_from(reply.ok.payload.to_bytes(), self.key, self.mission, self.id)
+            if obj is not None and obj.get("req") == req:
+                return obj
+            self.replies_rejected += 1
+
+    def _copy(self, origin: int) -> bytes | None:
+        update = self.peer.fusion.copy_of(origin, self.stats.clock)
+        if update is None:
+            return None
+        self.copies_served.append({"origin": origin, "seq": update.seq, "digest": batches_digest(update.batches)})
+        return self.peer.copy_of(origin, self.stats.clock)
+
+    def _keyframe(self) -> bytes | None:
+        data = self.peer.keyframe(self.stats.clock)
+        if data is not None:
+            log = self.peer.fusion.log
+            served = {"seq": log[-1].seq, "time": self.stats.clock, "digest": batches_digest(log)}
+            self.keyframes_served.append(served)
+        return data
+
+    # ---- receiving
+
+    def _receive(self) -> bool:
+        """Drain the bus (what arrives is held by the peer) and the world link; whether the mission is over."""
+        for _channel, _sender, data in self.bus.drain():
+            self.peer.hear(data)
+        while (sample := self.status_sub.try_recv()) is not None:
+            status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None)
+            if status is None:
+                self.status_rejected += 1
+            else:
+                self.stats.status = status
+        while (sample := self.world_alive.try_recv()) is not None:
+            self.world_gone = sample.kind == zenoh.SampleKind.DELETE
+        peers = self.bus.peers()
+        self.peers_gone |= self.peers_seen - peers
+        self.peers_seen |= peers
+        return self.stats.status is not None or self.world_gone
+
+    def _point(self, need: Any = None) -> None:
+        """One of this drone's event points (the end of a scan or of a move), at its clock: take in what
+        the others sent before it, as :class:`~comms.peer.DronePeer` and the simulator do.
+
+        ``need`` (lockstep: the world's grant) is, per other drone, how many messages it had published when
+        the grant was made: they are waited for, so that every message made before this point is held.
+        """
+        self._receive()
+        if need:
+            wanted = {int(drone): int(count) for drone, count in need.items()}
+            deadline = time.monotonic() + QUERY_TIMEOUT
+            while any(self.peer.heard.get(drone, 0) < count for drone, count in wanted.items()):
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"lockstep: the messages the world counted ({wanted}) did not all arrive")
+                time.sleep(POLL)
+                self._receive()
+        changed, relays = self.peer.take_in(self.stats.clock)
+        self._send(relays)
+        if changed:
+            self._maybe_declare()
+
+    def _send(self, messages: list[Outgoing]) -> None:
+        for message in messages:
+            self.bus.publish(message.channel, message.data)
+            if message.kind is not Kind.POSE:
+                self.published += 1
+            if message.kind in (Kind.PHASE, Kind.LOG):
+                self._publish_pose(Phase.SCAN)
+
+    def _publish_pose(self, phase: Phase) -> None:
+        """Where this drone is and what it does, to a monitor; its clock and counters, to the world."""
+        self._send([self.peer.pose(self.stats.clock, self.position, phase)])
+        self._report(done=False)
+
+    # ---- acting
+
+    def _search(self) -> None:
+        p = self.params
+        while not self._receive() and not self.stats.declared:
+            obs = Observation(
+                position=self.position,
+                time=self.stats.clock,
+                threat_map=self.threat_map,
+                last_action=self.last_action,
+                last_flight_length=self.last_flight,
+                intents=self.peer.announced(),
+            )
+            action = self.policy.act(obs)
+            if isinstance(action, Scan):
+                if not self._scan(action):
+                    return
+                continue
+            duration = travel_time(p, self.position, action)
+            if self.stats.clock + duration > p.t_max:
+                return
+            if action.cell != self.position:
+                self._send(self.peer.leaving(self.stats.clock))
+            if isinstance(action, Fly):
+                self.last_flight = p.R0 * math.dist(self.position, action.cell)
+            self._send([self.peer.intent(self.stats.clock, action.cell)])
+            self._advance(duration)
+            self.position = action.cell
+            self.last_action = action
+            grant = None
+            if self.args.lockstep:
+                grant = self._query("sync", {"time": self.stats.clock, "published": self.published})
+                if grant is None:
+                    if self._world_ended(timeout=2.0):
+                        return
+                    raise TimeoutError("the world did not answer a sync query")
+            self._point(None if grant is None else grant.get("need"))
+            self._publish_pose(Phase.FLY if isinstance(action, Fly) else Phase.MOVE)
+
+    def _scan(self, action: Scan) -> bool:
+        """Scan ``action.count`` times, one query each; False when the time budget is spent."""
+        p = self.params
+        for _ in range(action.count):
+            if scans_that_fit(p, self.stats.clock, p.t_max) < 1:
+                return False
+            request = {"x": self.position[0], "y": self.position[1], "n": 1, "time": self.stats.clock}
+            reply = self._query("scan", {**request, "published": self.published})
+            if reply is None:
+                # no answer is normal when the world has just ended the mission (its token goes with it)
+                if self._world_ended(timeout=2.0):
+                    return False
+                raise TimeoutError("the world did not answer a scan query")
+            report = report_from_json(reply)
+            self._advance(p.tau0)
+            self._point(reply.get("need"))
+            if self.stats.declared:  # on what it received: the scan is not made
+                return True
+            done, stopped = self.threat_map.integrate(self.position, 1, report, self.peer.stop_logodds)
+            self.stats.scans += 1
+            self._send(self.peer.scanned(self.stats.clock, self.position, done, report.cells[report.scan < done]))
+            if stopped:
+                self._maybe_declare()
+            # between scans, take in what the others sent: they may declare, or their evidence may
+            if self._receive() or self.stats.declared:
+                return True
+        self.last_action = action
+        return True
+
+    def _world_ended(self, timeout: float) -> bool:
+        """Whether the status arrives or the world's token goes within ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while not self._receive():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def _advance(self, duration: float) -> None:
+        if self.args.time_scale > 0:
+            # in slices, answering keyframe queries between them: a flight in real time can last minutes
+            until = time.monotonic() + self.args.time_scale * duration
+            while (left := until - time.monotonic()) > 0:
+                time.sleep(min(left, 0.05))
+                self.bus.serve()
+        self.stats.clock += duration
+
+    def _maybe_declare(self) -> None:
+        if self.stats.declared or not self.peer.should_declare():
+            return
+        x, y = self.threat_map.argmax()
+        self.stats.declared = True
+        self._send(self.peer.declaring(self.stats.clock))
+        self.link.put(
+            control_key(self.mission, self.id, "declare"),
+            seal({**self._signature(), "x": x, "y": y, "time": self.stats.clock}, self.key),
+            congestion_control=CONTROL_CONGESTION,
+        )
+
+    def counters(self) -> dict[str, int]:
+        decoder = self.peer.decoder
+        return {
+            "sent": self.bus.counters.messages_sent,
+            "received": self.bus.counters.messages_received,
+            "accepted": decoder.accepted,
+            "rejected": decoder.total_rejected + sum(self.bus.rejected.values()),
+            "full_rings": self.bus.full_rings,
+        }
+
+    def _signature(self) -> dict[str, int]:
+        return {"mission": self.mission, "drone": self.id}
+
+    def _report(self, done: bool) -> None:
+        body = {**self._signature(), "time": self.stats.clock, "done": done, "published": self.published}
+        body.update(self.counters())
+        self.link.put(
+            control_key(self.mission, self.id, "report"), seal(body, self.key), congestion_control=CONTROL_CONGESTION
+        )
+
+    def _wait_status(self) -> None:
+        """Tell the world this drone is done, then keep serving until the status comes or the world goes."""
+        self._report(done=True)
+        self._world_ended(timeout=60.0)
+
+
+def _any_port(endpoint: str) -> str:
+    """``endpoint`` on a port the system picks (``tcp/127.0.0.1:7447`` -> ``tcp/127.0.0.1:0``).
+
+    The world link's session listens on the bus's interface but cannot share its port.
+    """
+    address, sep, port = endpoint.rpartition(":")
+    return f"{address}:0" if sep and port.isdigit() else endpoint
+
+
+def agent_main(argv: Sequence[str] | None = None) -> int:
+    """``agent``: run one drone to the end of the mission; prints its counters as JSON (0: status seen)."""
+    return agent_command(parse_command(add_agent_arguments, argv, "swarm-search agent"))
+
+
+def agent_command(args: argparse.Namespace) -> int:
+    """``agent`` on arguments parsed by a parser set up with :func:`add_agent_arguments` (e.g. a subcommand's)."""
+    exit_on_sigterm()
+    try:
+        params, key = mission_from_args(args)
+        if not 0 <= args.id < args.drones:
+            raise ValueError(f"--id={args.id}: must be in [0, {args.drones})")
+        conf = config_from_args(args)
+        link_conf = make_config(
+            mode=args.mode,
+            connect=args.connect,
+            listen=[_any_port(endpoint) for endpoint in args.listen],
+            config_file=args.config,
+            multicast_scouting=not args.no_multicast_scouting,
+            extra=args.cfg,
+        )
+    except ValueError as error:
+        print(f"agent: {error}", file=sys.stderr)
+        return 2
+    agent = Agent(args, params, key)
+    code = 1
+    try:
+        stats = agent.run(conf, link_conf)
+        code = 0 if stats.status is not None or agent.world_gone else 1
+    except MissionRefused as error:
+        print(f"agent: {error}", file=sys.stderr)
+        code = 2
+    finally:
+        # printed on every way out (SIGTERM included), so launch can read the counters
+        with contextlib.suppress(Exception):
+            line = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
+            line.update(published=agent.published)
+            line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
+            line.update(peers_gone=sorted(agent.peers_gone))
+            line.update(status_rejected=agent.status_rejected, replies_rejected=agent.replies_rejected)
+            line.update(keyframes_served=agent.keyframes_served)
+            if agent.late:
+                line.update(late=True, caught_up=agent.caught_up)
+            if agent.resumed:
+                line.update(resumed=True, restored=agent.restored, caught_up=agent.caught_up)
+            line.update(copies_served=agent.copies_served)
+            line.update(agent.counters())
+            print(json.dumps(line), flush=True)
+    return code

@@ -1,0 +1,218 @@
+"""The mission's control protocol: its keys, and the sealed JSON of queries, replies and control messages.
+
+Keys (every one in ``docs/wire.md``):
+
+| key                                  | what                                                          |
+|--------------------------------------|---------------------------------------------------------------|
+| ``swarm/<M>/world/start/<id>``       | queryable: drone ``id``'s start cell (and the team check)     |
+| ``swarm/<M>/world/scan/<id>``        | queryable: the report of ``n`` scans of drone ``id``'s sensor |
+| ``swarm/<M>/world/sync/<id>``        | queryable (lockstep): drone ``id`` may go past ``time``       |
+| ``swarm/<M>/world/status``           | the outcome (put once, when the mission is over)              |
+| ``swarm/<M>/world/alive``            | liveliness token: present while the world runs                |
+| ``swarm/<M>/drone/<id>/declare``     | a drone's declaration (cell, time)                            |
+| ``swarm/<M>/drone/<id>/report``      | a drone's clock and counters (with each pose; ``done`` at end) |
+| ``swarm/<M>/drone/<id>/evidence``, ``/pose``, ``/intent`` | a drone's codec messages (:mod:`comms.codec`)  |
+| ``swarm/<M>/drone/<id>/keyframe``    | queryable: the drone's LOG; with ``?origin=K`` its copy of K's |
+| ``swarm/<M>/alive/<id>``             | liveliness token: present while the drone's bus is open       |
+
+``<M>`` and ``<id>`` are decimal integers without leading zeros, in the ranges of the wire header (u32
+and u16): :func:`parse_key` refuses any other spelling, so that a drone cannot appear under two ids.
+
+These control payloads, and the queries and their replies, are JSON objects naming their mission and
+drone, followed by an HMAC-SHA256 tag under the mission's key when there is one (:func:`seal`), so that a
+drone without the key can neither declare nor stop the others, nor replay one drone's message as
+another's or an old mission's as this one's. A query also carries the drone's request number ``req``,
+which must grow (the world drops a replayed query) and which the reply repeats (the drone drops a reply
+that answers another request): nobody without the key can feed a drone false sensor reports. A drone's
+start query carries its ``team`` (:func:`team_of`: parameters, policy, lockstep): the world refuses a
+drone whose team is not the mission's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import hmac
+import json
+import re
+from typing import Any, Final, Literal, NamedTuple, get_args
+
+import numpy as np
+
+from comms.peer import Channel
+from swarm.options import policy_kwargs_from_args
+from swarm.params import SearchParams
+from swarm.sensor import ScanReport
+
+CHANNELS: Final[tuple[Channel, ...]] = get_args(Channel)
+KEYFRAME: Final = "keyframe"
+"""Last chunk of a drone's keyframe queryable."""
+ALIVE: Final = "alive"
+"""Chunk of the liveliness keys (and the channel :func:`parse_key` reports for them)."""
+CONTROLS: Final = ("declare", "report")
+"""A drone's control channels: its declaration and its clock and counters (sealed JSON, :func:`seal`)."""
+_DRONE_CHANNELS: Final = (*CHANNELS, KEYFRAME, *CONTROLS)
+
+MAX_MISSION: Final = 2**32 - 1
+"""Largest mission id (u32 in the wire header)."""
+MAX_DRONE: Final = 2**16 - 1
+"""Largest drone id (u16 in the wire header)."""
+# Decimal without sign or leading zeros: "07" and "7" are different Zenoh chunks, so only one
+# spelling of a number may be valid or a drone could appear twice under one id.
+_NUMBER: Final = r"(0|[1-9][0-9]{0,9})"
+_DRONE_KEY: Final = re.compile(
+    rf"swarm/{_NUMBER}/drone/{_NUMBER}/(evidence|pose|intent|{KEYFRAME}|declare|report)", re.ASCII
+)
+_ALIVE_KEY: Final = re.compile(rf"swarm/{_NUMBER}/{ALIVE}/{_NUMBER}", re.ASCII)
+
+
+class ParsedKey(NamedTuple):
+    """The parts of one of this module's keys."""
+
+    mission: int
+    drone: int
+    channel: str
+    """One of :data:`CHANNELS`, :data:`KEYFRAME`, :data:`CONTROLS` or :data:`ALIVE`."""
+
+
+def check_id(name: str, value: int, maximum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= maximum:
+        raise ValueError(f"{name}: must be an integer in [0, {maximum}], got {value!r}")
+    return value
+
+
+def drone_key(mission: int, drone: int | Literal["*"], channel: str) -> str:
+    """The key of ``drone``'s ``channel`` (one of :data:`CHANNELS`, :data:`KEYFRAME` or :data:`CONTROLS`);
+    ``"*"`` for every drone."""
+    if channel not in _DRONE_CHANNELS:
+        raise ValueError(f"channel: must be one of {_DRONE_CHANNELS}, got {channel!r}")
+    if drone != "*":
+        check_id("drone", drone, MAX_DRONE)
+    return f"swarm/{check_id('mission', mission, MAX_MISSION)}/drone/{drone}/{channel}"
+
+
+def alive_key(mission: int, drone: int | Literal["*"]) -> str:
+    """The key of ``drone``'s liveliness token; ``"*"`` for every drone."""
+    if drone != "*":
+        check_id("drone", drone, MAX_DRONE)
+    return f"swarm/{check_id('mission', mission, MAX_MISSION)}/{ALIVE}/{drone}"
+
+
+def parse_key(key: object) -> ParsedKey:
+    """``(mission, drone, channel)`` of a key made by :func:`drone_key` or :func:`alive_key`.
+
+    Raises :class:`ValueError` for any other key, including wildcards, numbers out of range and
+    numbers with leading zeros.
+    """
+    text = str(key)
+    if match := _DRONE_KEY.fullmatch(text):
+        mission, drone, channel = int(match[1]), int(match[2]), match[3]
+    elif match := _ALIVE_KEY.fullmatch(text):
+        mission, drone, channel = int(match[1]), int(match[2]), ALIVE
+    else:
+        raise ValueError(f"not a swarm key: {text!r}")
+    if mission > MAX_MISSION or drone > MAX_DRONE:
+        raise ValueError(f"id out of range in {text!r}")
+    return ParsedKey(mission, drone, channel)
+
+
+def parse_drone_id(text: str) -> int | None:
+    """The drone id ``text`` spells as a key chunk does (decimal, no sign or leading zeros), or None."""
+    if not re.fullmatch(_NUMBER, text, re.ASCII):
+        return None
+    drone = int(text)
+    return drone if drone <= MAX_DRONE else None
+
+
+SEAL_TAG_SIZE: Final = 32
+"""Bytes of HMAC-SHA256 after a sealed control object (not link-limited: the whole digest)."""
+
+
+def world_key(mission: int, *chunks: object) -> str:
+    """``swarm/<mission>/world/<chunks...>``."""
+    return "/".join(("swarm", str(mission), "world", *map(str, chunks)))
+
+
+def control_key(mission: int, drone: int | Literal["*"], what: str) -> str:
+    """A drone's control key: ``swarm/<mission>/drone/<drone>/<what>`` (one of :data:`CONTROLS`)."""
+    if what not in CONTROLS:
+        raise ValueError(f"what: must be one of {CONTROLS}, got {what!r}")
+    return drone_key(mission, drone, what)
+
+
+def seal(obj: dict[str, Any], key: bytes | None) -> bytes:
+    """JSON of ``obj``, followed by its HMAC-SHA256 tag under ``key`` (none without a key)."""
+    body = json.dumps(obj, separators=(",", ":")).encode()
+    return body if key is None else body + hmac.new(key, body, hashlib.sha256).digest()
+
+
+def unseal(data: bytes, key: bytes | None) -> dict[str, Any] | None:
+    """The object :func:`seal` made, or None if the tag is wrong or the bytes are not a JSON object."""
+    body = data
+    if key is not None:
+        body, tag = data[:-SEAL_TAG_SIZE], data[-SEAL_TAG_SIZE:]
+        if len(data) < SEAL_TAG_SIZE or not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), tag):
+            return None
+    try:
+        obj = json.loads(body)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return obj if isinstance(obj, dict) else None
+
+
+def unseal_from(data: bytes, key: bytes | None, mission: int, drone: int | None) -> dict[str, Any] | None:
+    """:func:`unseal`, and None unless the object names ``mission`` and ``drone`` (None: any drone or none)."""
+    obj = unseal(data, key)
+    if obj is None or obj.get("mission") != mission or (drone is not None and obj.get("drone") != drone):
+        return None
+    return obj
+
+
+def team_of(args: argparse.Namespace, params: SearchParams) -> dict[str, Any]:
+    """What every drone of the mission must share: the parameters, the policy and its options (JSON).
+
+    The world compares an agent's with its own in the (authenticated) start exchange and refuses an
+    agent that differs; the world's status echoes it.
+    """
+    return {
+        "params": params.to_dict(),
+        "policy": args.policy,
+        "policy_kwargs": policy_kwargs_from_args(args),
+        "lockstep": bool(getattr(args, "lockstep", False)),
+    }
+
+
+def team_difference(mine: dict[str, Any], theirs: Any) -> str | None:
+    """None if two :func:`team_of` agree, else what differs, the mission's (``mine``) first (``a: mission 4.0,
+    this drone 3.0``)."""
+    if not isinstance(theirs, dict):
+        return "no parameters given"
+    differ = []
+    for name in ("policy", "policy_kwargs", "lockstep"):
+        if mine.get(name) != theirs.get(name):
+            differ.append(f"{name}: mission {mine.get(name)!r}, this drone {theirs.get(name)!r}")
+    ours, others = mine.get("params", {}), theirs.get("params")
+    if not isinstance(others, dict):
+        differ.append("params: missing")
+    else:
+        differ += [
+            f"{name}: mission {ours.get(name)!r}, this drone {others.get(name)!r}"
+            for name in sorted(set(ours) | set(others))
+            if ours.get(name) != others.get(name)
+        ]
+    return "; ".join(differ) or None
+
+
+def report_json(report: ScanReport) -> dict[str, Any]:
+    return {"scan": report.scan.tolist(), "cells": report.cells.tolist()}
+
+
+def report_from_json(obj: dict[str, Any]) -> ScanReport:
+    scan = np.asarray(obj["scan"], dtype=np.int64).reshape(-1)
+    cells = np.asarray(obj["cells"], dtype=np.int64).reshape(-1, 2)
+    return ScanReport(scan=scan, cells=cells)
+
+
+def reply_to(mission: int, drone: int, request: dict[str, Any], answer: dict[str, Any]) -> dict[str, Any]:
+    """The reply to ``request``: ``answer``, naming mission, drone and the request's ``req``."""
+    return {**answer, "mission": mission, "drone": drone, "req": request["req"]}

@@ -1,0 +1,443 @@
+"""Recordings of a mission and their replay: the view a monitor keeps, its JSON-lines recording, and
+``replay``, which draws one (no Zenoh here: a recording can be drawn anywhere).
+
+Recording (``--record FILE``): JSON lines. The first line is the header, then one event per line, each
+with ``t``, the monitor's wall seconds since it started (to the millisecond), in the order the monitor
+took them in; replaying the events through :meth:`MissionView.apply` rebuilds the monitor's view exactly,
+bit for bit. Evidence events carry only the scan batches new to the monitor (a log that repeats what
+is held is an event without batches).
+
+| line / ``type`` | fields                                                                              |
+|-----------------|-------------------------------------------------------------------------------------|
+| header          | ``format`` (``"swarm-search-recording"``), ``version`` (2), ``mission``, ``params`` |
+|                 | (the mission's SearchParams as an object), ``secure`` (a key checked the messages), |
+|                 | ``started`` (ISO 8601, UTC)                                                         |
+| ``alive``       | ``drone``, ``up``: a drone's liveliness token appeared or went                      |
+| ``world``       | ``up``: the world's token appeared or went                                          |
+| ``pose``        | ``drone``, ``seq``, ``time``, ``cell`` ``[x, y]``, ``phase`` (scan, fly, move)      |
+| ``intent``      | ``drone``, ``seq``, ``time``, ``cell``, ``scans``                                   |
+| ``evidence``    | ``drone``, ``seq``, ``time``, ``batches``: ``[seq, x, y, scans, [x1, y1, ...]]``    |
+|                 | per batch (the scans' cell, count and detections; receivers recompute the evidence) |
+| ``report``      | ``drone``, ``time``, ``done``, ``counters`` (sent, received, accepted, rejected)    |
+| ``declare``     | ``drone``, ``time``, ``cell``                                                       |
+| ``status``      | ``status``: the world's outcome as it published it                                  |
+| ``end``         | ``reason`` (status, world gone, duration, signal), ``rejected`` (counts by reason)  |
+
+``replay FILE --out DIR`` draws ``DIR/final.png`` (the final fused map with the drones' tracks, last
+intents, the declared cell and the target when the status told them, and the maximum probability over
+time) and, with ``--gif``, ``DIR/replay.gif`` (the map and tracks as the monitor saw them, ``--frames``
+frames at ``--fps``). A missing or malformed file exits with status 2 and names the line at fault.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import operator
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from comms.message import Phase
+from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
+from swarm.params import SearchParams
+from swarm.sensor import Cell
+from swarm.threatmap import ThreatMap
+
+FORMAT: Final = "swarm-search-recording"
+"""The header's ``format``."""
+
+VERSION: Final = 2
+"""The header's ``version``: the one this module writes and reads."""
+
+PHASES: Final = {Phase.SCAN: "scan", Phase.FLY: "fly", Phase.MOVE: "move"}
+"""Names of the pose messages' phase codes."""
+
+NO_OBSERVER: Final = -1
+"""The monitor's :class:`~swarm.fusion.Fusion` id: no drone's, so that no origin's evidence is its own."""
+
+_DRONE_MESSAGES: Final = frozenset({"pose", "intent", "evidence"})
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be read: the message names the file and the line at fault."""
+
+
+@dataclass
+class WatchedDrone:
+    """What the monitor knows of one drone."""
+
+    cell: Cell | None = None
+    """Last reported cell ``(x, y)``."""
+    phase: str | None = None
+    """Phase of the last pose (:data:`PHASES`)."""
+    clock: float = 0.0
+    """Latest simulated time of its poses and reports."""
+    alive: bool = False
+    """Whether its liveliness token is up."""
+    messages: int = 0
+    """Messages accepted from it (evidence, poses, intents)."""
+    intent: tuple[Cell, int] | None = None
+    """Last intended cell and number of scans planned there."""
+    declared: tuple[Cell, float] | None = None
+    """Cell it declared and when."""
+    done: bool = False
+    """Its last report said it has finished."""
+    counters: dict[str, int] = field(default_factory=dict)
+    """Its own counters, from its last report."""
+    track: list[tuple[float, Cell]] = field(default_factory=list)
+    """``(t, cell)`` of every pose, ``t`` the recording's wall time."""
+
+
+def batch_json(batch: ScanBatch) -> list[Any]:
+    """A scan batch as a recording holds it: ``[seq, x, y, scans, [x1, y1, x2, y2, ...]]``."""
+    return [batch.seq, *batch.position, batch.scans, batch.detections.reshape(-1).tolist()]
+
+
+def batch_from_json(value: Any, b: int) -> ScanBatch:
+    """The batch :func:`batch_json` wrote (ValueError, KeyError or TypeError if it is not one)."""
+    seq, x, y, scans, flat = value
+    for name, number in (("seq", seq), ("scans", scans)):
+        if isinstance(number, bool) or not isinstance(number, int) or number < 0:
+            raise ValueError(f"batch {name} {number!r} is not a non-negative integer")
+    if not isinstance(flat, list) or any(isinstance(v, bool) or not isinstance(v, int) for v in flat):
+        raise ValueError(f"batch detections {flat!r} are not a list of integers")
+    cells = np.array(flat, dtype=np.int64).reshape(-1, 2)
+    if cells.size and (cells.min() < 0 or cells.max() >= b):
+        raise ValueError(f"batch detections {flat!r} are not cells of the {b} x {b} grid")
+    return ScanBatch(seq, cell_of((x, y), b), scans, cells)
+
+
+def cell_of(value: Any, b: int) -> Cell:
+    """``(x, y)`` of a recording's cell ``value``, or ValueError (TypeError) if it is not one of the grid."""
+    x, y = (operator.index(v) for v in value)  # a damaged recording's 5.5 or "5" is not a cell
+    if not (0 <= x < b and 0 <= y < b):
+        raise ValueError(f"cell {value!r} is outside the {b} x {b} grid")
+    return x, y
+
+
+class MissionView:
+    """The fused view of mission ``mission`` on a ``b x b`` grid, built from events (see the module docstring).
+
+    :meth:`apply` is the only way in, for the live monitor and the replay alike, so that both hold the
+    same view. It raises :class:`ValueError`, :class:`KeyError` or :class:`TypeError` for an event that
+    is not well formed (only a damaged recording has such events).
+    """
+
+    def __init__(self, mission: int, params: SearchParams) -> None:
+        self.mission = mission
+        self.params = params
+        self.b = params.b
+        self.threat_map = ThreatMap(params)
+        """The fused map: the prior (``P_0 = 1/2``) plus the evidence of every drone's batches held."""
+        self.fusion = Fusion(NO_OBSERVER, self.threat_map)
+        self.drones: dict[int, WatchedDrone] = {}
+        self.world_alive: bool | None = None
+        """Whether the world's token is up (None: never seen)."""
+        self.status: dict[str, Any] | None = None
+        """The world's outcome, once it arrived."""
+        self.t = 0.0
+        """Wall time of the latest event."""
+
+    def drone(self, drone: int) -> WatchedDrone:
+        """The state of drone ``drone`` (created when first named)."""
+        if isinstance(drone, bool) or not isinstance(drone, int) or drone < 0:
+            raise ValueError(f"drone {drone!r} is not a drone id")
+        return self.drones.setdefault(drone, WatchedDrone())
+
+    def apply(self, event: dict[str, Any]) -> None:
+        """Take in one event (its ``type`` and fields as in the module docstring's table)."""
+        self.t = float(event["t"])
+        kind = event["type"]
+        if kind == "world":
+            self.world_alive = bool(event["up"])
+        elif kind == "status":
+            if not isinstance(event["status"], dict):
+                raise ValueError("a status event's status must be an object")
+            self.status = event["status"]
+        elif kind == "end":
+            pass
+        elif kind in ("alive", "pose", "intent", "evidence", "report", "declare"):
+            self._apply_drone(kind, self.drone(event["drone"]), event)
+        else:
+            raise ValueError(f"unknown event type {kind!r}")
+
+    def _apply_drone(self, kind: str, state: WatchedDrone, event: dict[str, Any]) -> None:
+        if kind == "alive":
+            state.alive = bool(event["up"])
+            return
+        clock = float(event["time"])
+        if kind == "declare":
+            state.declared = (cell_of(event["cell"], self.b), clock)
+        elif kind == "report":
+            state.done = bool(event["done"])
+            state.counters = {str(k): int(v) for k, v in event["counters"].items()}
+        elif kind == "pose":
+            state.messages += 1
+            state.cell = cell_of(event["cell"], self.b)
+            state.phase = str(event["phase"])
+            state.track.append((self.t, state.cell))
+        elif kind == "intent":
+            state.messages += 1
+            state.intent = (cell_of(event["cell"], self.b), int(event["scans"]))
+        else:
+            state.messages += 1
+            batches = tuple(batch_from_json(batch, self.b) for batch in event["batches"])
+            if batches:
+                self.fusion.receive(EvidenceUpdate(int(event["drone"]), int(event["seq"]), clock, batches, False))
+        state.clock = max(state.clock, clock)
+
+    def mission_time(self) -> float:
+        """The latest drone clock seen (simulated time)."""
+        return max((state.clock for state in self.drones.values()), default=0.0)
+
+    def max_probability(self) -> tuple[Cell, float]:
+        """The fused map's most probable cell and its probability."""
+        x, y = self.threat_map.argmax()
+        return (x, y), float(self.threat_map.p[x, y])
+
+
+def format_view(view: MissionView, rejected: dict[str, int]) -> str:
+    """The status block the monitor prints (see the module docstring)."""
+    cell, p = view.max_probability()
+    world = {None: "not seen", True: "up", False: "gone"}[view.world_alive]
+    alive = sum(state.alive for state in view.drones.values())
+    lines = [
+        f"mission {view.mission}  t {view.mission_time():.1f}  world {world}  drones {len(view.drones)} "
+        f"({alive} alive)  max P {p:.4f} at {cell}  rejected {sum(rejected.values())}",
+        f"{'id':>5}  {'cell':<10} {'phase':<6} {'clock':>8}  {'alive':<5} {'msgs':>6}  intent",
+    ]
+    for drone, state in sorted(view.drones.items()):
+        where = "-" if state.cell is None else f"({state.cell[0]}, {state.cell[1]})"
+        intent = "-" if state.intent is None else f"({state.intent[0][0]}, {state.intent[0][1]}) x {state.intent[1]}"
+        flags = " declared" if state.declared else (" done" if state.done else "")
+        lines.append(
+            f"{drone:>5}  {where:<10} {state.phase or '-':<6} {state.clock:>8.1f}  "
+            f"{'yes' if state.alive else 'no':<5} {state.messages:>6}  {intent}{flags}"
+        )
+    if rejected:
+        lines.append("rejected: " + ", ".join(f"{reason} {n}" for reason, n in sorted(rejected.items())))
+    return "\n".join(lines)
+
+
+def format_outcome(status: dict[str, Any]) -> str:
+    """One line of the world's outcome."""
+    when = status.get("search_time")
+    when = f"{when:.1f}" if isinstance(when, (int, float)) else when
+    if not status.get("found"):
+        return f"outcome: not found by t = {when}; target {status.get('target')}"
+    verdict = "correct" if status.get("correct") else ("within one cell" if status.get("within_one") else "wrong")
+    return (
+        f"outcome: found at t = {when}: drone {status.get('declared_by')} declared "
+        f"{status.get('declared_cell')}, target {status.get('target')} ({verdict})"
+    )
+
+
+class MapDrawing:
+    """The fused map with every drone's track, position and intent on ``ax``; :meth:`update` redraws them."""
+
+    def __init__(self, ax: Any, b: int) -> None:
+        from swarm.plots import map_axes
+
+        self.ax = ax
+        # the title is set on every update
+        self.image = map_axes(ax, np.full((b, b), 0.5), "")
+        self.drones: dict[int, tuple[Any, Any, Any]] = {}
+        self.marks: list[Any] = []
+
+    def _legend(self) -> None:
+        # below the map, where it hides no cell
+        self.ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=4, frameon=False)
+
+    def update(self, view: MissionView) -> None:
+        # the map is indexed [x, y]: transposed, x runs along the horizontal axis
+        self.image.set_data(view.threat_map.p.T)
+        for drone, state in sorted(view.drones.items()):
+            if drone not in self.drones:
+                color = f"C{drone % 10}"
+                (track,) = self.ax.plot([], [], "-", color=color, lw=1.0, alpha=0.8, label=f"drone {drone}")
+                (here,) = self.ax.plot([], [], "o", color=color, ms=6, mec="white")
+                (goal,) = self.ax.plot([], [], "x", color=color, ms=7, mew=2)
+                self.drones[drone] = (track, here, goal)
+                self._legend()
+            track, here, goal = self.drones[drone]
+            cells = [cell for _, cell in state.track]
+            track.set_data([c[0] for c in cells], [c[1] for c in cells])
+            here.set_data([cells[-1][0]] if cells else [], [cells[-1][1]] if cells else [])
+            goal.set_data(*(([state.intent[0][0]], [state.intent[0][1]]) if state.intent else ([], [])))
+        if view.status is not None and not self.marks:
+            target, declared = view.status.get("target"), view.status.get("declared_cell")
+            if target is not None:
+                self.marks += self.ax.plot(*target, "*", color="tab:red", ms=14, mec="white", label="target")
+            if declared is not None:
+                self.marks += self.ax.plot(*declared, "s", mfc="none", mec="tab:orange", ms=12, mew=2, label="declared")
+            self._legend()
+        cell, p = view.max_probability()
+        self.ax.set_title(f"t = {view.mission_time():.1f}   max P {p:.3f} at {cell}", fontsize=9)
+
+
+@dataclass
+class Recording:
+    """A recording read by :func:`load_recording`: its header and events, with their line numbers."""
+
+    path: Path
+    header: dict[str, Any]
+    events: list[tuple[int, dict[str, Any]]]
+    """``(line number, event)``, in the file's order."""
+
+    def view(self) -> MissionView:
+        """A fresh view of the recording's mission and grid."""
+        return MissionView(int(self.header["mission"]), SearchParams(**self.header["params"]))
+
+    def apply(self, view: MissionView, line: int, event: dict[str, Any]) -> None:
+        """``view.apply(event)``, a malformed event raising :class:`RecordingError` naming its line."""
+        try:
+            view.apply(event)
+        except (KeyError, TypeError, ValueError) as error:
+            raise RecordingError(
+                f"{self.path}: line {line}: malformed {event.get('type')!r} event: {error!r}"
+            ) from None
+
+
+def load_recording(path: Path | str) -> Recording:
+    """The recording in ``path``; :class:`RecordingError` if it is missing or not a recording of :data:`VERSION`.
+
+    Only the lines' syntax and the header are checked here; a malformed event is found when it is applied.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise RecordingError(f"{path}: cannot be read: {error}") from None
+    objects = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except ValueError:
+            raise RecordingError(f"{path}: line {number}: not JSON") from None
+        if not isinstance(obj, dict):
+            raise RecordingError(f"{path}: line {number}: not a JSON object")
+        objects.append((number, obj))
+    if not objects:
+        raise RecordingError(f"{path}: empty: no header")
+    number, header = objects[0]
+    if header.get("format") != FORMAT:
+        raise RecordingError(f"{path}: line {number}: not a {FORMAT} header")
+    if header.get("version") != VERSION:
+        raise RecordingError(f"{path}: line {number}: version {header.get('version')!r}, this replay reads {VERSION}")
+    params, mission = header.get("params"), header.get("mission")
+    if not isinstance(params, dict):
+        raise RecordingError(f"{path}: line {number}: params {params!r} is not an object of the mission's parameters")
+    if isinstance(mission, bool) or not isinstance(mission, int):
+        raise RecordingError(f"{path}: line {number}: mission {mission!r} is not an integer")
+    for number, event in objects[1:]:
+        t = event.get("t")
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+            raise RecordingError(f"{path}: line {number}: an event needs a time t (seconds), got {t!r}")
+    recording = Recording(path, header, objects[1:])
+    try:
+        recording.view()
+    except (TypeError, ValueError) as error:
+        raise RecordingError(f"{path}: line {objects[0][0]}: {error}") from None
+    return recording
+
+
+def _frame(figure: Any) -> Any:
+    from PIL import Image
+
+    figure.canvas.draw()
+    rgba = np.asarray(figure.canvas.buffer_rgba())
+    return Image.fromarray(rgba[..., :3]).quantize(colors=128)
+
+
+def replay(recording: Recording, out: Path | str, gif: bool = False, fps: float = 10.0, frames: int = 60) -> list[Path]:
+    """Draw ``recording`` into folder ``out``: ``final.png``, and ``replay.gif`` with ``gif``; the paths written.
+
+    The GIF has ``frames`` frames evenly spaced in wall time from the first drone message recorded to the
+    last, ``fps`` a second (consecutive equal frames are merged into a longer one). Raises
+    :class:`RecordingError` for a malformed event, before anything is written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    if gif and not (frames >= 1 and fps > 0):
+        raise ValueError(f"frames={frames}, fps={fps}: a GIF needs at least one frame and fps > 0")
+    out = Path(out)
+    view = recording.view()
+    # the frames span the drones' messages: not the wait for the mission to start, nor the end's settling
+    moments = [float(event["t"]) for _, event in recording.events if event.get("type") in _DRONE_MESSAGES]
+    times = list(np.linspace(min(moments, default=0.0), max(moments, default=0.0), frames)) if gif else []
+    movie = Figure(figsize=(5, 5), dpi=80, layout="constrained")
+    FigureCanvasAgg(movie)  # the frames are read from its pixels
+    drawing = MapDrawing(movie.add_subplot(), view.b)
+    images = []
+    timeline: list[tuple[float, float]] = []
+    for line, event in recording.events:
+        while times and float(event["t"]) > times[0]:
+            times.pop(0)
+            drawing.update(view)
+            images.append(_frame(movie))
+        recording.apply(view, line, event)
+        if event.get("type") == "evidence":
+            timeline.append((view.t, view.max_probability()[1]))
+    for _ in times:
+        drawing.update(view)
+        images.append(_frame(movie))
+    figure = Figure(figsize=(11, 4.8), layout="constrained")
+    ax_map, ax_p = figure.subplots(1, 2, width_ratios=(1.1, 1))
+    final = MapDrawing(ax_map, view.b)
+    final.update(view)
+    figure.colorbar(final.image, ax=ax_map, shrink=0.8, label="P (target present)")
+    if timeline:
+        ax_p.plot(*zip(*timeline), "-", color="tab:blue")
+    ax_p.set_xlabel("monitor wall time (s)")
+    ax_p.set_ylabel("max P of the fused map")
+    ax_p.set_ylim(0.0, 1.02)
+    ax_p.grid(alpha=0.3)
+    outcome = format_outcome(view.status) if view.status is not None else "no status recorded"
+    ax_p.set_title(outcome.removeprefix("outcome: "), fontsize=8, wrap=True)
+    figure.suptitle(f"mission {view.mission}: {len(view.drones)} drone(s)", fontsize=10)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / "final.png"]
+    figure.savefig(written[0], dpi=100)
+    if gif:
+        written.append(out / "replay.gif")
+        images[0].save(written[1], save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+    return written
+
+
+def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``replay``."""
+    parser.add_argument("file", type=Path, help="a recording made by monitor --record")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the figures")
+    parser.add_argument("--gif", action="store_true", help="also write an animated GIF (DIR/replay.gif)")
+    parser.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIF (default: 10)")
+    parser.add_argument("--frames", type=int, default=60, help="number of frames of the GIF (default: 60)")
+
+
+def replay_main(argv: Sequence[str] | None = None) -> int:
+    """``replay``: draw a recording; 0 when written, 2 for bad flags or a missing or malformed file."""
+    parser = argparse.ArgumentParser(prog="swarm-search replay", description="Draw a recording of monitor --record.")
+    add_replay_arguments(parser)
+    args = parser.parse_args(argv)
+    if not (math.isfinite(args.fps) and 0 < args.fps <= 100):
+        parser.error(f"--fps={args.fps}: must be in (0, 100]")
+    if not 1 <= args.frames <= 10_000:
+        parser.error(f"--frames={args.frames}: must be in [1, 10000]")
+    try:
+        written = replay(load_recording(args.file), args.out, gif=args.gif, fps=args.fps, frames=args.frames)
+    except RecordingError as error:
+        print(f"replay: {error}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(path)
+    return 0

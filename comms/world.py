@@ -1,0 +1,454 @@
+"""``world``: the sea, the target and every drone's sensor of a mission over Zenoh, and its judge.
+
+The world builds the scenario with :class:`swarm.world.Mission`'s seed layout (target, starts, each drone's
+sensor streams), answers the drones' start, scan and sync queries (:mod:`comms.protocol`), judges the
+earliest declaration and publishes the outcome.
+
+Each drone's clock is its own: a scan takes ``tau0``, a flight or a surface move its length over the
+speed, and ``--time-scale`` seconds of wall time pass per unit of simulated time (0: as fast as possible).
+The world knows each drone's clock from its queries and reports.
+
+- Free-running (the default): it holds the scan queries of a drone whose clock is more than ``--max-lead``
+  ahead of the slowest drone's, so that the drones interleave about as the simulator's events do however
+  the processes are scheduled.
+- ``--lockstep``: it grants a drone's step (a scan, or a sync at the end of a move) only once every other
+  drone has published everything it will send before that step's end, and tells it how many messages
+  each has published (``need``): conservative synchronisation. A mission of processes is then the
+  simulator's, bit for bit (search time, declared cell, number of messages; ``benchmarks/bench_launch.py
+  --lockstep``).
+
+It judges the earliest declaration once every live drone's clock has passed it (or after a grace period):
+a drone cannot win on wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import contextlib
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+import zenoh
+
+from comms.options import add_world_arguments, exit_on_sigterm, mission_from_args, parse_command
+from comms.protocol import control_key, reply_to, report_json, seal, team_difference, team_of, unseal_from, world_key
+from comms.zenoh_bus import (
+    CONTROL_CONGESTION,
+    alive_key,
+    config_from_args,
+    parse_key,
+)
+from swarm.params import SearchParams
+from swarm.sensor import Cell
+from swarm.world import Mission, verdict
+
+JUDGE_GRACE: Final = 10.0
+"""Wall seconds the world waits at most, after the first declaration, for slower drones' clocks to pass it
+(a live drone's clock does pass it, with its next scan query: the wait only guards against a stuck drone)."""
+
+
+@dataclass
+class _DroneView:
+    """What the world knows of one drone."""
+
+    clock: float = 0.0
+    cell: Cell | None = None
+    """Where its latest scan request was made (None before its first)."""
+    done: bool = False
+    published: int = 0
+    """Evidence and intent messages it says it has published (its latest query or report)."""
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+class WorldService:
+    """The world's state: the scenario (Mission's seed layout), the drones' clocks and the declarations."""
+
+    def __init__(
+        self,
+        params: SearchParams,
+        seed: int,
+        n_drones: int,
+        target: Cell | None,
+        max_lead: float = math.inf,
+        late: Sequence[int] = (),
+        team: dict[str, Any] | None = None,
+        lockstep: bool = False,
+    ) -> None:
+        self.params = params
+        self.lockstep = lockstep
+        """Grant steps by conservative synchronisation (:meth:`lockstep_bound`) instead of ``max_lead``."""
+        self.team = team if team is not None else {"params": params.to_dict()}
+        """What the drones must share (:func:`team_of`): an agent that differs is refused at its start."""
+        self.max_lead = max_lead
+        """How far (simulated time) a drone's clock may run ahead of the slowest awaited drone's."""
+        # Mission draws the target, the starts and each drone's sensor streams exactly as the simulator does
+        self.mission = Mission(params, seed=seed, n_drones=n_drones, target=target, record=False)
+        self.drones = [_DroneView() for _ in range(n_drones)]
+        self.declarations: list[tuple[float, int, Cell]] = []
+        self.rejected = 0
+        """Control messages and queries dropped (bad tag, bad payload, unknown drone)."""
+        self.authentic: set[int] = set()
+        """Drones that sent a message (query or control) the key authenticates."""
+        self.forged: set[int] = set()
+        """Drones in whose name a message came that the key does not authenticate."""
+        self.last_request = [-1] * n_drones
+        """Per drone, the ``req`` of its latest accepted start or scan query."""
+        self.refused: set[int] = set()
+        """Drones whose parameters or policy differed from the mission's: not awaited."""
+        self.late: set[int] = set(late)
+        """Drones that may join late: the mission starts without them, and they are awaited once seen."""
+        self.joining: set[int] = set()
+        """Late drones seen but not yet scanning: they are catching up on the others' keyframes, which the
+        others serve in their own loops, so the others' scans are not held for them meanwhile."""
+
+    def start(self, drone: int, request: dict[str, Any]) -> dict[str, Any]:
+        """Where and when ``drone`` starts: at its start cell at 0, or, if it has scanned before (its
+        process was restarted), where it scanned last at its clock; a late drone at its joining time.
+        A drone whose parameters or policy (the request's ``team``) differ from the mission's is refused."""
+        difference = team_difference(self.team, request.get("team"))
+        if difference is not None:
+            self.refused.add(drone)
+            return {"refused": f"its parameters differ from the mission's ({difference})"}
+        view = self.drones[drone]
+        x, y = self.mission.drones[drone].position if view.cell is None else view.cell
+        start: dict[str, Any] = {"x": x, "y": y, "b": self.params.b}
+        if drone in self.late or view.cell is not None:
+            # it joins the mission at its current time (see :meth:`joined`), not at 0
+            start["time"] = view.clock
+        if view.cell is not None:
+            self.joining.add(drone)
+        return start
+
+    def joined(self, drone: int, live: set[int], seen: set[int]) -> None:
+        """A late drone's token is first seen: its clock starts at the slowest searching drone's.
+
+        Otherwise its clock, 0 until its first scan query, would hold every other drone's scans.
+        """
+        clocks = [self.drones[i].clock for i in self._awaited(live, seen) if i != drone and not self.drones[i].done]
+        view = self.drones[drone]
+        view.clock = max(view.clock, min(clocks, default=0.0))
+        self.joining.add(drone)
+
+    def request(self, drone: int, data: bytes, key: bytes | None, mission: int) -> dict[str, Any] | None:
+        """The start or scan query ``data`` of ``drone``, if authentic and newer than the last; else None.
+
+        A rejected query is counted in :attr:`rejected`.
+        """
+        obj = unseal_from(data, key, mission, drone)
+        req = None if obj is None else obj.get("req")
+        if not isinstance(req, int) or isinstance(req, bool) or req <= self.last_request[drone]:
+            self.rejected += 1
+            self.forged.add(drone)
+            return None
+        self.last_request[drone] = req
+        self.authentic.add(drone)
+        return obj
+
+    def check_step(self, drone: int, what: str, request: Any) -> tuple[float, float]:
+        """``(start, end)`` of a valid scan or sync request (and the drone's clock is at least its start),
+        else ValueError. A sync request (lockstep: the drone has reached ``time``) starts and ends there."""
+        now = float(request["time"])
+        published = request.get("published", 0)
+        if not math.isfinite(now) or isinstance(published, bool) or not isinstance(published, int) or published < 0:
+            raise ValueError(f"bad {what} request {request!r}")
+        if what == "scan":
+            x, y, n = int(request["x"]), int(request["y"]), int(request["n"])
+            if not (0 <= x < self.params.b and 0 <= y < self.params.b) or not 1 <= n <= 10_000:
+                raise ValueError(f"bad scan request {request!r}")
+            end = now + n * self.params.tau0
+            self.drones[drone].cell = (x, y)
+        elif what == "sync" and self.lockstep:
+            end = now
+        else:
+            raise ValueError(f"a {what} request outside lockstep")
+        view = self.drones[drone]
+        view.clock = max(view.clock, now)
+        view.published = max(view.published, published)
+        self.joining.discard(drone)
+        return now, end
+
+    def lockstep_bound(self, drone: int, pending: dict[int, float], live: set[int], seen: set[int]) -> float:
+        """The latest end a step of ``drone`` may have to be granted in lockstep.
+
+        Every other drone still searching has published all it will ever send before the end of its own
+        pending step (or, with none pending, before its clock): a step ending no later than the earliest
+        of those can be granted, knowing every message made before its end (conservative
+        synchronisation). The drones whose steps end earliest are always granted: it never deadlocks.
+        """
+        others = [i for i in self._awaited(live, seen) if i != drone and not self.drones[i].done]
+        return min((pending.get(i, self.drones[i].clock) for i in others), default=math.inf)
+
+    def declared_by(self) -> float:
+        """The time of the earliest declaration (inf before any): in lockstep no step ends after it, as no
+        event of the simulator's does."""
+        return min(self.declarations)[0] if self.declarations else math.inf
+
+    def step(self, drone: int, what: str, request: dict[str, Any]) -> dict[str, Any]:
+        """The reply to a granted scan or sync request; in lockstep with ``need``: per other drone, how many
+        messages it had published (the drone waits to have heard them all before its step's end)."""
+        answer = self.scan(drone, request) if what == "scan" else {}
+        if what == "sync":
+            view = self.drones[drone]
+            view.clock = max(view.clock, float(request["time"]))
+        if self.lockstep:
+            answer["need"] = {str(i): view.published for i, view in enumerate(self.drones) if i != drone}
+        return answer
+
+    def horizon(self, live: set[int], seen: set[int]) -> float:
+        """Latest request time served now: ``max_lead`` past the clock of the slowest drone still searching.
+
+        The slowest drone's own request is always within it, so holding the others never deadlocks.
+        """
+        searching = [i for i in self._awaited(live, seen) if not self.drones[i].done and i not in self.joining]
+        return min((self.drones[i].clock for i in searching), default=math.inf) + self.max_lead
+
+    def scan(self, drone: int, request: dict[str, Any]) -> dict[str, Any]:
+        """The report of the scans ``request`` (checked by :meth:`check_scan`) asks of ``drone``'s sensor."""
+        position = (int(request["x"]), int(request["y"]))
+        n = int(request["n"])
+        view = self.drones[drone]
+        view.clock = max(view.clock, float(request["time"]) + n * self.params.tau0)
+        state = self.mission.drones[drone]
+        return report_json(self.mission.sensor.sample(state.sensor_streams, position, self.mission.target, n))
+
+    def declare(self, drone: int, obj: dict[str, Any]) -> None:
+        cell = (int(obj["x"]), int(obj["y"]))
+        self.declarations.append((float(obj["time"]), drone, cell))
+        self.drones[drone].clock = max(self.drones[drone].clock, float(obj["time"]))
+
+    def report(self, drone: int, obj: dict[str, Any]) -> None:
+        view = self.drones[drone]
+        view.clock = max(view.clock, float(obj.get("time", 0.0)))
+        view.done = view.done or bool(obj.get("done", False))
+        published = obj.get("published", 0)
+        if isinstance(published, int) and not isinstance(published, bool) and published >= 0:
+            view.published = max(view.published, published)
+        view.report = {k: obj[k] for k in ("sent", "received", "rejected", "accepted", "full_rings") if k in obj}
+
+    def outcome(
+        self, live: set[int], seen: set[int], force: bool, pending: dict[int, float] | None = None
+    ) -> dict[str, Any] | None:
+        """The status once the mission is decided, else None; ``force`` decides with what is known.
+
+        ``pending`` gives the end of each drone's step held by the world (lockstep): such a drone can
+        declare no earlier than that.
+
+        ``live`` are the drones whose token is up, ``seen`` those whose token ever was: a drone not yet
+        seen is still awaited, a drone seen and gone (e.g. its process killed: on loopback its token goes
+        at once) can change nothing any more and is not waited for, and neither is one whose messages the
+        key rejects. The status reports the gone drones (``gone`` per drone).
+        """
+        p = self.params
+        waiting = [i for i in self._awaited(live, seen) if not self.drones[i].done]
+        if self.declarations:
+            first = min(self.declarations)
+            ahead = pending or {}
+            if not force and any(max(self.drones[i].clock, ahead.get(i, -math.inf)) < first[0] for i in waiting):
+                return None
+            now, by, cell = first
+            correct, within_one = verdict(cell, self.mission.target)
+            found = {"found": True, "correct": correct, "within_one": within_one, "declared_by": by}
+            return self._status(live, seen, search_time=now, declared_cell=list(cell), **found)
+        if waiting and not force:
+            return None
+        return self._status(
+            live, seen, found=False, correct=False, within_one=False, declared_by=None, search_time=p.t_max
+        )
+
+    @property
+    def untrusted(self) -> set[int]:
+        """Drones not waited for: in their name only messages the key rejects came (an intruder, or a
+        drone whose key is wrong); a forged message in the name of a drone that authenticated does not
+        make it untrusted, so that nobody without the key can stop the world waiting for a drone."""
+        return (self.forged - self.authentic) | self.refused
+
+    def _awaited(self, live: set[int], seen: set[int]) -> list[int]:
+        return [
+            i
+            for i in range(len(self.drones))
+            if (i in live or (i not in seen and i not in self.late)) and i not in self.untrusted
+        ]
+
+    def ready(self, seen: set[int]) -> bool:
+        """Whether the start queries are served: every drone not allowed to be late has been seen."""
+        return set(range(len(self.drones))) - self.late <= seen
+
+    def _status(self, live: set[int], seen: set[int], **fields: Any) -> dict[str, Any]:
+        # ``gone``: the drone's token was up and went before the mission was decided (its process died or
+        # was cut off); ``alive``: its token is up now
+        return {
+            **fields,
+            "declared_cell": fields.get("declared_cell"),
+            "target": list(self.mission.target),
+            "drones": [
+                dict(
+                    view.report,
+                    clock=view.clock,
+                    done=view.done,
+                    trusted=i not in self.untrusted,
+                    alive=i in live,
+                    gone=i in seen and i not in live,
+                )
+                for i, view in enumerate(self.drones)
+            ],
+            "rejected": self.rejected,
+            "team": self.team,
+        }
+
+
+def world_main(argv: Sequence[str] | None = None) -> int:
+    """``world``: serve the scenario, judge the mission, publish and print its status (0: decided, 2: bad flags)."""
+    return world_command(parse_command(add_world_arguments, argv, "swarm-search world"))
+
+
+def world_command(args: argparse.Namespace) -> int:
+    """``world`` on arguments parsed by a parser set up with :func:`add_world_arguments` (e.g. a subcommand's)."""
+    exit_on_sigterm()
+    try:
+        params, key = mission_from_args(args)
+        late = () if args.late_drone is None else (args.late_drone,)
+        service = WorldService(
+            params,
+            args.seed,
+            args.drones,
+            args.target,
+            max_lead=args.max_lead,
+            late=late,
+            team=team_of(args, params),
+            lockstep=args.lockstep,
+        )
+        conf = config_from_args(args)
+    except ValueError as error:
+        print(f"world: {error}", file=sys.stderr)
+        return 2
+    status = run_world(service, conf, args.mission, key)
+    print(json.dumps(status), flush=True)
+    return 0
+
+
+def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: bytes | None) -> dict[str, Any]:
+    """Serve ``service`` on a session opened with ``conf`` until the mission is decided; its status."""
+    ring = zenoh.handlers.RingChannel
+    n = len(service.drones)
+    with contextlib.ExitStack() as stack:
+        session = stack.enter_context(zenoh.open(conf))
+        starts = [
+            stack.enter_context(session.declare_queryable(world_key(mission, "start", i), ring(64))) for i in range(n)
+        ]
+        steps = {
+            what: [
+                stack.enter_context(session.declare_queryable(world_key(mission, what, i), ring(64))) for i in range(n)
+            ]
+            for what in ("scan", "sync")
+        }
+        controls = {
+            what: stack.enter_context(session.declare_subscriber(control_key(mission, "*", what), ring(4096)))
+            for what in ("declare", "report")
+        }
+        alive = stack.enter_context(
+            session.liveliness().declare_subscriber(alive_key(mission, "*"), ring(1024), history=True)
+        )
+        stack.enter_context(session.liveliness().declare_token(world_key(mission, "alive")))
+        live: set[int] = set()
+        seen: set[int] = set()
+        judge_by: float | None = None
+        status: dict[str, Any] | None = None
+        # scan and sync queries not granted yet, by drone, oldest first: (start, end, what, request, query)
+        held: list[collections.deque[tuple[float, float, str, dict[str, Any], zenoh.Query]]] = [
+            collections.deque() for _ in range(n)
+        ]
+        while status is None:
+            busy = False
+            # starts are the barrier: no drone begins before the whole team is up (and so subscribed), but
+            # for a drone allowed to be late, which catches up on the others' keyframes when it joins
+            # a query left without a reply is finalized: its requester stops waiting
+            for i, queryable in enumerate(starts if service.ready(seen) else ()):
+                while (query := queryable.try_recv()) is not None:
+                    busy = True
+                    with query:
+                        request = service.request(i, _query_bytes(query), key, mission)
+                        if request is not None:
+                            reply = reply_to(mission, i, request, service.start(i, request))
+                            query.reply(world_key(mission, "start", i), seal(reply, key))
+            for what, queryables in steps.items():
+                for i, queryable in enumerate(queryables):
+                    while (query := queryable.try_recv()) is not None:
+                        busy = True
+                        request = service.request(i, _query_bytes(query), key, mission)  # counts a rejection
+                        try:
+                            if request is not None:
+                                held[i].append((*service.check_step(i, what, request), what, request, query))
+                                continue
+                        except (ValueError, KeyError, TypeError):
+                            service.rejected += 1
+                        with query:
+                            pass
+            horizon = service.horizon(live, seen)
+            pending = {i: queue[0][1] for i, queue in enumerate(held) if queue}
+            for i, queue in enumerate(held):
+                while queue and (
+                    queue[0][1] <= min(service.lockstep_bound(i, pending, live, seen), service.declared_by())
+                    if service.lockstep
+                    else queue[0][0] <= horizon
+                ):
+                    busy = True
+                    _, _, what, request, query = queue.popleft()
+                    with query:
+                        reply = reply_to(mission, i, request, service.step(i, what, request))
+                        query.reply(world_key(mission, what, i), seal(reply, key))
+            for what, subscriber in controls.items():
+                while (sample := subscriber.try_recv()) is not None:
+                    busy = True
+                    drone = _drone_of(str(sample.key_expr), n)
+                    obj = None if drone is None else unseal_from(sample.payload.to_bytes(), key, mission, drone)
+                    try:
+                        if drone is not None:
+                            (service.forged if obj is None else service.authentic).add(drone)
+                        if drone is None or obj is None:
+                            raise ValueError("not a control message of this mission")
+                        (service.declare if what == "declare" else service.report)(drone, obj)
+                    except (ValueError, KeyError, TypeError):
+                        service.rejected += 1
+            while (sample := alive.try_recv()) is not None:
+                drone = _drone_of(str(sample.key_expr), n)
+                if drone is not None:
+                    if drone in service.late and drone not in seen and sample.kind == zenoh.SampleKind.PUT:
+                        service.joined(drone, live, seen)
+                    (live.add if sample.kind == zenoh.SampleKind.PUT else live.discard)(drone)
+                    seen.add(drone)
+            if service.declarations and judge_by is None:
+                judge_by = time.monotonic() + JUDGE_GRACE
+            # every drone that joined has gone: nobody is left to declare
+            gone = bool(seen) and not live
+            force = gone or (judge_by is not None and time.monotonic() > judge_by)
+            status = service.outcome(live, seen, force, {i: queue[0][1] for i, queue in enumerate(held) if queue})
+            if not busy:
+                time.sleep(0.0005)
+        for queue in held:
+            for *_, query in queue:
+                with query:  # the mission is over: release the drones still waiting
+                    pass
+        status.update(forced=force, mission=mission)
+        session.put(world_key(mission, "status"), seal(status, key), congestion_control=CONTROL_CONGESTION)
+        # the put is asynchronous: give it time to leave before the session closes
+        time.sleep(0.2)
+    return status
+
+
+def _query_bytes(query: zenoh.Query) -> bytes:
+    return query.payload.to_bytes() if query.payload is not None else b""
+
+
+def _drone_of(key: str, n: int) -> int | None:
+    """The drone id of a ``swarm/<M>/drone/<id>/...`` or ``swarm/<M>/alive/<id>`` key, if in [0, n)."""
+    try:
+        drone = parse_key(key).drone
+    except ValueError:
+        return None
+    return drone if drone < n else None
