@@ -18,6 +18,7 @@ import contextlib
 import hashlib
 import json
 import math
+import secrets
 import struct
 import sys
 import time
@@ -28,10 +29,11 @@ from typing import Any, Final
 import numpy as np
 import zenoh
 
-from comms.message import Kind, Phase
+from comms.auth import admitted
+from comms.message import Kind, Message, Phase
 from comms.options import add_agent_arguments, exit_on_sigterm, mission_from_args, parse_command
 from comms.peer import DronePeer, Outgoing
-from comms.protocol import control_key, report_from_json, seal, team_of, unseal_from, world_key
+from comms.protocol import control_key, report_from_json, run_key, seal, team_of, unseal_from, world_key
 from comms.zenoh_bus import (
     CONTROL_CONGESTION,
     ZenohBus,
@@ -52,6 +54,13 @@ QUERY_TIMEOUT: Final = 30.0
 JOIN_TIMEOUT: Final = 15.0
 """Seconds an agent waits for the world and its peers at start."""
 
+STATUS_SETTLE: Final = 1.0
+"""Wall seconds an agent still waits for the world's status once the world's token has gone."""
+EARLY_LIMIT: Final = 10_000
+"""Messages kept, at most, from before the run's key is known (more before the start is a flood)."""
+HEARTBEAT: Final = 1.0
+"""Wall seconds between two reports of a drone that sends nothing else (a flight in real time), so that the
+world, which treats a silent drone as gone, knows it is there."""
 POLL: Final = 0.0002
 """Seconds between two looks at a pending query's replies."""
 
@@ -88,7 +97,13 @@ class Agent:
     def __init__(self, args: argparse.Namespace, params: SearchParams, key: bytes | None) -> None:
         self.args = args
         self.params = params
-        self.key = key
+        self.base_key = key
+        """The mission's key: the start exchange is sealed under it."""
+        self.key: bytes | None = None
+        """This run's key (:func:`comms.protocol.run_key`), learnt in the start exchange; every other message
+        is tagged under it (None in an insecure mission)."""
+        self._early: list[bytes] = []
+        """What arrived before the run's key was known: heard once it is (a peer may start first)."""
         self.id: int = args.id
         self.mission: int = args.mission
         # every counter this drone puts on the wire starts at the wall-clock microsecond: the receivers keep
@@ -169,21 +184,28 @@ class Agent:
                 return False
             if time.monotonic() > deadline:
                 raise TimeoutError("the world did not answer the start query")
-            start = self._query("start", {"team": self.team}, timeout=1.0)
+            challenge = secrets.token_hex(16)
+            start = self._query("start", {"team": self.team, "challenge": challenge}, timeout=5.0)
+            if start is not None and start.get("challenge") != challenge:
+                start = None  # an answer to another exchange: a replay
             if start is None:
                 time.sleep(0.1)
         if "refused" in start:
             raise MissionRefused(f"the world refused this drone: {start['refused']}")
+        run = start.get("run")
+        if not (isinstance(run, str) and len(run) == 32):
+            raise MissionRefused(f"the world's start reply names no run: {run!r}")
+        self.key = None if self.base_key is None else run_key(self.base_key, bytes.fromhex(run))
+        self.peer.rekey(self.key)
+        early, self._early = self._early, []
+        for data in early:
+            self.peer.hear(data)
         self.position = (int(start["x"]), int(start["y"]))
         self.stats.clock = float(start.get("time", 0.0))
         # the world knows where this drone scanned last: an earlier run of it searched, then stopped
         self.resumed = not self.late and self.stats.clock > 0
-        # wait for the whole team, so that no early evidence goes to a peer not yet subscribed (a late
-        # drone is not waited for: it catches up on the logs when it joins)
-        others = set(range(self.args.drones)) - {self.id, self.args.late_drone}
-        while not others <= self.bus.peers() and time.monotonic() < deadline:
-            self._receive()
-            time.sleep(0.01)
+        # no wait for the team here: the world answers the starts once it has heard every drone not allowed
+        # to be late, and a drone asks for its start only once its bus is up and subscribed
         if self.resumed:
             self._take_back()
         if self.late or self.resumed:
@@ -197,11 +219,9 @@ class Agent:
         and each holder may miss some: the union of their copies is taken back.
         """
         holders = []
-        for holder, data in sorted(self.bus.request_keyframes(timeout=5.0, origin=self.id).items()):
-            message = self.peer.decoder.decode(data)
-            if message is None or message.mission != self.mission or message.kind is not Kind.LOG:
-                continue
-            if message.origin != self.id:
+        for holder, replies in sorted(self.bus.request_keyframes(timeout=5.0, origin=self.id).items()):
+            message = self._first_log(replies, self.id)
+            if message is None:
                 continue
             try:
                 self.peer.fusion.restore_own(message.update())
@@ -212,6 +232,19 @@ class Agent:
             log = self.peer.fusion.log
             self.restored = {"seq": log[-1].seq, "batches": len(log), "digest": batches_digest(log), "holders": holders}
 
+    def _first_log(self, replies: list[bytes], origin: int) -> Message | None:
+        """The first of ``replies`` that is a LOG of ``origin`` in this run (tag, parameters, mission), if any:
+        anyone may answer a keyframe query, so a reply counts only once it checks."""
+        for data in replies:
+            message = self.peer.decoder.decode(data)
+            if message is not None and (message.mission, message.kind, message.origin) == (
+                self.mission,
+                Kind.LOG,
+                origin,
+            ):
+                return message
+        return None
+
     def _catch_up(self) -> None:
         """Request the others' logs and fuse them now: the map a late drone starts from.
 
@@ -220,11 +253,9 @@ class Agent:
         digest of the log, which the origin records too (``keyframes_served``).
         """
         messages = []
-        for sender, data in sorted(self.bus.request_keyframes(timeout=5.0).items()):
-            message = self.peer.decoder.decode(data)
-            if message is None or message.mission != self.mission or message.kind is not Kind.LOG:
-                continue
-            if message.origin == sender and message.origin != self.id:
+        for sender, replies in sorted(self.bus.request_keyframes(timeout=5.0).items()):
+            message = None if sender == self.id else self._first_log(replies, sender)
+            if message is not None:
                 messages.append(message)
         if messages:
             self.stats.clock = max(self.stats.clock, max(message.time for message in messages))
@@ -251,9 +282,14 @@ class Agent:
         """The world's authentic reply to the ``what`` query ``payload`` (None if none came in ``timeout``)."""
         self.query_seq += 1
         req = self.query_seq
+        key = self.base_key if what == "start" else self.key
+        # every queryable on the key is asked, and the first reply the key authenticates is kept: anyone on
+        # the network may declare a queryable there
         replies = self.link.get(
             world_key(self.mission, what, self.id),
-            payload=seal({**payload, **self._signature(), "req": req}, self.key),
+            payload=seal({**payload, **self._signature(), "req": req}, key),
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
@@ -269,7 +305,7 @@ class Agent:
                 continue
             if reply.ok is None:
                 continue
-            obj = unseal_from(reply.ok.payload.to_bytes(), self.key, self.mission, self.id)
+            obj = unseal_from(reply.ok.payload.to_bytes(), key, self.mission, self.id)
             if obj is not None and obj.get("req") == req:
                 return obj
             self.replies_rejected += 1
@@ -294,7 +330,11 @@ class Agent:
     def _receive(self) -> bool:
         """Drain the bus (what arrives is held by the peer) and the world link; whether the mission is over."""
         for _channel, _sender, data in self.bus.drain():
-            self.peer.hear(data)
+            if self.key is None and self.base_key is not None:
+                if len(self._early) < EARLY_LIMIT:
+                    self._early.append(data)
+            else:
+                self.peer.hear(data)
         while (sample := self.status_sub.try_recv()) is not None:
             status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None)
             if status is None:
@@ -417,15 +457,24 @@ class Agent:
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.005)
+        # the world puts its status before its token goes, but the two travel apart
+        settle = time.monotonic() + STATUS_SETTLE
+        while self.stats.status is None and time.monotonic() < settle:
+            self._receive()
+            time.sleep(0.005)
         return True
 
     def _advance(self, duration: float) -> None:
         if self.args.time_scale > 0:
             # in slices, answering keyframe queries between them: a flight in real time can last minutes
             until = time.monotonic() + self.args.time_scale * duration
+            beat = time.monotonic() + HEARTBEAT
             while (left := until - time.monotonic()) > 0:
                 time.sleep(min(left, 0.05))
                 self.bus.serve()
+                if time.monotonic() > beat:
+                    self._report(done=False)
+                    beat = time.monotonic() + HEARTBEAT
         self.stats.clock += duration
 
     def _maybe_declare(self) -> None:
@@ -502,11 +551,18 @@ def agent_command(args: argparse.Namespace) -> int:
     agent = Agent(args, params, key)
     code = 1
     try:
-        stats = agent.run(conf, link_conf)
-        code = 0 if stats.status is not None or agent.world_gone else 1
+        with admitted(key, args.mission, conf, link_conf):  # nobody without the key opens a session with it
+            stats = agent.run(conf, link_conf)
+        code = 0 if stats.status is not None else 1
+        if code:
+            reason = "the world is gone (its token went)" if agent.world_gone else "the world's outcome never came"
+            print(f"agent: {reason} before the mission's outcome", file=sys.stderr)
     except MissionRefused as error:
         print(f"agent: {error}", file=sys.stderr)
         code = 2
+    except TimeoutError as error:
+        print(f"agent: {error}", file=sys.stderr)
+        code = 1
     finally:
         # printed on every way out (SIGTERM included), so launch can read the counters
         with contextlib.suppress(Exception):

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Final
 
+from comms.auth import admitted
 from comms.monitor import Monitor
 from comms.options import (
     add_max_lead_argument,
@@ -53,8 +54,10 @@ from comms.options import (
     parse_command,
     peer_flags,
 )
+from comms.options import probe_endpoint as _probe
+from comms.options import split_endpoint as _split_endpoint
 from comms.zenoh_bus import make_config
-from swarm.options import param_flags, params_from_args
+from swarm.options import param_flags, params_from_args, real
 
 PROGRESS_EVERY: Final = 0.5
 """Seconds between two progress lines on a terminal (ten times that otherwise)."""
@@ -62,8 +65,6 @@ KEY_ENV: Final = "SWARM_SEARCH_KEY"
 """Environment variable that hands a generated key to the children (they get ``--key-env`` with it)."""
 WRONG_KEY_ENV: Final = "SWARM_SEARCH_WRONG_KEY"
 """Environment variable holding ``--wrong-key-drone``'s key."""
-LISTEN_PROTOCOLS: Final = ("tcp", "udp")
-"""Protocols ``--listen`` takes (each endpoint's port is checked free before the mission starts)."""
 
 
 def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
@@ -71,7 +72,12 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
     add_mission_arguments(parser)
     add_max_lead_argument(parser)
     add_peer_arguments(parser)
-    parser.add_argument("--timeout", type=float, default=120.0, help="wall seconds before the mission is stopped")
+    parser.add_argument(
+        "--timeout",
+        type=real(0, lo_open=True, inf=True),
+        default=120.0,
+        help="wall seconds before the mission is stopped (default: 120; inf: never)",
+    )
     parser.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     parser.add_argument(
         "--quiet", action="store_true", help="no progress line on stderr (the world's endpoints are still printed)"
@@ -189,20 +195,6 @@ class LaunchPlan:
     """Variables added to the children's environment (a generated key's)."""
 
 
-def _split_endpoint(option: str, endpoint: str) -> tuple[str, str, int]:
-    """``(protocol, host, port)`` of ``PROTO/HOST:PORT`` (IPv6 hosts in brackets); ValueError names ``option``."""
-    protocol, slash, rest = endpoint.partition("/")
-    address = rest.split("#", 1)[0].split("?", 1)[0]  # Zenoh's metadata and config suffixes
-    host, colon, port_text = address.rpartition(":")
-    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
-    if not slash or protocol not in LISTEN_PROTOCOLS or not colon or not host or not port_text.isdigit():
-        raise ValueError(f"{option}={endpoint}: expected tcp/HOST:PORT or udp/HOST:PORT (e.g. tcp/127.0.0.1:7447)")
-    port = int(port_text)
-    if not 1 <= port <= 65535:
-        raise ValueError(f"{option}={endpoint}: the port must be in [1, 65535]")
-    return protocol, host, port
-
-
 def _connectable(endpoint: str) -> str:
     """``endpoint`` with a wildcard host (``0.0.0.0``, ``[::]``) replaced by loopback, to connect to."""
     protocol, _, rest = endpoint.partition("/")
@@ -210,22 +202,6 @@ def _connectable(endpoint: str) -> str:
         if rest.startswith(wildcard):
             return f"{protocol}/{local}{rest[len(wildcard) :]}"
     return endpoint
-
-
-def _probe(stack: contextlib.ExitStack, option: str, protocol: str, host: str, port: int, what: str) -> None:
-    """Bind ``host:port`` (kept bound on ``stack``, so that two of ours cannot collide); ValueError names ``option``."""
-    kind = socket.SOCK_STREAM if protocol == "tcp" else socket.SOCK_DGRAM
-    try:
-        family, _, _, _, address = socket.getaddrinfo(host, port, type=kind)[0]
-    except (OSError, UnicodeError) as error:
-        raise ValueError(f"{option}: {what}: cannot resolve {host!r}: {error}") from None
-    probe = stack.enter_context(socket.socket(family, kind))
-    # as Zenoh's listener does: a port held only by connections in TIME_WAIT is free
-    probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    try:
-        probe.bind(address)
-    except OSError as error:
-        raise ValueError(f"{option}: {what}: {protocol} port {port} on {host} is not free ({error.strerror})") from None
 
 
 def _plan_ports(args: argparse.Namespace) -> tuple[list[str], str, list[int]]:
@@ -254,13 +230,7 @@ def _plan_key(args: argparse.Namespace) -> tuple[bytes | None, str, list[str], d
     if args.insecure:
         return None, "insecure", ["--insecure"], {}
     if args.key_file is not None or args.key_env is not None:
-        option = f"--key-file={args.key_file}" if args.key_file is not None else f"--key-env={args.key_env}"
-        try:
-            key = key_from_args(args)
-        except OSError as error:
-            raise ValueError(f"{option}: cannot read it: {error.strerror}") from None
-        except ValueError as error:
-            raise ValueError(f"{option}: {error}") from None
+        key = key_from_args(args)  # ValueError naming the option
         assert key is not None
         if args.key_file is not None:
             return key, "file", ["--key-file", str(args.key_file.resolve())], {}
@@ -272,8 +242,12 @@ def _plan_key(args: argparse.Namespace) -> tuple[bytes | None, str, list[str], d
 
 def _write_key(path: Path, key: bytes) -> None:
     """``key`` into ``path``, mode 0600 (also when it existed: truncated first, then narrowed, then written)."""
+    if path.exists() and not path.is_file():
+        raise ValueError(f"--key-out={path}: not a regular file")
+    # without blocking: a FIFO put there meanwhile cannot hold launch
+    flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o600)
+        fd = os.open(path, flags, 0o600)
     except OSError as error:
         raise ValueError(f"--key-out={path}: cannot write it: {error.strerror}") from None
     with os.fdopen(fd, "wb") as out:
@@ -288,8 +262,9 @@ def plan_launch(args: argparse.Namespace) -> LaunchPlan:
     """
     no_key = argparse.Namespace(**{**vars(args), "key_file": None, "key_env": None, "insecure": True})
     mission_from_args(no_key)  # the mission's checks; the key is launch's own business
-    if args.kill_drone is not None and not 0 <= args.kill_drone < args.drones:
-        raise ValueError(f"--kill-drone={args.kill_drone}: must be in [0, {args.drones})")
+    for option, drone in (("--kill-drone", args.kill_drone), ("--wrong-key-drone", args.wrong_key_drone)):
+        if drone is not None and not 0 <= drone < args.drones:
+            raise ValueError(f"{option}={drone}: must be in [0, {args.drones})")
     if not math.isfinite(args.kill_after) or args.kill_after < 0:
         raise ValueError(f"--kill-after={args.kill_after}: must be a finite number of seconds >= 0")
     if not math.isfinite(args.late_after) or args.late_after < 0:
@@ -442,6 +417,7 @@ def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict
             progress = None
             if not args.quiet:
                 watch_conf = make_config(connect=[plan.world_connect], multicast_scouting=False)
+                files.enter_context(admitted(plan.key, args.mission, watch_conf))
                 monitor = files.enter_context(Monitor(watch_conf, args.mission, params, plan.key))
                 progress = _Progress(monitor, args.drones, sys.stderr)
             agents: dict[int, _Child] = {}

@@ -44,6 +44,7 @@ import datetime
 import json
 import math
 import os
+import secrets
 import signal
 import sys
 import time
@@ -54,10 +55,11 @@ from typing import IO, Any, Final
 
 import zenoh
 
+from comms.auth import admitted
 from comms.codec import Decoder
 from comms.message import Kind, Message, Phase
 from comms.options import add_key_arguments, key_from_args
-from comms.protocol import control_key, unseal_from, world_key
+from comms.protocol import control_key, run_key, seal, unseal_from, world_key
 from comms.recording import (
     FORMAT,
     PHASES,
@@ -87,6 +89,10 @@ SETTLE: Final = 0.5
 """Wall seconds the monitor keeps draining after the status (or the world's token going), for the
 messages still on their way: the status travels from the world, the last evidence from the drones."""
 
+RUN_WAIT: Final = 5.0
+"""Wall seconds a monitor waits on entering for the world to give the run's nonce."""
+RUN_RETRY: Final = 0.5
+"""Wall seconds between two asks for the run's nonce while the world is not up."""
 _RING: Final = 4096
 """Capacity of each subscription's ring, and the most samples :meth:`Monitor.poll` takes from one."""
 
@@ -104,9 +110,13 @@ class Monitor:
     ) -> None:
         self.config = config
         self.mission = mission
-        self.key = key
+        self.base_key = key
+        """The mission's key: the run query and its answer are sealed under it."""
+        self.key: bytes | None = None if key is None else b""
+        """This run's key once :meth:`learn_run` has it (None: insecure; empty: not yet, nothing checks)."""
         self.view = MissionView(mission, params)
-        self.decoder = Decoder(params.b, params=params.fingerprint(), key=key, reject_replays=True)
+        self.decoder = Decoder(params.b, params=params.fingerprint(), key=self.key, reject_replays=True)
+        self._next_ask = 0.0
         self.rejected: collections.Counter[str] = collections.Counter()
         """Samples dropped by the monitor's own checks, by reason (the decoder counts its own)."""
         self.record = record
@@ -153,7 +163,42 @@ class Monitor:
             stack.close()
             raise
         self._stack = stack
+        self.learn_run(timeout=RUN_WAIT)
         return self
+
+    def learn_run(self, timeout: float = 1.0) -> bool:
+        """Ask the world for this run's nonce (with a fresh challenge); whether the run's key is known.
+
+        Every message of a keyed mission but the start exchange is tagged under the run's key: until it
+        is known, everything is rejected (``bad_tag``). Anyone may answer the query: the first answer the
+        mission's key authenticates, repeating the challenge, is kept. Asked again by :meth:`poll` while
+        the world is not up.
+        """
+        if self.base_key is None or self.key:
+            return True
+        if self._session is None:
+            raise RuntimeError("Monitor is not open: use it as a context manager")
+        challenge = secrets.token_hex(16)
+        replies = self._session.get(
+            world_key(self.mission, "run"),
+            payload=seal({"mission": self.mission, "challenge": challenge}, None),
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=timeout,
+        )
+        for reply in replies:
+            answer = (
+                None
+                if reply.ok is None
+                else unseal_from(reply.ok.payload.to_bytes(), self.base_key, self.mission, None)
+            )
+            run = None if answer is None or answer.get("challenge") != challenge else answer.get("run")
+            if isinstance(run, str) and len(run) == 32:
+                self.key = run_key(self.base_key, bytes.fromhex(run))
+                self.decoder.key = self.key
+                return True
+            self.rejected["bad_run_reply"] += 1
+        return False
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None
@@ -202,6 +247,9 @@ class Monitor:
         """
         if self._stack is None:
             raise RuntimeError("Monitor is not open: use it as a context manager")
+        if self.key == b"" and time.monotonic() >= self._next_ask:
+            self._next_ask = time.monotonic() + RUN_RETRY
+            self.learn_run(timeout=RUN_RETRY / 2)
         handled = 0
         for source, subscriber in self._sources:
             for _ in range(_RING):
@@ -373,38 +421,66 @@ def open_live_plot(view: MissionView, err: IO[str]) -> LivePlot | None:
 def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``monitor``: the mission, its parameters and its key as the other processes have them, the
     network flags."""
-    parser.add_argument("--mission", type=int, default=1, help="mission id (u32; default: 1)")
+    from comms.options import add_mission_id_argument
+    from swarm.options import real
+
+    add_mission_id_argument(parser)
     add_param_options(parser)
     add_key_arguments(parser)
     parser.add_argument("--record", type=Path, metavar="FILE", help="record the mission to FILE (JSON lines)")
     parser.add_argument("--plot", action="store_true", help="also show the map in a matplotlib window")
-    parser.add_argument("--interval", type=float, default=1.0, help="seconds between status blocks (default: 1)")
     parser.add_argument(
-        "--duration", type=float, default=None, help="stop after this many seconds (default: at the status)"
+        "--interval",
+        type=real(0, lo_open=True, unit=" of seconds"),
+        default=1.0,
+        help="seconds between status blocks (default: 1)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=real(0, lo_open=True, inf=True, unit=" of seconds"),
+        default=None,
+        help="stop after this many seconds (default: at the status)",
     )
     add_network_arguments(parser)
+
+
+MONITOR_MAPS: Final = 2.0
+"""b x b maps of a monitor: the fused view and its drawing."""
 
 
 def monitor_main(argv: Sequence[str] | None = None) -> int:
     """``monitor``: 0 when the world's status was seen, 1 when it ended otherwise, 2 for bad flags,
     128 + the signal's number when stopped by SIGINT or SIGTERM."""
-    parser = argparse.ArgumentParser(prog="swarm-search monitor", description="Watch (and record) a running mission.")
+    from swarm.options import CommandParser
+
+    parser = CommandParser(
+        prog="swarm-search monitor", description="Watch (and record) a running mission.", error_prefix="monitor"
+    )
     add_monitor_arguments(parser)
     return monitor_command(parser.parse_args(argv))
 
 
 def monitor_command(args: argparse.Namespace) -> int:
-    """``monitor`` on arguments parsed by a parser set up with :func:`add_monitor_arguments`."""
+    """``monitor`` on arguments parsed by a parser set up with :func:`add_monitor_arguments`.
+
+    Every flag is checked before the session opens (2 and one line naming the flag): the parameters and
+    the memory of their map, the key, the cadence, that ``--record`` can be written, the network flags.
+    """
+    from swarm.options import check_memory, check_output_file, estimate_memory, one_line
+
     try:
-        key = key_from_args(args)
         params = params_from_args(args)
+        check_memory(estimate_memory(params, maps_per_drone=MONITOR_MAPS))
+        key = key_from_args(args)
         if not (math.isfinite(args.interval) and args.interval > 0):
             raise ValueError(f"--interval={args.interval}: must be a finite number of seconds > 0")
         if args.duration is not None and not args.duration > 0:
             raise ValueError(f"--duration={args.duration}: must be a number of seconds > 0")
+        if args.record is not None:
+            check_output_file("--record", args.record)
         conf = config_from_args(args)
     except (ValueError, OSError) as error:
-        print(f"monitor: {error}", file=sys.stderr)
+        print(f"monitor: {one_line(error)}", file=sys.stderr)
         return 2
     with contextlib.ExitStack() as stack:
         try:
@@ -412,6 +488,7 @@ def monitor_command(args: argparse.Namespace) -> int:
         except OSError as error:
             print(f"monitor: --record: {error}", file=sys.stderr)
             return 2
+        stack.enter_context(admitted(key, args.mission, conf))  # the mission admits only its key's holders
         monitor = stack.enter_context(Monitor(conf, args.mission, params, key, record))
         monitor.catch_up()
         return watch(monitor, args.interval, args.duration, args.plot)

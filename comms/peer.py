@@ -16,7 +16,7 @@ Receiving. :meth:`DronePeer.hear` decodes and validates bytes (tag, parameter fi
 holds what is for this drone. :meth:`DronePeer.take_in` is called at the drone's own event points — the
 end of each of its scans (before the scan is integrated) and the end of each flight or surface move —
 and applies the messages held that were made *strictly before* that time, in a canonical order (time,
-origin, channel, seq) that does not depend on when or in which order they arrived. A drone therefore
+origin, evidence before intent, seq) that does not depend on when or in which order they arrived. A drone therefore
 acts on no evidence from its future, and what it knows at each point depends only on what was sent,
 not on the transport: the simulator and a mission of processes in lockstep (``world --lockstep``)
 give the same map bit for bit. Evidence goes to :class:`~swarm.fusion.Fusion` (each batch applied once,
@@ -113,6 +113,12 @@ class DronePeer:
         self._arrivals = itertools.count()
         self.heard: dict[int, int] = {}
         """Per other drone, the evidence and intent messages heard from it (valid, this mission)."""
+
+    def rekey(self, key: bytes | None) -> None:
+        """Tag and check every message under ``key`` from now on (a drone process learns its run's key in
+        the start exchange, after its peer exists)."""
+        self.key = key
+        self.decoder.key = key
 
     # ---- sending
 

@@ -34,6 +34,7 @@ import argparse
 import hashlib
 import hmac
 import json
+import math
 import re
 from typing import Any, Final, Literal, NamedTuple, get_args
 
@@ -147,17 +148,71 @@ def seal(obj: dict[str, Any], key: bytes | None) -> bytes:
 
 
 def unseal(data: bytes, key: bytes | None) -> dict[str, Any] | None:
-    """The object :func:`seal` made, or None if the tag is wrong or the bytes are not a JSON object."""
-    body = data
+    """The object :func:`seal` made, or None if the tag is wrong or the bytes are not one: total on any bytes.
+
+    Longer than :data:`MAX_SEALED` bytes, nested deeper than :data:`MAX_DEPTH`, or holding a number that is
+    not finite (``1e400``, ``NaN``) is not a control object: none can raise in the receiver.
+    """
+    if not isinstance(data, (bytes, bytearray)) or len(data) > MAX_SEALED + SEAL_TAG_SIZE:
+        return None
+    body = bytes(data)
     if key is not None:
-        body, tag = data[:-SEAL_TAG_SIZE], data[-SEAL_TAG_SIZE:]
+        body, tag = body[:-SEAL_TAG_SIZE], body[-SEAL_TAG_SIZE:]
         if len(data) < SEAL_TAG_SIZE or not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), tag):
             return None
+    if _too_deep(body):
+        return None
     try:
-        obj = json.loads(body)
-    except (ValueError, UnicodeDecodeError):
+        obj = json.loads(body, parse_constant=_no_constant, parse_float=_finite_float, parse_int=_bounded_int)
+    except (ValueError, UnicodeDecodeError, RecursionError):
         return None
     return obj if isinstance(obj, dict) else None
+
+
+MAX_SEALED: Final = 1 << 20
+"""Largest sealed control object accepted, in bytes (a world's status of 1000 drones is about 200 kB)."""
+MAX_DEPTH: Final = 16
+"""Deepest nesting of arrays and objects in a control object (the protocol's need 4)."""
+
+
+def _too_deep(body: bytes) -> bool:
+    depth = 0
+    for byte in body.translate(None, _NOT_BRACKETS):
+        depth += 1 if byte in b"[{" else -1
+        if depth > MAX_DEPTH:
+            return True
+    return False
+
+
+_NOT_BRACKETS: Final = bytes(i for i in range(256) if i not in b"[]{}")
+
+
+def _no_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a number of the protocol")
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"{text} is not a finite number")
+    return value
+
+
+def _bounded_int(text: str) -> int:
+    if len(text) > 20:  # past u64 and below Python's own digit limit: no huge integer is built
+        raise ValueError("an integer of more than 20 digits")
+    return int(text)
+
+
+def run_key(key: bytes, run: bytes) -> bytes:
+    """The key of one run of a mission: every message but the start exchange is tagged under it.
+
+    The world draws ``run`` (16 random bytes) when it starts and gives it to each drone in its sealed reply
+    to the drone's start query, which carries the drone's own fresh ``challenge`` (the reply must repeat
+    it): a recorded exchange cannot be replayed into another run, and no message of another run — a
+    declaration, a report, a status, a drone's evidence — has a valid tag in this one.
+    """
+    return hmac.new(key, b"swarm-search run v1" + run, hashlib.sha256).digest()
 
 
 def unseal_from(data: bytes, key: bytes | None, mission: int, drone: int | None) -> dict[str, Any] | None:

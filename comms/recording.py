@@ -417,26 +417,83 @@ def replay(recording: Recording, out: Path | str, gif: bool = False, fps: float 
 
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``replay``."""
+    from swarm.options import integer, real
+
     parser.add_argument("file", type=Path, help="a recording made by monitor --record")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the figures")
     parser.add_argument("--gif", action="store_true", help="also write an animated GIF (DIR/replay.gif)")
-    parser.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIF (default: 10)")
-    parser.add_argument("--frames", type=int, default=60, help="number of frames of the GIF (default: 60)")
+    parser.add_argument(
+        "--fps", type=real(0, 100, lo_open=True), default=10.0, help="frames per second of the GIF (default: 10)"
+    )
+    parser.add_argument(
+        "--frames", type=integer(1, 10_000), default=60, help="number of frames of the GIF (default: 60)"
+    )
+
+
+RECORDING_BYTES_PER_BYTE: Final = 12
+"""Memory per byte of a recording while it is read: its text, its lines and their parsed objects."""
+FRAME_BYTES: Final = 400 * 400 * 4
+"""Memory of one GIF frame held (a 400 x 400 picture, with its RGBA copy while it is made)."""
+_HEADER_LIMIT: Final = 1 << 20
+
+
+def _header_params(path: Path) -> SearchParams | None:
+    """The parameters of the recording's header line (None if it cannot be read: :func:`load_recording`
+    then says why)."""
+    try:
+        with path.open(encoding="utf-8") as file:
+            line = ""
+            while not line.strip():
+                line = file.readline(_HEADER_LIMIT)
+                if not line:
+                    return None
+        header = json.loads(line)
+        return SearchParams(**header["params"])
+    except Exception:  # any damage is load_recording's to report
+        return None
+
+
+def check_replay(args: argparse.Namespace) -> None:
+    """``replay``'s checks before anything is read or drawn: the recording a regular file, ``--out`` a folder
+    that can be written, the memory of the recording, its maps and the GIF's frames; ValueError naming
+    the file or the option."""
+    from swarm.options import check_input_file, check_memory, check_output_dir, estimate_memory
+
+    if not (math.isfinite(args.fps) and 0 < args.fps <= 100):
+        raise ValueError(f"--fps={args.fps}: must be in (0, 100]")
+    if not 1 <= args.frames <= 10_000:
+        raise ValueError(f"--frames={args.frames}: must be in [1, 10000]")
+    size = check_input_file("", args.file)
+    check_output_dir("--out", args.out)
+    params = _header_params(args.file)
+    estimate = estimate_memory(params if params is not None else SearchParams(), maps_per_drone=3.0)
+    if params is None:
+        estimate.parts = {"--workers": 0.0}
+    estimate.parts[str(args.file)] = float(RECORDING_BYTES_PER_BYTE) * size
+    estimate.parts["--frames"] = float(FRAME_BYTES) * args.frames if args.gif else 0.0
+    estimate.blame["--b"] = f"{args.file}: line 1: params b={estimate.blame['--b'].split('=')[-1]}"
+    estimate.blame["--frames"] = f"--frames={args.frames}"
+    estimate.blame[str(args.file)] = f"{args.file}: {size} bytes"
+    check_memory(estimate)
 
 
 def replay_main(argv: Sequence[str] | None = None) -> int:
     """``replay``: draw a recording; 0 when written, 2 for bad flags or a missing or malformed file."""
-    parser = argparse.ArgumentParser(prog="swarm-search replay", description="Draw a recording of monitor --record.")
+    from swarm.options import CommandParser, one_line
+
+    parser = CommandParser(
+        prog="swarm-search replay", description="Draw a recording of monitor --record.", error_prefix="replay"
+    )
     add_replay_arguments(parser)
     args = parser.parse_args(argv)
-    if not (math.isfinite(args.fps) and 0 < args.fps <= 100):
-        parser.error(f"--fps={args.fps}: must be in (0, 100]")
-    if not 1 <= args.frames <= 10_000:
-        parser.error(f"--frames={args.frames}: must be in [1, 10000]")
     try:
+        check_replay(args)
         written = replay(load_recording(args.file), args.out, gif=args.gif, fps=args.fps, frames=args.frames)
-    except RecordingError as error:
-        print(f"replay: {error}", file=sys.stderr)
+    except (RecordingError, ValueError) as error:
+        print(f"replay: {one_line(error)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"replay: {args.file}: out of memory reading or drawing it", file=sys.stderr)
         return 2
     for path in written:
         print(path)

@@ -28,16 +28,28 @@ import collections
 import contextlib
 import json
 import math
+import secrets
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
 import zenoh
 
+from comms.auth import admitted
 from comms.options import add_world_arguments, exit_on_sigterm, mission_from_args, parse_command
-from comms.protocol import control_key, reply_to, report_json, seal, team_difference, team_of, unseal_from, world_key
+from comms.protocol import (
+    control_key,
+    reply_to,
+    report_json,
+    run_key,
+    seal,
+    team_difference,
+    team_of,
+    unseal_from,
+    world_key,
+)
 from comms.zenoh_bus import (
     CONTROL_CONGESTION,
     alive_key,
@@ -48,6 +60,10 @@ from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.world import Mission, verdict
 
+BARRIER_WAIT: Final = 5.0
+"""Wall seconds the start barrier waits, from the first drone heard, for drones never heard."""
+SILENCE: Final = 10.0
+"""Wall seconds without a message the key authenticates after which a drone is treated as gone."""
 JUDGE_GRACE: Final = 10.0
 """Wall seconds the world waits at most, after the first declaration, for slower drones' clocks to pass it
 (a live drone's clock does pass it, with its next scan query: the wait only guards against a stuck drone)."""
@@ -79,8 +95,30 @@ class WorldService:
         late: Sequence[int] = (),
         team: dict[str, Any] | None = None,
         lockstep: bool = False,
+        key: bytes | None = None,
+        silence: float = SILENCE,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.params = params
+        self.key = key
+        """The mission's key (None: insecure): the start exchange and the run query are sealed under it."""
+        self.run = secrets.token_bytes(16)
+        """This run's nonce, drawn now and given to each drone in its start reply (and to monitors)."""
+        self.run_key = None if key is None else run_key(key, self.run)
+        """Every other message of this run is tagged under it: nothing of another run is valid here."""
+        self.silence = silence
+        """Wall seconds after which a drone no message of which the key authenticates is treated as gone,
+        whatever liveliness tokens exist (tokens say who might be there; authenticated messages who is)."""
+        self._clock = clock
+        self.contact: dict[int, float] = {}
+        """Per drone, when (wall clock) the latest message the key authenticates came from it."""
+        self.holding: set[int] = set()
+        """Drones with a query held by the world (they are there: they wait for it)."""
+        self.started: float | None = None
+        """When the start barrier opened (None before)."""
+        self.first_heard: float | None = None
+        """When the first message the key authenticates came (the start barrier waits :data:`BARRIER_WAIT`
+        from then at most)."""
         self.lockstep = lockstep
         """Grant steps by conservative synchronisation (:meth:`lockstep_bound`) instead of ``max_lead``."""
         self.team = team if team is not None else {"params": params.to_dict()}
@@ -93,10 +131,6 @@ class WorldService:
         self.declarations: list[tuple[float, int, Cell]] = []
         self.rejected = 0
         """Control messages and queries dropped (bad tag, bad payload, unknown drone)."""
-        self.authentic: set[int] = set()
-        """Drones that sent a message (query or control) the key authenticates."""
-        self.forged: set[int] = set()
-        """Drones in whose name a message came that the key does not authenticate."""
         self.last_request = [-1] * n_drones
         """Per drone, the ``req`` of its latest accepted start or scan query."""
         self.refused: set[int] = set()
@@ -114,10 +148,14 @@ class WorldService:
         difference = team_difference(self.team, request.get("team"))
         if difference is not None:
             self.refused.add(drone)
-            return {"refused": f"its parameters differ from the mission's ({difference})"}
+            return {
+                "refused": f"its parameters differ from the mission's ({difference})",
+                "challenge": request.get("challenge"),
+            }
         view = self.drones[drone]
         x, y = self.mission.drones[drone].position if view.cell is None else view.cell
         start: dict[str, Any] = {"x": x, "y": y, "b": self.params.b}
+        start.update(challenge=request.get("challenge"), run=self.run.hex())
         if drone in self.late or view.cell is not None:
             # it joins the mission at its current time (see :meth:`joined`), not at 0
             start["time"] = view.clock
@@ -125,30 +163,39 @@ class WorldService:
             self.joining.add(drone)
         return start
 
-    def joined(self, drone: int, live: set[int], seen: set[int]) -> None:
-        """A late drone's token is first seen: its clock starts at the slowest searching drone's.
+    def request(self, drone: int, what: str, data: bytes, mission: int) -> dict[str, Any] | None:
+        """The ``what`` query ``data`` of ``drone``, if authentic and newer than the last; else None.
 
-        Otherwise its clock, 0 until its first scan query, would hold every other drone's scans.
+        A start query is sealed under the mission's key and carries the drone's ``challenge``; every other
+        query under the run's. A rejected query is counted in :attr:`rejected` and changes nothing else.
         """
-        clocks = [self.drones[i].clock for i in self._awaited(live, seen) if i != drone and not self.drones[i].done]
-        view = self.drones[drone]
-        view.clock = max(view.clock, min(clocks, default=0.0))
-        self.joining.add(drone)
-
-    def request(self, drone: int, data: bytes, key: bytes | None, mission: int) -> dict[str, Any] | None:
-        """The start or scan query ``data`` of ``drone``, if authentic and newer than the last; else None.
-
-        A rejected query is counted in :attr:`rejected`.
-        """
-        obj = unseal_from(data, key, mission, drone)
+        obj = unseal_from(data, self.key if what == "start" else self.run_key, mission, drone)
         req = None if obj is None else obj.get("req")
         if not isinstance(req, int) or isinstance(req, bool) or req <= self.last_request[drone]:
             self.rejected += 1
-            self.forged.add(drone)
+            return None
+        if what == "start" and not _is_challenge(obj.get("challenge")):
+            self.rejected += 1
             return None
         self.last_request[drone] = req
-        self.authentic.add(drone)
+        self.heard(drone)
         return obj
+
+    def heard(self, drone: int) -> None:
+        """A message the key authenticates came from ``drone`` now (a late drone joins with its first)."""
+        if drone in self.late and drone not in self.contact:
+            self.joining.add(drone)
+            clocks = [self.drones[i].clock for i in self.awaited() if i != drone and not self.drones[i].done]
+            view = self.drones[drone]
+            view.clock = max(view.clock, min(clocks, default=0.0))
+        self.contact[drone] = self._clock()
+        if self.first_heard is None:
+            self.first_heard = self.contact[drone]
+
+    def run_reply(self, request: dict[str, Any]) -> dict[str, Any] | None:
+        """The reply to a run query (a monitor's, or anyone's): this run's nonce, with the query's challenge."""
+        challenge = request.get("challenge")
+        return {"challenge": challenge, "run": self.run.hex()} if _is_challenge(challenge) else None
 
     def check_step(self, drone: int, what: str, request: Any) -> tuple[float, float]:
         """``(start, end)`` of a valid scan or sync request (and the drone's clock is at least its start),
@@ -261,23 +308,45 @@ class WorldService:
             live, seen, found=False, correct=False, within_one=False, declared_by=None, search_time=p.t_max
         )
 
-    @property
-    def untrusted(self) -> set[int]:
-        """Drones not waited for: in their name only messages the key rejects came (an intruder, or a
-        drone whose key is wrong); a forged message in the name of a drone that authenticated does not
-        make it untrusted, so that nobody without the key can stop the world waiting for a drone."""
-        return (self.forged - self.authentic) | self.refused
+    def awaited(self, live: set[int] | None = None, seen: set[int] | None = None) -> list[int]:
+        """The drones the mission waits for: those heard within :attr:`silence` (or with a query held),
+        and, until the start barrier has been open that long, those not heard yet (but late ones).
+
+        Nothing a sender without the key does changes it: forged messages are not contact. A drone whose
+        liveliness token went (``seen`` and not in ``live``: its process died, which nobody else can fake)
+        is not waited for at once; a token alone (anyone can declare one) keeps nobody waited for.
+        """
+        now = self._clock()
+        out = []
+        for i in range(len(self.drones)):
+            if i in self.refused or (seen is not None and live is not None and i in seen and i not in live):
+                continue
+            heard = self.contact.get(i)
+            if (
+                i in self.holding
+                or (heard is not None and now - heard <= self.silence)
+                or (
+                    heard is None
+                    and i not in self.late
+                    and (self.started is None or now - self.started <= self.silence)
+                )
+            ):
+                out.append(i)
+        return out
 
     def _awaited(self, live: set[int], seen: set[int]) -> list[int]:
-        return [
-            i
-            for i in range(len(self.drones))
-            if (i in live or (i not in seen and i not in self.late)) and i not in self.untrusted
-        ]
+        return self.awaited(live, seen)
 
-    def ready(self, seen: set[int]) -> bool:
-        """Whether the start queries are served: every drone not allowed to be late has been seen."""
-        return set(range(len(self.drones))) - self.late <= seen
+    def ready(self) -> bool:
+        """Whether the start queries are answered: every drone not allowed to be late has been heard (so
+        has subscribed), or :data:`BARRIER_WAIT` has passed since the first was (the others may never be:
+        a drone with the wrong key, or none at all)."""
+        if self.started is None:
+            expected = set(range(len(self.drones))) - self.late - self.refused
+            first = self.first_heard
+            if expected <= set(self.contact) or (first is not None and self._clock() - first > BARRIER_WAIT):
+                self.started = self._clock()
+        return self.started is not None
 
     def _status(self, live: set[int], seen: set[int], **fields: Any) -> dict[str, Any]:
         # ``gone``: the drone's token was up and went before the mission was decided (its process died or
@@ -291,7 +360,10 @@ class WorldService:
                     view.report,
                     clock=view.clock,
                     done=view.done,
-                    trusted=i not in self.untrusted,
+                    trusted=i in self.contact,
+                    refused=i in self.refused,
+                    silent=i not in self.holding
+                    and (i not in self.contact or self._clock() - self.contact[i] > self.silence),
                     alive=i in live,
                     gone=i in seen and i not in live,
                 )
@@ -322,12 +394,14 @@ def world_command(args: argparse.Namespace) -> int:
             late=late,
             team=team_of(args, params),
             lockstep=args.lockstep,
+            key=key,
         )
         conf = config_from_args(args)
     except ValueError as error:
         print(f"world: {error}", file=sys.stderr)
         return 2
-    status = run_world(service, conf, args.mission, key)
+    with admitted(key, args.mission, conf):  # nobody without the key opens a session with the world
+        status = run_world(service, conf, args.mission, key)
     print(json.dumps(status), flush=True)
     return 0
 
@@ -341,6 +415,8 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         starts = [
             stack.enter_context(session.declare_queryable(world_key(mission, "start", i), ring(64))) for i in range(n)
         ]
+        runs = stack.enter_context(session.declare_queryable(world_key(mission, "run"), ring(64)))
+        held_starts: dict[int, tuple[dict[str, Any], zenoh.Query]] = {}
         steps = {
             what: [
                 stack.enter_context(session.declare_queryable(world_key(mission, what, i), ring(64))) for i in range(n)
@@ -365,22 +441,42 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         ]
         while status is None:
             busy = False
-            # starts are the barrier: no drone begins before the whole team is up (and so subscribed), but
-            # for a drone allowed to be late, which catches up on the others' keyframes when it joins
-            # a query left without a reply is finalized: its requester stops waiting
-            for i, queryable in enumerate(starts if service.ready(seen) else ()):
+            # starts are the barrier: no drone begins before the whole team has been heard (and so has
+            # subscribed), but for a drone allowed to be late, which catches up on the others' logs when it
+            # joins; a query left without a reply is finalized: its requester stops waiting
+            for i, queryable in enumerate(starts):
                 while (query := queryable.try_recv()) is not None:
                     busy = True
+                    request = service.request(i, "start", _query_bytes(query), mission)
+                    if request is None:
+                        with query:
+                            pass
+                        continue
+                    if i in held_starts:
+                        with held_starts.pop(i)[1]:  # the drone asked again: the older query is stale
+                            pass
+                    held_starts[i] = (request, query)
+            if service.ready():
+                for i, (request, query) in list(held_starts.items()):
+                    busy = True
+                    del held_starts[i]
                     with query:
-                        request = service.request(i, _query_bytes(query), key, mission)
-                        if request is not None:
-                            reply = reply_to(mission, i, request, service.start(i, request))
-                            query.reply(world_key(mission, "start", i), seal(reply, key))
+                        reply = reply_to(mission, i, request, service.start(i, request))
+                        query.reply(world_key(mission, "start", i), seal(reply, key))
+            while (query := runs.try_recv()) is not None:
+                busy = True
+                with query:
+                    asked = unseal_from(_query_bytes(query), None, mission, None)
+                    answer = None if asked is None else service.run_reply(asked)
+                    if answer is None:
+                        service.rejected += 1
+                    else:
+                        query.reply(world_key(mission, "run"), seal({**answer, "mission": mission}, key))
             for what, queryables in steps.items():
                 for i, queryable in enumerate(queryables):
                     while (query := queryable.try_recv()) is not None:
                         busy = True
-                        request = service.request(i, _query_bytes(query), key, mission)  # counts a rejection
+                        request = service.request(i, what, _query_bytes(query), mission)  # counts a rejection
                         try:
                             if request is not None:
                                 held[i].append((*service.check_step(i, what, request), what, request, query))
@@ -389,6 +485,7 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                             service.rejected += 1
                         with query:
                             pass
+            service.holding = {i for i, queue in enumerate(held) if queue} | set(held_starts)
             horizon = service.horizon(live, seen)
             pending = {i: queue[0][1] for i, queue in enumerate(held) if queue}
             for i, queue in enumerate(held):
@@ -401,25 +498,26 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                     _, _, what, request, query = queue.popleft()
                     with query:
                         reply = reply_to(mission, i, request, service.step(i, what, request))
-                        query.reply(world_key(mission, what, i), seal(reply, key))
+                        query.reply(world_key(mission, what, i), seal(reply, service.run_key))
             for what, subscriber in controls.items():
                 while (sample := subscriber.try_recv()) is not None:
                     busy = True
                     drone = _drone_of(str(sample.key_expr), n)
-                    obj = None if drone is None else unseal_from(sample.payload.to_bytes(), key, mission, drone)
+                    obj = (
+                        None
+                        if drone is None
+                        else unseal_from(sample.payload.to_bytes(), service.run_key, mission, drone)
+                    )
                     try:
-                        if drone is not None:
-                            (service.forged if obj is None else service.authentic).add(drone)
                         if drone is None or obj is None:
                             raise ValueError("not a control message of this mission")
+                        service.heard(drone)
                         (service.declare if what == "declare" else service.report)(drone, obj)
                     except (ValueError, KeyError, TypeError):
                         service.rejected += 1
             while (sample := alive.try_recv()) is not None:
                 drone = _drone_of(str(sample.key_expr), n)
                 if drone is not None:
-                    if drone in service.late and drone not in seen and sample.kind == zenoh.SampleKind.PUT:
-                        service.joined(drone, live, seen)
                     (live.add if sample.kind == zenoh.SampleKind.PUT else live.discard)(drone)
                     seen.add(drone)
             if service.declarations and judge_by is None:
@@ -434,11 +532,19 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
             for *_, query in queue:
                 with query:  # the mission is over: release the drones still waiting
                     pass
+        for _, query in held_starts.values():
+            with query:
+                pass
         status.update(forced=force, mission=mission)
-        session.put(world_key(mission, "status"), seal(status, key), congestion_control=CONTROL_CONGESTION)
+        session.put(world_key(mission, "status"), seal(status, service.run_key), congestion_control=CONTROL_CONGESTION)
         # the put is asynchronous: give it time to leave before the session closes
         time.sleep(0.2)
     return status
+
+
+def _is_challenge(value: Any) -> bool:
+    """A drone's (or a monitor's) challenge: 32 hex digits it drew itself."""
+    return isinstance(value, str) and len(value) == 32 and all(c in "0123456789abcdef" for c in value)
 
 
 def _query_bytes(query: zenoh.Query) -> bytes:

@@ -80,13 +80,23 @@ def make_config(
     ``connect`` and ``listen`` are endpoints such as ``"tcp/127.0.0.1:7447"`` (empty keeps the
     file's); ``extra`` items are ``KEY:VALUE`` strings as in zenoh-python's ``--cfg``, where VALUE is
     JSON5 text (``"transport/unicast/max_links:2"``), applied last. Raises :class:`ValueError` for a
-    setting Zenoh refuses.
+    setting Zenoh refuses, and for a configuration file that is not a readable regular file of at most
+    :data:`MAX_CONFIG_BYTES` (a FIFO or ``/dev/zero`` would hold Zenoh's reader) or that Zenoh cannot read.
     """
+    from swarm.options import check_input_file
+
     for name, value in (("connect", connect), ("listen", listen), ("extra", extra)):
         # a lone string would otherwise be taken for a list of one-character endpoints
         if isinstance(value, str):
             raise TypeError(f"{name}: must be a list of strings, not a string: [{value!r}]")
-    conf = zenoh.Config.from_file(str(config_file)) if config_file is not None else zenoh.Config()
+    if config_file is not None:
+        check_input_file("config_file", config_file, MAX_CONFIG_BYTES)
+        try:
+            conf = zenoh.Config.from_file(str(config_file))
+        except zenoh.ZError as error:
+            raise ValueError(f"config_file={config_file}: {_zenoh_message(error)}") from None
+    else:
+        conf = zenoh.Config()
     settings: list[tuple[str, str]] = []
     if mode is not None:
         if mode not in MODES:
@@ -106,8 +116,34 @@ def make_config(
         try:
             conf.insert_json5(key, value)
         except zenoh.ZError as error:
-            raise ValueError(f"zenoh config {key}={value}: {error}") from None
+            raise ValueError(f"zenoh config {key}={value}: {_zenoh_message(error)}") from None
     return conf
+
+
+MAX_CONFIG_BYTES: Final = 1 << 20
+"""Largest Zenoh configuration file read (``-c``)."""
+
+
+def _zenoh_message(error: BaseException) -> str:
+    """A Zenoh error as one line, without the Rust source locations it names (``at /root/.cargo/...rs:86.``)."""
+    import re
+
+    text = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(error))
+    return " ".join(text.split())
+
+
+def _config_file(text: str) -> str:
+    """``-c``'s converter: a readable regular file of at most :data:`MAX_CONFIG_BYTES`, named ``.json``,
+    ``.json5`` or ``.yaml`` (Zenoh reads it when the configuration is made)."""
+    from swarm.options import check_input_file
+
+    try:
+        check_input_file("", text, MAX_CONFIG_BYTES)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    if Path(text).suffix.lower() not in (".json", ".json5", ".yaml", ".yml"):
+        raise argparse.ArgumentTypeError(f"{text}: Zenoh reads .json, .json5 and .yaml files only")
+    return text
 
 
 def add_network_arguments(parser: argparse.ArgumentParser) -> None:
@@ -120,7 +156,9 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "-l", "--listen", metavar="ENDPOINT", action="append", default=[], help="endpoint to listen on (repeatable)"
     )
-    group.add_argument("-c", "--config", metavar="FILE", help="Zenoh configuration file (JSON5)")
+    group.add_argument(
+        "-c", "--config", metavar="FILE", type=_config_file, help="Zenoh configuration file (JSON5 or YAML)"
+    )
     group.add_argument("--no-multicast-scouting", action="store_true", help="disable multicast scouting")
     group.add_argument(
         "--cfg",
@@ -132,7 +170,31 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    """The :func:`make_config` of flags parsed by a parser set up by :func:`add_network_arguments`."""
+    """The :func:`make_config` of flags parsed by a parser set up by :func:`add_network_arguments`.
+
+    Each flag is checked on its own first, so that the ValueError names it (``-c/--config=FILE: ...``,
+    ``-l/--listen=ENDPOINT: ...``, ``--cfg=KEY:VALUE: ...``); a TCP or UDP endpoint must be well formed
+    with its port in range, and a listener's port must be free now.
+    """
+    from comms.options import check_endpoints  # comms.options imports this module
+
+    if args.config is not None:
+        try:
+            make_config(mode=None, config_file=args.config)
+        except ValueError as error:
+            raise ValueError(f"-c/--config={args.config}: {str(error).split(': ', 1)[-1]}") from None
+    check_endpoints(args.listen, args.connect)
+    for option, name, values in (("-l/--listen", "listen", args.listen), ("-e/--connect", "connect", args.connect)):
+        for value in values:
+            try:
+                make_config(mode=None, **{name: [value]})
+            except ValueError as error:
+                raise ValueError(f"{option}={value}: {str(error).split(': ', 1)[-1]}") from None
+    for item in args.cfg:
+        try:
+            make_config(mode=None, extra=[item])
+        except ValueError as error:
+            raise ValueError(f"--cfg={item}: {str(error).removeprefix('extra: ')}") from None
     return make_config(
         mode=args.mode,
         connect=args.connect,
@@ -418,12 +480,14 @@ class ZenohBus:
         self._update_peers()
         return set(self._peers)
 
-    def request_keyframes(self, timeout: float, origin: int | None = None) -> dict[int, bytes]:
-        """The keyframes of the other drones that answer within ``timeout`` seconds, by drone id.
+    def request_keyframes(self, timeout: float, origin: int | None = None) -> dict[int, list[bytes]]:
+        """Every reply to a keyframe query within ``timeout`` seconds, by the drone id of its key.
 
         With ``origin``, each drone's copy of drone ``origin``'s evidence instead (see
-        :meth:`set_copy_provider`). Blocks until every drone reached has answered (each answers at its
-        next :meth:`drain`) or until ``timeout``. Error replies, Zenoh's own timeout among them, are skipped.
+        :meth:`set_copy_provider`). Blocks until every queryable reached has answered (a drone answers at
+        its next :meth:`drain`) or until ``timeout``. Error replies, Zenoh's own timeout among them, are
+        skipped. Anyone on the network may declare a queryable on a drone's key and answer: the caller
+        keeps, per drone, the first reply it can check (the bytes are not looked at here).
         """
         session = self._require_open()
         if not (isinstance(timeout, (int, float)) and timeout > 0):
@@ -442,7 +506,7 @@ class ZenohBus:
             # would wait for it until the timeout
             allowed_destination=zenoh.Locality.REMOTE,
         )
-        out: dict[int, bytes] = {}
+        out: dict[int, list[bytes]] = {}
         # the stream ends when every queryable reached has finalized its query, or at the timeout
         for reply in replies:
             sample = reply.ok
@@ -455,7 +519,7 @@ class ZenohBus:
                 self.rejected["own_id"] += 1
                 continue
             data = sample.payload.to_bytes()
-            out.setdefault(key.drone, data)
+            out.setdefault(key.drone, []).append(data)
             self.counters.messages_received += 1
             self.counters.bytes_received += len(data)
         return out

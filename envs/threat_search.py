@@ -17,9 +17,10 @@
 
 Drones search a `b x b` sea for one static target (Ristic & Skvortsov, *Intermittent
 Information-Driven Search for Underwater Targets*). Each drone keeps its **own** Bayesian threat
-map; with a comm model it broadcasts its own evidence (sparse cumulative updates and keyframes,
-through the same codec as the Zenoh transport) and fuses what it hears from its neighbours,
-never counting evidence twice.
+map and is a `comms.peer.DronePeer`, the object a drone process drives over Zenoh; with a comm
+model it broadcasts its scans (one PHASE message when it leaves a cell, and its whole LOG every
+`keyframe_every` messages, through the same codec as the Zenoh transport) and fuses what it hears
+from its neighbours at its own event points, never counting a scan twice.
 
 Time is event-driven: an action takes simulated time (a scan `τ0`, a flight `L/V0` at the
 ballistic speed, a surface move `d/v0`). `step` starts the actions of the drones that are

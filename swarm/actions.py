@@ -37,8 +37,8 @@ class Observation:
     """What a drone's policy sees: its own threat map and its own state.
 
     ``threat_map`` is the drone's map (its live :class:`~swarm.threatmap.ThreatMap` in the
-    simulator, probabilities rebuilt from an observation in an environment): policies read it
-    and must not change it.
+    simulator, a drone process and ``envs.rollout``; probabilities rebuilt from an observation for
+    an :class:`envs.policies.EnvPolicy` without ``threat_map``): policies read it and must not change it.
     """
 
     position: Cell

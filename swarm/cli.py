@@ -1,8 +1,11 @@
-"""``swarm-search`` command line: ``reproduce``, ``run``, ``mc``.
+"""``swarm-search`` command line: ``reproduce``, ``run``, ``mc``, ``swarm-mc``, ``scaling`` (and the
+process commands of :mod:`comms`).
 
 Every field of :class:`~swarm.params.SearchParams` is an option (``--a 4``, ``--pfa-model
-literal``, ``--t-max 3000``); its help text is the field's docstring. Invalid values exit with
-status 2 and the validation message.
+literal``, ``--t-max 3000``); its help text is the field's docstring. Every option is checked before
+any work (ranges, NaN, the target on the grid, the policy's arguments, that the outputs can be written
+and that the arrays fit in the memory available): an invalid one exits with status 2 and one line
+``swarm-search <command>: error: <option>: <why>``.
 """
 
 from __future__ import annotations
@@ -12,13 +15,35 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
-from swarm.options import add_param_options, add_policy_options, params_from_args, policy_kwargs_from_args
+from swarm.options import (
+    COUNT,
+    SEED,
+    CommandParser,
+    add_param_options,
+    add_policy_options,
+    check_cell,
+    check_memory,
+    check_output_dir,
+    check_plot_file,
+    check_policy,
+    estimate_memory,
+    integer,
+    one_line,
+    params_from_args,
+    policy_kwargs_from_args,
+    real,
+)
+from swarm.params import SearchParams
 from swarm.world import PAPER_TARGET
 
 if TYPE_CHECKING:
     from swarm.montecarlo import MonteCarloResult
+
+
+MAX_TEAM: Final = 2**16
+"""Most drones of a swarm through the environment: their ids are u16 on the wire."""
 
 
 def _target(text: str) -> tuple[int, int] | None:
@@ -39,11 +64,11 @@ def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
         default=PAPER_TARGET,
         help="target cell X,Y or 'random' (default: the paper's 35,60)",
     )
-    parser.add_argument("--drones", type=int, default=1, help="number of independent drones (default: 1)")
+    parser.add_argument("--drones", type=COUNT, default=1, help="number of independent drones (default: 1)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="swarm-search",
         description="Intermittent information-driven search (Ristic & Skvortsov) and its baselines.",
     )
@@ -51,21 +76,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's figures and numbers (about 3 minutes on 2 cores)")
     rep.add_argument("--out", default="reproduction", help="output folder (default: reproduction)")
-    rep.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs at a = 3 (default: 1000)")
+    rep.add_argument("--runs", type=COUNT, default=1000, help="Monte Carlo runs at a = 3 (default: 1000)")
     rep.add_argument(
         "--sweep-runs",
-        type=int,
+        type=COUNT,
         default=1000,
         help="runs per point of the a sweep, the baselines and the open choices (default: 1000)",
     )
-    rep.add_argument("--infotaxis-runs", type=int, default=300, help="runs of pure infotaxis (default: 300)")
-    rep.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
-    rep.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    rep.add_argument("--infotaxis-runs", type=COUNT, default=300, help="runs of pure infotaxis (default: 300)")
+    rep.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
+    rep.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
     rep.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     run = sub.add_parser("run", help="one search; prints its outcome, optionally draws it")
     _add_scenario_options(run)
-    run.add_argument("--seed", type=int, default=0, help="seed of the run (default: 0)")
+    run.add_argument("--seed", type=SEED, default=0, help="seed of the run (default: 0)")
     run.add_argument("--plot", metavar="PNG", help="write a figure of the run (path, final map, entropy)")
     run.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     add_param_options(run)
@@ -76,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_param_options(mc)
 
     smc = sub.add_parser("swarm-mc", help="Monte Carlo of N drones through the PettingZoo environment")
-    smc.add_argument("--drones", type=int, default=4, help="number of drones (default: 4)")
+    smc.add_argument("--drones", type=integer(1, MAX_TEAM), default=4, help="number of drones (default: 4)")
     smc.add_argument("--mode", default="fusion", help="independent, fusion, fusion+intent or limited (default: fusion)")
     _add_comm_options(smc)
     add_policy_options(smc)
@@ -86,13 +111,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     sc = sub.add_parser("scaling", help="mean search time and success versus the number of drones, per mode")
     sc.add_argument("--out", default="scaling", help="output folder (default: scaling)")
-    sc.add_argument("--runs", type=int, default=300, help="runs per point (default: 300)")
-    sc.add_argument("--drones", type=int, nargs="+", default=[1, 2, 4, 8], help="values of N (default: 1 2 4 8)")
+    sc.add_argument("--runs", type=COUNT, default=300, help="runs per point (default: 300)")
+    sc.add_argument(
+        "--drones", type=integer(1, MAX_TEAM), nargs="+", default=[1, 2, 4, 8], help="values of N (default: 1 2 4 8)"
+    )
     sc.add_argument("--modes", nargs="+", default=None, help="modes (default: all four)")
     _add_link_option(sc)
     sc.add_argument("--target", type=_target, default=None, help="target X,Y or 'random' (default: random)")
-    sc.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
-    sc.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    sc.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
+    sc.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
     sc.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_param_options(sc)
 
@@ -112,9 +139,9 @@ PROCESS_COMMANDS = {
 
 
 def _add_monte_carlo_options(parser: argparse.ArgumentParser, runs: int) -> None:
-    parser.add_argument("--runs", type=int, default=runs, help=f"number of runs (default: {runs})")
-    parser.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i (default: 0)")
-    parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    parser.add_argument("--runs", type=COUNT, default=runs, help=f"number of runs (default: {runs})")
+    parser.add_argument("--seed", type=SEED, default=0, help="base seed: run i uses seed + i (default: 0)")
+    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
     parser.add_argument("--out", metavar="DIR", help="write DIR/runs.csv and DIR/summary.json")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -137,11 +164,20 @@ def _add_link_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup) 
 def _add_comm_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("links (override the mode's comm model)")
     _add_link_option(group)
-    group.add_argument("--comm-radius", type=float, default=None, help="comm radius R_comm in a.u.")
-    group.add_argument("--loss", type=float, default=None, help="probability that one frame of a message copy is lost")
-    group.add_argument("--latency", type=float, default=None, help="delivery delay in simulated time")
+    group.add_argument(
+        "--comm-radius", type=real(0, lo_open=True, inf=True), default=None, help="comm radius R_comm in a.u."
+    )
+    group.add_argument(
+        "--loss",
+        type=real(0, 1, hi_open=True),
+        default=None,
+        help="probability that one frame of a message copy is lost",
+    )
+    group.add_argument("--latency", type=real(0), default=None, help="delivery delay in simulated time")
     group.add_argument("--relay", action="store_true", help="drones forward evidence (multi-hop)")
-    group.add_argument("--period", type=float, default=None, help="simulated time between evidence messages")
+    group.add_argument(
+        "--period", type=real(0, inf=True), default=None, help="simulated time between evidence messages"
+    )
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -221,15 +257,13 @@ def _report_monte_carlo(result: MonteCarloResult, args: argparse.Namespace) -> i
     return 0
 
 
-def _cmd_swarm_mc(args: argparse.Namespace) -> int:
-    # The environment layer is imported only by the commands that drive it: `import swarm`
-    # stays free of PettingZoo and Zenoh.
+def _swarm_comm(args: argparse.Namespace) -> Any:
+    """The comm model ``swarm-mc``'s link options ask for (None: the mode's own); ValueError naming the option."""
     from comms.bus import CommModel, with_link
-    from envs.experiments import MODES, SwarmScenario, swarm_monte_carlo
+    from envs.experiments import MODES
 
     if args.mode not in MODES:
         raise ValueError(f"--mode {args.mode!r} is unknown: use one of {', '.join(MODES)}")
-    comm = None
     base, _ = MODES[args.mode]
     if base is not None and args.link is not None:
         base = with_link(base, args.link)  # then the explicit options below win
@@ -245,10 +279,19 @@ def _cmd_swarm_mc(args: argparse.Namespace) -> int:
     }
     if args.relay:
         overrides["relay"] = True
-    if overrides:
-        if base is None:
-            raise ValueError(f"--mode {args.mode} has no links: link options need another mode")
-        comm = CommModel(**{**base.__dict__, **overrides})
+    if not overrides:
+        return None
+    if base is None:
+        raise ValueError(f"--mode {args.mode} has no links: link options need another mode")
+    return CommModel(**{**base.__dict__, **overrides})
+
+
+def _cmd_swarm_mc(args: argparse.Namespace) -> int:
+    # The environment layer is imported only by the commands that drive it: `import swarm`
+    # stays free of PettingZoo and Zenoh.
+    from envs.experiments import SwarmScenario, swarm_monte_carlo
+
+    comm = _swarm_comm(args)
     scenario = SwarmScenario(
         params=params_from_args(args),
         n_drones=args.drones,
@@ -303,6 +346,70 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+ENVIRONMENT_MAPS: Final = 2.5
+"""b x b maps per drone of a swarm through the environment: its threat map, the policy's belief, the observations."""
+
+
+def _processes(args: argparse.Namespace, runs: int) -> int:
+    from swarm.montecarlo import default_workers
+
+    workers = default_workers() if args.workers is None else args.workers
+    return max(1, min(workers, runs))
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Every check of ``args`` that needs more than one option, before any work: the parameters, the memory
+    the arrays need, the policy's arguments, the target on the grid, the outputs writable. ValueError
+    names the option at fault."""
+    command = args.command
+    if command == "reproduce":
+        check_output_dir("--out", args.out)
+        rows = args.runs + 16 * args.sweep_runs + args.infotaxis_runs
+        check_memory(estimate_memory(SearchParams(), processes=_processes(args, args.runs), runs=rows))
+        return
+    if command == "swarm-mc":
+        _swarm_comm(args)  # the mode and the link options
+    if command == "scaling":
+        from envs.experiments import MODES
+
+        for mode in args.modes or ():
+            if mode not in MODES:
+                raise ValueError(f"--modes: {mode!r} is unknown: use {', '.join(MODES)}")
+    params = params_from_args(args)
+    policy = getattr(args, "policy", "intermittent")
+    kwargs = policy_kwargs_from_args(args) if hasattr(args, "policy_arg") else {}
+    runs = getattr(args, "runs", 1)
+    drones = max(args.drones) if command == "scaling" else args.drones
+    if command in ("swarm-mc", "scaling"):
+        from swarm.policies import team_policy_kwargs
+
+        kwargs = {**team_policy_kwargs(params, policy), **kwargs}
+    maps = ENVIRONMENT_MAPS if command in ("swarm-mc", "scaling") else 1.0 + (command == "run" and bool(args.plot))
+    if command == "scaling":
+        runs *= len(args.drones) * len(args.modes or range(4))  # every point's rows are held
+    processes = 1 if command == "run" else _processes(args, getattr(args, "runs", 1))
+    estimate = estimate_memory(
+        params,
+        drones=drones,
+        maps_per_drone=maps,
+        processes=processes,
+        policy=policy,
+        policy_kwargs=kwargs,
+        runs=0 if command == "run" else runs,
+    )
+    check_memory(estimate)
+    check_policy(policy, params, kwargs, getattr(args, "policy_arg", ()))
+    try:
+        check_cell("--target", args.target, params)
+    except ValueError as error:
+        hint = " (the paper's, the default: give --target X,Y or random)" if args.target == PAPER_TARGET else ""
+        raise ValueError(f"{error}{hint}") from None
+    if command == "run" and args.plot:
+        check_plot_file("--plot", args.plot)
+    if getattr(args, "out", None):
+        check_output_dir("--out", args.out)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in PROCESS_COMMANDS:
@@ -325,10 +432,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         "swarm-mc": _cmd_swarm_mc,
         "scaling": _cmd_scaling,
     }
+    prefix = f"swarm-search {args.command}: error"
     try:
+        check_args(args)
         return commands[args.command](args)
     except ValueError as exc:
-        parser.exit(2, f"swarm-search {args.command}: error: {exc}\n")
+        parser.exit(2, f"{prefix}: {one_line(exc)}\n")
+    except MemoryError:
+        # the estimate of check_args is from above for the arrays it knows: this is what it missed
+        parser.exit(2, f"{prefix}: out of memory: give smaller --b, --A, --drones, --runs or --workers\n")
     except KeyboardInterrupt:
         parser.exit(130, "interrupted\n")
 

@@ -11,16 +11,477 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import inspect
 import itertools
 import json
+import math
+import os
+import stat
+import tempfile
 import textwrap
-from dataclasses import fields
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
 from functools import lru_cache
-from typing import Any, get_args
+from pathlib import Path
+from typing import Any, Final, NoReturn, get_args
+
+import numpy as np
 
 from swarm.params import PRESETS, SearchParams, preset
-from swarm.policies import POLICIES
+from swarm.policies import POLICIES, make_policy
+
+# --- errors: one line, exit status 2 ---------------------------------------------------------------
+
+
+class CommandParser(argparse.ArgumentParser):
+    """An :class:`argparse.ArgumentParser` whose errors are one line on stderr and exit status 2.
+
+    The line is ``<prefix>: <option>: <why>``: ``prefix`` is ``error_prefix`` when given (``launch``,
+    ``monitor``, ...), otherwise ``<prog>: error`` (``swarm-search run: error``); argparse's own
+    ``argument --x: ...`` loses its ``argument``. Subparsers are of the same class.
+    """
+
+    def __init__(self, *args: Any, error_prefix: str | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.error_prefix = error_prefix
+
+    def fail(self, message: str) -> NoReturn:
+        """Print ``message`` as the one line and exit with status 2."""
+        prefix = self.error_prefix if self.error_prefix is not None else f"{self.prog}: error"
+        self.exit(2, f"{prefix}: {one_line(message)}\n")
+
+    def error(self, message: str) -> NoReturn:
+        self.fail(message.removeprefix("argument "))
+
+
+def one_line(message: object) -> str:
+    """``message`` as one line (newlines and runs of blanks become one space)."""
+    return " ".join(str(message).split())
+
+
+# --- option values (argparse ``type=`` converters) ---------------------------------------------------
+
+
+def _number_text(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _bounds(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> str:
+    if lo is not None and hi is not None:
+        return f"in {'(' if lo_open else '['}{_number_text(lo)}, {_number_text(hi)}{')' if hi_open else ']'}"
+    if lo is not None:
+        return f"{'>' if lo_open else '>='} {_number_text(lo)}"
+    if hi is not None:
+        return f"{'<' if hi_open else '<='} {_number_text(hi)}"
+    return ""
+
+
+def integer(lo: int | None = None, hi: int | None = None, what: str = "an integer") -> Callable[[str], int]:
+    """A converter to an ``int`` in ``[lo, hi]`` (None: unbounded), or :class:`argparse.ArgumentTypeError`."""
+    bounds = _bounds(lo, hi, False, False)
+    need = f"must be {what}" + (f" {bounds}" if bounds else "")
+
+    def convert(text: str) -> int:
+        try:
+            value = int(text.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{need}, got {text!r}") from None
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"{need}, got {text!r}")
+        return value
+
+    convert.__name__ = "integer"
+    return convert
+
+
+def real(
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    inf: bool = False,
+    unit: str = "",
+) -> Callable[[str], float]:
+    """A converter to a ``float`` within the bounds (``*_open``: the bound excluded); never NaN, and never
+    infinite unless ``inf`` (then ``inf`` is allowed, e.g. for "no limit"). Raises
+    :class:`argparse.ArgumentTypeError`."""
+    bounds = _bounds(lo, hi, lo_open, hi_open)
+    kind = "a number" if inf else "a finite number"
+    need = f"must be {kind}{unit}" + (f" {bounds}" if bounds else "") + (" (inf: no limit)" if inf else "")
+
+    def convert(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{need}, got {text!r}") from None
+        ok = not math.isnan(value) and (inf or math.isfinite(value))
+        if ok and lo is not None:
+            ok = value > lo if lo_open else value >= lo
+        if ok and hi is not None:
+            ok = value < hi if hi_open else value <= hi
+        if not ok:
+            raise argparse.ArgumentTypeError(f"{need}, got {text!r}")
+        return value
+
+    convert.__name__ = "real"
+    return convert
+
+
+SEED: Final = integer(0, what="an integer seed")
+"""Seeds: NumPy's :class:`~numpy.random.SeedSequence` takes integers >= 0."""
+COUNT: Final = integer(1)
+"""Counts of runs, workers, drones: integers >= 1."""
+
+
+def cell(text: str) -> tuple[int, int]:
+    """``X,Y`` as a cell (the grid's bounds are checked with the parameters: :func:`check_cell`)."""
+    try:
+        x, y = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a cell as X,Y (e.g. 35,60)") from None
+    return x, y
+
+
+def check_cell(option: str, value: tuple[int, int] | None, params: SearchParams) -> None:
+    """ValueError naming ``option`` unless ``value`` (None: drawn) is a cell of the ``b x b`` grid."""
+    if value is None:
+        return
+    x, y = value
+    if not (0 <= x < params.b and 0 <= y < params.b):
+        raise ValueError(
+            f"{option}={x},{y}: is off the {params.b} x {params.b} grid (X and Y must be in [0, {params.b - 1}])"
+        )
+
+
+# --- files --------------------------------------------------------------------------------------------
+
+
+MAX_KEY_BYTES: Final = 4096
+"""Largest key file read (a key is a few dozen bytes; a bigger file is not a key)."""
+
+
+def read_small_file(option: str, path: Path | str, limit: int) -> bytes:
+    """The bytes of regular file ``path`` if it holds at most ``limit``; ValueError naming ``option`` otherwise.
+
+    Opened without blocking (a FIFO cannot stall the caller) and read at most ``limit + 1`` bytes (so
+    ``/dev/zero`` or a growing file cannot be read forever).
+    """
+    shown = f"{option}={path}" if option else str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise ValueError(f"{shown}: no such file") from None
+    except OSError as error:
+        raise ValueError(f"{shown}: cannot read it: {error.strerror}") from None
+    try:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise ValueError(f"{shown}: is a directory, not a file")
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError(f"{shown}: not a regular file")
+        if info.st_size > limit:
+            raise ValueError(f"{shown}: {info.st_size} bytes: larger than {limit} bytes")
+        try:
+            data = os.read(fd, limit + 1)
+        except OSError as error:
+            raise ValueError(f"{shown}: cannot read it: {error.strerror}") from None
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise ValueError(f"{shown}: larger than {limit} bytes")
+    return data
+
+
+def check_input_file(option: str, path: Path | str, limit: int | None = None) -> int:
+    """ValueError naming ``option`` unless ``path`` is a readable regular file (of at most ``limit`` bytes);
+    its size."""
+    shown = f"{option}={path}" if option else str(path)
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise ValueError(f"{shown}: no such file") from None
+    except OSError as error:
+        raise ValueError(f"{shown}: cannot read it: {error.strerror}") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise ValueError(f"{shown}: is a directory, not a file")
+    if not stat.S_ISREG(info.st_mode):
+        raise ValueError(f"{shown}: not a regular file")
+    if limit is not None and info.st_size > limit:
+        raise ValueError(f"{shown}: {info.st_size} bytes: larger than {limit} bytes")
+    if not os.access(path, os.R_OK):
+        raise ValueError(f"{shown}: cannot read it: permission denied")
+    return info.st_size
+
+
+def check_output_file(option: str, path: Path | str) -> None:
+    """ValueError naming ``option`` unless file ``path`` can be written (its folder exists); nothing is left
+    behind: an existing file is opened for appending, not changed, and a new one is created and removed."""
+    path = Path(path)
+    shown = f"{option}={path}"
+    if path.is_dir():
+        raise ValueError(f"{shown}: is a directory")
+    folder = path.parent
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist"
+        raise ValueError(f"{shown}: its folder {folder} {what}")
+    try:
+        if path.exists():
+            os.close(os.open(path, os.O_WRONLY | os.O_APPEND | getattr(os, "O_NONBLOCK", 0)))
+        else:
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+            path.unlink()
+    except OSError as error:
+        raise ValueError(f"{shown}: cannot write it: {error.strerror}") from None
+
+
+def check_output_dir(option: str, path: Path | str) -> None:
+    """ValueError naming ``option`` unless folder ``path`` exists and can be written in, or can be made
+    (its nearest existing ancestor is a folder that can be written in); nothing is created."""
+    path = Path(path)
+    shown = f"{option}={path}"
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{shown}: exists and is not a folder")
+    here = path.absolute()
+    existing = next((p for p in (here, *here.parents) if p.exists()), None)
+    if existing is None:  # pragma: no cover - the root exists
+        raise ValueError(f"{shown}: no folder of it exists")
+    if not existing.is_dir():
+        raise ValueError(f"{shown}: {existing} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=existing, prefix=".swarm-search-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as error:
+        raise ValueError(f"{shown}: cannot write in {existing}: {error.strerror}") from None
+
+
+def check_plot_file(option: str, path: Path | str) -> None:
+    """:func:`check_output_file`, and a file name whose extension matplotlib can write (none: PNG)."""
+    check_output_file(option, path)
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix:
+        from matplotlib.backend_bases import FigureCanvasBase
+
+        formats = FigureCanvasBase.get_supported_filetypes()
+        if suffix not in formats:
+            raise ValueError(
+                f"{option}={path}: matplotlib cannot write .{suffix} files (use {', '.join(sorted(formats))})"
+            )
+
+
+# --- memory -------------------------------------------------------------------------------------------
+
+
+_FLOAT: Final = 8
+ROW_BYTES: Final = 4096
+"""Memory a Monte Carlo holds per run (its result row, its seed, its share of the chunks)."""
+WORKER_BYTES: Final = 40 * 2**20
+"""Memory of one more worker process of a pool (forked: most of the parent's pages are shared)."""
+PROCESS_BYTES: Final = 100 * 2**20
+"""Memory of one more interpreter started afresh (NumPy, Zenoh): a child of ``launch``."""
+
+
+def _read_number(path: str) -> int | None:
+    with contextlib.suppress(OSError, ValueError):
+        text = Path(path).read_text().strip()
+        return int(text)
+    return None
+
+
+def available_memory() -> int | None:
+    """Bytes this process may still take: ``MemAvailable`` (``/proc/meminfo``), lowered to what is left of a
+    cgroup's limit; the free physical pages where there is no ``/proc``; None when unknown."""
+    found: list[int] = []
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                found.append(int(line.split()[1]) * 1024)
+                break
+    for limit_file, used_file in (
+        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+        ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes"),
+    ):
+        limit, used = _read_number(limit_file), _read_number(used_file)
+        if limit is not None and used is not None and limit < 2**60:
+            found.append(max(0, limit - used))
+    if not found:
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            pages, size = os.sysconf("SC_AVPHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")
+            if pages > 0 and size > 0:
+                found.append(pages * size)
+    return min(found) if found else None
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as ``12.3 GB`` (powers of 1024)."""
+    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
+        if n < 1024 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "B" else (f"{n:.1f} {unit}" if n < 1024 else f"{n:.3g} {unit}")
+        n /= 1024
+    raise AssertionError  # pragma: no cover
+
+
+@dataclass
+class MemoryEstimate:
+    """What a command's arrays need, in bytes, by the option that sets each part (see :func:`estimate_memory`)."""
+
+    parts: dict[str, float]
+    """Bytes by part: ``--b`` (the drones' maps), ``--A`` (the expected gain's candidates), the windows
+    (``--update-window``, ``--gain-window``, ``--sensing-radius-factor``: kernels), ``--lam`` (the false
+    alarms of a batch of scans), ``--policy-arg spacing`` (a sweep's route), ``--runs`` (the results
+    held), ``--workers`` (the processes themselves)."""
+    blame: dict[str, str]
+    """For each part, the option (with its value) to name when the part is too large."""
+    scaled: dict[str, tuple[float, str]]
+    """For a part that is many copies (one per drone, per process): the bytes of one copy and the option
+    to name instead when one copy fits (``--drones``, ``--workers``)."""
+
+    @property
+    def total(self) -> float:
+        return sum(self.parts.values())
+
+    def __add__(self, other: MemoryEstimate) -> MemoryEstimate:
+        parts = {name: self.parts.get(name, 0.0) + other.parts.get(name, 0.0) for name in {*self.parts, *other.parts}}
+        return MemoryEstimate(parts, {**other.blame, **self.blame}, {**other.scaled, **self.scaled})
+
+    def culprit(self, available: float = math.inf) -> str:
+        """The option (with its value) of the largest part: the count of copies when one copy fits in half
+        of ``available`` bytes."""
+        part = max(self.parts, key=lambda name: self.parts[name])
+        if part in self.scaled and self.scaled[part][0] * 2 <= available:
+            return self.scaled[part][1]
+        return self.blame.get(part, part)
+
+
+def _disc_cells(radius: float) -> float:
+    """An upper bound on the cells of a disc of ``radius`` cells (``π (r + 1)²``)."""
+    return math.pi * (radius + 1.0) ** 2
+
+
+def estimate_memory(
+    params: SearchParams,
+    *,
+    drones: int = 1,
+    maps_per_drone: float = 1.0,
+    processes: int = 1,
+    policy: str = "intermittent",
+    policy_kwargs: dict[str, Any] | None = None,
+    runs: int = 0,
+    process_bytes: int = WORKER_BYTES,
+) -> MemoryEstimate:
+    """An estimate (from above) of the memory ``processes`` processes need, each holding ``drones`` drones'
+    maps (``maps_per_drone`` b x b maps each: a :class:`~swarm.threatmap.ThreatMap` is one), with policy
+    ``policy``, plus ``runs`` result rows in the parent and ``process_bytes`` per process but the first.
+
+    A map holds a ``(b + 2 pad)²`` padded array and about eight ``b²`` float64 arrays (log-odds, prior,
+    own evidence, entropies and the temporaries of a whole-map update), ``pad`` the gain window's reach;
+    the expected gain of ``k`` candidates (``A`` plus a team's or ``global_candidates``) holds six
+    ``k x π (gain_window a / R0)²`` arrays; each window's kernel about eight ``(2 r + 1)²`` arrays.
+    """
+    kwargs = dict(policy_kwargs or {})
+    p = params
+    b = p.b
+    reach = {
+        "--update-window": p.update_window * p.a / p.R0,
+        "--gain-window": p.gain_window * p.a / p.R0,
+        "--sensing-radius-factor": p.sensing_radius / p.R0,
+    }
+    pad = math.floor(reach["--gain-window"])
+    one_map = _FLOAT * ((b + 2.0 * pad) ** 2 + 8.0 * b * b)
+    gain_cells = _disc_cells(reach["--gain-window"])
+    candidates = 9.0 if policy == "infotaxis" else (float(p.A) if policy == "intermittent" else 1.0)
+    extra = kwargs.get("global_candidates", 0)
+    if policy == "intermittent" and isinstance(extra, int) and not isinstance(extra, bool) and extra > 0:
+        candidates += extra
+    per_drone: dict[str, float] = {"--b": maps_per_drone * one_map}
+    # the false alarms of one batch of scans: a scan index, a cell and a disc index each, and copies
+    batch = min(max(1.0, p.n), max(1.0, math.ceil(p.t_max / p.tau0)))
+    per_drone["--lam"] = 0.0 if p.lam == 0 else 8.0 * _FLOAT * p.lam * batch
+    spacing = kwargs.get("spacing")
+    if policy == "sweep":
+        step = 2.0 * p.L0 if spacing is None else _as_float(spacing)
+        if step is not None and step > 0:
+            lanes = b * p.R0 / step + 1.0
+            per_drone["--policy-arg spacing"] = 2.0 * 200.0 * lanes * lanes  # two passes of Python tuples
+    # one workspace per process (policies share it), one kernel of each window
+    per_process = {name: drones * value for name, value in per_drone.items()}
+    per_process["--A"] = 6.0 * _FLOAT * candidates * gain_cells
+    for option, radius in reach.items():
+        per_process[option] = 8.0 * _FLOAT * (2.0 * math.floor(radius) + 1.0) ** 2
+    parts = {name: processes * value for name, value in per_process.items()}
+    parts["--runs"] = float(ROW_BYTES) * runs
+    parts["--workers"] = float(process_bytes) * max(0, processes - 1)
+    with_a = f"(with --a={p.a:g}, --R0={p.R0:g})"
+    # the candidates' part is A (or global_candidates) times the gain window's cells: name the one
+    # furthest from the paper's (16 candidates, 1963 cells)
+    if gain_cells / _disc_cells(24.0) > candidates / 16.0:
+        many = "--gain-window"
+    else:
+        many = f"--A={p.A}" if candidates <= p.A + 9 else f"--policy-arg global_candidates={extra}"
+    blame = {
+        "--b": f"--b={b}",
+        "--A": many,
+        "--update-window": f"--update-window={p.update_window:g} {with_a}",
+        "--gain-window": f"--gain-window={p.gain_window:g} {with_a}",
+        "--sensing-radius-factor": f"--sensing-radius-factor={p.sensing_radius_factor:g} {with_a}",
+        "--lam": f"--lam={p.lam:g}",
+        "--policy-arg spacing": f"--policy-arg spacing={spacing}",
+        "--runs": f"--runs={runs}",
+        "--workers": f"--workers={processes}",
+    }
+    if many == "--gain-window":
+        blame["--A"] = blame["--gain-window"]
+    scaled: dict[str, tuple[float, str]] = {}
+    for name, value in per_process.items():
+        one = per_drone.get(name, value)
+        if drones > 1 and name in per_drone:
+            scaled[name] = (one, f"--drones={drones} (with {blame[name]})")
+        elif processes > 1:
+            scaled[name] = (value, f"--workers={processes} (with {blame[name]})")
+    return MemoryEstimate(parts, blame, scaled)
+
+
+def _as_float(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value) if math.isfinite(value) else None
+
+
+def check_memory(estimate: MemoryEstimate, available: int | None = None) -> None:
+    """ValueError naming the option most to blame when ``estimate`` exceeds ``available`` bytes (None:
+    :func:`available_memory`; unknown: no check)."""
+    if available is None:
+        available = available_memory()
+    if available is None or estimate.total <= available:
+        return
+    raise ValueError(
+        f"{estimate.culprit(available)}: needs about {format_bytes(estimate.total)} of memory, more than the "
+        f"{format_bytes(available)} available on this machine"
+    )
+
+
+# --- policies -----------------------------------------------------------------------------------------
+
+
+def check_policy(policy: str, params: SearchParams, kwargs: dict[str, Any], given: Sequence[str] = ()) -> None:
+    """ValueError naming ``--policy-arg`` (or ``--policy``) unless ``policy`` takes ``kwargs`` with ``params``.
+
+    Builds the policy once, as the runs will; also refuses a Lévy walk whose shortest jump cannot stay on
+    the grid (every jump would be drawn again, for ever).
+    """
+    option = "--policy-arg " + " ".join(given) if given else f"--policy={policy}"
+    l_min = _as_float(kwargs.get("l_min"))
+    longest = (params.b - 1) * params.R0
+    if policy == "levy" and l_min is not None and l_min >= longest:
+        raise ValueError(
+            f"--policy-arg l_min={kwargs['l_min']}: must be < (b-1)*R0 = {longest:g}, or no jump stays on the grid"
+        )
+    try:
+        make_policy(policy, params, np.random.default_rng(0), **kwargs)
+    except (ValueError, TypeError, OverflowError) as error:
+        raise ValueError(f"{option}: {error}") from None
 
 
 @lru_cache(maxsize=1)
@@ -54,7 +515,8 @@ def add_param_options(parser: argparse.ArgumentParser) -> None:
     for f in fields(SearchParams):
         kind = hints[f.name]
         choices = get_args(kind) or None
-        convert = int if kind is int else (str if choices else float)
+        # NaN and inf are refused here; each field's range is SearchParams' (params_from_args)
+        convert = integer() if kind is int else (str if choices else real())
         group.add_argument(
             option_name(f.name),
             dest=f"param_{f.name}",
@@ -67,13 +529,20 @@ def add_param_options(parser: argparse.ArgumentParser) -> None:
 
 
 def params_from_args(args: argparse.Namespace) -> SearchParams:
-    """The :class:`SearchParams` an argument namespace asks for (raises ``ValueError``)."""
+    """The :class:`SearchParams` an argument namespace asks for (raises ``ValueError`` naming the option)."""
     changes = {
         f.name: getattr(args, f"param_{f.name}")
         for f in fields(SearchParams)
         if getattr(args, f"param_{f.name}") is not None
     }
-    return preset(args.preset, **changes)
+    try:
+        return preset(args.preset, **changes)
+    except ValueError as error:
+        # SearchParams' messages start with the field: "a=-1.0 is out of range: ..."
+        name = str(error).split("=", 1)[0]
+        if name in {f.name for f in fields(SearchParams)}:
+            raise ValueError(f"{option_name(name)}: {error}") from None
+        raise
 
 
 def param_flags(params: SearchParams) -> list[str]:
@@ -97,6 +566,7 @@ def add_policy_options(
     parser.add_argument(
         "--policy-arg",
         action="append",
+        type=policy_arg,
         default=[],
         metavar="KEY=VALUE",
         help="policy keyword argument, e.g. neighbours=4 (infotaxis), mu=2 (levy), spacing=10 (sweep)",
@@ -108,6 +578,14 @@ def policy_kwargs_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return parse_policy_args(args.policy_arg)
 
 
+def policy_arg(text: str) -> str:
+    """``--policy-arg``'s converter: ``KEY=VALUE`` with KEY a Python name (kept as the text)."""
+    key, sep, _ = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"{text!r}: give KEY=VALUE (e.g. neighbours=4)")
+    return text
+
+
 def parse_policy_args(items: list[str]) -> dict[str, Any]:
     kwargs: dict[str, Any] = {}
     for item in items:
@@ -116,6 +594,6 @@ def parse_policy_args(items: list[str]) -> dict[str, Any]:
             raise ValueError(f"--policy-arg {item!r}: give KEY=VALUE (e.g. neighbours=4)")
         try:
             kwargs[key] = json.loads(value)
-        except json.JSONDecodeError:
+        except ValueError:  # not JSON (or an integer too long to read): the text itself
             kwargs[key] = value
     return kwargs

@@ -1,4 +1,4 @@
-"""Parameters of the search model and strategy (paper sections II-III, DESIGN.md).
+"""Parameters of the search model and strategy (paper sections II-III, docs/design.md).
 
 Every number of the paper and every choice the paper leaves open is a field of
 :class:`SearchParams`; derived quantities (``gamma``, ``tau_b``, ``n``, the sensing

@@ -34,7 +34,7 @@ OPEN_CHOICES: list[tuple[str, str, dict[str, Any]]] = [
     ("diffusion phase length", "geometric with mean n (`exponential`, eq. 6)", {"phase_length": "exponential"}),
     ("L0 in n = ln p*/ln(1-exp(-L0/a))", "the last flight's length (`last_flight`)", {"L0_rule": "last_flight"}),
 ]
-"""Alternatives to the defaults of DESIGN.md: (choice, alternative, parameter changes)."""
+"""Alternatives to the defaults of docs/design.md: (choice, alternative, parameter changes)."""
 
 
 def figure1(params: SearchParams, path: Path) -> dict[str, float]:
@@ -270,14 +270,14 @@ def _report(
         "",
         "## What the paper leaves open",
         "",
-        "The first row is our default (DESIGN.md); each other row changes one choice.",
+        "The first row is our default (docs/design.md §3.4); each other row changes one choice.",
         "",
         "| choice | setting | " + _HEADER,
         "|---|---|---|---|---|---|---|",
         _row("default: λ inside the 3a disc, 0 outside; fixed n = round(15.4); L0 = γa", main, "(all)"),
         *(_row(label, s, choice) for choice, label, _, s in alternatives),
         "",
-        "Fixed by DESIGN.md and not varied here: true-detection noise σ_r = 0.1 cell, σ_φ = 0.002 rad; "
+        "Fixed by docs/design.md and not varied here: true-detection noise σ_r = 0.1 cell, σ_φ = 0.002 rad; "
         "filter clamp 1e-12; update window 10a, gain window 8a; candidates off the grid are redrawn.",
         "",
         "Timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in results["timings_seconds"].items()),

@@ -2,7 +2,7 @@
 
 The log-odds of cell ``m`` is ``ℓ_m = prior_m + own_m + others_m``: the prior (0, i.e.
 ``P_0 = 1/2``), the sum of the log-likelihood ratios of the drone's own scans, and whatever
-evidence of other drones a fusion layer adds through :meth:`ThreatMap.add_evidence`. Only the
+evidence of other drones a fusion layer adds through :meth:`ThreatMap.add_scans`. Only the
 window a scan can change is touched by an update; probabilities and per-cell entropies are kept
 up to date in that window so that the expected gain and the entropy never need a full pass.
 """

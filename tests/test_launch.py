@@ -24,6 +24,7 @@ from typing import IO
 import pytest
 
 from comms import launch as launch_module
+from comms.auth import admitted
 from comms.launch import KEY_ENV, launch_main, plan_launch
 from comms.monitor import Monitor
 from comms.options import parse_command
@@ -126,7 +127,9 @@ def test_base_port_puts_the_world_and_the_agents_on_known_ports() -> None:
         *("--connect", world, "--connect", f"tcp/127.0.0.1:{base + 1}"),
     ]
     assert [report["argv"]["agents"][str(k)].count(KEY_ENV) for k in range(3)] == [1, 1, 0]
-    assert report["drones"][2]["accepted"] == 0 and report["drones"][2]["rejected"] > 0
+    # it never learns the run's key (the world does not answer a start it cannot authenticate): nothing of
+    # the others' is accepted, and the world does not count it as heard
+    assert report["drones"][2]["accepted"] == 0
     assert [drone["trusted"] for drone in report["world_drones"]] == [True, True, False]
     first = err.splitlines()[0]
     assert first.startswith(f"launch: world listening on {world} (join with: swarm-search monitor --mission 1")
@@ -168,25 +171,26 @@ def test_a_generated_key_stays_off_the_command_lines_and_key_out_lets_a_monitor_
             assert stat.S_IMODE(key_out.stat().st_mode) == 0o600
             key = key_out.read_bytes()
             assert re.fullmatch(rb"[0-9a-f]{64}", key)
-            conf = make_config(connect=[endpoint], multicast_scouting=False)
+            confs = [make_config(connect=[endpoint], multicast_scouting=False) for _ in range(3)]
             with (
-                Monitor(conf, int(mission), TINY_PARAMS, key) as monitor,
-                Monitor(conf, int(mission), TINY_PARAMS, b"x" * 64) as other,
-                Monitor(conf, int(mission), TINY_PARAMS.with_(a=4.0), key) as mismatched,
+                admitted(key, int(mission), confs[0], confs[2]),
+                admitted(b"x" * 64, int(mission), confs[1]),
+                Monitor(confs[0], int(mission), TINY_PARAMS, key) as monitor,
+                Monitor(confs[1], int(mission), TINY_PARAMS, b"x" * 64) as other,
+                Monitor(confs[2], int(mission), TINY_PARAMS.with_(a=4.0), key) as mismatched,
             ):
                 deadline = time.monotonic() + 20
                 seen = 0
                 watchers = (monitor, other, mismatched)
-                while time.monotonic() < deadline and (
-                    seen < 3 or not other.rejections() or not mismatched.rejections()
-                ):
+                while time.monotonic() < deadline and (seen < 3 or not mismatched.rejections()):
                     for watcher in watchers:
                         watcher.poll()
                     seen = sum(state.messages for state in monitor.view.drones.values())
                     time.sleep(0.05)
-                # the mission's key accepts all of it; another key none of it
+                # the mission's key accepts all of it; another key's session is refused by Zenoh itself: it
+                # hears nothing at all, not even the drones' tokens, and never learns the run
                 assert seen >= 3 and monitor.rejections() == {}
-                assert sum(state.messages for state in other.view.drones.values()) == 0 and other.rejections()
+                assert other.view.drones == {} and other.rejections() == {} and other.key == b""
                 # the right key but other parameters: every message is refused on its parameter fingerprint
                 assert sum(state.messages for state in mismatched.view.drones.values()) == 0
                 assert set(mismatched.rejections()) == {"params_mismatch"}

@@ -23,11 +23,12 @@ import pytest
 import zenoh
 from PIL import Image
 
+from comms.auth import admitted
 from comms.codec import encode
 from comms.launch import free_ports
 from comms.message import Message, Phase
 from comms.monitor import Monitor, open_live_plot, watch
-from comms.protocol import MAX_MISSION, control_key, drone_key, seal, world_key
+from comms.protocol import MAX_MISSION, control_key, drone_key, run_key, seal, unseal_from, world_key
 from comms.recording import NO_OBSERVER, MissionView, load_recording, replay_main
 from comms.zenoh_bus import ZenohBus, make_config
 from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
@@ -40,7 +41,24 @@ SMALL = ["--b", "40", "--a", "3", "--t-max", "2000"]
 PARAMS = SearchParams(b=40, a=3.0, t_max=2000.0)
 """The parameters SMALL gives a process: the messages carry their fingerprint, a monitor needs the same."""
 KEY = b"0123456789abcdef0123456789abcdef"
+RUN = bytes(range(16))
+"""The run of the tests' stand-in world (:func:`world_run`)."""
+RUN_KEY = run_key(KEY, RUN)
 DEADLINE = 5.0
+
+
+@contextlib.contextmanager
+def world_run(session: zenoh.Session, mission: int) -> Iterator[None]:
+    """A stand-in world on ``session``: it answers run queries with :data:`RUN`, as the world does."""
+
+    def answer(query: zenoh.Query) -> None:
+        asked = unseal_from(query.payload.to_bytes() if query.payload else b"", None, mission, None)
+        if asked is not None:
+            reply = {"mission": mission, "challenge": asked.get("challenge"), "run": RUN.hex()}
+            query.reply(world_key(mission, "run"), seal(reply, KEY))
+
+    with session.declare_queryable(world_key(mission, "run"), answer):
+        yield
 
 
 def wait_until(
@@ -212,7 +230,7 @@ def test_the_replay_of_a_live_recording_is_the_live_view_bit_for_bit(mission: in
     conf = make_config(listen=[f"tcp/127.0.0.1:{ports[0]}"], multicast_scouting=False)
     record = io.StringIO()
     shown = io.StringIO()
-    with processes() as started, Monitor(conf, mission, PARAMS, KEY, record) as monitor:
+    with admitted(KEY, mission, conf), processes() as started, Monitor(conf, mission, PARAMS, KEY, record) as monitor:
         world = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"
         agent = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": ROOT}
@@ -234,7 +252,12 @@ def test_monitor_drops_forged_and_garbage_messages(mission: int, tmp_path: Path)
     conf = make_config(listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
     peer_conf = make_config(connect=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
     record = io.StringIO()
-    with Monitor(conf, mission, PARAMS, KEY, record) as monitor, zenoh.open(peer_conf) as session:
+    with (
+        Monitor(conf, mission, PARAMS, KEY, record) as monitor,
+        zenoh.open(peer_conf) as session,
+        world_run(session, mission),
+    ):
+        assert wait_until(lambda: monitor.key == RUN_KEY, step=monitor.poll)  # it learns the run from the world
         seq = iter(range(10**6))
 
         def pose() -> None:
@@ -248,7 +271,7 @@ def test_monitor_drops_forged_and_garbage_messages(mission: int, tmp_path: Path)
                 cell=(3, 4),
                 phase=Phase.SCAN,
             )
-            session.put(drone_key(mission, 0, "pose"), encode(message, KEY))
+            session.put(drone_key(mission, 0, "pose"), encode(message, RUN_KEY))
             monitor.poll()
 
         # valid poses until one arrives: the subscriptions match from then on
@@ -260,10 +283,10 @@ def test_monitor_drops_forged_and_garbage_messages(mission: int, tmp_path: Path)
                 evidence_bytes(mission, (batch(1),), b"not the mission's key" * 2),  # bad_tag
                 evidence_bytes(mission, (batch(2),), None),  # untagged
                 # well signed, but another mission's, or scans made under other parameters
-                evidence_bytes(mission + 1, (batch(3),), KEY),  # other_mission
-                evidence_bytes(mission, (batch(4),), KEY, params=PARAMS.with_(a=4.0).fingerprint()),
+                evidence_bytes(mission + 1, (batch(3),), RUN_KEY),  # other_mission
+                evidence_bytes(mission, (batch(4),), RUN_KEY, params=PARAMS.with_(a=4.0).fingerprint()),
             ],
-            f"swarm/{mission}/drone/007/evidence": [evidence_bytes(mission, (batch(5),), KEY)],  # bad_key
+            f"swarm/{mission}/drone/007/evidence": [evidence_bytes(mission, (batch(5),), RUN_KEY)],  # bad_key
             control_key(mission, 0, "declare"): [seal({"mission": mission, "drone": 0, "x": 1, "y": 1}, b"x" * 32)],
             world_key(mission, "status"): [seal({"mission": mission, "found": True}, None)],  # bad_status
         }
@@ -280,7 +303,7 @@ def test_monitor_drops_forged_and_garbage_messages(mission: int, tmp_path: Path)
         # a genuine message is taken in (its scans' evidence, as any receiver computes it); the same bytes
         # again are a replay, and change nothing
         first = EvidenceUpdate(0, 10, 1.0, (batch(10),), False)
-        genuine = evidence_bytes(mission, first.batches, KEY)
+        genuine = evidence_bytes(mission, first.batches, RUN_KEY)
         session.put(drone_key(mission, 0, "evidence"), genuine)
         assert wait_until(lambda: monitor.view.fusion.batches_of(0) == 1, step=monitor.poll)
         after = monitor.view.threat_map.logodds.copy()
@@ -293,12 +316,12 @@ def test_monitor_drops_forged_and_garbage_messages(mission: int, tmp_path: Path)
         # phase that carries a batch the log brought is accepted and changes nothing
         second = batch(11, position=(30, 20), scans=3, detections=((30, 21), (30, 21), (31, 20)))
         log = EvidenceUpdate(0, 11, 2.0, (batch(10), second), True)
-        session.put(drone_key(mission, 0, "evidence"), evidence_bytes(mission, log.batches, KEY, keyframe=True))
+        session.put(drone_key(mission, 0, "evidence"), evidence_bytes(mission, log.batches, RUN_KEY, keyframe=True))
         assert wait_until(lambda: monitor.view.fusion.batches_of(0) == 2, step=monitor.poll)
         assert np.array_equal(monitor.view.threat_map.logodds, reference_map(first, log))
         held = monitor.view.threat_map.logodds.copy()
         accepted = monitor.decoder.accepted
-        session.put(drone_key(mission, 0, "evidence"), evidence_bytes(mission, (second,), KEY, time=2.0))
+        session.put(drone_key(mission, 0, "evidence"), evidence_bytes(mission, (second,), RUN_KEY, time=2.0))
         assert wait_until(lambda: monitor.decoder.accepted == accepted + 1, step=monitor.poll)
         assert np.array_equal(monitor.view.threat_map.logodds, held)
 
@@ -326,12 +349,19 @@ def test_a_monitor_joining_mid_mission_catches_up_on_the_drones_keyframes(missio
     log = EvidenceUpdate(
         1, 7, 50.0, (batch(3, (3, 4), 5, ((3, 5), (3, 5))), batch(7, (20, 30), 8, ((19, 30), (20, 31)))), True
     )
-    keyframe = encode(Message.evidence(log, mission=mission, params=PARAMS.fingerprint(), b=PARAMS.b), KEY)
+    keyframe = encode(Message.evidence(log, mission=mission, params=PARAMS.fingerprint(), b=PARAMS.b), RUN_KEY)
     conf = make_config(listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
     drone_conf = make_config(
         listen=[f"tcp/127.0.0.1:{peer}"], connect=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False
     )
-    with Monitor(conf, mission, PARAMS, KEY) as monitor, ZenohBus(drone_conf, mission, 1) as drone:
+    world_conf = make_config(connect=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
+    with (
+        Monitor(conf, mission, PARAMS, KEY) as monitor,
+        zenoh.open(world_conf) as world,
+        world_run(world, mission),
+        ZenohBus(drone_conf, mission, 1) as drone,
+    ):
+        assert wait_until(lambda: monitor.key == RUN_KEY, step=monitor.poll)
         drone.set_keyframe_provider(lambda: keyframe)
         assert wait_until(lambda: 1 in monitor.view.drones and monitor.view.drones[1].alive, step=monitor.poll)
         stop = threading.Event()

@@ -30,7 +30,7 @@ def test_derived_values_at_defaults():
 def test_n_for_last_flight_and_limits():
     p = SearchParams()
     assert p.n_for(p.L0) == p.n
-    # DESIGN.md: using the last flight's length for L0 makes n explode (2352 for a 20-cell jump)
+    # docs/design.md: using the last flight's length for L0 makes n explode (2352 for a 20-cell jump)
     assert round(p.n_for(20.0)) == 2352
     assert p.n_for(10_000.0) == math.inf
     # n grows with L0

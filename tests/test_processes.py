@@ -92,22 +92,40 @@ def test_world_uses_the_missions_seed_layout() -> None:
         assert np.array_equal(seeds[i][1].generate_state(4), drone.policy_seed.generate_state(4))
 
 
-def test_world_serves_only_authentic_fresh_queries_and_a_forgery_cannot_make_a_drone_untrusted() -> None:
+def test_world_serves_only_authentic_fresh_queries_and_a_forgery_changes_nothing() -> None:
     key, other = b"k" * 32, b"o" * 32
-    service = WorldService(SearchParams(b=40, a=3.0), seed=5, n_drones=3, target=None)
+    now = [100.0]
+    service = WorldService(SearchParams(b=40, a=3.0), seed=5, n_drones=3, target=None, key=key, clock=lambda: now[0])
+    run = service.run_key
+    assert run is not None and run != key and len(service.run) == 16
     query = {"mission": 9, "drone": 1, "req": 1, "x": 3, "y": 4, "n": 1, "time": 0.0}
-    assert service.request(1, seal(query, key), key, 9) == query
-    assert service.request(1, seal(query, key), key, 9) is None  # replayed: req does not grow
-    assert service.request(1, seal({**query, "req": 2}, other), key, 9) is None  # forged
-    assert service.request(1, seal({**query, "req": 3, "drone": 2}, key), key, 9) is None  # another's
-    assert service.request(1, seal({**query, "req": 4, "mission": 8}, key), key, 9) is None  # another mission
-    assert service.request(1, seal({**query, "req": True}, key), key, 9) is None
-    assert service.request(1, b"garbage", key, 9) is None
-    assert service.rejected == 6 and service.last_request[1] == 1
-    assert service.request(1, seal({**query, "req": 5}, key), key, 9) is not None
-    # drone 1 authenticated: forgeries in its name do not stop the world waiting for it; drone 2 only forged
-    assert service.request(2, seal({**query, "drone": 2}, other), key, 9) is None
-    assert service.untrusted == {2}
+    assert service.request(1, "scan", seal(query, run), 9) == query
+    assert service.request(1, "scan", seal(query, run), 9) is None  # replayed: req does not grow
+    assert service.request(1, "scan", seal({**query, "req": 2}, other), 9) is None  # forged
+    assert service.request(1, "scan", seal({**query, "req": 3}, key), 9) is None  # the mission's key, not the run's
+    assert service.request(1, "scan", seal({**query, "req": 4, "drone": 2}, run), 9) is None  # another's
+    assert service.request(1, "scan", seal({**query, "req": 5, "mission": 8}, run), 9) is None  # another mission
+    assert service.request(1, "scan", seal({**query, "req": True}, run), 9) is None
+    assert service.request(1, "scan", b"garbage", 9) is None
+    start = {"mission": 9, "drone": 2, "req": 1}
+    assert service.request(2, "start", seal(start, key), 9) is None  # a start needs its challenge
+    assert service.request(2, "start", seal({**start, "challenge": "a" * 32}, run), 9) is None  # under the key
+    assert service.rejected == 9 and service.last_request[1] == 1
+    assert set(service.contact) == {1}  # no rejected query counted as contact
+    assert service.request(1, "scan", seal({**query, "req": 6}, run), 9) is not None
+    # the run's nonce is given with a fresh challenge; the start reply repeats the drone's
+    assert service.request(2, "start", seal({**start, "challenge": "b" * 32}, key), 9) is not None
+    reply = service.start(2, {"challenge": "b" * 32, "team": service.team})
+    assert reply["challenge"] == "b" * 32 and bytes.fromhex(reply["run"]) == service.run
+    # presence is authenticated: drone 0, never heard, is awaited only until the barrier has been open a while
+    assert service.ready() is False
+    now[0] += 6.0
+    assert service.ready() is True
+    assert service.awaited() == [0, 1, 2]
+    now[0] += 11.0
+    assert service.awaited() == []  # silent for longer than the silence: gone, whatever tokens exist
+    service.holding = {2}
+    assert service.awaited() == [2]  # a held query: it is there
 
 
 def test_a_mission_without_a_key_needs_insecure(capsys: pytest.CaptureFixture[str]) -> None:
@@ -130,12 +148,12 @@ def test_the_world_refuses_a_start_whose_team_differs() -> None:
     assert "policy: mission 'intermittent', this drone 'levy'" in reasons[1]
     assert "no parameters given" in reasons[2]
     # a refused drone is not waited for; the one that was let in is
-    assert service.untrusted == {1, 2}
+    assert service.awaited() == [0]
     status = service.outcome(live={0, 1, 2}, seen={0, 1, 2}, force=False)
     assert status is None  # drone 0 still searches
     status = service.outcome(live={0, 1, 2}, seen={0, 1, 2}, force=True)
     assert status is not None and status["team"] == team
-    assert [drone["trusted"] for drone in status["drones"]] == [True, False, False]
+    assert [drone["trusted"] for drone in status["drones"]] == [False, False, False]  # nobody was heard here
 
 
 def test_a_drone_whose_parameters_differ_is_refused_and_says_why() -> None:
@@ -173,7 +191,8 @@ def test_a_drone_whose_parameters_differ_is_refused_and_says_why() -> None:
     assert [process.returncode for process in started[:2]] == [0, 0], (world_err, good_err)
     status = json.loads(world_out.strip().splitlines()[-1])
     assert status["found"] and status["correct"] and status["declared_by"] == 0 and not status["forced"]
-    assert [drone["trusted"] for drone in status["drones"]] == [True, False]
+    # both were heard under the key; the one of another team was refused
+    assert [(drone["trusted"], drone["refused"]) for drone in status["drones"]] == [(True, False), (True, True)]
     assert status["team"]["params"] == SearchParams(b=40, a=4.0, t_max=2000.0).to_dict()
     assert json.loads(good_out.strip().splitlines()[-1])["scans"] > 0
     assert wall < 30
@@ -205,8 +224,9 @@ def test_a_drone_with_the_wrong_key_is_shut_out(tmp_path: Path) -> None:
     assert report["ok"] and report["found"] and report["correct"]
     assert all(code is not None for code in report["exit_codes"])
     bad = report["drones"][2]
-    # the intruder accepts nothing of the team's, the world takes nothing of the intruder's (nor waits for it)
-    assert bad["accepted"] == 0 and bad["rejected"] > 0
+    # the intruder never learns the run's key (the world answers no start it cannot authenticate), so it
+    # accepts nothing of the team's; the world takes nothing of the intruder's, nor waits for it
+    assert bad["accepted"] == 0 and bad["replies_rejected"] == 0 and bad["status_seen"] is False
     assert [drone["trusted"] for drone in report["world_drones"]] == [True, True, False]
     assert report["declared_by"] in (0, 1) and not report["forced"]
 

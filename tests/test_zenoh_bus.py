@@ -433,7 +433,7 @@ def test_late_joiner_gets_keyframes(mesh: Mesh) -> None:
         started = time.monotonic()
         keyframes = joiner.request_keyframes(timeout=DEADLINE)
         elapsed = time.monotonic() - started
-    assert keyframes == {0: b"keyframe of 0" * 1000, 1: b"keyframe of 1" * 1000}
+    assert keyframes == {0: [b"keyframe of 0" * 1000], 1: [b"keyframe of 1" * 1000]}
     # every owner finalizes its query at its next drain, the provider-less one included: the
     # request ends long before its timeout
     assert elapsed < DEADLINE / 2
@@ -461,8 +461,8 @@ def test_a_restarted_drone_gets_the_others_copies_of_its_evidence(mesh: Mesh) ->
         session = restarted._require_open()
         selector = drone_key(mesh.mission, "*", "keyframe") + "?origin=07"
         list(session.get(selector, timeout=DEADLINE, allowed_destination=zenoh.Locality.REMOTE))
-    assert copies == {0: b"0's copy of 2"} and elapsed < DEADLINE / 2
-    assert keyframes == {0: b"own keyframe of 0"}
+    assert copies == {0: [b"0's copy of 2"]} and elapsed < DEADLINE / 2
+    assert keyframes == {0: [b"own keyframe of 0"]}
     assert owners[0].rejected["bad_query"] == 2 and owners[1].rejected["bad_query"] == 1
     with pytest.raises(ValueError, match="origin"):
         restarted.request_keyframes(timeout=1.0, origin=-1)
@@ -476,7 +476,7 @@ def test_serve_answers_keyframe_queries_and_leaves_samples_for_the_next_drain(me
     # what an agent does while the world holds its scan query: serve, not drain
     with owners_looping([owner], step=ZenohBus.serve):
         keyframes = joiner.request_keyframes(timeout=DEADLINE)
-    assert keyframes == {0: b"keyframe of 0"}
+    assert keyframes == {0: [b"keyframe of 0"]}
     assert collect(owner, 1) == [("pose", 1, b"waiting in the ring")]
 
 
