@@ -126,6 +126,8 @@ class Agent:
         self.policy = make_policy(args.policy, params, rng, **kwargs)
         self.query_seq = first
         self.published = 0
+        self.declaration: dict[str, Any] | None = None
+        """This drone's declaration (cell and time), once it made one."""
         """Evidence and intent messages this drone has published (the world counts them for lockstep)."""
         self.stats = AgentStats(self.id)
         self.position: Cell = (0, 0)
@@ -482,10 +484,11 @@ class Agent:
             return
         x, y = self.threat_map.argmax()
         self.stats.declared = True
+        self.declaration = {"x": x, "y": y, "time": self.stats.clock}
         self._send(self.peer.declaring(self.stats.clock))
         self.link.put(
             control_key(self.mission, self.id, "declare"),
-            seal({**self._signature(), "x": x, "y": y, "time": self.stats.clock}, self.key),
+            seal({**self._signature(), **self.declaration}, self.key),
             congestion_control=CONTROL_CONGESTION,
         )
 
@@ -504,6 +507,9 @@ class Agent:
 
     def _report(self, done: bool) -> None:
         body = {**self._signature(), "time": self.stats.clock, "done": done, "published": self.published}
+        if done and self.declaration is not None:
+            # the declaration again: the world may see this report first, and must not take "done" without it
+            body["declared"] = self.declaration
         body.update(self.counters())
         self.link.put(
             control_key(self.mission, self.id, "report"), seal(body, self.key), congestion_control=CONTROL_CONGESTION

@@ -143,6 +143,13 @@ def add_world_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``world``."""
     add_mission_arguments(parser)
     add_max_lead_argument(parser)
+    parser.add_argument(
+        "--silence",
+        type=real(0, lo_open=True, inf=True),
+        default=10.0,
+        help="wall seconds without a message the key authenticates after which a drone is treated as gone, "
+        "whatever liveliness tokens say (default: 10; inf: never)",
+    )
     _add_late_drone(parser)
     add_network_arguments(parser)
 

@@ -265,14 +265,26 @@ class WorldService:
         return report_json(self.mission.sensor.sample(state.sensor_streams, position, self.mission.target, n))
 
     def declare(self, drone: int, obj: dict[str, Any]) -> None:
-        cell = (int(obj["x"]), int(obj["y"]))
-        self.declarations.append((float(obj["time"]), drone, cell))
-        self.drones[drone].clock = max(self.drones[drone].clock, float(obj["time"]))
+        """Take ``drone``'s declaration ``{x, y, time}`` (ValueError if it is not one of this grid); once."""
+        x, y, when = obj["x"], obj["y"], obj["time"]
+        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < self.params.b for v in (x, y)):
+            raise ValueError(f"a declaration's cell {(x, y)!r} is not one of the grid")
+        if isinstance(when, bool) or not isinstance(when, (int, float)) or not math.isfinite(when) or when < 0:
+            raise ValueError(f"a declaration's time {when!r} is not a time")
+        declaration = (float(when), drone, (x, y))
+        if declaration not in self.declarations:
+            self.declarations.append(declaration)
+        self.drones[drone].clock = max(self.drones[drone].clock, float(when))
 
     def report(self, drone: int, obj: dict[str, Any]) -> None:
         view = self.drones[drone]
-        view.clock = max(view.clock, float(obj.get("time", 0.0)))
-        view.done = view.done or bool(obj.get("done", False))
+        when = obj.get("time", 0.0)
+        if isinstance(when, bool) or not isinstance(when, (int, float)) or not math.isfinite(when):
+            raise ValueError(f"a report's time {when!r} is not a time")
+        if isinstance(obj.get("declared"), dict):
+            self.declare(drone, obj["declared"])
+        view.clock = max(view.clock, float(when))
+        view.done = view.done or obj.get("done") is True
         published = obj.get("published", 0)
         if isinstance(published, int) and not isinstance(published, bool) and published >= 0:
             view.published = max(view.published, published)
@@ -395,6 +407,7 @@ def world_command(args: argparse.Namespace) -> int:
             team=team_of(args, params),
             lockstep=args.lockstep,
             key=key,
+            silence=args.silence,
         )
         conf = config_from_args(args)
     except ValueError as error:
