@@ -26,12 +26,22 @@ is held is an event without batches).
 ``replay FILE --out DIR`` draws ``DIR/final.png`` (the final fused map with the drones' tracks, last
 intents, the declared cell and the target when the status told them, and the maximum probability over
 time) and, with ``--gif``, ``DIR/replay.gif`` (the map and tracks as the monitor saw them, ``--frames``
-frames at ``--fps``). A missing or malformed file exits with status 2 and names the line at fault.
+frames at ``--fps``).
+
+A damaged recording is drawn as far as it is valid. A missing file, a missing or malformed header, or a
+recording whose first event is already malformed draws nothing: ``replay`` exits with status 2 and names
+the line at fault. Past a valid header and at least one valid event, the first malformed line (a last
+line cut short by a monitor killed while writing, garbage in the middle, an event that does not apply)
+ends the recording: ``replay`` draws the events before it, writes the figures, says on stderr
+``replay: FILE: line N: <what is wrong>: drew lines 1-(N-1) of M`` and exits with status 1 (the figures
+are there, but they are not the whole mission). :func:`load_recording` gives that valid prefix and
+where it stopped (:attr:`Recording.stopped_at`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import operator
@@ -107,10 +117,41 @@ def batch_from_json(value: Any, b: int) -> ScanBatch:
             raise ValueError(f"batch {name} {number!r} is not a non-negative integer")
     if not isinstance(flat, list) or any(isinstance(v, bool) or not isinstance(v, int) for v in flat):
         raise ValueError(f"batch detections {flat!r} are not a list of integers")
-    cells = np.array(flat, dtype=np.int64).reshape(-1, 2)
-    if cells.size and (cells.min() < 0 or cells.max() >= b):
+    if any(v < 0 or v >= b for v in flat):  # checked before numpy, which raises OverflowError past int64
         raise ValueError(f"batch detections {flat!r} are not cells of the {b} x {b} grid")
+    cells = np.array(flat, dtype=np.int64).reshape(-1, 2)
     return ScanBatch(seq, cell_of((x, y), b), scans, cells)
+
+
+def _finite(value: Any, name: str) -> float:
+    """``value`` as a float if it is a finite JSON number, else ValueError (a time of ``1e400``, ``NaN``,
+    ``"soon"`` or an integer too large for a float is no time)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} {value!r} is not a number")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise ValueError(f"{name} is an integer too large for a float") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name} {value!r} is not finite")
+    return number
+
+
+def _integer(value: Any, name: str) -> int:
+    """``int(value)``, ValueError (TypeError) if that fails: also for ``inf``, which ``int`` refuses with
+    an OverflowError."""
+    try:
+        return int(value)
+    except OverflowError:
+        raise ValueError(f"{name} {value!r} is not an integer") from None
+
+
+def _drawable_cell(value: Any, b: int) -> Cell | None:
+    """``value`` as a cell of the ``b x b`` grid, or None (a damaged status's target is not drawn)."""
+    try:
+        return cell_of(value, b)
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 def cell_of(value: Any, b: int) -> Cell:
@@ -151,8 +192,14 @@ class MissionView:
         return self.drones.setdefault(drone, WatchedDrone())
 
     def apply(self, event: dict[str, Any]) -> None:
-        """Take in one event (its ``type`` and fields as in the module docstring's table)."""
-        self.t = float(event["t"])
+        """Take in one event (its ``type`` and fields as in the module docstring's table).
+
+        An event that is not well formed raises :class:`ValueError`, :class:`KeyError` or :class:`TypeError`
+        (nothing else) and changes nothing: every field is checked before the view is touched.
+        """
+        if not isinstance(event, dict):
+            raise TypeError(f"an event is a JSON object, not {type(event).__name__}")
+        t = _finite(event["t"], "t")
         kind = event["type"]
         if kind == "world":
             self.world_alive = bool(event["up"])
@@ -162,34 +209,51 @@ class MissionView:
             self.status = event["status"]
         elif kind == "end":
             pass
-        elif kind in ("alive", "pose", "intent", "evidence", "report", "declare"):
-            self._apply_drone(kind, self.drone(event["drone"]), event)
+        elif isinstance(kind, str) and kind in ("alive", "pose", "intent", "evidence", "report", "declare"):
+            self._apply_drone(kind, event, t)
         else:
             raise ValueError(f"unknown event type {kind!r}")
+        self.t = t
 
-    def _apply_drone(self, kind: str, state: WatchedDrone, event: dict[str, Any]) -> None:
+    def _apply_drone(self, kind: str, event: dict[str, Any], t: float) -> None:
+        drone = event["drone"]
+        if isinstance(drone, bool) or not isinstance(drone, int) or drone < 0:
+            raise ValueError(f"drone {drone!r} is not a drone id")
         if kind == "alive":
-            state.alive = bool(event["up"])
+            self.drone(drone).alive = bool(event["up"])
             return
-        clock = float(event["time"])
+        clock = _finite(event["time"], "time")
+        # everything is read and checked first; the drone's state changes once nothing can fail any more
         if kind == "declare":
-            state.declared = (cell_of(event["cell"], self.b), clock)
+            declared = (cell_of(event["cell"], self.b), clock)
+            state = self.drone(drone)
+            state.declared = declared
         elif kind == "report":
-            state.done = bool(event["done"])
-            state.counters = {str(k): int(v) for k, v in event["counters"].items()}
+            done = bool(event["done"])
+            counters = event["counters"]
+            if not isinstance(counters, dict):
+                raise TypeError(f"a report's counters {counters!r} are not an object")
+            counts = {str(k): _integer(v, f"counter {k!r}") for k, v in counters.items()}
+            state = self.drone(drone)
+            state.done, state.counters = done, counts
         elif kind == "pose":
+            cell, phase = cell_of(event["cell"], self.b), str(event["phase"])
+            state = self.drone(drone)
             state.messages += 1
-            state.cell = cell_of(event["cell"], self.b)
-            state.phase = str(event["phase"])
-            state.track.append((self.t, state.cell))
+            state.cell, state.phase = cell, phase
+            state.track.append((t, cell))
         elif kind == "intent":
+            intent = (cell_of(event["cell"], self.b), _integer(event["scans"], "scans"))
+            state = self.drone(drone)
             state.messages += 1
-            state.intent = (cell_of(event["cell"], self.b), int(event["scans"]))
+            state.intent = intent
         else:
-            state.messages += 1
             batches = tuple(batch_from_json(batch, self.b) for batch in event["batches"])
             if batches:
-                self.fusion.receive(EvidenceUpdate(int(event["drone"]), int(event["seq"]), clock, batches, False))
+                # Fusion checks the update (origin, seq, batches) before it changes anything
+                self.fusion.receive(EvidenceUpdate(drone, _integer(event["seq"], "seq"), clock, batches, False))
+            state = self.drone(drone)
+            state.messages += 1
         state.clock = max(state.clock, clock)
 
     def mission_time(self) -> float:
@@ -228,7 +292,8 @@ def format_view(view: MissionView, rejected: dict[str, int]) -> str:
 def format_outcome(status: dict[str, Any]) -> str:
     """One line of the world's outcome."""
     when = status.get("search_time")
-    when = f"{when:.1f}" if isinstance(when, (int, float)) else when
+    with contextlib.suppress(ValueError):  # a damaged recording's time may be no number
+        when = f"{_finite(when, 'search_time'):.1f}"
     if not status.get("found"):
         return f"outcome: not found by t = {when}; target {status.get('target')}"
     verdict = "correct" if status.get("correct") else ("within one cell" if status.get("within_one") else "wrong")
@@ -271,7 +336,8 @@ class MapDrawing:
             here.set_data([cells[-1][0]] if cells else [], [cells[-1][1]] if cells else [])
             goal.set_data(*(([state.intent[0][0]], [state.intent[0][1]]) if state.intent else ([], [])))
         if view.status is not None and not self.marks:
-            target, declared = view.status.get("target"), view.status.get("declared_cell")
+            target = _drawable_cell(view.status.get("target"), view.b)
+            declared = _drawable_cell(view.status.get("declared_cell"), view.b)
             if target is not None:
                 self.marks += self.ax.plot(*target, "*", color="tab:red", ms=14, mec="white", label="target")
             if declared is not None:
@@ -281,74 +347,166 @@ class MapDrawing:
         self.ax.set_title(f"t = {view.mission_time():.1f}   max P {p:.3f} at {cell}", fontsize=9)
 
 
+@dataclass(frozen=True)
+class Stop:
+    """Where :func:`load_recording` stopped reading a damaged recording, and why."""
+
+    line: int
+    """The first line not taken (counted from 1, as every line of the file): the recording is the lines before."""
+    problem: str
+    """What is wrong with that line (``not JSON``, ``malformed 'pose' event: ...``)."""
+
+
 @dataclass
 class Recording:
-    """A recording read by :func:`load_recording`: its header and events, with their line numbers."""
+    """A recording read by :func:`load_recording`: its header and events, with their line numbers.
+
+    Every event of :attr:`events` applies to :meth:`view` in turn; if the file went on past them with a
+    malformed line, :attr:`stopped_at` says which and why, and nothing after it was read.
+    """
 
     path: Path
     header: dict[str, Any]
     events: list[tuple[int, dict[str, Any]]]
     """``(line number, event)``, in the file's order."""
+    lines: int = 0
+    """Lines in the file, the ones not read included."""
+    stopped_at: Stop | None = None
+    """The malformed line that ended the recording (None: the whole file was read)."""
 
     def view(self) -> MissionView:
         """A fresh view of the recording's mission and grid."""
         return MissionView(int(self.header["mission"]), SearchParams(**self.header["params"]))
 
     def apply(self, view: MissionView, line: int, event: dict[str, Any]) -> None:
-        """``view.apply(event)``, a malformed event raising :class:`RecordingError` naming its line."""
+        """``view.apply(event)``, a malformed event raising :class:`RecordingError` naming its line (the events
+        :func:`load_recording` gives all apply in turn: this only happens to events from elsewhere)."""
         try:
             view.apply(event)
         except (KeyError, TypeError, ValueError) as error:
-            raise RecordingError(
-                f"{self.path}: line {line}: malformed {event.get('type')!r} event: {error!r}"
-            ) from None
+            raise RecordingError(f"{self.path}: line {line}: {_malformed(event, error)}") from None
 
 
-def load_recording(path: Path | str) -> Recording:
-    """The recording in ``path``; :class:`RecordingError` if it is missing or not a recording of :data:`VERSION`.
-
-    Only the lines' syntax and the header are checked here; a malformed event is found when it is applied.
-    """
-    path = Path(path)
+def _shown(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a damaged line's value may be a megabyte)."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise RecordingError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise RecordingError(f"{path}: cannot be read: {error}") from None
-    objects = []
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            obj = json.loads(line)
-        except ValueError:
-            raise RecordingError(f"{path}: line {number}: not JSON") from None
-        if not isinstance(obj, dict):
-            raise RecordingError(f"{path}: line {number}: not a JSON object")
-        objects.append((number, obj))
-    if not objects:
-        raise RecordingError(f"{path}: empty: no header")
-    number, header = objects[0]
+        text = repr(value)
+    except ValueError:  # an integer of more digits than Python converts
+        return f"<{type(value).__name__}>"
+    return _cut(text, limit)
+
+
+def _cut(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _malformed(event: Any, error: BaseException) -> str:
+    kind = event.get("type") if isinstance(event, dict) else None
+    return f"malformed {_shown(kind)} event: {_shown(error, 200)}"
+
+
+class _BadLine(ValueError):
+    """What is wrong with one line of a recording (the message, without the file and line)."""
+
+
+def _line_object(raw: bytes) -> dict[str, Any]:
+    """The JSON object of one line of a recording, or :class:`_BadLine`."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise _BadLine("not UTF-8") from None
+    try:
+        obj = json.loads(text)
+    except (ValueError, RecursionError):  # RecursionError: nested too deep for the parser
+        raise _BadLine("not JSON") from None
+    if not isinstance(obj, dict):
+        raise _BadLine("not a JSON object")
+    return obj
+
+
+def _check_header(path: Path, number: int, header: dict[str, Any]) -> MissionView:
+    """The fresh view of a recording's ``header`` (line ``number``), or :class:`RecordingError`."""
     if header.get("format") != FORMAT:
         raise RecordingError(f"{path}: line {number}: not a {FORMAT} header")
     if header.get("version") != VERSION:
-        raise RecordingError(f"{path}: line {number}: version {header.get('version')!r}, this replay reads {VERSION}")
+        version = _shown(header.get("version"))
+        raise RecordingError(f"{path}: line {number}: version {version}, this replay reads {VERSION}")
     params, mission = header.get("params"), header.get("mission")
     if not isinstance(params, dict):
-        raise RecordingError(f"{path}: line {number}: params {params!r} is not an object of the mission's parameters")
+        raise RecordingError(
+            f"{path}: line {number}: params {_shown(params)} is not an object of the mission's parameters"
+        )
     if isinstance(mission, bool) or not isinstance(mission, int):
-        raise RecordingError(f"{path}: line {number}: mission {mission!r} is not an integer")
-    for number, event in objects[1:]:
-        t = event.get("t")
-        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
-            raise RecordingError(f"{path}: line {number}: an event needs a time t (seconds), got {t!r}")
-    recording = Recording(path, header, objects[1:])
+        raise RecordingError(f"{path}: line {number}: mission {_shown(mission)} is not an integer")
     try:
-        recording.view()
-    except (TypeError, ValueError) as error:
-        raise RecordingError(f"{path}: line {objects[0][0]}: {error}") from None
-    return recording
+        return MissionView(mission, SearchParams(**params))
+    except (TypeError, ValueError, ArithmeticError) as error:  # ArithmeticError: e.g. b = 1e400
+        raise RecordingError(f"{path}: line {number}: {_cut(str(error), 300)}") from None
+
+
+def parse_recording(path: Path | str, data: bytes) -> Recording:
+    """The recording whose file ``path`` holds ``data`` (see :func:`load_recording`)."""
+    path = Path(path)
+    lines = data.splitlines()  # on "\n", "\r" and "\r\n" only: a line's JSON escapes every other break
+    header: dict[str, Any] | None = None
+    view: MissionView | None = None
+    events: list[tuple[int, dict[str, Any]]] = []
+    stop: Stop | None = None
+    for number, raw in enumerate(lines, start=1):
+        if not raw.strip():
+            continue
+        try:
+            obj = _line_object(raw)
+        except _BadLine as bad:
+            if view is None:
+                raise RecordingError(f"{path}: line {number}: {bad}") from None
+            stop = Stop(number, str(bad))
+            break
+        if view is None:
+            header, view = obj, _check_header(path, number, obj)
+            continue
+        t = obj.get("t")
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not _is_finite(t):
+            stop = Stop(number, f"an event needs a time t (seconds), got {_shown(t)}")
+            break
+        try:
+            view.apply(obj)  # the check that it applies: the replay applies it again to its own view
+        except (KeyError, TypeError, ValueError) as error:
+            stop = Stop(number, _malformed(obj, error))
+            break
+        events.append((number, obj))
+    if header is None:
+        raise RecordingError(f"{path}: empty: no header")
+    if stop is not None and not events:
+        # not one valid event: nothing to draw
+        raise RecordingError(f"{path}: line {stop.line}: {stop.problem}")
+    return Recording(path, header, events, len(lines), stop)
+
+
+def _is_finite(number: float) -> bool:
+    try:
+        return math.isfinite(number)
+    except OverflowError:  # an integer too large for a float
+        return False
+
+
+def load_recording(path: Path | str) -> Recording:
+    """The recording in ``path``, as far as it is valid.
+
+    :class:`RecordingError` naming the file (and the line) if it is missing, cannot be read, has no header
+    or a header that is not one of a recording of :data:`VERSION`, or if its first event is already
+    malformed. Otherwise every line is read until the first malformed one (not UTF-8, not a JSON object,
+    an event without its time ``t`` or one that does not apply to the view of the events before it): the
+    :class:`Recording` holds the events before it, and :attr:`Recording.stopped_at` names it.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: no such file") from None
+    except OSError as error:
+        raise RecordingError(f"{path}: cannot be read: {error}") from None
+    return parse_recording(path, data)
 
 
 def _frame(figure: Any) -> Any:
@@ -363,8 +521,10 @@ def replay(recording: Recording, out: Path | str, gif: bool = False, fps: float 
     """Draw ``recording`` into folder ``out``: ``final.png``, and ``replay.gif`` with ``gif``; the paths written.
 
     The GIF has ``frames`` frames evenly spaced in wall time from the first drone message recorded to the
-    last, ``fps`` a second (consecutive equal frames are merged into a longer one). Raises
-    :class:`RecordingError` for a malformed event, before anything is written.
+    last, ``fps`` a second (consecutive equal frames are merged into a longer one). The events are
+    :func:`load_recording`'s, the valid ones (a recording that stopped at a malformed line is drawn up
+    to it); an event that does not apply (a :class:`Recording` built otherwise) raises
+    :class:`RecordingError` before anything is written.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -478,7 +638,8 @@ def check_replay(args: argparse.Namespace) -> None:
 
 
 def replay_main(argv: Sequence[str] | None = None) -> int:
-    """``replay``: draw a recording; 0 when written, 2 for bad flags or a missing or malformed file."""
+    """``replay``: draw a recording; 0 when drawn whole, 1 when drawn up to a malformed line (named on
+    stderr), 2 for bad flags, a missing file, a malformed header or no valid event (nothing written)."""
     from swarm.options import CommandParser, one_line
 
     parser = CommandParser(
@@ -488,7 +649,8 @@ def replay_main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         check_replay(args)
-        written = replay(load_recording(args.file), args.out, gif=args.gif, fps=args.fps, frames=args.frames)
+        recording = load_recording(args.file)
+        written = replay(recording, args.out, gif=args.gif, fps=args.fps, frames=args.frames)
     except (RecordingError, ValueError) as error:
         print(f"replay: {one_line(error)}", file=sys.stderr)
         return 2
@@ -497,4 +659,12 @@ def replay_main(argv: Sequence[str] | None = None) -> int:
         return 2
     for path in written:
         print(path)
-    return 0
+    stop = recording.stopped_at
+    if stop is None:
+        return 0
+    print(
+        f"replay: {recording.path}: line {stop.line}: {one_line(stop.problem)}: "
+        f"drew lines 1-{stop.line - 1} of {recording.lines}",
+        file=sys.stderr,
+    )
+    return 1

@@ -39,6 +39,9 @@ from swarm.options import (
 from swarm.params import SearchParams
 from swarm.threatmap import ThreatMap
 
+pytestmark = pytest.mark.slow
+"""A hundred command lines run as processes: about half a minute on 2 cores."""
+
 ROOT = Path(__file__).resolve().parent.parent
 TIMEOUT = 20.0
 """Seconds a bad command line may take at most (it is refused before any work)."""

@@ -130,6 +130,7 @@ def test_no_command_is_an_error():
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_reproduce_writes_figures_report_and_results(tmp_path):
     out = tmp_path / "rep"
     proc = cli(

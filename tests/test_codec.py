@@ -865,6 +865,7 @@ _KEYED_REASONS = {"untagged", "bad_tag"}
 _NOT_FUZZED = {"unexpected", "replay"}
 
 
+@pytest.mark.slow
 def test_fuzz_100k_untagged_mutations_never_raise_and_accepted_bytes_re_encode_to_themselves() -> None:
     # >= 10^5 mutated valid messages through the decoder: none raises, every accepted one is exactly
     # the bytes its re-encoding gives, and the receiver's map moves only by the accepted batches

@@ -172,6 +172,7 @@ def test_the_tag_header_is_the_plain_header() -> None:
     assert Kind(head & 0x0F) is Kind.PHASE
 
 
+@pytest.mark.slow
 def test_fuzz_100k_tagged_mutations_are_never_accepted_and_leave_the_map_to_the_valid_ones() -> None:
     # valid messages interleaved with copies under another key, untagged copies and mutations of all of
     # them (bit flips, truncations, extensions, overwrites, swaps, splices, header and payload edits)

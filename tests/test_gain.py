@@ -148,6 +148,7 @@ def test_gain_of_an_explored_region_is_zero(ell):
     assert 0 < g_local < 0.05 * fresh
 
 
+@pytest.mark.slow
 def test_expected_gain_matches_monte_carlo_of_the_filter_model():
     params = SearchParams(b=20, a=2.0, gain_window=FULL)
     rng = np.random.default_rng(2024)

@@ -31,6 +31,9 @@ from comms.options import parse_command
 from comms.zenoh_bus import make_config
 from swarm.params import SearchParams
 
+pytestmark = pytest.mark.zenoh
+"""Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""
+
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
 TINY = ["--b", "30", "--a", "3", "--timeout", "45"]

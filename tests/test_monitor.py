@@ -150,6 +150,7 @@ def processes() -> Iterator[list[subprocess.Popen[bytes]]]:
             process.wait()
 
 
+@pytest.mark.zenoh
 def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, tmp_path: Path) -> None:
     key_file = tmp_path / "mission.key"
     key_file.write_bytes(KEY)
@@ -221,6 +222,7 @@ def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, t
     print(f"mission watched in {wall:.2f} s, replay drawn in {replay_wall:.2f} s")
 
 
+@pytest.mark.zenoh
 def test_the_replay_of_a_live_recording_is_the_live_view_bit_for_bit(mission: int, tmp_path: Path) -> None:
     # the monitor in this process (its live view at hand), a real mission of a world and two agents
     key_file = tmp_path / "mission.key"
@@ -247,6 +249,7 @@ def test_the_replay_of_a_live_recording_is_the_live_view_bit_for_bit(mission: in
     assert_same_view(replayed(record.getvalue().splitlines(keepends=True), tmp_path / "mission.jsonl"), live)
 
 
+@pytest.mark.zenoh
 def test_monitor_drops_forged_and_garbage_messages(mission: int, tmp_path: Path) -> None:
     (port,) = free_ports(1)
     conf = make_config(listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
@@ -344,6 +347,7 @@ def test_monitor_drops_forged_and_garbage_messages(mission: int, tmp_path: Path)
     assert_same_view(replayed(lines, tmp_path / "recording.jsonl"), monitor.view)
 
 
+@pytest.mark.zenoh
 def test_a_monitor_joining_mid_mission_catches_up_on_the_drones_keyframes(mission: int) -> None:
     port, peer = free_ports(2)
     log = EvidenceUpdate(

@@ -25,6 +25,9 @@ from comms.world import WorldService, world_main
 from swarm.params import SearchParams
 from swarm.world import Mission, mission_seeds
 
+pytestmark = pytest.mark.zenoh
+"""Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""
+
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
 WORLD = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"

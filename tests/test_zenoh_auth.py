@@ -23,6 +23,9 @@ from comms.launch import free_ports
 from comms.protocol import ALIVE, KEYFRAME, alive_key, drone_key, parse_key
 from comms.zenoh_bus import make_config
 
+pytestmark = pytest.mark.zenoh
+"""Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""
+
 DEADLINE = 5.0
 """Seconds any wait for something that must happen may take; on loopback it takes milliseconds."""
 QUIET = 0.5

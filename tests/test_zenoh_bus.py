@@ -38,6 +38,9 @@ from comms.protocol import (
 )
 from comms.zenoh_bus import ZenohBus, add_network_arguments, config_from_args, make_config
 
+pytestmark = pytest.mark.zenoh
+"""Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""
+
 DEADLINE = 5.0
 """Seconds any wait may take; on loopback everything takes milliseconds."""
 ROOT = Path(__file__).resolve().parent.parent

@@ -27,6 +27,9 @@ from comms.message import Kind
 from comms.peer import DronePeer
 from comms.protocol import MAX_MISSION
 
+pytestmark = pytest.mark.zenoh
+"""Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""
+
 KEY = b"zenoh-fuzz-mission-key-012345678"
 MUTATED = 3000
 """Mutated messages put on the wire (at least 10^3 are asked for)."""
