@@ -288,7 +288,12 @@ class WorldService:
         published = obj.get("published", 0)
         if isinstance(published, int) and not isinstance(published, bool) and published >= 0:
             view.published = max(view.published, published)
-        view.report = {k: obj[k] for k in ("sent", "received", "rejected", "accepted", "full_rings") if k in obj}
+        # counters only, integers only: the status carries them, and must stay a control object
+        view.report = {
+            k: obj[k]
+            for k in ("sent", "received", "rejected", "accepted", "full_rings")
+            if isinstance(obj.get(k), int) and not isinstance(obj[k], bool)
+        }
 
     def outcome(
         self, live: set[int], seen: set[int], force: bool, pending: dict[int, float] | None = None

@@ -117,7 +117,8 @@ class SearchParams:
         need(real("sensing_radius_factor") > 0, "sensing_radius_factor", "> 0")
         need(real("sigma_r") >= 0, "sigma_r", ">= 0")
         need(real("sigma_phi") >= 0, "sigma_phi", ">= 0")
-        need(0 < real("clamp") < 0.5, "clamp", "in (0, 0.5)")
+        # below ~1.1e-16, 1 - clamp rounds to 1 and a log-likelihood of a clamped Pd or Pfa is infinite
+        need(1e-15 <= real("clamp") < 0.5, "clamp", "in [1e-15, 0.5)")
         need(real("update_window") > 0, "update_window", "> 0")
         need(real("gain_window") > 0, "gain_window", "> 0")
         need(self.pfa_model in PFA_MODELS, "pfa_model", f"one of {', '.join(PFA_MODELS)}")

@@ -214,7 +214,8 @@ def _prepare(folder: Path) -> None:
     (folder / "latin1.jsonl").write_bytes(
         json.dumps({**HEADER, "note": "é"}, ensure_ascii=False).encode("latin-1") + b"\n"
     )
-    (folder / "truncated.jsonl").write_text(good + '{"t": 0.2, "type": "wor')
+    # cut in its first event: nothing to draw (cut later, replay draws what comes before: test_monitor.py)
+    (folder / "truncated.jsonl").write_text(json.dumps(HEADER) + "\n" + '{"t": 0.2, "type": "wor')
     huge = {**HEADER, "params": {"b": 10**7}}
     (folder / "huge.jsonl").write_text(json.dumps(huge) + "\n")
 

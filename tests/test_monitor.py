@@ -29,7 +29,7 @@ from comms.launch import free_ports
 from comms.message import Message, Phase
 from comms.monitor import Monitor, open_live_plot, watch
 from comms.protocol import MAX_MISSION, control_key, drone_key, run_key, seal, unseal_from, world_key
-from comms.recording import NO_OBSERVER, MissionView, load_recording, replay_main
+from comms.recording import NO_OBSERVER, MissionView, RecordingError, Stop, load_recording, replay_main
 from comms.zenoh_bus import ZenohBus, make_config
 from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
 from swarm.params import SearchParams
@@ -413,6 +413,7 @@ def test_a_well_formed_recording_replays(tmp_path: Path, capsys: pytest.CaptureF
     path.write_text(json.dumps(HEADER) + "\n" + json.dumps(EVIDENCE) + "\n")
     assert replay_main([str(path), "--out", str(tmp_path / "out")]) == 0
     assert (tmp_path / "out" / "final.png").exists() and capsys.readouterr().err == ""
+    assert load_recording(path).stopped_at is None
 
 
 def _bad_evidence(**fields: object) -> list[str]:
@@ -424,7 +425,9 @@ def _bad_evidence(**fields: object) -> list[str]:
     [
         (None, "no such file"),
         ([], "empty: no header"),
+        (["", "  "], "empty: no header"),
         (["{not json"], "line 1: not JSON"),
+        ([json.dumps(HEADER)[:-5]], "line 1: not JSON"),  # the header itself cut short
         (['{"format": "something else"}'], "line 1: not a swarm-search-recording header"),
         ([json.dumps({**HEADER, "version": 1})], "line 1: version 1, this replay reads 2"),
         ([json.dumps({**HEADER, "params": [10, 10]})], "line 1: params [10, 10] is not an object"),
@@ -432,7 +435,9 @@ def _bad_evidence(**fields: object) -> list[str]:
         ([json.dumps({**HEADER, "params": {"b": 10, "wind": 3}})], "argument 'wind'"),
         ([json.dumps({**HEADER, "mission": "3"})], "line 1: mission '3' is not an integer"),
         ([json.dumps(HEADER), "[1, 2]"], "line 2: not a JSON object"),
+        ([json.dumps(HEADER), "", '{"t": 0.1, "ty'], "line 3: not JSON"),  # no valid event before the cut
         ([json.dumps(HEADER), '{"type": "pose", "t": "soon"}'], "line 2: an event needs a time t"),
+        ([json.dumps(HEADER), '{"type": "pose", "t": 1' + "0" * 400 + "}"], "line 2: an event needs a time t"),
         ([json.dumps(HEADER), '{"t": 0.1, "type": "pose", "drone": 0}'], "line 2: malformed 'pose' event"),
         (_bad_evidence(batches=[[0, 10, 5, 2, []]]), "line 2: malformed 'evidence' event"),
         (_bad_evidence(batches=[[0, 5, 5, 2, [5, 10]]]), "line 2: malformed 'evidence' event"),
@@ -441,12 +446,16 @@ def _bad_evidence(**fields: object) -> list[str]:
         (_bad_evidence(batches=[[-1, 5, 5, 2, []]]), "line 2: malformed 'evidence' event"),
         (_bad_evidence(batches=[[0, 5, 5]]), "line 2: malformed 'evidence' event"),
         (_bad_evidence(batches="not a list of batches"), "line 2: malformed 'evidence' event"),
+        (_bad_evidence(batches=[[0, 5, 5, 2, [5, 2**70]]]), "line 2: malformed 'evidence' event"),
+        (_bad_evidence(time=float("inf")), "line 2: malformed 'evidence' event"),
         ([json.dumps(HEADER), '{"t": 0.1, "type": "teleport"}'], "line 2: malformed 'teleport' event"),
     ],
     ids=[
         "missing",
         "empty",
+        "blank",
         "not-json",
+        "header-cut",
         "foreign",
         "version",
         "params-not-object",
@@ -454,7 +463,9 @@ def _bad_evidence(**fields: object) -> list[str]:
         "params-unknown",
         "mission",
         "not-object",
+        "first-event-cut",
         "time",
+        "time-huge-integer",
         "pose",
         "batch-off-grid",
         "detection-off-grid",
@@ -463,16 +474,216 @@ def _bad_evidence(**fields: object) -> list[str]:
         "negative-seq",
         "batch-short",
         "batches-not-list",
+        "detection-past-int64",
+        "clock-infinite",
         "type",
     ],
 )
 def test_replay_of_a_bad_recording_exits_2_naming_the_problem(
     lines: list[str] | None, problem: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    # no valid header, or not one valid event after it: nothing to draw
     path = tmp_path / "recording.jsonl"
     if lines is not None:
         path.write_text("".join(line + "\n" for line in lines))
     assert replay_main([str(path), "--out", str(tmp_path / "out")]) == 2
-    err = capsys.readouterr().err
+    out, err = capsys.readouterr()
     assert err.startswith(f"replay: {path}: ") and problem in err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err and out == ""
     assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_a_recording_that_is_not_utf8_from_its_header_on_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "recording.jsonl"
+    path.write_bytes(json.dumps({**HEADER, "note": "é"}, ensure_ascii=False).encode("latin-1") + b"\n")
+    assert replay_main([str(path), "--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err == f"replay: {path}: line 1: not UTF-8\n"
+    assert not (tmp_path / "out").exists()
+
+
+WORLD_UP = json.dumps({"t": 0.05, "type": "world", "up": True})
+POSE = {"t": 0.2, "type": "pose", "drone": 0, "seq": 1, "time": 1.0, "cell": [5, 5], "phase": "scan"}
+
+
+@pytest.mark.parametrize(
+    ("damage", "problem"),
+    [
+        ('{"t": 0.2, "type": "po', "not JSON"),  # the last line cut short
+        ("garbage in the middle", "not JSON"),
+        ("\udcff\udcfe{}", "not UTF-8"),
+        ('"a string"', "not a JSON object"),
+        ('{"type": "pose"}', "an event needs a time t (seconds), got None"),
+        ('{"t": NaN, "type": "pose"}', "an event needs a time t (seconds), got nan"),
+        (json.dumps({**POSE, "cell": [5, 10]}), "malformed 'pose' event: ValueError('cell [5, 10] is outside"),
+        (json.dumps({**POSE, "time": "soon"}), "malformed 'pose' event: ValueError(\"time 'soon' is not a number"),
+        (json.dumps({**EVIDENCE, "t": 0.2, "batches": [[1, 5, 5, 0, []]]}), "malformed 'evidence' event"),
+        (
+            json.dumps({"t": 0.2, "type": "report", "drone": 0, "time": 1.0, "done": 0, "counters": [1]}),
+            "malformed 'report' event: TypeError(\"a report's counters [1] are not an object\")",
+        ),
+        (
+            json.dumps({"t": 0.2, "type": "intent", "drone": 0, "time": 1.0, "cell": [1, 1], "scans": 1e308 * 10}),
+            "malformed 'intent' event: ValueError('scans inf is not an integer')",
+        ),
+        ('{"t": 0.2, "type": "world", "up": ' + "[" * 100_000 + "]" * 100_000 + "}", "not JSON"),  # too deep
+    ],
+    ids=[
+        "cut",
+        "garbage",
+        "not-utf8",
+        "not-object",
+        "no-time",
+        "nan-time",
+        "off-grid",
+        "clock",
+        "no-scans",
+        "counters",
+        "infinite-scans",
+        "deep",
+    ],
+)
+@pytest.mark.parametrize("after", [0, 2], ids=["last", "middle"])
+def test_replay_of_a_damaged_recording_draws_up_to_the_bad_line_and_exits_1(
+    damage: str, problem: str, after: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a valid header and valid events, then a bad line (and, "middle", valid events after it): the
+    # events before it are drawn, the figures written, and one line says where and why it stopped
+    lines = [json.dumps(HEADER), WORLD_UP, json.dumps(EVIDENCE), damage, *[json.dumps(POSE)] * after]
+    path = tmp_path / "recording.jsonl"
+    path.write_bytes("\n".join(lines).encode("utf-8", "surrogateescape"))  # "\udcff": the byte 0xff
+    assert replay_main([str(path), "--out", str(tmp_path / "out")]) == 1
+    out, err = capsys.readouterr()
+    assert out == f"{tmp_path / 'out' / 'final.png'}\n" and (tmp_path / "out" / "final.png").stat().st_size
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith(f"replay: {path}: line 4: {problem}") and err.endswith(f": drew lines 1-3 of {4 + after}\n")
+    recording = load_recording(path)
+    assert [line for line, _ in recording.events] == [2, 3] and recording.lines == 4 + after
+    assert recording.stopped_at is not None and recording.stopped_at.line == 4
+    assert problem in recording.stopped_at.problem
+
+
+def _mission_events() -> list[dict[str, object]]:
+    """The events of a small mission of three drones as a monitor records them: tokens, poses, intents,
+    evidence (batches of 0 to 4 detections, a log repeating what is held), reports, a declaration, the
+    status and the end."""
+    rng = np.random.default_rng(5)
+    b = HEADER["params"]["b"]
+    events: list[dict[str, object]] = [{"type": "world", "up": True}]
+    events += [{"type": "alive", "drone": i, "up": True} for i in range(3)]
+    for step in range(6):
+        for i in range(3):
+            cell = [int(v) for v in rng.integers(0, b, 2)]
+            now = 1.0 + step + i / 10
+            events.append({"type": "intent", "drone": i, "seq": step + 1, "time": now, "cell": cell, "scans": 4})
+            events.append({"type": "pose", "drone": i, "seq": step + 1, "time": now, "cell": cell, "phase": "scan"})
+            k = int(rng.integers(0, 5))
+            cells = sorted((int(x), int(y)) for x, y in rng.integers(0, b, (k, 2)))
+            cells.sort(key=lambda c: c[0] * b + c[1])
+            flat = [v for c in cells for v in c]
+            batches = [[100 * i + step, *cell, int(rng.integers(1, 20)), flat]]
+            events.append(
+                {"type": "evidence", "drone": i, "seq": 100 * i + step, "time": now + 0.5, "batches": batches}
+            )
+            counters = {"sent": step + 1, "received": 2 * step, "accepted": 2 * step, "rejected": 0}
+            events.append({"type": "report", "drone": i, "time": now + 0.5, "done": False, "counters": counters})
+    events.append({"type": "evidence", "drone": 1, "seq": 105, "time": 7.0, "batches": []})  # a log of what is held
+    events.append({"type": "declare", "drone": 2, "time": 7.5, "cell": [4, 4]})
+    status = {"found": True, "correct": True, "within_one": True, "declared_by": 2, "search_time": 7.5}
+    events.append({"type": "status", "status": {**status, "declared_cell": [4, 4], "target": [4, 4]}})
+    events.append({"type": "end", "reason": "status", "rejected": {}})
+    return [{"t": round(0.01 * n, 3), **event} for n, event in enumerate(events, start=1)]
+
+
+def _view_of(events: list[dict[str, object]]) -> MissionView:
+    view = MissionView(HEADER["mission"], SearchParams(**HEADER["params"]))
+    for event in events:
+        view.apply(event)
+    return view
+
+
+def _pixels(path: Path) -> bytes:
+    with Image.open(path) as image:
+        return image.convert("RGB").tobytes()
+
+
+def test_a_recording_cut_in_its_last_line_replays_the_rest_bit_for_bit(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a monitor killed while it wrote: the last line cut anywhere in it; what came before is the view,
+    # map bit for bit, of the events before the cut, and the figures are those of the recording without it
+    events = _mission_events()
+    lines = [json.dumps(HEADER), *(json.dumps(event, separators=(",", ":")) for event in events)]
+    whole = "".join(line + "\n" for line in lines)
+    before = _view_of(events[:-1])
+    assert before.status is not None and before.fusion.batches_of(0) == 6
+    cut_at = len(whole) - len(lines[-1]) - 1  # where the last line starts
+    for cut in range(cut_at + 1, len(whole) - 1):  # at least one byte of it, not the whole line
+        path = tmp_path / "cut.jsonl"
+        path.write_text(whole[:cut])
+        recording = load_recording(path)
+        assert recording.stopped_at is not None and recording.stopped_at.line == len(lines)
+        assert recording.stopped_at.problem == "not JSON" and recording.lines == len(lines)
+        assert [event for _, event in recording.events] == events[:-1]
+        view = recording.view()
+        for line, event in recording.events:
+            recording.apply(view, line, event)
+        assert_same_view(view, before)
+    # the whole line and its newline: nothing is missing
+    for end in (len(whole) - 1, len(whole)):
+        (tmp_path / "whole.jsonl").write_text(whole[:end])
+        assert load_recording(tmp_path / "whole.jsonl").stopped_at is None
+    # the replay of the cut recording draws what the recording of the events before the cut draws
+    (tmp_path / "cut.jsonl").write_text(whole[: cut_at + len(lines[-1]) // 2])
+    (tmp_path / "before.jsonl").write_text(whole[:cut_at])
+    figures = ["--gif", "--frames", "6", "--fps", "4"]
+    assert replay_main([str(tmp_path / "cut.jsonl"), "--out", str(tmp_path / "cut"), *figures]) == 1
+    err = capsys.readouterr().err
+    m = len(lines)
+    assert err == f"replay: {tmp_path / 'cut.jsonl'}: line {m}: not JSON: drew lines 1-{m - 1} of {m}\n"
+    assert replay_main([str(tmp_path / "before.jsonl"), "--out", str(tmp_path / "before"), *figures]) == 0
+    assert capsys.readouterr().err == ""
+    for name in ("final.png", "replay.gif"):
+        assert _pixels(tmp_path / "cut" / name) == _pixels(tmp_path / "before" / name), name
+
+
+def test_a_recording_cut_in_any_line_keeps_the_lines_before(tmp_path: Path) -> None:
+    events = _mission_events()
+    lines = [json.dumps(HEADER), *(json.dumps(event) for event in events)]
+    path = tmp_path / "cut.jsonl"
+    for n in range(2, len(lines)):
+        path.write_text("".join(line + "\n" for line in lines[: n - 1]) + lines[n - 1][: len(lines[n - 1]) // 2])
+        if n == 2:  # the first event cut: not one valid event
+            with pytest.raises(RecordingError, match="line 2: not JSON"):
+                load_recording(path)
+            continue
+        recording = load_recording(path)
+        assert recording.stopped_at == Stop(n, "not JSON") and recording.lines == n
+        assert [event for _, event in recording.events] == events[: n - 2]
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"type": "pose", "drone": 1, "time": 9.0, "cell": [5, 99], "phase": "scan"},
+        {"type": "pose", "drone": 7, "time": 9.0, "cell": [5, 5]},  # a new drone, no phase
+        {"type": "intent", "drone": 0, "time": 9.0, "cell": [5, 5], "scans": float("inf")},
+        {"type": "evidence", "drone": 0, "seq": 9, "time": 9.0, "batches": [[9, 5, 5, 3, []], [10, 5, 5, 0, []]]},
+        {"type": "evidence", "drone": 0, "seq": 2**64, "time": 9.0, "batches": [[9, 5, 5, 3, []]]},
+        {"type": "evidence", "drone": 0, "seq": 9, "time": 10**400, "batches": [[9, 5, 5, 3, []]]},
+        {"type": "report", "drone": 1, "time": 9.0, "done": True, "counters": {"sent": float("nan")}},
+        {"type": "report", "drone": 1, "time": 9.0, "done": True, "counters": "sent"},
+        {"type": "declare", "drone": 2, "time": float("nan"), "cell": [4, 4]},
+        {"type": "alive", "drone": -1, "up": False},
+        {"type": "status", "status": [1]},
+        {"type": ["pose"]},
+    ],
+)
+def test_an_event_that_does_not_apply_changes_nothing(bad: dict[str, object]) -> None:
+    events = _mission_events()
+    view, reference = _view_of(events[:-3]), _view_of(events[:-3])
+    with pytest.raises((ValueError, KeyError, TypeError)):
+        view.apply({"t": 99.0, **bad})
+    assert_same_view(view, reference)
+    view.apply(events[-3])  # and it goes on
