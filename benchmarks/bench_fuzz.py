@@ -448,7 +448,7 @@ NASTY_BODIES: list[bytes] = [
 
 def _valid_control(kind: str, drone: int, req: int, rng: np.random.Generator) -> dict[str, Any]:
     """A control object of ``kind`` as an agent (or a monitor, for ``run``) seals it."""
-    signature = {"mission": MISSION, "drone": drone}
+    signature = {"kind": kind, "mission": MISSION, "drone": drone}
     clock = float(rng.integers(0, 200)) + 0.25 * int(rng.integers(4))
     cell = {"x": int(rng.integers(B)), "y": int(rng.integers(B))}
     if kind == "start":
@@ -464,7 +464,7 @@ def _valid_control(kind: str, drone: int, req: int, rng: np.random.Generator) ->
         if rng.integers(2):
             body["declared"] = {**cell, "time": clock}
         return {**body, "sent": 10, "received": 20, "accepted": 18, "rejected": 2, "full_rings": 0}
-    return {"mission": MISSION, "challenge": CHALLENGE}  # run
+    return {"kind": "run", "mission": MISSION, "challenge": CHALLENGE}  # run
 
 
 CONTROL_KINDS = ("start", "scan", "sync", "declare", "report", "run")
@@ -633,7 +633,7 @@ def _control_one(
     try:
         step = "request"
         if kind == "run":
-            asked = unseal_from(data, None, MISSION, None)
+            asked = unseal_from(data, None, MISSION, None, "run")
             answer = None if asked is None else service.run_reply(asked)
             if answer is not None:
                 seal({**answer, "mission": MISSION}, key)
@@ -658,7 +658,7 @@ def _control_one(
             reply = {**service.step(drone, kind, request), "mission": MISSION, "drone": drone, "req": request["req"]}
             seal(reply, service.run_key)
             return True
-        obj = unseal_from(data, service.run_key, MISSION, drone)
+        obj = unseal_from(data, service.run_key, MISSION, drone, kind)
         if obj is None:
             return False
         step = kind

@@ -54,6 +54,9 @@ QUERY_TIMEOUT: Final = 30.0
 JOIN_TIMEOUT: Final = 15.0
 """Seconds an agent waits for the world and its peers at start."""
 
+STATUS_RING: Final = 4096
+"""Capacity of the status subscription's queue: forged statuses flooding the key must not push the
+world's out before the drone drains it."""
 STATUS_SETTLE: Final = 1.0
 """Wall seconds an agent still waits for the world's status once the world's token has gone."""
 EARLY_LIMIT: Final = 10_000
@@ -165,7 +168,7 @@ class Agent:
             self.link = stack.enter_context(zenoh.open(link_conf))
             ring = zenoh.handlers.RingChannel
             self.status_sub = stack.enter_context(
-                self.link.declare_subscriber(world_key(self.mission, "status"), ring(16))
+                self.link.declare_subscriber(world_key(self.mission, "status"), ring(STATUS_RING))
             )
             self.world_alive = stack.enter_context(
                 self.link.liveliness().declare_subscriber(world_key(self.mission, "alive"), ring(16), history=True)
@@ -235,17 +238,17 @@ class Agent:
             self.restored = {"seq": log[-1].seq, "batches": len(log), "digest": batches_digest(log), "holders": holders}
 
     def _first_log(self, replies: list[bytes], origin: int) -> Message | None:
-        """The first of ``replies`` that is a LOG of ``origin`` in this run (tag, parameters, mission), if any:
-        anyone may answer a keyframe query, so a reply counts only once it checks."""
+        """The newest of ``replies`` that is a LOG of ``origin`` in this run (tag, parameters, mission), if any:
+        anyone may answer a keyframe query, so a reply counts only once it checks, and an authentic LOG
+        sent again later (a replay) is older than the holder's own answer."""
+        newest = None
         for data in replies:
             message = self.peer.decoder.decode(data)
-            if message is not None and (message.mission, message.kind, message.origin) == (
-                self.mission,
-                Kind.LOG,
-                origin,
-            ):
-                return message
-        return None
+            if message is None or (message.mission, message.kind, message.origin) != (self.mission, Kind.LOG, origin):
+                continue
+            if newest is None or message.seq > newest.seq:
+                newest = message
+        return newest
 
     def _catch_up(self) -> None:
         """Request the others' logs and fuse them now: the map a late drone starts from.
@@ -289,7 +292,7 @@ class Agent:
         # the network may declare a queryable there
         replies = self.link.get(
             world_key(self.mission, what, self.id),
-            payload=seal({**payload, **self._signature(), "req": req}, key),
+            payload=seal({**payload, "kind": what, **self._signature(), "req": req}, key),
             target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout,
@@ -307,7 +310,7 @@ class Agent:
                 continue
             if reply.ok is None:
                 continue
-            obj = unseal_from(reply.ok.payload.to_bytes(), key, self.mission, self.id)
+            obj = unseal_from(reply.ok.payload.to_bytes(), key, self.mission, self.id, kind=f"{what}-reply")
             if obj is not None and obj.get("req") == req:
                 return obj
             self.replies_rejected += 1
@@ -338,7 +341,9 @@ class Agent:
             else:
                 self.peer.hear(data)
         while (sample := self.status_sub.try_recv()) is not None:
-            status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None)
+            # in a keyed mission nothing is a status before the run's key is known (an untagged one is forged)
+            keyless = self.key is None and self.base_key is not None
+            status = None if keyless else unseal_from(sample.payload.to_bytes(), self.key, self.mission, None, "status")
             if status is None:
                 self.status_rejected += 1
             else:
@@ -488,7 +493,7 @@ class Agent:
         self._send(self.peer.declaring(self.stats.clock))
         self.link.put(
             control_key(self.mission, self.id, "declare"),
-            seal({**self._signature(), **self.declaration}, self.key),
+            seal({"kind": "declare", **self._signature(), **self.declaration}, self.key),
             congestion_control=CONTROL_CONGESTION,
         )
 
@@ -506,7 +511,8 @@ class Agent:
         return {"mission": self.mission, "drone": self.id}
 
     def _report(self, done: bool) -> None:
-        body = {**self._signature(), "time": self.stats.clock, "done": done, "published": self.published}
+        body = {"kind": "report", **self._signature(), "time": self.stats.clock, "done": done}
+        body["published"] = self.published
         if done and self.declaration is not None:
             # the declaration again: the world may see this report first, and must not take "done" without it
             body["declared"] = self.declaration

@@ -56,6 +56,7 @@ from comms.options import (
 )
 from comms.options import probe_endpoint as _probe
 from comms.options import split_endpoint as _split_endpoint
+from comms.protocol import MAX_MISSION
 from comms.zenoh_bus import make_config
 from swarm.options import param_flags, params_from_args, real
 
@@ -70,6 +71,11 @@ WRONG_KEY_ENV: Final = "SWARM_SEARCH_WRONG_KEY"
 def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``launch``."""
     add_mission_arguments(parser)
+    # two launches on one network must not share an id (they would answer each other's drones)
+    parser.set_defaults(mission=None)
+    for action in parser._actions:
+        if action.dest == "mission":
+            action.help = "mission id (u32; default: drawn at random, given in the JSON and the join line)"
     add_max_lead_argument(parser)
     add_peer_arguments(parser)
     parser.add_argument(
@@ -260,6 +266,8 @@ def plan_launch(args: argparse.Namespace) -> LaunchPlan:
 
     Raises ValueError naming the option at fault.
     """
+    if args.mission is None:
+        args.mission = secrets.randbelow(MAX_MISSION + 1)
     no_key = argparse.Namespace(**{**vars(args), "key_file": None, "key_env": None, "insecure": True})
     mission_from_args(no_key)  # the mission's checks; the key is launch's own business
     for option, drone in (("--kill-drone", args.kill_drone), ("--wrong-key-drone", args.wrong_key_drone)):

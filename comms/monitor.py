@@ -181,7 +181,7 @@ class Monitor:
         challenge = secrets.token_hex(16)
         replies = self._session.get(
             world_key(self.mission, "run"),
-            payload=seal({"mission": self.mission, "challenge": challenge}, None),
+            payload=seal({"kind": "run", "mission": self.mission, "challenge": challenge}, None),
             target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout,
@@ -190,7 +190,7 @@ class Monitor:
             answer = (
                 None
                 if reply.ok is None
-                else unseal_from(reply.ok.payload.to_bytes(), self.base_key, self.mission, None)
+                else unseal_from(reply.ok.payload.to_bytes(), self.base_key, self.mission, None, "run-reply")
             )
             run = None if answer is None or answer.get("challenge") != challenge else answer.get("run")
             if isinstance(run, str) and len(run) == 32:
@@ -284,7 +284,7 @@ class Monitor:
         elif source in CHANNELS:
             self._take_message(source, key, sample.payload.to_bytes())
         elif source == "status":
-            status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None)
+            status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None, "status")
             if status is None:
                 self.rejected["bad_status"] += 1
             else:
@@ -329,7 +329,7 @@ class Monitor:
         if parsed is None:
             return
         drone = parsed.drone
-        obj = unseal_from(data, self.key, self.mission, drone)
+        obj = unseal_from(data, self.key, self.mission, drone, what)
         if obj is None:
             self.rejected["bad_control"] += 1
             return

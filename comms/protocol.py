@@ -215,10 +215,19 @@ def run_key(key: bytes, run: bytes) -> bytes:
     return hmac.new(key, b"swarm-search run v1" + run, hashlib.sha256).digest()
 
 
-def unseal_from(data: bytes, key: bytes | None, mission: int, drone: int | None) -> dict[str, Any] | None:
-    """:func:`unseal`, and None unless the object names ``mission`` and ``drone`` (None: any drone or none)."""
+def unseal_from(
+    data: bytes, key: bytes | None, mission: int, drone: int | None, kind: str | None = None
+) -> dict[str, Any] | None:
+    """:func:`unseal`, and None unless the object names ``mission``, ``drone`` (None: any drone or none) and
+    is of ``kind`` (its ``kind`` field: ``start``, ``scan-reply``, ``declare``, ``status``...).
+
+    Every sealed object says what it is, so that an authentic object cannot stand for another: a drone's
+    own query echoed back as the world's reply, or its report put on the status key.
+    """
     obj = unseal(data, key)
     if obj is None or obj.get("mission") != mission or (drone is not None and obj.get("drone") != drone):
+        return None
+    if kind is not None and obj.get("kind") != kind:
         return None
     return obj
 
@@ -268,6 +277,7 @@ def report_from_json(obj: dict[str, Any]) -> ScanReport:
     return ScanReport(scan=scan, cells=cells)
 
 
-def reply_to(mission: int, drone: int, request: dict[str, Any], answer: dict[str, Any]) -> dict[str, Any]:
-    """The reply to ``request``: ``answer``, naming mission, drone and the request's ``req``."""
-    return {**answer, "mission": mission, "drone": drone, "req": request["req"]}
+def reply_to(mission: int, drone: int, what: str, request: dict[str, Any], answer: dict[str, Any]) -> dict[str, Any]:
+    """The reply to the ``what`` query ``request``: ``answer``, of kind ``<what>-reply``, naming mission, drone
+    and the request's ``req``."""
+    return {**answer, "kind": f"{what}-reply", "mission": mission, "drone": drone, "req": request["req"]}

@@ -62,6 +62,8 @@ from swarm.world import Mission, verdict
 
 BARRIER_WAIT: Final = 5.0
 """Wall seconds the start barrier waits, from the first drone heard, for drones never heard."""
+STATUS_COPIES: Final = 5
+"""How many times the world puts its status (a drone takes the first that checks)."""
 SILENCE: Final = 10.0
 """Wall seconds without a message the key authenticates after which a drone is treated as gone."""
 JUDGE_GRACE: Final = 10.0
@@ -169,7 +171,7 @@ class WorldService:
         A start query is sealed under the mission's key and carries the drone's ``challenge``; every other
         query under the run's. A rejected query is counted in :attr:`rejected` and changes nothing else.
         """
-        obj = unseal_from(data, self.key if what == "start" else self.run_key, mission, drone)
+        obj = unseal_from(data, self.key if what == "start" else self.run_key, mission, drone, kind=what)
         req = None if obj is None else obj.get("req")
         if not isinstance(req, int) or isinstance(req, bool) or req <= self.last_request[drone]:
             self.rejected += 1
@@ -479,17 +481,18 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                     busy = True
                     del held_starts[i]
                     with query:
-                        reply = reply_to(mission, i, request, service.start(i, request))
+                        reply = reply_to(mission, i, "start", request, service.start(i, request))
                         query.reply(world_key(mission, "start", i), seal(reply, key))
             while (query := runs.try_recv()) is not None:
                 busy = True
                 with query:
-                    asked = unseal_from(_query_bytes(query), None, mission, None)
+                    asked = unseal_from(_query_bytes(query), None, mission, None, kind="run")
                     answer = None if asked is None else service.run_reply(asked)
                     if answer is None:
                         service.rejected += 1
                     else:
-                        query.reply(world_key(mission, "run"), seal({**answer, "mission": mission}, key))
+                        reply = {**answer, "kind": "run-reply", "mission": mission}
+                        query.reply(world_key(mission, "run"), seal(reply, key))
             for what, queryables in steps.items():
                 for i, queryable in enumerate(queryables):
                     while (query := queryable.try_recv()) is not None:
@@ -515,7 +518,7 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                     busy = True
                     _, _, what, request, query = queue.popleft()
                     with query:
-                        reply = reply_to(mission, i, request, service.step(i, what, request))
+                        reply = reply_to(mission, i, what, request, service.step(i, what, request))
                         query.reply(world_key(mission, what, i), seal(reply, service.run_key))
             for what, subscriber in controls.items():
                 while (sample := subscriber.try_recv()) is not None:
@@ -524,7 +527,7 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                     obj = (
                         None
                         if drone is None
-                        else unseal_from(sample.payload.to_bytes(), service.run_key, mission, drone)
+                        else unseal_from(sample.payload.to_bytes(), service.run_key, mission, drone, kind=what)
                     )
                     try:
                         if drone is None or obj is None:
@@ -553,8 +556,12 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         for _, query in held_starts.values():
             with query:
                 pass
-        status.update(forced=force, mission=mission)
-        session.put(world_key(mission, "status"), seal(status, service.run_key), congestion_control=CONTROL_CONGESTION)
+        status.update(forced=force, mission=mission, kind="status")
+        # put a few times: a flood of forged statuses on the key cannot push every copy out of a drone's queue
+        sealed = seal(status, service.run_key)
+        for _ in range(STATUS_COPIES):
+            session.put(world_key(mission, "status"), sealed, congestion_control=CONTROL_CONGESTION)
+            time.sleep(0.05)
         # the put is asynchronous: give it time to leave before the session closes
         time.sleep(0.2)
     return status

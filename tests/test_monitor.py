@@ -54,7 +54,7 @@ def world_run(session: zenoh.Session, mission: int) -> Iterator[None]:
     def answer(query: zenoh.Query) -> None:
         asked = unseal_from(query.payload.to_bytes() if query.payload else b"", None, mission, None)
         if asked is not None:
-            reply = {"mission": mission, "challenge": asked.get("challenge"), "run": RUN.hex()}
+            reply = {"kind": "run-reply", "mission": mission, "challenge": asked.get("challenge"), "run": RUN.hex()}
             query.reply(world_key(mission, "run"), seal(reply, KEY))
 
     with session.declare_queryable(world_key(mission, "run"), answer):

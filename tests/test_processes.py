@@ -101,7 +101,7 @@ def test_world_serves_only_authentic_fresh_queries_and_a_forgery_changes_nothing
     service = WorldService(SearchParams(b=40, a=3.0), seed=5, n_drones=3, target=None, key=key, clock=lambda: now[0])
     run = service.run_key
     assert run is not None and run != key and len(service.run) == 16
-    query = {"mission": 9, "drone": 1, "req": 1, "x": 3, "y": 4, "n": 1, "time": 0.0}
+    query = {"kind": "scan", "mission": 9, "drone": 1, "req": 1, "x": 3, "y": 4, "n": 1, "time": 0.0}
     assert service.request(1, "scan", seal(query, run), 9) == query
     assert service.request(1, "scan", seal(query, run), 9) is None  # replayed: req does not grow
     assert service.request(1, "scan", seal({**query, "req": 2}, other), 9) is None  # forged
@@ -110,12 +110,13 @@ def test_world_serves_only_authentic_fresh_queries_and_a_forgery_changes_nothing
     assert service.request(1, "scan", seal({**query, "req": 5, "mission": 8}, run), 9) is None  # another mission
     assert service.request(1, "scan", seal({**query, "req": True}, run), 9) is None
     assert service.request(1, "scan", b"garbage", 9) is None
-    start = {"mission": 9, "drone": 2, "req": 1}
+    start = {"kind": "start", "mission": 9, "drone": 2, "req": 1}
     assert service.request(2, "start", seal(start, key), 9) is None  # a start needs its challenge
     assert service.request(2, "start", seal({**start, "challenge": "a" * 32}, run), 9) is None  # under the key
-    assert service.rejected == 9 and service.last_request[1] == 1
+    assert service.request(1, "scan", seal({**query, "req": 9, "kind": "sync"}, run), 9) is None  # another kind
+    assert service.rejected == 10 and service.last_request[1] == 1
     assert set(service.contact) == {1}  # no rejected query counted as contact
-    assert service.request(1, "scan", seal({**query, "req": 6}, run), 9) is not None
+    assert service.request(1, "scan", seal({**query, "req": 10}, run), 9) is not None
     # the run's nonce is given with a fresh challenge; the start reply repeats the drone's
     assert service.request(2, "start", seal({**start, "challenge": "b" * 32}, key), 9) is not None
     reply = service.start(2, {"challenge": "b" * 32, "team": service.team})

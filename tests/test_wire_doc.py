@@ -494,7 +494,9 @@ def test_the_sealed_json_example() -> None:
     assert hmac.new(key, body, hashlib.sha256).digest() == tag
     obj = json.loads(body)
     assert seal(obj, key) == body + tag and len(body + tag) == int(re.search(r"the (\d+)-byte", example)[1])  # type: ignore[index]
-    assert unseal_from(body + tag, key, 7, 2) == obj == {"mission": 7, "drone": 2, "x": 41, "y": 61, "time": 17.0}
+    assert unseal_from(body + tag, key, 7, 2, "declare") == obj
+    assert obj == {"kind": "declare", "mission": 7, "drone": 2, "x": 41, "y": 61, "time": 17.0}
+    assert unseal_from(body + tag, key, 7, 2, "report") is None  # an authentic object of another kind
 
 
 def test_every_documented_key_is_the_implementations() -> None:
