@@ -135,7 +135,9 @@ def test_base_port_puts_the_world_and_the_agents_on_known_ports() -> None:
     assert report["drones"][2]["accepted"] == 0
     assert [drone["trusted"] for drone in report["world_drones"]] == [True, True, False]
     first = err.splitlines()[0]
-    assert first.startswith(f"launch: world listening on {world} (join with: swarm-search monitor --mission 1")
+    # the mission id is drawn at random (two launches on one network must not share one): the report names it
+    assert first.startswith(f"launch: world listening on {world} (join with: swarm-search monitor --mission ")
+    assert f"--mission {report['mission']} " in first
     assert "--key-out" in first  # the generated key was not saved: the line says how to save it
 
 
