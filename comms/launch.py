@@ -472,7 +472,9 @@ def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict
                         victim.process.wait()
                         spawn_agent(args.kill_drone, restart=True)
                         report["restarted"] = {"drone": args.kill_drone, "after": time.monotonic() - began}
-                dead = [c for c in agents.values() if c is not killed and c.process.poll() not in (None, 0)]
+                # a drone given the wrong key may give up on the start it never gets: that is the fault injected
+                intruder = agents.get(args.wrong_key_drone) if args.wrong_key_drone is not None else None
+                dead = [c for c in agents.values() if c not in (killed, intruder) and c.process.poll() not in (None, 0)]
                 if dead:
                     error = f"{dead[0].name} exited early with {dead[0].process.returncode}: {dead[0].stderr_tail()}"
                     break
