@@ -62,6 +62,7 @@ from envs import ThreatSearchEnv, rollout
 from swarm import SearchParams
 from swarm.fusion import Fusion, centralised_logodds
 from swarm.policies import team_policy_kwargs
+from swarm.scanmodel import scan_model
 from swarm.threatmap import ThreatMap, scan_evidence
 
 PARAMS = SearchParams()
@@ -107,7 +108,7 @@ def _stats(sizes: list[int], n_drones: int, sim_time: float) -> dict[str, float]
 def _v1_bytes(message: Message) -> int:
     """The version-1 size of a PHASE's evidence: the map cells its batch changes, 12 bytes each."""
     (batch,) = message.batches
-    evidence = scan_evidence(ThreatMap(PARAMS).model, batch.position, batch.scans, batch.detections)
+    evidence = scan_evidence(scan_model(PARAMS), batch.position, batch.scans, batch.detections)
     changed = int(np.count_nonzero(evidence.window)) + len(evidence.far_cells)
     return V1_HEADER + V1_CELL * changed + V1_TAG
 

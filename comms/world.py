@@ -230,7 +230,7 @@ class WorldService:
         of those can be granted, knowing every message made before its end (conservative
         synchronisation). The drones whose steps end earliest are always granted: it never deadlocks.
         """
-        others = [i for i in self._awaited(live, seen) if i != drone and not self.drones[i].done]
+        others = [i for i in self.awaited(live, seen) if i != drone and not self.drones[i].done]
         return min((pending.get(i, self.drones[i].clock) for i in others), default=math.inf)
 
     def declared_by(self) -> float:
@@ -254,7 +254,7 @@ class WorldService:
 
         The slowest drone's own request is always within it, so holding the others never deadlocks.
         """
-        searching = [i for i in self._awaited(live, seen) if not self.drones[i].done and i not in self.joining]
+        searching = [i for i in self.awaited(live, seen) if not self.drones[i].done and i not in self.joining]
         return min((self.drones[i].clock for i in searching), default=math.inf) + self.max_lead
 
     def scan(self, drone: int, request: dict[str, Any]) -> dict[str, Any]:
@@ -311,7 +311,7 @@ class WorldService:
         key rejects. The status reports the gone drones (``gone`` per drone).
         """
         p = self.params
-        waiting = [i for i in self._awaited(live, seen) if not self.drones[i].done]
+        waiting = [i for i in self.awaited(live, seen) if not self.drones[i].done]
         if self.declarations:
             first = min(self.declarations)
             ahead = pending or {}
@@ -352,9 +352,6 @@ class WorldService:
             ):
                 out.append(i)
         return out
-
-    def _awaited(self, live: set[int], seen: set[int]) -> list[int]:
-        return self.awaited(live, seen)
 
     def ready(self) -> bool:
         """Whether the start queries are answered: every drone not allowed to be late has been heard (so
