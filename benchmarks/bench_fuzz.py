@@ -463,7 +463,7 @@ def _valid_control(kind: str, drone: int, req: int, rng: np.random.Generator) ->
         body: dict[str, Any] = {**signature, "time": clock, "done": bool(rng.integers(2)), "published": 3}
         if rng.integers(2):
             body["declared"] = {**cell, "time": clock}
-        return {**body, "sent": 10, "received": 20, "accepted": 18, "rejected": 2, "full_rings": 0}
+        return {**body, "sent": 10, "received": 20, "accepted": 18, "rejected": 2, "overflowed": 0}
     return {"kind": "run", "mission": MISSION, "challenge": CHALLENGE}  # run
 
 
@@ -485,7 +485,7 @@ _FIELD_NAMES = (
     "received",
     "accepted",
     "rejected",
-    "full_rings",
+    "overflowed",
     "extra",
 )
 

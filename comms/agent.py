@@ -30,6 +30,8 @@ import numpy as np
 import zenoh
 
 from comms.auth import admitted
+from comms.codec import DecodeError, authenticate
+from comms.intake import Intake, Refused
 from comms.message import Kind, Message, Phase
 from comms.options import add_agent_arguments, exit_on_sigterm, mission_from_args, parse_command
 from comms.peer import DronePeer, Outgoing
@@ -54,13 +56,11 @@ QUERY_TIMEOUT: Final = 30.0
 JOIN_TIMEOUT: Final = 15.0
 """Seconds an agent waits for the world and its peers at start."""
 
-STATUS_RING: Final = 4096
-"""Capacity of the status subscription's queue: forged statuses flooding the key must not push the
-world's out before the drone drains it."""
+STATUS_QUEUE: Final = 16
+"""Authentic statuses kept until the drone looks (the world puts its status a few times); forged ones are
+dropped as they arrive and take no room."""
 STATUS_SETTLE: Final = 1.0
 """Wall seconds an agent still waits for the world's status once the world's token has gone."""
-EARLY_LIMIT: Final = 10_000
-"""Messages kept, at most, from before the run's key is known (more before the start is a flood)."""
 HEARTBEAT: Final = 1.0
 """Wall seconds between two reports of a drone that sends nothing else (a flight in real time), so that the
 world, which treats a silent drone as gone, knows it is there."""
@@ -105,8 +105,6 @@ class Agent:
         self.key: bytes | None = None
         """This run's key (:func:`comms.protocol.run_key`), learnt in the start exchange; every other message
         is tagged under it (None in an insecure mission)."""
-        self._early: list[bytes] = []
-        """What arrived before the run's key was known: heard once it is (a peer may start first)."""
         self.id: int = args.id
         self.mission: int = args.mission
         # every counter this drone puts on the wire starts at the wall-clock microsecond: the receivers keep
@@ -137,8 +135,11 @@ class Agent:
         self.last_action: Action | None = None
         self.last_flight: float | None = None
         self.world_gone = False
-        self.status_rejected = 0
+        self.statuses: Intake[zenoh.Sample, dict[str, Any]] = Intake(self._check_status, STATUS_QUEUE)
+        """The world's statuses, checked as they arrive."""
         self.replies_rejected = 0
+        self.other_mission: str | None = None
+        """Why the world of another mission (same id and key, another seed) refused this drone, if one did."""
         """World replies dropped: not authentic, or answering another request."""
         self.peers_seen: set[int] = set()
         self.peers_gone: set[int] = set()
@@ -161,17 +162,16 @@ class Agent:
     def run(self, conf: zenoh.Config, link_conf: zenoh.Config) -> AgentStats:
         """Join, search and wait for the status; ``link_conf`` opens the world link's session."""
         with contextlib.ExitStack() as stack:
-            self.bus = stack.enter_context(ZenohBus(conf, self.mission, self.id))
+            self.bus = stack.enter_context(ZenohBus(conf, self.mission, self.id, admit=self._admit))
             self.bus.set_keyframe_provider(self._keyframe)
             self.bus.set_copy_provider(self._copy)
             # the world link: a session of its own, since ZenohBus keeps its session to itself
             self.link = stack.enter_context(zenoh.open(link_conf))
-            ring = zenoh.handlers.RingChannel
-            self.status_sub = stack.enter_context(
-                self.link.declare_subscriber(world_key(self.mission, "status"), ring(STATUS_RING))
-            )
+            stack.enter_context(self.link.declare_subscriber(world_key(self.mission, "status"), self.statuses))
             self.world_alive = stack.enter_context(
-                self.link.liveliness().declare_subscriber(world_key(self.mission, "alive"), ring(16), history=True)
+                self.link.liveliness().declare_subscriber(
+                    world_key(self.mission, "alive"), zenoh.handlers.RingChannel(16), history=True
+                )
             )
             if self._join():
                 self._search()
@@ -188,6 +188,8 @@ class Agent:
             if self._receive():
                 return False
             if time.monotonic() > deadline:
+                if self.other_mission is not None:
+                    raise MissionRefused(f"only the world of another mission answered: {self.other_mission}")
                 raise TimeoutError("the world did not answer the start query")
             challenge = secrets.token_hex(16)
             start = self._query("start", {"team": self.team, "challenge": challenge}, timeout=5.0)
@@ -202,9 +204,6 @@ class Agent:
             raise MissionRefused(f"the world's start reply names no run: {run!r}")
         self.key = None if self.base_key is None else run_key(self.base_key, bytes.fromhex(run))
         self.peer.rekey(self.key)
-        early, self._early = self._early, []
-        for data in early:
-            self.peer.hear(data)
         self.position = (int(start["x"]), int(start["y"]))
         self.stats.clock = float(start.get("time", 0.0))
         # the world knows where this drone scanned last: an earlier run of it searched, then stopped
@@ -312,6 +311,10 @@ class Agent:
                 continue
             obj = unseal_from(reply.ok.payload.to_bytes(), key, self.mission, self.id, kind=f"{what}-reply")
             if obj is not None and obj.get("req") == req:
+                if obj.get("other_mission") is True:
+                    # the world of another mission under this id and key: ours may answer still
+                    self.other_mission = str(obj.get("refused"))
+                    continue
                 return obj
             self.replies_rejected += 1
 
@@ -334,26 +337,42 @@ class Agent:
 
     def _receive(self) -> bool:
         """Drain the bus (what arrives is held by the peer) and the world link; whether the mission is over."""
-        for _channel, _sender, data in self.bus.drain():
-            if self.key is None and self.base_key is not None:
-                if len(self._early) < EARLY_LIMIT:
-                    self._early.append(data)
-            else:
+        if not self._keyless():
+            # until the run's key is known, what the peers send waits in the bus (a peer may start first)
+            for _channel, _sender, data in self.bus.drain():
                 self.peer.hear(data)
-        while (sample := self.status_sub.try_recv()) is not None:
-            # in a keyed mission nothing is a status before the run's key is known (an untagged one is forged)
-            keyless = self.key is None and self.base_key is not None
-            status = None if keyless else unseal_from(sample.payload.to_bytes(), self.key, self.mission, None, "status")
-            if status is None:
-                self.status_rejected += 1
-            else:
-                self.stats.status = status
+        for status in self.statuses.drain():
+            self.stats.status = status
         while (sample := self.world_alive.try_recv()) is not None:
             self.world_gone = sample.kind == zenoh.SampleKind.DELETE
         peers = self.bus.peers()
         self.peers_gone |= self.peers_seen - peers
         self.peers_seen |= peers
         return self.stats.status is not None or self.world_gone
+
+    def _keyless(self) -> bool:
+        """Whether this drone is in a keyed mission but has not learnt the run's key yet (before its start)."""
+        return self.key is None and self.base_key is not None
+
+    def _admit(self, data: bytes) -> None:
+        """On the bus's callback thread: refuse a message the run's key does not authenticate. Before the key is
+        known nothing can be checked: what comes waits, bounded per sender, and is checked when heard."""
+        if self._keyless():
+            return
+        try:
+            authenticate(data, key=self.key, max_bytes=self.peer.decoder.max_bytes)
+        except DecodeError as error:
+            raise Refused(error.reason) from None
+
+    def _check_status(self, sample: zenoh.Sample) -> tuple[int, dict[str, Any]]:
+        """On the link's callback thread: the world's status if authentic under the run's key (in a keyed mission
+        nothing is a status before that key is known: an untagged one is forged)."""
+        if self._keyless():
+            raise Refused("before_start")
+        status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None, "status")
+        if status is None:
+            raise Refused("unauthentic")
+        return 0, status
 
     def _point(self, need: Any = None) -> None:
         """One of this drone's event points (the end of a scan or of a move), at its clock: take in what
@@ -504,7 +523,7 @@ class Agent:
             "received": self.bus.counters.messages_received,
             "accepted": decoder.accepted,
             "rejected": decoder.total_rejected + sum(self.bus.rejected.values()),
-            "full_rings": self.bus.full_rings,
+            "overflowed": self.bus.overflowed,
         }
 
     def _signature(self) -> dict[str, int]:
@@ -578,11 +597,12 @@ def agent_command(args: argparse.Namespace) -> int:
     finally:
         # printed on every way out (SIGTERM included), so launch can read the counters
         with contextlib.suppress(Exception):
-            line = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
+            line: dict[str, Any] = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
             line.update(published=agent.published)
             line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
             line.update(peers_gone=sorted(agent.peers_gone))
-            line.update(status_rejected=agent.status_rejected, replies_rejected=agent.replies_rejected)
+            status_rejected = sum(agent.statuses.rejected.values())
+            line.update(status_rejected=status_rejected, replies_rejected=agent.replies_rejected)
             line.update(keyframes_served=agent.keyframes_served)
             if agent.late:
                 line.update(late=True, caught_up=agent.caught_up)

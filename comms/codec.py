@@ -172,26 +172,19 @@ def encode(message: Message, key: bytes | None = None) -> bytes:
     return body if key is None else body + tag(key, body)
 
 
-def decode(
-    data: Buffer,
-    *,
-    b: int,
-    params: int | None = None,
-    max_bytes: int = DEFAULT_MAX_BYTES,
-    key: bytes | None = None,
-) -> Message:
-    """The message in ``data`` for a receiver on a ``b x b`` grid, or :class:`DecodeError` saying why not.
+def authenticate(data: Buffer, *, key: bytes | None, max_bytes: int = DEFAULT_MAX_BYTES) -> int:
+    """Check what :func:`decode` checks before the payload: length, version, kind, flags and, under ``key``,
+    the tag; the end of the payload, or :class:`DecodeError` saying why not.
 
-    ``params``, if given, is the receiver's parameter fingerprint (``params_mismatch`` otherwise);
-    ``max_bytes`` bounds the length before anything is read; ``key``, if given, is the mission's key:
-    the message must carry a valid tag under it. The message holds copies, so ``data`` can be reused.
+    The cheap part of decoding (one HMAC over the bytes at most, nothing allocated from the payload):
+    receivers run it as messages arrive, so that forged ones are dropped before they take any room.
     """
     size = len(data)
     if size > max_bytes:
         raise DecodeError("too_long", f"{size} bytes, at most {max_bytes} accepted")
     if size < HEADER_SIZE:
         raise DecodeError("too_short", f"{size} bytes, the header alone has {HEADER_SIZE}")
-    head, flags, mission, fingerprint, sender, origin, seq, time = _HEADER.unpack_from(data)
+    head, flags = data[0], data[1]
     if head >> 4 != VERSION:
         raise DecodeError("bad_version", f"version {head >> 4}, this decoder reads {VERSION}")
     kind = head & 0x0F
@@ -206,11 +199,32 @@ def decode(
     end = size - (TAG_SIZE if tagged else 0)
     if end < HEADER_SIZE:
         raise DecodeError("length_mismatch", f"{size} bytes cannot hold a header and a tag")
-    view = memoryview(data)
     if tagged:
         assert key is not None
+        view = memoryview(data)
         if not hmac.compare_digest(tag(key, view[:end]), bytes(view[end:size])):
             raise DecodeError("bad_tag", "the tag does not match the mission's key")
+    return end
+
+
+def decode(
+    data: Buffer,
+    *,
+    b: int,
+    params: int | None = None,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+    key: bytes | None = None,
+) -> Message:
+    """The message in ``data`` for a receiver on a ``b x b`` grid, or :class:`DecodeError` saying why not.
+
+    ``params``, if given, is the receiver's parameter fingerprint (``params_mismatch`` otherwise);
+    ``max_bytes`` bounds the length before anything is read; ``key``, if given, is the mission's key:
+    the message must carry a valid tag under it. The message holds copies, so ``data`` can be reused.
+    """
+    end = authenticate(data, key=key, max_bytes=max_bytes)
+    _, _, mission, fingerprint, sender, origin, seq, time = _HEADER.unpack_from(data)
+    kind = data[0] & 0x0F
+    view = memoryview(data)
     if not math.isfinite(time):
         raise DecodeError("bad_time", f"time {time}")
     if seq > SEQ_MAX:

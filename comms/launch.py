@@ -310,8 +310,8 @@ def join_hint(args: argparse.Namespace, plan: LaunchPlan) -> str:
 class _Child:
     name: str
     process: subprocess.Popen[bytes]
-    out: Any
-    err: Any
+    out: IO[bytes]
+    err: IO[bytes]
 
     def last_json(self) -> dict[str, Any] | None:
         self.out.seek(0)

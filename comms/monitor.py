@@ -59,7 +59,20 @@ from comms.auth import admitted
 from comms.codec import Decoder
 from comms.message import Kind, Message, Phase
 from comms.options import add_key_arguments, key_from_args
-from comms.protocol import control_key, run_key, seal, unseal_from, world_key
+from comms.protocol import (
+    ALIVE,
+    CHANNELS,
+    KEYFRAME,
+    ParsedKey,
+    alive_key,
+    control_key,
+    drone_key,
+    parse_key,
+    run_key,
+    seal,
+    unseal_from,
+    world_key,
+)
 from comms.recording import (
     FORMAT,
     PHASES,
@@ -71,17 +84,7 @@ from comms.recording import (
     format_outcome,
     format_view,
 )
-from comms.zenoh_bus import (
-    ALIVE,
-    CHANNELS,
-    KEYFRAME,
-    ParsedKey,
-    add_network_arguments,
-    alive_key,
-    config_from_args,
-    drone_key,
-    parse_key,
-)
+from comms.zenoh_bus import add_network_arguments, config_from_args
 from swarm.options import add_param_options, params_from_args
 from swarm.params import SearchParams
 
@@ -123,7 +126,7 @@ class Monitor:
         self.began = time.monotonic()
         self._stack: contextlib.ExitStack | None = None
         self._session: zenoh.Session | None = None
-        self._sources: list[tuple[str, zenoh.Subscriber]] = []
+        self._sources: list[tuple[str, zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]]] = []
         """What :meth:`poll` drains: (source, subscriber), the source a channel, ``declare``, ``report``,
         ``status``, :data:`~comms.zenoh_bus.ALIVE` or ``world``."""
         if record is not None:

@@ -233,17 +233,28 @@ def unseal_from(
 
 
 def team_of(args: argparse.Namespace, params: SearchParams) -> dict[str, Any]:
-    """What every drone of the mission must share: the parameters, the policy and its options (JSON).
+    """What every drone of the mission must share: the mission's seed, the parameters, the policy and its
+    options (JSON).
 
     The world compares an agent's with its own in the (authenticated) start exchange and refuses an
-    agent that differs; the world's status echoes it.
+    agent that differs; the world's status echoes it. An agent of another seed is of another mission
+    (:func:`other_mission`), which may share this one's id and key on the network.
     """
     return {
+        "seed": args.seed,
         "params": params.to_dict(),
         "policy": args.policy,
         "policy_kwargs": policy_kwargs_from_args(args),
         "lockstep": bool(getattr(args, "lockstep", False)),
     }
+
+
+def other_mission(mine: dict[str, Any], theirs: Any) -> str | None:
+    """None if the drone of :func:`team_of` ``theirs`` may be of the mission of ``mine``; else why not (its seed
+    differs: it is a drone of another mission run under the same id and key)."""
+    if "seed" not in mine or not isinstance(theirs, dict) or theirs.get("seed") == mine["seed"]:
+        return None
+    return f"it is of another mission (seed: mission {mine['seed']!r}, this drone {theirs.get('seed')!r})"
 
 
 def team_difference(mine: dict[str, Any], theirs: Any) -> str | None:

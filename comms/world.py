@@ -38,9 +38,13 @@ from typing import Any, Final
 import zenoh
 
 from comms.auth import admitted
+from comms.intake import Intake, Refused
 from comms.options import add_world_arguments, exit_on_sigterm, mission_from_args, parse_command
 from comms.protocol import (
+    alive_key,
     control_key,
+    other_mission,
+    parse_key,
     reply_to,
     report_json,
     run_key,
@@ -50,16 +54,14 @@ from comms.protocol import (
     unseal_from,
     world_key,
 )
-from comms.zenoh_bus import (
-    CONTROL_CONGESTION,
-    alive_key,
-    config_from_args,
-    parse_key,
-)
+from comms.zenoh_bus import CONTROL_CONGESTION, config_from_args
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.world import Mission, verdict
 
+QUERY_QUEUE: Final = 64
+"""Authentic queries of one kind a drone may have waiting (it has one at a time; more are replays the world
+drops in its loop)."""
 BARRIER_WAIT: Final = 5.0
 """Wall seconds the start barrier waits, from the first drone heard, for drones never heard."""
 STATUS_COPIES: Final = 5
@@ -133,6 +135,8 @@ class WorldService:
         self.declarations: list[tuple[float, int, Cell]] = []
         self.rejected = 0
         """Control messages and queries dropped (bad tag, bad payload, unknown drone)."""
+        self.foreign = 0
+        """Start queries of drones of another mission sharing this one's id and key (:func:`other_mission`)."""
         self.last_request = [-1] * n_drones
         """Per drone, the ``req`` of its latest accepted start or scan query."""
         self.refused: set[int] = set()
@@ -165,15 +169,26 @@ class WorldService:
             self.joining.add(drone)
         return start
 
+    def authentic(self, drone: int, what: str, data: bytes, mission: int) -> dict[str, Any] | None:
+        """The ``what`` message ``data`` of ``drone`` if its seal checks, else None; changes nothing.
+
+        A start query is sealed under the mission's key; every other query and control under the run's.
+        Pure, so that it can run as messages arrive, on another thread (:class:`comms.intake.Intake`).
+        """
+        return unseal_from(data, self.key if what == "start" else self.run_key, mission, drone, kind=what)
+
     def request(self, drone: int, what: str, data: bytes, mission: int) -> dict[str, Any] | None:
         """The ``what`` query ``data`` of ``drone``, if authentic and newer than the last; else None.
 
-        A start query is sealed under the mission's key and carries the drone's ``challenge``; every other
-        query under the run's. A rejected query is counted in :attr:`rejected` and changes nothing else.
+        A start query carries the drone's ``challenge``. A rejected query is counted in :attr:`rejected` and
+        changes nothing else.
         """
-        obj = unseal_from(data, self.key if what == "start" else self.run_key, mission, drone, kind=what)
+        return self.accept(drone, what, self.authentic(drone, what, data, mission))
+
+    def accept(self, drone: int, what: str, obj: dict[str, Any] | None) -> dict[str, Any] | None:
+        """The authentic ``what`` query ``obj`` of ``drone`` (see :meth:`authentic`) if newer than the last."""
         req = None if obj is None else obj.get("req")
-        if not isinstance(req, int) or isinstance(req, bool) or req <= self.last_request[drone]:
+        if obj is None or not isinstance(req, int) or isinstance(req, bool) or req <= self.last_request[drone]:
             self.rejected += 1
             return None
         if what == "start" and not _is_challenge(obj.get("challenge")):
@@ -293,7 +308,7 @@ class WorldService:
         # counters only, integers only: the status carries them, and must stay a control object
         view.report = {
             k: obj[k]
-            for k in ("sent", "received", "rejected", "accepted", "full_rings")
+            for k in ("sent", "received", "rejected", "accepted", "overflowed")
             if isinstance(obj.get(k), int) and not isinstance(obj[k], bool)
         }
 
@@ -386,6 +401,7 @@ class WorldService:
                 for i, view in enumerate(self.drones)
             ],
             "rejected": self.rejected,
+            "foreign": self.foreign,
             "team": self.team,
         }
 
@@ -427,23 +443,41 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
     """Serve ``service`` on a session opened with ``conf`` until the mission is decided; its status."""
     ring = zenoh.handlers.RingChannel
     n = len(service.drones)
+
+    # every query and control is checked as it arrives (its seal under the key it needs): what fails is
+    # counted and dropped there, so forged ones never take a real one's place in a queue
+    def queries(what: str, drone: int) -> Intake[zenoh.Query, tuple[dict[str, Any], zenoh.Query]]:
+        def check(query: zenoh.Query) -> tuple[int, tuple[dict[str, Any], zenoh.Query]]:
+            obj = service.authentic(drone, what, _query_bytes(query), mission)
+            if obj is None:
+                raise Refused(f"{what}_query")
+            return drone, (obj, query)
+
+        return Intake(check, QUERY_QUEUE)
+
+    def controls_of(what: str) -> Intake[zenoh.Sample, tuple[int, dict[str, Any]]]:
+        def check(sample: zenoh.Sample) -> tuple[int, tuple[int, dict[str, Any]]]:
+            drone = _drone_of(str(sample.key_expr), n)
+            obj = None if drone is None else service.authentic(drone, what, sample.payload.to_bytes(), mission)
+            if drone is None or obj is None:
+                raise Refused(what)
+            return drone, (drone, obj)
+
+        return Intake(check)
+
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(zenoh.open(conf))
-        starts = [
-            stack.enter_context(session.declare_queryable(world_key(mission, "start", i), ring(64))) for i in range(n)
-        ]
+        starts = [queries("start", i) for i in range(n)]
+        steps = {what: [queries(what, i) for i in range(n)] for what in ("scan", "sync")}
+        for what, query_intakes in (("start", starts), *steps.items()):
+            for i, query_intake in enumerate(query_intakes):
+                stack.enter_context(session.declare_queryable(world_key(mission, what, i), query_intake))
         runs = stack.enter_context(session.declare_queryable(world_key(mission, "run"), ring(64)))
         held_starts: dict[int, tuple[dict[str, Any], zenoh.Query]] = {}
-        steps = {
-            what: [
-                stack.enter_context(session.declare_queryable(world_key(mission, what, i), ring(64))) for i in range(n)
-            ]
-            for what in ("scan", "sync")
-        }
-        controls = {
-            what: stack.enter_context(session.declare_subscriber(control_key(mission, "*", what), ring(4096)))
-            for what in ("declare", "report")
-        }
+        controls = {what: controls_of(what) for what in ("declare", "report")}
+        for what, control_intake in controls.items():
+            stack.enter_context(session.declare_subscriber(control_key(mission, "*", what), control_intake))
+        intakes: list[Intake[Any, Any]] = [*starts, *steps["scan"], *steps["sync"], *controls.values()]
         alive = stack.enter_context(
             session.liveliness().declare_subscriber(alive_key(mission, "*"), ring(1024), history=True)
         )
@@ -461,10 +495,21 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
             # starts are the barrier: no drone begins before the whole team has been heard (and so has
             # subscribed), but for a drone allowed to be late, which catches up on the others' logs when it
             # joins; a query left without a reply is finalized: its requester stops waiting
-            for i, queryable in enumerate(starts):
-                while (query := queryable.try_recv()) is not None:
+            for i, intake in enumerate(starts):
+                for obj, query in intake.drain():
                     busy = True
-                    request = service.request(i, "start", _query_bytes(query), mission)
+                    foreign = other_mission(service.team, obj.get("team"))
+                    if foreign is not None and isinstance(obj.get("req"), int):
+                        # a drone of another mission under this id and key: told so, and nothing here changes
+                        # (not its request number, not the drone's presence), so this mission's drone i goes on
+                        with query:
+                            refusal = {"refused": foreign, "other_mission": True, "challenge": obj.get("challenge")}
+                            query.reply(
+                                world_key(mission, "start", i), seal(reply_to(mission, i, "start", obj, refusal), key)
+                            )
+                        service.foreign += 1
+                        continue
+                    request = service.accept(i, "start", obj)
                     if request is None:
                         with query:
                             pass
@@ -488,13 +533,13 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                     if answer is None:
                         service.rejected += 1
                     else:
-                        reply = {**answer, "kind": "run-reply", "mission": mission}
-                        query.reply(world_key(mission, "run"), seal(reply, key))
-            for what, queryables in steps.items():
-                for i, queryable in enumerate(queryables):
-                    while (query := queryable.try_recv()) is not None:
+                        run_reply = {**answer, "kind": "run-reply", "mission": mission}
+                        query.reply(world_key(mission, "run"), seal(run_reply, key))
+            for what, step_intakes in steps.items():
+                for i, intake in enumerate(step_intakes):
+                    for obj, query in intake.drain():
                         busy = True
-                        request = service.request(i, what, _query_bytes(query), mission)  # counts a rejection
+                        request = service.accept(i, what, obj)  # counts a rejection
                         try:
                             if request is not None:
                                 held[i].append((*service.check_step(i, what, request), what, request, query))
@@ -517,27 +562,19 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                     with query:
                         reply = reply_to(mission, i, what, request, service.step(i, what, request))
                         query.reply(world_key(mission, what, i), seal(reply, service.run_key))
-            for what, subscriber in controls.items():
-                while (sample := subscriber.try_recv()) is not None:
+            for what, control_intake in controls.items():
+                for drone, obj in control_intake.drain():
                     busy = True
-                    drone = _drone_of(str(sample.key_expr), n)
-                    obj = (
-                        None
-                        if drone is None
-                        else unseal_from(sample.payload.to_bytes(), service.run_key, mission, drone, kind=what)
-                    )
                     try:
-                        if drone is None or obj is None:
-                            raise ValueError("not a control message of this mission")
                         service.heard(drone)
                         (service.declare if what == "declare" else service.report)(drone, obj)
                     except (ValueError, KeyError, TypeError):
                         service.rejected += 1
             while (sample := alive.try_recv()) is not None:
-                drone = _drone_of(str(sample.key_expr), n)
-                if drone is not None:
-                    (live.add if sample.kind == zenoh.SampleKind.PUT else live.discard)(drone)
-                    seen.add(drone)
+                token_of = _drone_of(str(sample.key_expr), n)
+                if token_of is not None:
+                    (live.add if sample.kind == zenoh.SampleKind.PUT else live.discard)(token_of)
+                    seen.add(token_of)
             if service.declarations and judge_by is None:
                 judge_by = time.monotonic() + JUDGE_GRACE
             # every drone that joined has gone: nobody is left to declare
@@ -553,7 +590,8 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         for _, query in held_starts.values():
             with query:
                 pass
-        status.update(forced=force, mission=mission, kind="status")
+        arrivals = sum(sum(intake.rejected.values()) + intake.overflowed for intake in intakes)
+        status.update(forced=force, mission=mission, kind="status", rejected=status["rejected"] + arrivals)
         # put a few times: a flood of forged statuses on the key cannot push every copy out of a drone's queue
         sealed = seal(status, service.run_key)
         for _ in range(STATUS_COPIES):

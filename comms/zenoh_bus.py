@@ -6,9 +6,11 @@ The bytes are the codec's (:func:`comms.codec.encode`), the same ones the in-pro
 queryable and its liveliness token. Anything else that arrives is counted in :attr:`ZenohBus.rejected`
 and dropped.
 
-A :class:`ZenohBus` is driven by its owner's loop: Zenoh's threads only put what arrives into ring
-buffers, and :meth:`ZenohBus.drain` takes it out (and answers keyframe queries) on the owner's
-thread, so a step sees a well-defined batch and the owner's state is never touched concurrently::
+A :class:`ZenohBus` is driven by its owner's loop: what arrives is checked on zenoh-python's callback
+thread (the key, and the owner's ``admit``, e.g. the message's tag) and queued per origin
+(:class:`comms.intake.Intake`), and :meth:`ZenohBus.drain` takes it out (and answers keyframe queries) on
+the owner's thread, so a step sees a well-defined batch and the owner's state is never touched
+concurrently::
 
     conf = make_config(listen=["tcp/127.0.0.1:7447"], multicast_scouting=False)
     with ZenohBus(conf, mission=7, drone_id=0) as bus:
@@ -33,6 +35,7 @@ from typing import Final
 import zenoh
 
 from comms.bus import LinkCounters
+from comms.intake import Intake, Refused
 from comms.peer import Channel
 from comms.protocol import (
     ALIVE,
@@ -92,7 +95,7 @@ def make_config(
     if config_file is not None:
         check_input_file("config_file", config_file, MAX_CONFIG_BYTES)
         try:
-            conf = zenoh.Config.from_file(str(config_file))
+            conf: zenoh.Config = zenoh.Config.from_file(str(config_file))
         except zenoh.ZError as error:
             raise ValueError(f"config_file={config_file}: {_zenoh_message(error)}") from None
     else:
@@ -187,7 +190,9 @@ def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     for option, name, values in (("-l/--listen", "listen", args.listen), ("-e/--connect", "connect", args.connect)):
         for value in values:
             try:
-                make_config(mode=None, **{name: [value]})
+                make_config(
+                    mode=None, listen=[value] if name == "listen" else (), connect=[value] if name == "connect" else ()
+                )
             except ValueError as error:
                 raise ValueError(f"{option}={value}: {str(error).split(': ', 1)[-1]}") from None
     for item in args.cfg:
@@ -215,9 +220,11 @@ class ZenohBus:
     exception is raised. A peer sees the token go at once when the bus is left, or after Zenoh's
     lease (10 s by default) when the process dies on a silent link.
 
-    Not thread-safe: one thread calls the methods. Each subscription keeps the newest ``queue``
-    samples between two drains and drops older ones; Zenoh does not report them, so :attr:`full_rings`
-    counts the drains that found a ring full.
+    Not thread-safe: one thread calls the methods. Each sample is checked as it arrives: its key must be
+    one of this mission's data keys of another drone, and ``admit(data)``, if given, must not raise
+    :class:`~comms.intake.Refused` (the owner's check, e.g. the tag under the run's key: forged samples are
+    then dropped before they take any room). What passes waits in a queue of ``queue`` samples per channel
+    and sending drone; a sample arriving at a full queue is dropped and counted in :attr:`overflowed`.
     Samples from this drone's own session are not delivered; samples that other sessions put on
     this drone's id are dropped and counted as ``"own_id"``: another process uses the same id.
     """
@@ -229,6 +236,7 @@ class ZenohBus:
         drone_id: int | None,
         channels: Sequence[Channel] = CHANNELS,
         queue: int = 4096,
+        admit: Callable[[bytes], None] | None = None,
     ) -> None:
         if drone_id is not None:
             check_id("drone_id", drone_id, MAX_DRONE)
@@ -246,27 +254,37 @@ class ZenohBus:
         self.channels: tuple[Channel, ...] = channels
         """Channels received by :meth:`drain`."""
         self.queue: int = queue
-        """Capacity of each receive ring."""
+        """Capacity of each channel's queue per sending drone."""
+        self.admit: Callable[[bytes], None] | None = admit
+        """The owner's check of each sample's payload, on the callback thread (raises ``Refused``)."""
         self.counters: LinkCounters = LinkCounters()
         """Messages and bytes sent (publications, keyframe replies) and received (drained, keyframes);
         ``messages_lost`` stays 0, as Zenoh does not report what it drops."""
-        self.rejected: collections.Counter[str] = collections.Counter()
-        """What arrived and was dropped, by reason: ``bad_key`` (not one of this mission's keys),
-        ``own_id`` (another session on this drone's id), ``not_put`` (a delete sample on a data key),
-        ``reply_failed`` (Zenoh refused a keyframe reply), ``bad_query`` (a keyframe query naming no valid
-        other drone)."""
-        self.full_rings: int = 0
-        """Drains in which a subscription gave a whole ring (``queue`` samples): its ring was full, so
-        Zenoh may have dropped older samples (it does not say how many). Drain more often, or raise ``queue``."""
-        self._provider: Callable[[], bytes] | None = None
+        self._rejected: collections.Counter[str] = collections.Counter()
+        self._intake: Intake[zenoh.Sample, tuple[Channel, int, bytes]] = Intake(self._check, queue)
+        self._provider: Callable[[], bytes | None] | None = None
         self._copy_provider: Callable[[int], bytes | None] | None = None
         self._stack: contextlib.ExitStack | None = None
         self._session: zenoh.Session | None = None
-        self._subscribers: list[tuple[Channel, zenoh.Subscriber]] = []
+        self._subscribers: list[zenoh.Subscriber[None]] = []
         self._publishers: dict[str, zenoh.Publisher] = {}
-        self._liveliness: zenoh.Subscriber | None = None
-        self._queryable: zenoh.Queryable | None = None
+        self._liveliness: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
+        self._queryable: zenoh.Queryable[zenoh.Handler[zenoh.Query]] | None = None
         self._peers: set[int] = set()
+
+    @property
+    def rejected(self) -> collections.Counter[str]:
+        """What arrived and was dropped, by reason: ``bad_key`` (not one of this mission's keys),
+        ``own_id`` (another session on this drone's id), ``not_put`` (a delete sample on a data key),
+        ``reply_failed`` (Zenoh refused a keyframe reply), ``bad_query`` (a keyframe query naming no valid
+        other drone), and the reasons of the owner's ``admit``."""
+        return self._rejected + self._intake.rejected
+
+    @property
+    def overflowed(self) -> int:
+        """Samples dropped because their channel's queue for their sender was full (``queue`` samples waiting):
+        drain more often, or raise ``queue``."""
+        return self._intake.overflowed
 
     @property
     def rejected_keys(self) -> int:
@@ -302,9 +320,9 @@ class ZenohBus:
         ring = zenoh.handlers.RingChannel
         for channel in self.channels:
             subscriber = session.declare_subscriber(
-                drone_key(self.mission, "*", channel), ring(self.queue), allowed_origin=zenoh.Locality.REMOTE
+                drone_key(self.mission, "*", channel), self._intake, allowed_origin=zenoh.Locality.REMOTE
             )
-            self._subscribers.append((channel, stack.enter_context(subscriber)))
+            self._subscribers.append(stack.enter_context(subscriber))
         self._liveliness = stack.enter_context(
             session.liveliness().declare_subscriber(alive_key(self.mission, "*"), ring(self.queue), history=True)
         )
@@ -350,7 +368,7 @@ class ZenohBus:
         self.counters.messages_sent += 1
         self.counters.bytes_sent += len(data)
 
-    def set_keyframe_provider(self, provider: Callable[[], bytes] | None) -> None:
+    def set_keyframe_provider(self, provider: Callable[[], bytes | None] | None) -> None:
         """Answer keyframe queries with ``provider()`` (None: do not answer).
 
         It is called on the owner's thread, inside :meth:`drain`, at most once per drain however
@@ -366,10 +384,11 @@ class ZenohBus:
         """
         self._copy_provider = provider
 
-    def drain(self, max_items: int | None = None) -> list[tuple[str, int, bytes]]:
-        """``(channel, sender, payload)`` of what arrived since the last drain, oldest first per channel.
+    def drain(self, max_items: int | None = None) -> list[tuple[Channel, int, bytes]]:
+        """``(channel, sender, payload)`` of what arrived since the last drain, oldest first per channel and
+        sender.
 
-        Takes at most ``max_items`` (None: all), in turn from each channel so that none starves; the
+        Takes at most ``max_items`` (None: all), in turn from each channel and sender so that none starves; the
         rest waits for the next drain. Also answers pending keyframe queries and updates :meth:`peers`.
         """
         self._require_open()
@@ -377,25 +396,10 @@ class ZenohBus:
             raise ValueError(f"max_items: must be None or an integer >= 0, got {max_items!r}")
         self._answer_queries()
         self._update_peers()
-        out: list[tuple[str, int, bytes]] = []
-        taken = collections.Counter[str]()
-        pending = self._subscribers
-        while pending:
-            nonempty = []
-            for channel, subscriber in pending:
-                if max_items is not None and len(out) >= max_items:
-                    return out
-                sample = subscriber.try_recv()
-                if sample is None:
-                    continue
-                nonempty.append((channel, subscriber))
-                taken[channel] += 1
-                if taken[channel] == self.queue:
-                    self.full_rings += 1
-                item = self._accept(channel, sample)
-                if item is not None:
-                    out.append(item)
-            pending = nonempty
+        out: list[tuple[Channel, int, bytes]] = self._intake.drain(max_items)
+        for _, _, data in out:
+            self.counters.messages_received += 1
+            self.counters.bytes_received += len(data)
         return out
 
     def _ours(self, key_expr: str | zenoh.KeyExpr, channel: str) -> ParsedKey | None:
@@ -405,29 +409,32 @@ class ZenohBus:
         except ValueError:
             key = None
         if key is None or key.mission != self.mission or key.channel != channel:
-            self.rejected["bad_key"] += 1
+            self._rejected["bad_key"] += 1
             return None
         return key
 
-    def _accept(self, channel: Channel, sample: zenoh.Sample) -> tuple[str, int, bytes] | None:
-        key = self._ours(sample.key_expr, channel)
-        if key is None:
-            return None
+    def _check(self, sample: zenoh.Sample) -> tuple[tuple[str, int], tuple[Channel, int, bytes]]:
+        """On the callback thread: where ``sample`` waits (its channel and sender) and what, or ``Refused``."""
+        try:
+            key = parse_key(sample.key_expr)
+        except ValueError:
+            raise Refused("bad_key") from None
+        channel = next((c for c in self.channels if c == key.channel), None)
+        if key.mission != self.mission or channel is None:
+            raise Refused("bad_key")
         if key.drone == self.drone_id:
-            self.rejected["own_id"] += 1
-            return None
+            raise Refused("own_id")
         if sample.kind != zenoh.SampleKind.PUT:
-            self.rejected["not_put"] += 1
-            return None
+            raise Refused("not_put")
         data = sample.payload.to_bytes()
-        self.counters.messages_received += 1
-        self.counters.bytes_received += len(data)
-        return channel, key.drone, data
+        if self.admit is not None:
+            self.admit(data)
+        return (channel, key.drone), (channel, key.drone, data)
 
     def serve(self) -> None:
         """Answer the pending keyframe queries only, for an owner waiting on something else (e.g. a reply).
 
-        :meth:`drain` does this too; samples stay in their rings for the next drain.
+        :meth:`drain` does this too; samples stay queued for the next drain.
         """
         self._require_open()
         self._answer_queries()
@@ -443,7 +450,7 @@ class ZenohBus:
                 if wanted is not None:
                     origin = parse_drone_id(wanted)
                     if origin is None or origin == self.drone_id:
-                        self.rejected["bad_query"] += 1
+                        self._rejected["bad_query"] += 1
                         continue
                     answer = None if self._copy_provider is None else self._copy_provider(origin)
                 else:
@@ -457,7 +464,7 @@ class ZenohBus:
                 except zenoh.ZError:
                     # the query is a remote's (its selector, its session): whatever Zenoh finds wrong
                     # with it must cost this reply, not the owner's loop; no case is known on 1.10
-                    self.rejected["reply_failed"] += 1
+                    self._rejected["reply_failed"] += 1
                     continue
                 self.counters.messages_sent += 1
                 self.counters.bytes_sent += len(answer)
@@ -516,7 +523,7 @@ class ZenohBus:
             if key is None:
                 continue
             if key.drone == self.drone_id:
-                self.rejected["own_id"] += 1
+                self._rejected["own_id"] += 1
                 continue
             data = sample.payload.to_bytes()
             out.setdefault(key.drone, []).append(data)

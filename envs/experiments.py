@@ -23,16 +23,17 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 
 from comms.bus import LINKS, CommModel, with_link
 from envs.policies import rollout
 from envs.threat_search import ThreatSearchEnv
-from swarm.montecarlo import MonteCarloResult, monte_carlo
+from swarm.arrays import FloatArray
+from swarm.montecarlo import JSONObject, MonteCarloResult, Row, monte_carlo
 from swarm.params import SearchParams
-from swarm.policies import team_policy_kwargs
+from swarm.policies import PolicyKwargs, team_policy_kwargs
 from swarm.sensor import Cell
 from swarm.stats import paired_ratio_ci
 
@@ -58,7 +59,7 @@ class SwarmScenario:
     n_drones: int = 1
     mode: str = "fusion"
     policy: str = "intermittent"
-    policy_kwargs: dict[str, Any] = field(default_factory=dict)
+    policy_kwargs: PolicyKwargs = field(default_factory=dict)
     target: Cell | None = None
     comm: CommModel | None = None
     """Overrides the mode's comm model (e.g. another radius or loss), link preset included."""
@@ -72,7 +73,7 @@ class SwarmScenario:
         if self.link is not None and self.link not in LINKS:
             raise ValueError(f"link={self.link!r} is unknown: link must be one of {', '.join(LINKS)}")
 
-    def kwargs(self) -> dict[str, Any]:
+    def kwargs(self) -> PolicyKwargs:
         """The policy's keyword arguments: :func:`swarm.policies.team_policy_kwargs` by default."""
         return {**team_policy_kwargs(self.params, self.policy), **self.policy_kwargs}
 
@@ -84,7 +85,7 @@ class SwarmScenario:
             comm = with_link(comm, self.link)
         return comm, intents
 
-    def run(self, seed: int) -> dict[str, Any]:
+    def run(self, seed: int) -> Row:
         comm, intents = self.links()
         env = ThreatSearchEnv(
             n_drones=self.n_drones,
@@ -107,7 +108,7 @@ class SwarmScenario:
             row["messages_rejected"] = sum(p.decoder.total_rejected for p in env.peers)
         return row
 
-    def describe(self) -> dict[str, Any]:
+    def describe(self) -> JSONObject:
         comm, intents = self.links()
         return {
             "mode": self.mode,
@@ -119,6 +120,34 @@ class SwarmScenario:
             "link": self.link,
             "intents": intents,
         }
+
+
+class _ScalingPoint(TypedDict):
+    mode: str
+    link: str | None
+    n_drones: int
+    runs: int
+    mean_search_time: float
+    mean_search_time_ci95: list[float]
+    median_search_time: float
+    success_rate: float
+    success_ci95: list[float]
+    correct_rate: float
+    correct_ci95: list[float]
+    runs_per_second: float
+
+
+class ScalingRow(_ScalingPoint, total=False):
+    """One point of the scaling study (a row of ``scaling.json``): a mode at ``n_drones`` drones.
+
+    ``speedup`` is ``T(1)/T(N)`` within the mode (None without a one-drone point); the modes other
+    than ``independent`` also have ``over_independent``, ``T_independent(N)/T(N)`` on paired runs, with
+    its 95 % interval.
+    """
+
+    speedup: float | None
+    over_independent: float
+    over_independent_ci95: list[float]
 
 
 def swarm_monte_carlo(
@@ -139,7 +168,7 @@ def scaling(
     workers: int | None = None,
     progress: bool = True,
     link: str | None = None,
-) -> list[dict[str, Any]]:
+) -> list[ScalingRow]:
     """Mean search time and success versus N for each mode; writes scaling.json/.md/.png in ``out``.
 
     ``link``: a preset of :data:`comms.bus.LINKS` for the modes with links (None: their own), recorded
@@ -151,8 +180,8 @@ def scaling(
     out.mkdir(parents=True, exist_ok=True)
     params = params or SearchParams()
     one: MonteCarloResult | None = None
-    rows = []
-    times: dict[tuple[str, int], np.ndarray] = {}
+    rows: list[ScalingRow] = []
+    times: dict[tuple[str, int], FloatArray] = {}
     for mode in modes:
         for n in drones:
             if n == 1 and one is not None:
@@ -197,7 +226,7 @@ def scaling(
 
 
 def _table(
-    rows: list[dict[str, Any]], params: SearchParams, target: Cell | None, base_seed: int, link: str | None = None
+    rows: list[ScalingRow], params: SearchParams, target: Cell | None, base_seed: int, link: str | None = None
 ) -> str:
     links = "the modes' own links" if link is None else f"link preset {link}"
     lines = [
@@ -228,7 +257,7 @@ def _table(
     return "\n".join(lines) + "\n"
 
 
-def _plot(rows: list[dict[str, Any]], path: Path) -> None:
+def _plot(rows: list[ScalingRow], path: Path) -> None:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(11, 4.2), layout="constrained")

@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
-from envs.threat_search import ThreatSearchEnv
+from envs.rendering import Frame
+from envs.threat_search import AgentInfo, AgentObservation, EnvAction, ThreatSearchEnv
 from swarm.params import SearchParams
 from swarm.sensor import Cell
+from swarm.world import SearchResult
 
 
-class ThreatSearchGymEnv(gym.Env):
+class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     """One drone searching for one target; the one-agent case of :class:`ThreatSearchEnv`.
 
     ## Description
@@ -49,7 +50,8 @@ class ThreatSearchGymEnv(gym.Env):
     * v0: initial release (swarm-search 0.1.0).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
+    # gym.Env declares metadata an instance attribute: a ClassVar here would not override it
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}  # noqa: RUF012
 
     def __init__(
         self, params: SearchParams | None = None, target: Cell | None = None, render_mode: str | None = None
@@ -66,13 +68,13 @@ class ThreatSearchGymEnv(gym.Env):
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, Any], dict[str, Any]]:
+    ) -> tuple[AgentObservation, AgentInfo]:
         super().reset(seed=seed)
         # the mission's seed comes from Gymnasium's np_random, which reset(seed) has just seeded
         observations, infos = self._env.reset(seed=int(self.np_random.integers(2**31)))
         return observations[self._agent], infos[self._agent]
 
-    def step(self, action: Any) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+    def step(self, action: EnvAction | None) -> tuple[AgentObservation, float, bool, bool, AgentInfo]:
         observations, rewards, terminations, truncations, infos = self._env.step({self._agent: action})
         return (
             observations[self._agent],
@@ -82,9 +84,9 @@ class ThreatSearchGymEnv(gym.Env):
             infos[self._agent],
         )
 
-    def render(self) -> np.ndarray | str | None:
+    def render(self) -> Frame | str | None:
         return self._env.render()
 
-    def result(self):  # type: ignore[no-untyped-def]
+    def result(self) -> SearchResult:
         """The mission's outcome (:class:`swarm.world.SearchResult`)."""
         return self._env.result()

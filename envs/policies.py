@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from envs.threat_search import MODE_FLY, MODE_MOVE, MODE_SCAN, ThreatSearchEnv
+from envs.threat_search import MODE_FLY, MODE_MOVE, MODE_SCAN, AgentInfo, AgentObservation, ThreatSearchEnv
 from swarm.actions import Action, Fly, Observation, Scan
+from swarm.arrays import IntArray
 from swarm.params import SearchParams
 from swarm.policies import make_policy
 from swarm.sensor import Cell
@@ -54,7 +55,7 @@ class EnvPolicy:
         self._from: Cell | None = None
         self._last_flight: float | None = None
 
-    def act(self, observation: dict[str, Any], info: dict[str, Any]) -> Action | np.ndarray:
+    def act(self, observation: AgentObservation, info: AgentInfo) -> Action | IntArray:
         """The environment action for a ready drone."""
         position = (int(observation["position"][0]), int(observation["position"][1]))
         if self._scans_left:

@@ -1,41 +1,49 @@
-"""Frames of a :class:`~envs.threat_search.ThreatSearchEnv`: an RGB image and a text view."""
+"""Frames of a mission: an RGB image and a text view (what :class:`~envs.threat_search.ThreatSearchEnv` renders).
+
+The functions take the mission and the drawing options, not the environment, so that this module
+does not depend on it.
+"""
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 
-if TYPE_CHECKING:
-    from envs.threat_search import ThreatSearchEnv
+from swarm.world import Mission
+
+Frame: TypeAlias = npt.NDArray[np.uint8]
+"""An ``(H, W, 3)`` RGB image."""
 
 _DRONE_COLOURS = [(31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189), (140, 86, 75), (227, 119, 194)]
 
 
-def render_rgb(env: ThreatSearchEnv, drone: int = 0, pixels: int = 480) -> np.ndarray:
+def render_rgb(mission: Mission, drone: int = 0, pixels: int = 480, comm_radius: float | None = None) -> Frame:
     """``(H, W, 3)`` uint8: drone ``drone``'s map (white = no target, black = target), every
-    drone with its sensing circle, the comm links in range, and the target (red)."""
+    drone with its sensing circle, the links between drones within ``comm_radius`` (None: no
+    links), and the target (red)."""
     from PIL import Image, ImageDraw
 
-    mission = env._require_mission()
-    b = env.params.b
+    params = mission.params
+    b = params.b
     scale = max(1, pixels // b)
     grey = (255.0 * (1.0 - mission.drones[drone].threat_map.p)).astype(np.uint8)
     # the map is indexed [x, y]; images are [row, col] with y growing upwards
-    image = Image.fromarray(np.flipud(grey.T)).convert("RGB").resize((b * scale, b * scale), Image.NEAREST)
+    image = Image.fromarray(np.flipud(grey.T)).convert("RGB").resize((b * scale, b * scale), Image.Resampling.NEAREST)
     draw = ImageDraw.Draw(image)
 
     def centre(cell: tuple[int, int]) -> tuple[float, float]:
         return (cell[0] + 0.5) * scale, (b - cell[1] - 0.5) * scale
 
     positions = [d.position for d in mission.drones]
-    if env.comm is not None:
+    if comm_radius is not None:
         for i, p in enumerate(positions):
             for q in positions[i + 1 :]:
-                if env.params.R0 * math.dist(p, q) <= env.comm.radius:
+                if params.R0 * math.dist(p, q) <= comm_radius:
                     draw.line([centre(p), centre(q)], fill=(230, 190, 0), width=max(1, scale // 2))
-    radius = env.params.sensing_radius / env.params.R0 * scale
+    radius = params.sensing_radius / params.R0 * scale
     for i, p in enumerate(positions):
         colour = _DRONE_COLOURS[i % len(_DRONE_COLOURS)]
         cx, cy = centre(p)
@@ -49,11 +57,9 @@ def render_rgb(env: ThreatSearchEnv, drone: int = 0, pixels: int = 480) -> np.nd
     return np.asarray(image, dtype=np.uint8)
 
 
-def render_ansi(env: ThreatSearchEnv, drone: int | None = None, width: int = 50) -> str:
+def render_ansi(mission: Mission, drone: int = 0, width: int = 50) -> str:
     """A text view: one line per drone, then drone ``drone``'s map on a coarse character grid."""
-    mission = env._require_mission()
-    drone = env.render_drone if drone is None else drone
-    b = env.params.b
+    b = mission.params.b
     lines = [f"t = {mission.time:.1f}  target {mission.target}  declared {mission.declaration is not None}"]
     for i, d in enumerate(mission.drones):
         lines.append(f"drone_{i} at {d.position}  max P {d.threat_map.max_probability():.3f}  scans {d.log.scans}")

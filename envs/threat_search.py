@@ -80,16 +80,20 @@ checked, so that a link with a rate carries their real size.
 from __future__ import annotations
 
 import functools
-from typing import Any, ClassVar
+from collections.abc import Mapping
+from typing import Any, TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from comms.bus import CommModel, Delivery, InProcessBus
 from comms.peer import DronePeer, Outgoing
+from envs.rendering import Frame, render_ansi, render_rgb
 from swarm.actions import Action, Fly, Scan, SurfaceMove
+from swarm.arrays import IntArray
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.world import Mission, SearchResult
@@ -97,11 +101,25 @@ from swarm.world import Mission, SearchResult
 MODE_SCAN, MODE_FLY, MODE_MOVE = 0, 1, 2
 """The ``mode`` entry of an action."""
 
+EnvAction: TypeAlias = Action | npt.ArrayLike
+"""One drone's action for :meth:`ThreatSearchEnv.step`: ``(mode, x, y)`` (an array of the action space, or
+any sequence of three integers) or a :mod:`swarm.actions` macro-action; ``step`` also takes None (one
+scan), as PettingZoo's AEC wrapper gives for a drone that is done."""
 
-class ThreatSearchEnv(ParallelEnv):
+AgentObservation: TypeAlias = dict[str, Any]
+"""One drone's observation: ``belief``, ``position``, ``time``, ``last_mode`` (the samples of
+Gymnasium's ``spaces.Dict``, whose type fixes this one)."""
+
+AgentInfo: TypeAlias = dict[str, Any]
+"""One drone's info: ``ready``, ``time`` and its counters, with a comm model its message counters, with
+intents the others' announced destinations (PettingZoo's API types infos as ``dict[str, Any]``)."""
+
+
+class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
     """PettingZoo ``ParallelEnv`` of ``n_drones`` drones searching for one target (see the module)."""
 
-    metadata: ClassVar[dict[str, Any]] = {
+    # ParallelEnv declares metadata an instance attribute: a ClassVar here would not override it
+    metadata: dict[str, Any] = {  # noqa: RUF012
         "render_modes": ["human", "rgb_array", "ansi"],
         "name": "threat_search_v0",
         "is_parallelizable": True,
@@ -150,7 +168,7 @@ class ThreatSearchEnv(ParallelEnv):
             }
         )
         self.state_space = spaces.Box(0.0, float(n_drones), (2, b, b), np.float32)
-        self.last_frame: np.ndarray | None = None
+        self.last_frame: Frame | None = None
         self._np_random = np.random.default_rng()
         self.agents: list[str] = []
         self.mission: Mission | None = None
@@ -165,7 +183,7 @@ class ThreatSearchEnv(ParallelEnv):
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, Any]]]:
+    ) -> tuple[dict[str, AgentObservation], dict[str, AgentInfo]]:
         if seed is not None:
             self._np_random = np.random.default_rng(seed)
         mission_seed = int(seed) if seed is not None else int(self._np_random.integers(2**31))
@@ -215,13 +233,13 @@ class ThreatSearchEnv(ParallelEnv):
         return self._require_mission().drones[self.agent_index[agent]].policy_seed
 
     def step(
-        self, actions: dict[str, Any]
+        self, actions: Mapping[str, EnvAction | None]
     ) -> tuple[
-        dict[str, dict[str, Any]],
+        dict[str, AgentObservation],
         dict[str, float],
         dict[str, bool],
         dict[str, bool],
-        dict[str, dict[str, Any]],
+        dict[str, AgentInfo],
     ]:
         mission = self._require_mission()
         if not self.agents:
@@ -270,7 +288,7 @@ class ThreatSearchEnv(ParallelEnv):
         """The mission's outcome (search time, declared cell, per-drone counters)."""
         return self._require_mission().result()
 
-    def state(self) -> np.ndarray:
+    def state(self) -> npt.NDArray[np.float32]:
         mission = self._require_mission()
         layout = np.zeros(self.state_space.shape, np.float32)
         layout[0][mission.target] = 1.0
@@ -278,13 +296,11 @@ class ThreatSearchEnv(ParallelEnv):
             layout[1][drone.position] += 1.0
         return layout
 
-    def render(self) -> np.ndarray | str | None:
+    def render(self) -> Frame | str | None:
         if self.render_mode is None:
             return None
         if self.render_mode == "ansi":
-            from envs.rendering import render_ansi
-
-            return render_ansi(self)
+            return render_ansi(self._require_mission(), self.render_drone)
         frame = self._frame()
         if self.render_mode == "rgb_array":
             return frame
@@ -294,17 +310,16 @@ class ThreatSearchEnv(ParallelEnv):
     def close(self) -> None:
         self.last_frame = None
 
-    def _frame(self) -> np.ndarray:
-        from envs.rendering import render_rgb
-
-        return render_rgb(self, self.render_drone)
+    def _frame(self) -> Frame:
+        comm_radius = None if self.comm is None else self.comm.radius
+        return render_rgb(self._require_mission(), self.render_drone, comm_radius=comm_radius)
 
     def _require_mission(self) -> Mission:
         if self.mission is None:
             raise RuntimeError("call reset() first")
         return self.mission
 
-    def _to_action(self, i: int, action: Any) -> Action:
+    def _to_action(self, i: int, action: EnvAction | None) -> Action:
         if action is None:
             return Scan(1)
         if isinstance(action, (Scan, Fly, SurfaceMove)):
@@ -321,7 +336,7 @@ class ThreatSearchEnv(ParallelEnv):
             return SurfaceMove((x, y))
         raise ValueError(f"action of {self.possible_agents[i]}: mode {mode} is not 0 (scan), 1 (fly) or 2 (move)")
 
-    def _observations(self) -> dict[str, dict[str, Any]]:
+    def _observations(self) -> dict[str, AgentObservation]:
         mission = self._require_mission()
         t = np.array([min(mission.time, self.params.t_max)], np.float32)
         out = {}
@@ -336,13 +351,13 @@ class ThreatSearchEnv(ParallelEnv):
             }
         return out
 
-    def _infos(self, ready: set[int]) -> dict[str, dict[str, Any]]:
+    def _infos(self, ready: set[int]) -> dict[str, AgentInfo]:
         mission = self._require_mission()
         infos = {}
         for agent in self.agents:
             i = self.agent_index[agent]
             log = mission.drones[i].log
-            info: dict[str, Any] = {
+            info: AgentInfo = {
                 "ready": i in ready,
                 "time": mission.time,
                 "scans": log.scans,
@@ -370,7 +385,7 @@ class ThreatSearchEnv(ParallelEnv):
             for delivery in self.bus.broadcast(sender, message.data, mission.time, positions, self.params.R0):
                 mission.call_at(delivery.time, functools.partial(self._deliver, delivery))
 
-    def _scanned(self, i: int, now: float, scans: int, detections: np.ndarray) -> None:
+    def _scanned(self, i: int, now: float, scans: int, detections: IntArray) -> None:
         position = self._require_mission().drones[i].position
         self._send(i, self.peers[i].scanned(now, position, scans, detections))
 
@@ -398,6 +413,8 @@ def parallel_env(**kwargs: Any) -> ThreatSearchEnv:
     return ThreatSearchEnv(**kwargs)
 
 
-def env(**kwargs: Any) -> AECEnv:
+def env(**kwargs: Any) -> AECEnv[str, AgentObservation, EnvAction | None]:
     """The same environment through PettingZoo's AEC API."""
-    return parallel_to_aec(ThreatSearchEnv(**kwargs))
+    # parallel_to_aec takes ParallelEnv[..., ActionType | None]: mypy cannot solve ActionType when the
+    # action type is itself a union (EnvAction)
+    return parallel_to_aec(ThreatSearchEnv(**kwargs))  # type: ignore[misc]

@@ -30,7 +30,9 @@ import operator
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
+from swarm.arrays import FloatArray, IntArray
 from swarm.sensor import Cell
 from swarm.threatmap import ScanEvidence, ThreatMap, scan_evidence
 
@@ -60,7 +62,7 @@ class ScanBatch:
     """The cell ``(x, y)`` the scans were made from."""
     scans: int
     """How many scans, in ``[1, MAX_SCANS]``."""
-    detections: np.ndarray
+    detections: IntArray
     """``(k, 2)`` int64 cells ``(x, y)``, one row per detection (a cell detected in two scans appears twice),
     in ascending order of ``x * b + y``."""
 
@@ -91,7 +93,7 @@ class EvidenceUpdate:
     """Whether ``batches`` is every batch the origin has made (or a holder has of it)."""
 
 
-def centralised_logodds(prior: np.ndarray, owns: list[np.ndarray]) -> np.ndarray:
+def centralised_logodds(prior: npt.ArrayLike, owns: list[FloatArray]) -> FloatArray:
     """The map a centre holding every drone's own evidence would have: ``prior + Σ owns``."""
     total = np.array(prior, dtype=np.float64)
     for own in owns:
@@ -101,7 +103,7 @@ def centralised_logodds(prior: np.ndarray, owns: list[np.ndarray]) -> np.ndarray
 
 @dataclass
 class _OriginState:
-    values: np.ndarray
+    values: FloatArray
     """The sum of the origin's batches held, ``(b, b)``."""
     batches: dict[int, ScanBatch] = field(default_factory=dict)
     """The batches held, by seq."""
@@ -111,7 +113,7 @@ class _OriginState:
 class _Pending:
     position: Cell
     scans: int
-    detections: list[np.ndarray]
+    detections: list[IntArray]
     since: float
     """Time the first of these scans ended."""
     detections_count: int
@@ -180,7 +182,7 @@ class Fusion:
         pending = self._pending
         return None if pending is None else (pending.position, pending.scans, pending.since, pending.detections_count)
 
-    def note_scans(self, time: float, position: Cell, scans: int, detections: np.ndarray) -> None:
+    def note_scans(self, time: float, position: Cell, scans: int, detections: npt.ArrayLike) -> None:
         """Record ``scans`` own scans from ``position`` ending at ``time``, already integrated in the map.
 
         ``detections`` are the cells they detected, one row per detection, as the map integrated them.
@@ -328,19 +330,20 @@ class Fusion:
         self._relayed[channel] = (highest, mask | (1 << age))
         return True
 
-    def others(self) -> np.ndarray:
+    def others(self) -> FloatArray:
         """The summed evidence held of all other origins, ``b x b``."""
         total = np.zeros((self._b, self._b))
         for state in self._origins.values():
             total += state.values
         return total
 
-    def evidence_of(self, origin: int) -> np.ndarray | None:
+    def evidence_of(self, origin: int) -> FloatArray | None:
         """The evidence held of ``origin`` (flat, read-only view), or None if none arrived yet."""
         state = self._origins.get(origin)
         if state is None:
             return None
-        view = state.values.reshape(-1).view()
+        # annotated: numpy's stubs type view() with typing.Self, which mypy does not resolve for Python 3.10
+        view: FloatArray = state.values.reshape(-1).view()
         view.setflags(write=False)
         return view
 
@@ -387,7 +390,7 @@ class Fusion:
         return origin
 
 
-def _add(values: np.ndarray, evidence: ScanEvidence) -> None:
+def _add(values: FloatArray, evidence: ScanEvidence) -> None:
     values[evidence.region] += evidence.window
     if evidence.far_cells.size:
         values[evidence.far_cells[:, 0], evidence.far_cells[:, 1]] += evidence.far_values

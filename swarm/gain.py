@@ -19,25 +19,32 @@ import math
 import threading
 
 import numpy as np
+import numpy.typing as npt
 
+from swarm.arrays import FloatArray, IntArray
 from swarm.threatmap import ProbabilityMap
 
 _LN2 = math.log(2.0)
 _workspaces = threading.local()
 
 
-def _workspace(k: int, n_offsets: int) -> tuple[np.ndarray, ...]:
+_Workspace = tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]
+"""The gather index and the four float temporaries of :func:`expected_gain`."""
+
+
+def _workspace(k: int, n_offsets: int) -> _Workspace:
     # Reused per thread: fresh temporaries of this size come from newly mapped pages, whose
     # faults cost more than the arithmetic on them.
-    cache = _workspaces.__dict__.setdefault("by_shape", {})
+    cache: dict[tuple[int, int], _Workspace] = _workspaces.__dict__.setdefault("by_shape", {})
     key = (k, n_offsets)
     if key not in cache:
         index = np.empty((k, n_offsets), dtype=np.int64)
-        cache[key] = (index, *(np.empty((k, n_offsets)) for _ in range(4)))
+        p, q, not_q, log = (np.empty((k, n_offsets)) for _ in range(4))
+        cache[key] = (index, p, q, not_q, log)
     return cache[key]
 
 
-def expected_gain(threat_map: ProbabilityMap, cells: np.ndarray) -> np.ndarray:
+def expected_gain(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> FloatArray:
     """Expected entropy reduction ``R(α) = H - E[H⁺]`` in bits (eq. 4) of a scan from each cell.
 
     ``cells`` is an integer array ``(k, 2)`` of on-grid cells; returns ``(k,)``.
@@ -56,7 +63,7 @@ def expected_gain(threat_map: ProbabilityMap, cells: np.ndarray) -> np.ndarray:
     # log(1-q) rather than log1p(-q): 3x faster, and its absolute error (1e-16) is what counts
     # in a sum of per-cell entropies.
     np.log(q, out=log)
-    neg_gain = np.vecdot(q, log)
+    neg_gain: FloatArray = np.vecdot(q, log)  # a generalised ufunc: numpy's stubs leave its result untyped
     np.log(not_q, out=log)
     neg_gain += np.vecdot(not_q, log)
     neg_gain += np.vecdot(p, model.gain_h_pd_minus_pfa)

@@ -16,26 +16,37 @@ from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeAlias
 
 import numpy as np
 
+from swarm.arrays import FloatArray
 from swarm.params import SearchParams
+from swarm.policies import PolicyKwargs
 from swarm.sensor import Cell
 from swarm.stats import mean_ci, wilson
 from swarm.world import World
+
+Row: TypeAlias = dict[str, float]
+"""One run's flat result record (a line of ``runs.csv``): numbers by column, counts and flags as ints."""
+JSONObject: TypeAlias = dict[str, Any]
+"""A JSON object (a summary, a configuration's description): values of any JSON type."""
 
 
 class RunSpec(Protocol):
     """What a Monte Carlo runs: one mission per seed, described for the summary."""
 
-    params: SearchParams
+    # Read-only, so that frozen dataclasses (Scenario, envs' SwarmScenario) satisfy the protocol.
+    @property
+    def params(self) -> SearchParams:
+        """The missions' parameters (the summary records them)."""
+        ...
 
-    def run(self, seed: int) -> dict[str, Any]:
+    def run(self, seed: int) -> Row:
         """One mission with ``seed``; its flat result row."""
         ...
 
-    def describe(self) -> dict[str, Any]:
+    def describe(self) -> JSONObject:
         """What the summary says about the configuration (policy, drones, target, ...)."""
         ...
 
@@ -46,12 +57,12 @@ class Scenario:
 
     params: SearchParams = field(default_factory=SearchParams)
     policy: str = "intermittent"
-    policy_kwargs: dict[str, Any] = field(default_factory=dict)
+    policy_kwargs: PolicyKwargs = field(default_factory=dict)
     n_drones: int = 1
     target: Cell | None = None
     """Fixed target cell, or ``None`` for a uniformly random one per run."""
 
-    def run(self, seed: int) -> dict[str, Any]:
+    def run(self, seed: int) -> Row:
         """One mission with ``seed``; its flat result row."""
         world = World(
             self.params,
@@ -64,7 +75,7 @@ class Scenario:
         )
         return world.run().row()
 
-    def describe(self) -> dict[str, Any]:
+    def describe(self) -> JSONObject:
         return {
             "policy": self.policy,
             "policy_kwargs": self.policy_kwargs,
@@ -73,7 +84,7 @@ class Scenario:
         }
 
 
-def _run_chunk(args: tuple[RunSpec, list[int]]) -> list[dict[str, Any]]:
+def _run_chunk(args: tuple[RunSpec, list[int]]) -> list[Row]:
     scenario, seeds = args
     return [scenario.run(seed) for seed in seeds]
 
@@ -86,9 +97,7 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def iterate_runs(
-    scenario: RunSpec, runs: int, base_seed: int = 0, workers: int | None = None
-) -> Iterator[dict[str, Any]]:
+def iterate_runs(scenario: RunSpec, runs: int, base_seed: int = 0, workers: int | None = None) -> Iterator[Row]:
     """Result rows of runs ``base_seed .. base_seed + runs - 1``, in seed order."""
     if runs < 1:
         raise ValueError(f"runs={runs!r} is out of range: runs must be >= 1")
@@ -113,21 +122,21 @@ class MonteCarloResult:
     """Rows of all runs and their summary."""
 
     scenario: RunSpec
-    rows: list[dict[str, Any]]
+    rows: list[Row]
     wall_seconds: float
     workers: int
     base_seed: int
 
-    def times(self, successful_only: bool = True) -> np.ndarray:
+    def times(self, successful_only: bool = True) -> FloatArray:
         """Search times (of the runs that declared, by default)."""
-        return np.array([r["search_time"] for r in self.rows if r["declared"] or not successful_only])
+        return np.array([r["search_time"] for r in self.rows if r["declared"] or not successful_only], dtype=np.float64)
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> JSONObject:
         """Statistics with uncertainty: mean ± 95 % CI, median, p90, Wilson intervals."""
         n = len(self.rows)
-        declared = sum(r["declared"] for r in self.rows)
-        correct = sum(r["correct"] for r in self.rows)
-        within = sum(r["within_one"] for r in self.rows)
+        declared = sum(int(r["declared"]) for r in self.rows)
+        correct = sum(int(r["correct"]) for r in self.rows)
+        within = sum(int(r["within_one"]) for r in self.rows)
         times = self.times()
         ci = mean_ci(times)
         return {
@@ -181,7 +190,7 @@ def monte_carlo(
         raise ValueError(f"runs={runs!r} is out of range: runs must be >= 1")
     workers = default_workers() if workers is None else workers
     start = time.perf_counter()
-    rows: Iterable[dict[str, Any]] = iterate_runs(scenario, runs, base_seed, workers)
+    rows: Iterable[Row] = iterate_runs(scenario, runs, base_seed, workers)
     if progress:
         from tqdm import tqdm
 

@@ -29,7 +29,7 @@ from typing import Any, Final, NoReturn, get_args
 import numpy as np
 
 from swarm.params import PRESETS, SearchParams, preset
-from swarm.policies import POLICIES, make_policy
+from swarm.policies import POLICIES, PolicyKwargs, make_policy
 
 # --- errors: one line, exit status 2 ---------------------------------------------------------------
 
@@ -367,7 +367,7 @@ def estimate_memory(
     maps_per_drone: float = 1.0,
     processes: int = 1,
     policy: str = "intermittent",
-    policy_kwargs: dict[str, Any] | None = None,
+    policy_kwargs: PolicyKwargs | None = None,
     runs: int = 0,
     process_bytes: int = WORKER_BYTES,
 ) -> MemoryEstimate:
@@ -443,7 +443,7 @@ def estimate_memory(
     return MemoryEstimate(parts, blame, scaled)
 
 
-def _as_float(value: Any) -> float | None:
+def _as_float(value: object) -> float | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return None
     return float(value) if math.isfinite(value) else None
@@ -465,7 +465,7 @@ def check_memory(estimate: MemoryEstimate, available: int | None = None) -> None
 # --- policies -----------------------------------------------------------------------------------------
 
 
-def check_policy(policy: str, params: SearchParams, kwargs: dict[str, Any], given: Sequence[str] = ()) -> None:
+def check_policy(policy: str, params: SearchParams, kwargs: PolicyKwargs, given: Sequence[str] = ()) -> None:
     """ValueError naming ``--policy-arg`` (or ``--policy``) unless ``policy`` takes ``kwargs`` with ``params``.
 
     Builds the policy once, as the runs will; also refuses a Lévy walk whose shortest jump cannot stay on
@@ -573,7 +573,7 @@ def add_policy_options(
     )
 
 
-def policy_kwargs_from_args(args: argparse.Namespace) -> dict[str, Any]:
+def policy_kwargs_from_args(args: argparse.Namespace) -> PolicyKwargs:
     """The policy keyword arguments of ``--policy-arg`` options (values read as JSON when they parse)."""
     return parse_policy_args(args.policy_arg)
 
@@ -586,8 +586,8 @@ def policy_arg(text: str) -> str:
     return text
 
 
-def parse_policy_args(items: list[str]) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {}
+def parse_policy_args(items: list[str]) -> PolicyKwargs:
+    kwargs: PolicyKwargs = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep:

@@ -11,7 +11,7 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Any, Literal
+from typing import Any, Literal, TypeAlias
 
 PfaModel = Literal["disc", "literal", "disc_tail", "disc_scaled"]
 PhaseLength = Literal["fixed", "exponential"]
@@ -20,6 +20,9 @@ L0Rule = Literal["mean", "last_flight"]
 PFA_MODELS: tuple[str, ...] = ("disc", "literal", "disc_tail", "disc_scaled")
 PHASE_LENGTHS: tuple[str, ...] = ("fixed", "exponential")
 L0_RULES: tuple[str, ...] = ("mean", "last_flight")
+
+ParamValue: TypeAlias = int | float | str
+"""The value of a :class:`SearchParams` field (``b`` and ``A`` are ints, the choices strings)."""
 
 
 @dataclass(frozen=True)
@@ -203,10 +206,10 @@ class SearchParams:
         return self.pfa_literal
 
     def with_(self, **changes: Any) -> SearchParams:
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again: a value of the wrong type raises ValueError)."""
         return replace(self, **changes)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, ParamValue]:
         """The fields as a plain dict (JSON-serialisable)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
@@ -220,7 +223,7 @@ class SearchParams:
         return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
 
 
-PRESETS: dict[str, dict[str, Any]] = {
+PRESETS: dict[str, dict[str, ParamValue]] = {
     "paper": {},
     "literal": {"pfa_model": "literal"},
 }

@@ -4,18 +4,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.image import AxesImage
 from matplotlib.patches import Circle
 
+from swarm.arrays import FloatArray
 from swarm.params import SearchParams
 from swarm.stats import IGMixture, inverse_gaussian_pdf
 from swarm.world import SearchResult
 
 
-def map_axes(ax: Any, probabilities: np.ndarray, title: str) -> Any:
+def map_axes(ax: Axes, probabilities: FloatArray, title: str) -> AxesImage:
     """Draw a ``(b, b)`` map indexed ``[x, y]`` on ``ax`` (x along the horizontal axis); the image."""
     b = probabilities.shape[0]
     image = ax.imshow(
@@ -34,7 +36,7 @@ def map_axes(ax: Any, probabilities: np.ndarray, title: str) -> Any:
 
 
 def plot_threat_maps(
-    maps: Sequence[np.ndarray], titles: Sequence[str], searcher: tuple[int, int], path: Path | str, zoom: int = 15
+    maps: Sequence[FloatArray], titles: Sequence[str], searcher: tuple[int, int], path: Path | str, zoom: int = 15
 ) -> None:
     """Fig. 1: threat maps side by side (top: the whole grid; bottom: ``±zoom`` cells around the searcher)."""
     fig = Figure(figsize=(3.2 * len(maps), 6.4), layout="constrained")
@@ -82,7 +84,7 @@ def plot_run(result: SearchResult, params: SearchParams, path: Path | str) -> No
     fig.savefig(path, dpi=110)
 
 
-def plot_histogram(times: np.ndarray, mixture: IGMixture | None, caption: str, path: Path | str) -> None:
+def plot_histogram(times: FloatArray, mixture: IGMixture | None, caption: str, path: Path | str) -> None:
     """Fig. 3: normalised histogram of search times with an inverse-Gaussian mixture fit."""
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax = fig.subplots()

@@ -8,18 +8,21 @@ from __future__ import annotations
 
 import abc
 import math
-from typing import Any, Final, Protocol
+from collections.abc import Callable
+from typing import Any, Final, Protocol, TypeAlias
 
 import numpy as np
 
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
+from swarm.arrays import FloatArray, IntArray
 from swarm.gain import expected_gain
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import BeliefMap
 
 
-def _number(name: str, value: Any) -> float:
+def _number(name: str, value: float) -> float:
+    """``value`` as a finite float, or ValueError naming ``name`` (``--policy-arg`` values may be of any type)."""
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -37,9 +40,13 @@ class Policy(Protocol):
         ...
 
 
+JumpLengths = Callable[[np.random.Generator, int], FloatArray]
+"""``lengths(rng, k)``: ``k`` jump lengths in a.u. drawn from ``rng``."""
+
+
 def jump_candidates(
-    rng: np.random.Generator, params: SearchParams, position: Cell, lengths: Any, count: int
-) -> np.ndarray:
+    rng: np.random.Generator, params: SearchParams, position: Cell, lengths: JumpLengths, count: int
+) -> IntArray:
     """``count`` on-grid cells reached by jumps of random length and uniform direction.
 
     ``lengths(rng, k)`` draws ``k`` jump lengths in a.u.; jumps that leave the grid are drawn
@@ -56,13 +63,17 @@ def jump_candidates(
     return cells
 
 
-def exponential_lengths(params: SearchParams) -> Any:
+def exponential_lengths(params: SearchParams) -> JumpLengths:
     """Jump lengths ``L = t V0`` with ``t ~ Exp(τ_b)`` (eq. 6)."""
     scale = params.tau_b * params.V0
-    return lambda rng, k: rng.exponential(scale, size=k)
+
+    def lengths(rng: np.random.Generator, k: int) -> FloatArray:
+        return rng.exponential(scale, size=k)
+
+    return lengths
 
 
-def _distance(name: str, value: Any) -> float | None:
+def _distance(name: str, value: float | None) -> float | None:
     """``value`` as a distance in a.u. (None stays None), or ValueError naming ``name``."""
     if value is None:
         return None
@@ -225,7 +236,7 @@ class LevyWalk(_Intermittent):
     def _relocate(self, obs: Observation) -> Action:
         exponent = -1.0 / (self.mu - 1.0)
 
-        def lengths(rng: np.random.Generator, k: int) -> np.ndarray:
+        def lengths(rng: np.random.Generator, k: int) -> FloatArray:
             return self.l_min * (1.0 - rng.random(k)) ** exponent
 
         cell = jump_candidates(self.rng, self.params, obs.position, lengths, 1)[0]
@@ -256,14 +267,14 @@ class ParallelSweep(_Intermittent):
         self._pass = 0
         self._next: int | None = None
 
-    def _lattice(self, shift: float) -> np.ndarray:
+    def _lattice(self, shift: float) -> IntArray:
         p = self.params
         step = self.spacing / p.R0
         lanes = np.arange(shift * step, p.b, step)
         if lanes.size == 0:
             lanes = np.array([(p.b - 1) / 2])
         points = [(x, y) for i, x in enumerate(lanes) for y in (lanes if i % 2 == 0 else lanes[::-1])]
-        return np.rint(np.clip(np.array(points), 0, p.b - 1)).astype(np.int64)
+        return np.rint(np.clip(np.array(points, dtype=np.float64), 0, p.b - 1)).astype(np.int64)
 
     def _relocate(self, obs: Observation) -> Action:
         route = self._passes[self._pass]
@@ -303,14 +314,20 @@ class Infotaxis:
         return Scan(1) if cell == obs.position else SurfaceMove(cell)
 
 
-POLICIES: dict[str, type] = {
+POLICIES: dict[str, Callable[..., Policy]] = {
     "intermittent": IntermittentInfotaxis,
     "infotaxis": Infotaxis,
     "random": RandomIntermittent,
     "levy": LevyWalk,
     "sweep": ParallelSweep,
 }
-"""Policies by name: the paper's strategy (``intermittent``) and the baselines."""
+"""Policies by name, each a class called as ``(params, rng, **kwargs)``: the paper's strategy
+(``intermittent``) and the baselines."""
+
+
+PolicyKwargs: TypeAlias = dict[str, Any]
+"""Keyword arguments of a policy class of :data:`POLICIES`: values of any type (``--policy-arg`` reads them
+as JSON), which the class checks itself."""
 
 
 TEAM_GLOBAL_CANDIDATES: Final = 8
@@ -318,7 +335,7 @@ TEAM_GLOBAL_CANDIDATES: Final = 8
 :class:`IntermittentInfotaxis`)."""
 
 
-def team_policy_kwargs(params: SearchParams, policy: str = "intermittent") -> dict[str, Any]:
+def team_policy_kwargs(params: SearchParams, policy: str = "intermittent") -> PolicyKwargs:
     """The keyword arguments of policy ``policy`` for a drone of a team whose maps are fused.
 
     A suspect beyond the sensing radius is reached by a flight, not a surface move (``flight_beyond``;
@@ -329,7 +346,7 @@ def team_policy_kwargs(params: SearchParams, policy: str = "intermittent") -> di
     """
     if policy == "infotaxis":
         return {}
-    kwargs: dict[str, Any] = {"flight_beyond": params.sensing_radius}
+    kwargs: PolicyKwargs = {"flight_beyond": params.sensing_radius}
     if policy == "intermittent":
         kwargs["global_candidates"] = TEAM_GLOBAL_CANDIDATES
     return kwargs

@@ -14,28 +14,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm.arrays import BoolArray, FloatArray
 from swarm.params import SearchParams
 from swarm.policies import exponential_lengths, jump_candidates
 from swarm.sensor import Cell, Sensor, SensorStreams
 
 
-def _pd_pfa(params: SearchParams, position: Cell) -> tuple[np.ndarray, np.ndarray]:
+def _pd_pfa(params: SearchParams, position: Cell) -> tuple[FloatArray, FloatArray]:
     b = params.b
     x, y = np.meshgrid(np.arange(b), np.arange(b), indexing="ij")
-    r = params.R0 * np.hypot(x - position[0], y - position[1])
+    r: FloatArray = params.R0 * np.hypot(x - position[0], y - position[1])
     pd = np.exp(-r / params.a)
     pfa = np.where(r <= params.sensing_radius + 1e-9, params.pfa_inside, params.pfa_outside)
     lo, hi = params.clamp, 1.0 - params.clamp
     return np.clip(pd, lo, hi), np.clip(pfa, lo, hi)
 
 
-def _h(p: np.ndarray) -> np.ndarray:
+def _h(p: FloatArray) -> FloatArray:
     p = np.clip(p, 1e-300, 1.0)
     q = np.clip(1.0 - p, 1e-300, 1.0)
     return -(p * np.log2(p) + q * np.log2(q))
 
 
-def literal_update(params: SearchParams, p: np.ndarray, position: Cell, detected: np.ndarray) -> np.ndarray:
+def literal_update(params: SearchParams, p: FloatArray, position: Cell, detected: BoolArray) -> FloatArray:
     """Eqs. (2)-(3) over the whole grid; ``detected`` is a boolean ``(b, b)`` mask."""
     pd, pfa = _pd_pfa(params, position)
     miss = (1 - pd) * p / ((1 - pd) * p + (1 - pfa) * (1 - p))
@@ -43,7 +44,7 @@ def literal_update(params: SearchParams, p: np.ndarray, position: Cell, detected
     return np.where(detected, hit, miss)
 
 
-def literal_gain(params: SearchParams, p: np.ndarray, position: Cell) -> float:
+def literal_gain(params: SearchParams, p: FloatArray, position: Cell) -> float:
     """Eq. (4): ``H - E[H⁺]`` in bits for a scan from ``position``, over all cells."""
     pd, pfa = _pd_pfa(params, position)
     q = pd * p + pfa * (1 - p)
@@ -65,7 +66,8 @@ def reference_run(params: SearchParams, seed: int, target: Cell) -> ReferenceRes
     """One mission of the paper's strategy, computed literally over the full grid."""
     scenario, stream = np.random.SeedSequence(seed).spawn(2)
     scenario_rng = np.random.default_rng(scenario)
-    position: Cell = tuple(int(v) for v in scenario_rng.integers(0, params.b, size=2))  # type: ignore[assignment]
+    x0, y0 = scenario_rng.integers(0, params.b, size=2)
+    position: Cell = (int(x0), int(y0))
     sensor_seed, policy_seed = stream.spawn(2)
     sensor_rng, policy_rng = SensorStreams.from_seed(sensor_seed), np.random.default_rng(policy_seed)
     sensor = Sensor(params)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.montecarlo import MonteCarloResult, Scenario, monte_carlo
+from swarm.montecarlo import JSONObject, MonteCarloResult, Scenario, monte_carlo
 from swarm.params import SearchParams
 from swarm.plots import plot_comparison, plot_histogram, plot_run, plot_sweep, plot_threat_maps
 from swarm.sensor import ScanReport
@@ -27,7 +27,7 @@ PAPER = {"single_run": 555.0, "mean_search_time": 526.4, "success_rate": 0.997, 
 
 A_VALUES = (2.0, 3.0, 4.0, 5.0, 6.0)
 
-OPEN_CHOICES: list[tuple[str, str, dict[str, Any]]] = [
+OPEN_CHOICES: list[tuple[str, str, dict[str, str]]] = [
     ("filter Pfa", "λ/N_disc everywhere (`literal`)", {"pfa_model": "literal"}),
     ("filter Pfa", "λ inside the disc, λ/N_disc outside (`disc_tail`)", {"pfa_model": "disc_tail"}),
     ("filter Pfa", "3λ/N_disc inside, 0 outside (`disc_scaled`)", {"pfa_model": "disc_scaled"}),
@@ -63,14 +63,14 @@ def figure1(params: SearchParams, path: Path) -> dict[str, float]:
     }
 
 
-def figure2(params: SearchParams, seed: int, path: Path) -> dict[str, Any]:
+def figure2(params: SearchParams, seed: int, path: Path) -> dict[str, float]:
     """Fig. 2: one run, target (35,60), random start (seed ``seed``)."""
     result = World(params, seed=seed, target=PAPER_TARGET, keep_maps=True).run()
     plot_run(result, params, path)
     return {"seed": seed, **result.row()}
 
 
-def _stats(summary: dict[str, Any]) -> dict[str, Any]:
+def _stats(summary: JSONObject) -> JSONObject:
     keys = (
         "runs",
         "mean_search_time",
@@ -91,7 +91,7 @@ def _stats(summary: dict[str, Any]) -> dict[str, Any]:
     return {k: summary[k] for k in keys}
 
 
-def _row(label: str, s: dict[str, Any], *prefix: str) -> str:
+def _row(label: str, s: JSONObject, *prefix: str) -> str:
     lo, hi = s["mean_search_time_ci95"]
     sl, sh = s["success_ci95"]
     cl, ch = s["correct_ci95"]
@@ -136,7 +136,7 @@ def reproduce(
         timings[label] = time.perf_counter() - t0
         return result
 
-    results: dict[str, Any] = {"paper": PAPER, "params": base.to_dict(), "base_seed": base_seed}
+    results: JSONObject = {"paper": PAPER, "params": base.to_dict(), "base_seed": base_seed}
     results["figure1"] = figure1(base, out / "fig1_threat_map.png")
     results["figure2"] = figure2(base, base_seed, out / "fig2_single_run.png")
 
@@ -152,7 +152,7 @@ def reproduce(
     )
     plot_histogram(times, mixture, caption, out / "fig3_histogram.png")
 
-    sweep: dict[float, dict[str, Any]] = {}
+    sweep: dict[float, JSONObject] = {}
     for a in A_VALUES:
         sweep[a] = main_summary if a == base.a else mc(f"a={a:g}", sweep_runs, base.with_(a=a)).summary()
     results["figure4"] = {f"{a:g}": _stats(s) for a, s in sweep.items()}
@@ -196,11 +196,11 @@ def reproduce(
 
 
 def _report(
-    results: dict[str, Any],
-    main: dict[str, Any],
-    sweep: dict[float, dict[str, Any]],
-    policies: dict[str, dict[str, Any]],
-    alternatives: list[tuple[str, str, dict[str, Any], dict[str, Any]]],
+    results: JSONObject,
+    main: JSONObject,
+    sweep: dict[float, JSONObject],
+    policies: dict[str, JSONObject],
+    alternatives: list[tuple[str, str, dict[str, str], JSONObject]],
     params: SearchParams,
 ) -> str:
     f1, f2 = results["figure1"], results["figure2"]
@@ -286,7 +286,7 @@ def _report(
     return "\n".join(lines)
 
 
-def _infotaxis_verdict(policies: dict[str, dict[str, Any]]) -> str:
+def _infotaxis_verdict(policies: dict[str, JSONObject]) -> str:
     s = next(v for k, v in policies.items() if "infotaxis" in k)
     trapped = s["failures"]["timeout"]
     return (

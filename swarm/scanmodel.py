@@ -15,16 +15,17 @@ from functools import lru_cache
 
 import numpy as np
 
+from swarm.arrays import FloatArray, IntArray
 from swarm.params import SearchParams
 from swarm.sensor import disc_offsets
 
 
-def binary_entropy_nats(p: np.ndarray) -> np.ndarray:
+def binary_entropy_nats(p: FloatArray) -> FloatArray:
     """``-p ln p - (1-p) ln(1-p)`` for ``p`` in ``(0, 1)``."""
     return -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
 
 
-def filter_probabilities(params: SearchParams, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def filter_probabilities(params: SearchParams, offsets: IntArray) -> tuple[FloatArray, FloatArray]:
     """The filter's clamped ``(Pd, Pfa)`` for cells at integer ``offsets`` ``(k, 2)`` from the drone."""
     r = params.R0 * np.hypot(offsets[..., 0], offsets[..., 1])
     pd = np.exp(-r / params.a)
@@ -34,7 +35,7 @@ def filter_probabilities(params: SearchParams, offsets: np.ndarray) -> tuple[np.
     return np.clip(pd, lo, hi), np.clip(pfa, lo, hi)
 
 
-def log_likelihood_ratios(params: SearchParams, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def log_likelihood_ratios(params: SearchParams, offsets: IntArray) -> tuple[FloatArray, FloatArray]:
     """``(miss, hit)`` log-likelihood ratios of eqs. (2)-(3) at ``offsets``.
 
     ``miss = log((1-Pd)/(1-Pfa))`` is added to a cell without a detection, ``hit = log(Pd/Pfa)``
@@ -51,26 +52,26 @@ class ScanModel:
     params: SearchParams
     update_reach: int
     """Half-width, in cells, of the square that holds the update disc."""
-    miss_kernel: np.ndarray
+    miss_kernel: FloatArray
     """``(2w+1, 2w+1)`` miss log-likelihood ratio, 0 outside the update disc."""
-    hit_kernel: np.ndarray
+    hit_kernel: FloatArray
     """``(2w+1, 2w+1)`` hit minus miss log-likelihood ratio (what a detection adds on top)."""
     gain_reach: int
     """Half-width, in cells, of the square that holds the gain disc."""
-    gain_offsets: np.ndarray
+    gain_offsets: IntArray
     """``(K, 2)`` offsets of the cells summed in the expected gain."""
-    gain_flat_offsets: np.ndarray
+    gain_flat_offsets: IntArray
     """The same offsets into a map padded by ``gain_reach`` cells, flattened row-major."""
-    gain_pfa: np.ndarray
+    gain_pfa: FloatArray
     """Filter ``Pfa`` at each gain offset."""
-    gain_pd_minus_pfa: np.ndarray
+    gain_pd_minus_pfa: FloatArray
     """``Pd - Pfa`` at each gain offset (the slope of ``q`` in ``P``)."""
-    gain_h_pd_minus_pfa: np.ndarray
+    gain_h_pd_minus_pfa: FloatArray
     """``h(Pd) - h(Pfa)`` in nats at each gain offset."""
     gain_h_pfa_sum: float
     """``Σ h(Pfa)`` over the gain offsets, in nats."""
 
-    def detection_llr(self, offsets: np.ndarray) -> np.ndarray:
+    def detection_llr(self, offsets: IntArray) -> FloatArray:
         """What a detection at each of ``offsets`` adds beyond the window's miss term."""
         if not offsets.size:
             return _NO_VALUES
@@ -105,21 +106,21 @@ def scan_model(params: SearchParams) -> ScanModel:
     g_pd, g_pfa = filter_probabilities(params, g_offsets)
     h_pd, h_pfa = binary_entropy_nats(g_pd), binary_entropy_nats(g_pfa)
     stride = params.b + 2 * g_reach
-    arrays = {
-        "miss_kernel": miss,
-        "hit_kernel": hit - miss,
-        "gain_offsets": g_offsets,
-        "gain_flat_offsets": g_offsets[:, 0] * stride + g_offsets[:, 1],
-        "gain_pfa": g_pfa,
-        "gain_pd_minus_pfa": g_pd - g_pfa,
-        "gain_h_pd_minus_pfa": h_pd - h_pfa,
-    }
-    for array in arrays.values():
-        array.setflags(write=False)
-    return ScanModel(
+    model = ScanModel(
         params=params,
         update_reach=w,
+        miss_kernel=miss,
+        hit_kernel=hit - miss,
         gain_reach=g_reach,
+        gain_offsets=g_offsets,
+        gain_flat_offsets=g_offsets[:, 0] * stride + g_offsets[:, 1],
+        gain_pfa=g_pfa,
+        gain_pd_minus_pfa=g_pd - g_pfa,
+        gain_h_pd_minus_pfa=h_pd - h_pfa,
         gain_h_pfa_sum=float(h_pfa.sum()),
-        **arrays,
     )
+    # every map of these parameters shares the (cached) model: its kernels are read-only
+    for value in vars(model).values():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+    return model

@@ -14,20 +14,23 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any, Generic, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 
+from swarm.arrays import FloatArray, IntArray
 from swarm.params import SearchParams
 
 Cell = tuple[int, int]
 
 
-def detection_probability(r: np.ndarray | float, a: float) -> np.ndarray | float:
+def detection_probability(r: FloatArray | float, a: float) -> FloatArray | float:
     """``Pd(r) = exp(-r/a)`` (eq. 1)."""
     return np.exp(-np.asarray(r, dtype=float) / a)
 
 
-def disc_offsets(radius_cells: float) -> np.ndarray:
+def disc_offsets(radius_cells: float) -> IntArray:
     """Integer offsets ``(dx, dy)`` of the cells whose centre lies within ``radius_cells``."""
     reach = math.floor(radius_cells)
     d = np.arange(-reach, reach + 1)
@@ -45,28 +48,31 @@ class ScanReport:
     once per scan (the filter treats a cell as detected or not).
     """
 
-    scan: np.ndarray
-    cells: np.ndarray
+    scan: IntArray
+    cells: IntArray
 
     @property
     def empty(self) -> bool:
         return self.scan.size == 0
 
 
-class _Prefetch:
+_Scalar = TypeVar("_Scalar", bound=np.generic)
+
+
+class _Prefetch(Generic[_Scalar]):
     """Draws of one distribution from one generator, fetched in blocks.
 
     numpy draws ``size=k`` as ``k`` successive single draws, so taking values from a block
     yields exactly what drawing them one call at a time would, at a fraction of the calls.
     """
 
-    def __init__(self, draw: Callable[[int], np.ndarray], block: int) -> None:
+    def __init__(self, draw: Callable[[int], npt.NDArray[_Scalar]], block: int) -> None:
         self._draw = draw
         self._block = block
         self._values = draw(0)
         self._next = 0
 
-    def take(self, k: int) -> np.ndarray:
+    def take(self, k: int) -> npt.NDArray[_Scalar]:
         if self._next + k > self._values.size:
             rest = self._values[self._next :]
             self._values = np.concatenate([rest, self._draw(max(k, self._block))])
@@ -103,30 +109,32 @@ class SensorStreams:
         self.noise = noise
         """Range and azimuth noise of each true detection."""
         self._block = block
-        self._prefetched: dict[tuple[str, float], _Prefetch] = {}
+        # streams of both integer and float draws, told apart by their key
+        self._prefetched: dict[tuple[str, float], _Prefetch[Any]] = {}
 
     @classmethod
     def from_seed(cls, seed: int | np.random.SeedSequence) -> SensorStreams:
         """Four independent streams spawned from ``seed``."""
         root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        return cls(*(np.random.default_rng(child) for child in root.spawn(4)))
+        counts, cells, hits, noise = (np.random.default_rng(child) for child in root.spawn(4))
+        return cls(counts, cells, hits, noise)
 
-    def _stream(self, key: tuple[str, float], draw: Callable[[int], np.ndarray]) -> _Prefetch:
+    def _stream(self, key: tuple[str, float], draw: Callable[[int], npt.NDArray[_Scalar]]) -> _Prefetch[_Scalar]:
         stream = self._prefetched.get(key)
         if stream is None:
             stream = self._prefetched[key] = _Prefetch(draw, self._block)
         return stream
 
-    def false_alarm_counts(self, lam: float, n: int) -> np.ndarray:
+    def false_alarm_counts(self, lam: float, n: int) -> IntArray:
         return self._stream(("counts", lam), lambda k: self.counts.poisson(lam, size=k)).take(n)
 
-    def disc_cells(self, n_disc: int, k: int) -> np.ndarray:
+    def disc_cells(self, n_disc: int, k: int) -> IntArray:
         return self._stream(("cells", n_disc), lambda m: self.cells.integers(n_disc, size=m)).take(k)
 
-    def uniforms(self, n: int) -> np.ndarray:
+    def uniforms(self, n: int) -> FloatArray:
         return self._stream(("hits", 0.0), lambda k: self.hits.random(k)).take(n)
 
-    def normals(self, k: int) -> np.ndarray:
+    def normals(self, k: int) -> FloatArray:
         return self._stream(("noise", 0.0), lambda m: self.noise.standard_normal(m)).take(k)
 
 
@@ -137,7 +145,7 @@ class Sensor:
         self.params = params
 
     @cached_property
-    def _disc(self) -> np.ndarray:
+    def _disc(self) -> IntArray:
         return disc_offsets(self.params.sensing_radius / self.params.R0)
 
     def sample(

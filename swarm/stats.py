@@ -6,6 +6,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
+
+from swarm.arrays import FloatArray
 
 Z95 = 1.959963984540054
 """Two-sided 95 % quantile of the standard normal."""
@@ -25,7 +28,7 @@ class MeanCI:
         return (self.high - self.low) / 2.0
 
 
-def mean_ci(values: np.ndarray) -> MeanCI:
+def mean_ci(values: npt.ArrayLike) -> MeanCI:
     """Mean of ``values`` with its 95 % interval ``mean ± 1.96 s/√n`` (NaN when empty)."""
     x = np.asarray(values, dtype=float)
     n = x.size
@@ -37,7 +40,7 @@ def mean_ci(values: np.ndarray) -> MeanCI:
 
 
 def paired_ratio_ci(
-    numerator: np.ndarray, denominator: np.ndarray, resamples: int = 10_000, seed: int = 0
+    numerator: npt.ArrayLike, denominator: npt.ArrayLike, resamples: int = 10_000, seed: int = 0
 ) -> tuple[float, float, float]:
     """``mean(numerator) / mean(denominator)`` with its 95 % percentile-bootstrap interval.
 
@@ -68,7 +71,7 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     return low, high
 
 
-def inverse_gaussian_pdf(x: np.ndarray, mu: float, lam: float) -> np.ndarray:
+def inverse_gaussian_pdf(x: npt.ArrayLike, mu: float, lam: float) -> FloatArray:
     """Density of the inverse Gaussian ``IG(μ, λ)``."""
     x = np.asarray(x, dtype=float)
     return np.sqrt(lam / (2 * math.pi * x**3)) * np.exp(-lam * (x - mu) ** 2 / (2 * mu * mu * x))
@@ -84,11 +87,13 @@ class IGMixture:
     log_likelihood: float
     iterations: int
 
-    def pdf(self, x: np.ndarray) -> np.ndarray:
-        return sum(w * inverse_gaussian_pdf(x, m, s) for w, m, s in zip(self.weights, self.mus, self.lams))
+    def pdf(self, x: npt.ArrayLike) -> FloatArray:
+        terms = (w * inverse_gaussian_pdf(x, m, s) for w, m, s in zip(self.weights, self.mus, self.lams))
+        # zeros rather than sum's default 0: the same values (0 + the first term), typed as an array
+        return sum(terms, np.zeros(np.shape(x)))
 
 
-def fit_ig_mixture(samples: np.ndarray, components: int = 2, iterations: int = 2000, tol: float = 1e-9) -> IGMixture:
+def fit_ig_mixture(samples: npt.ArrayLike, components: int = 2, iterations: int = 2000, tol: float = 1e-9) -> IGMixture:
     """Maximum-likelihood mixture of inverse Gaussians by EM (closed-form M-step).
 
     Components start from equal-count slices of the sorted samples.

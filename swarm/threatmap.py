@@ -10,10 +10,13 @@ up to date in that window so that the expected gain and the entropy never need a
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
+from swarm.arrays import FloatArray, IntArray
 from swarm.params import SearchParams
 from swarm.scanmodel import ScanModel, scan_model
 from swarm.sensor import NO_CELLS, Cell, ScanReport
@@ -29,7 +32,7 @@ def logit(p: float) -> float:
     return math.log(p) - math.log1p(-p)
 
 
-def probability(logodds: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def probability(logodds: FloatArray, out: FloatArray | None = None) -> FloatArray:
     """``P = 1/(1+exp(-ℓ))``, written to ``out`` if given.
 
     ``-ℓ`` is capped at 700 so that ``exp`` cannot overflow (``P`` is then below 1e-304
@@ -47,7 +50,7 @@ def probability(logodds: np.ndarray, out: np.ndarray | None = None) -> np.ndarra
     return out
 
 
-def entropy_nats(logodds: np.ndarray) -> np.ndarray:
+def entropy_nats(logodds: FloatArray) -> FloatArray:
     """Binary entropy of ``P = 1/(1+exp(-ℓ))`` in nats, stable for any ``ℓ``.
 
     ``h = log(1+e) + |ℓ|·e/(1+e)`` with ``e = exp(-|ℓ|)``. ``log(1+e)`` rather than
@@ -62,7 +65,7 @@ def entropy_nats(logodds: np.ndarray) -> np.ndarray:
     return h
 
 
-def entropy_from(logodds: np.ndarray, p: np.ndarray) -> np.ndarray:
+def entropy_from(logodds: FloatArray, p: FloatArray) -> FloatArray:
     """Binary entropy in nats of cells whose probabilities ``p`` are already known.
 
     ``h = -log(max(P, 1-P)) + |ℓ|·min(P, 1-P)``: the form of :func:`entropy_nats` without its
@@ -93,7 +96,7 @@ class ProbabilityMap:
         """Probabilities ``P_m`` (a view; do not write)."""
 
     @property
-    def padded_probabilities(self) -> np.ndarray:
+    def padded_probabilities(self) -> FloatArray:
         """``P`` with a border of ``pad`` zero cells on every side."""
         return self._p_padded
 
@@ -109,12 +112,12 @@ class ProbabilityMap:
 class BeliefMap(ProbabilityMap):
     """Probabilities given from outside, e.g. rebuilt from an environment's observation."""
 
-    def __init__(self, params: SearchParams, probabilities: np.ndarray | None = None) -> None:
+    def __init__(self, params: SearchParams, probabilities: npt.ArrayLike | None = None) -> None:
         super().__init__(params)
         if probabilities is not None:
             self.set_probabilities(probabilities)
 
-    def set_probabilities(self, probabilities: np.ndarray) -> None:
+    def set_probabilities(self, probabilities: npt.ArrayLike) -> None:
         """Replace the probabilities (``(b, b)``, values in ``[0, 1]``)."""
         probabilities = np.asarray(probabilities)
         if probabilities.shape != self.p.shape:
@@ -137,7 +140,7 @@ class BeliefMap(ProbabilityMap):
 class ThreatMap(ProbabilityMap):
     """Per-cell probability of target presence of one drone, over a ``b x b`` grid."""
 
-    def __init__(self, params: SearchParams, prior: np.ndarray | None = None) -> None:
+    def __init__(self, params: SearchParams, prior: npt.ArrayLike | None = None) -> None:
         super().__init__(params)
         b = params.b
         if prior is None:
@@ -171,7 +174,7 @@ class ThreatMap(ProbabilityMap):
         log-odds, which stay distinct where probabilities round to 1)."""
         return divmod(int(np.argmax(self.logodds)), self.params.b)
 
-    def add_evidence(self, region: tuple[slice, slice], delta: np.ndarray, own: bool = False) -> None:
+    def add_evidence(self, region: tuple[slice, slice], delta: FloatArray, own: bool = False) -> None:
         """Add log-likelihood ratios ``delta`` to the cells of ``region``.
 
         ``own=True`` records them as this drone's own evidence as well.
@@ -239,7 +242,7 @@ class ThreatMap(ProbabilityMap):
         return done, False
 
     def _may_cross_at_detections(
-        self, miss: np.ndarray, corner: Cell, n_scans: int, report: ScanReport, extra: np.ndarray, stop_logodds: float
+        self, miss: FloatArray, corner: Cell, n_scans: int, report: ScanReport, extra: FloatArray, stop_logodds: float
     ) -> bool:
         """Whether a detected cell reaches the threshold after some scan of the batch.
 
@@ -264,7 +267,7 @@ class ThreatMap(ProbabilityMap):
                     return True
         return False
 
-    def add_cell_evidence(self, cells: np.ndarray, delta: np.ndarray, own: bool = False) -> None:
+    def add_cell_evidence(self, cells: npt.ArrayLike, delta: FloatArray, own: bool = False) -> None:
         """Add log-likelihood ratios ``delta`` to individual ``cells`` (``(k, 2)``, distinct).
 
         ``own=True`` records them as this drone's own evidence as well.
@@ -272,7 +275,7 @@ class ThreatMap(ProbabilityMap):
         cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
         self.add_flat_evidence(cells[:, 0] * self.params.b + cells[:, 1], delta, own)
 
-    def add_flat_evidence(self, flat_cells: np.ndarray, delta: np.ndarray, own: bool = False) -> None:
+    def add_flat_evidence(self, flat_cells: IntArray, delta: FloatArray, own: bool = False) -> None:
         """Add ``delta`` at distinct row-major cell indices: how a fusion layer adds what other
         drones observed (``own=False``)."""
         if not flat_cells.size:
@@ -295,15 +298,15 @@ class ScanEvidence:
 
     region: tuple[slice, slice]
     """The grid region of the update window."""
-    window: np.ndarray
+    window: FloatArray
     """What the scans add to each cell of ``region``."""
-    far_cells: np.ndarray
+    far_cells: IntArray
     """Detected cells beyond the window ``(k, 2)``, distinct."""
-    far_values: np.ndarray
+    far_values: FloatArray
     """What the detections add at ``far_cells``."""
 
 
-def scan_evidence(model: ScanModel, position: Cell, n_scans: int, detections: np.ndarray) -> ScanEvidence:
+def scan_evidence(model: ScanModel, position: Cell, n_scans: int, detections: npt.ArrayLike) -> ScanEvidence:
     """The evidence of ``n_scans`` scans from ``position`` that detected at ``detections``.
 
     ``detections`` are ``(k, 2)`` cells, one row per detection (a cell detected in two scans appears
@@ -321,8 +324,8 @@ def scan_evidence(model: ScanModel, position: Cell, n_scans: int, detections: np
 
 
 def _add_detections(
-    model: ScanModel, b: int, position: Cell, corner: Cell, delta: np.ndarray, cells: np.ndarray, extra: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    model: ScanModel, b: int, position: Cell, corner: Cell, delta: FloatArray, cells: IntArray, extra: FloatArray
+) -> tuple[FloatArray, IntArray, FloatArray]:
     """Add detections at ``cells`` (adding ``extra`` each) to the window's ``delta``; returns ``delta``
     and the detected cells beyond the window with their summed ``extra``."""
     if not cells.size:
@@ -340,7 +343,7 @@ def _add_detections(
     return delta, np.stack(np.divmod(keys, b), axis=1), far_extra
 
 
-def _update_window(model: ScanModel, b: int, position: Cell) -> tuple[tuple[slice, slice], np.ndarray]:
+def _update_window(model: ScanModel, b: int, position: Cell) -> tuple[tuple[slice, slice], FloatArray]:
     """The grid region a scan from ``position`` updates, and the miss kernel clipped to it."""
     w = model.update_reach
     x, y = position
@@ -348,7 +351,7 @@ def _update_window(model: ScanModel, b: int, position: Cell) -> tuple[tuple[slic
     return (slice(x0, x1), slice(y0, y1)), model.miss_kernel[x0 - x + w : x1 - x + w, y0 - y + w : y1 - y + w]
 
 
-def _segments(n_scans: int, report: ScanReport):
+def _segments(n_scans: int, report: ScanReport) -> Iterator[tuple[int, IntArray]]:
     """Split a batch of scans into runs ending at each scan with detections.
 
     Yields ``(scans done at the end of the run, cells detected in its last scan)``.
@@ -364,7 +367,7 @@ def _segments(n_scans: int, report: ScanReport):
         yield n_scans, report.cells[:0]
 
 
-def _first_rising_crossing(window: np.ndarray, miss: np.ndarray, stop_logodds: float) -> int:
+def _first_rising_crossing(window: FloatArray, miss: FloatArray, stop_logodds: float) -> int:
     """First number of detection-free scans after which a cell of ``window`` reaches the threshold.
 
     Only cells whose miss term is positive (``Pd < Pfa``, at the rim of the sensing disc)

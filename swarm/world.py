@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
+from swarm.arrays import IntArray
 from swarm.params import SearchParams
-from swarm.policies import Policy, make_policy
+from swarm.policies import Policy, PolicyKwargs, make_policy
 from swarm.sensor import Cell, Sensor, SensorStreams
 from swarm.threatmap import ThreatMap
 
@@ -64,9 +65,14 @@ def scans_that_fit(params: SearchParams, now: float, horizon: float) -> int:
     return math.floor((horizon - now) / params.tau0 + 1e-9)
 
 
-ScanListener = Callable[[int, float, int, np.ndarray], None]
+ScanListener = Callable[[int, float, int, IntArray], None]
 """``listener(drone, time, scans, detections)``: ``scans`` scans of ``drone`` ending at ``time`` were
 integrated in its map, detecting at ``detections`` (``(k, 2)`` cells, one row per detection)."""
+
+
+_Event = tuple[float, float, int, int, Callable[[float], None] | tuple[Action, int, int]]
+"""``(end, start, drone, order, payload)`` on the event heap: a drone's action with the scans of its batch
+and the scans left (``(action, batch, left)``), or a :meth:`Mission.call_at` callback (drone -1)."""
 
 
 @dataclass
@@ -110,8 +116,8 @@ class SearchResult:
     def timed_out(self) -> bool:
         return not self.declared
 
-    def row(self) -> dict[str, Any]:
-        """One flat record (for CSV): outcome and totals over the drones."""
+    def row(self) -> dict[str, float]:
+        """One flat record (for CSV): outcome and totals over the drones (counts and flags as ints)."""
         cell = self.declared_cell or (-1, -1)
         total = {
             key: sum(getattr(d, key) for d in self.drones)
@@ -215,7 +221,7 @@ class Mission:
         self.time = 0.0
         self.declaration: tuple[float, int, Cell] | None = None
         self._stop_logodds = params.stop_logodds
-        self._events: list[tuple[float, float, int, int, Any]] = []
+        self._events: list[_Event] = []
         self._order = itertools.count()
         self._scan_listeners: list[ScanListener] = []
         self._point_listeners: list[Callable[[int, float], None]] = []
@@ -295,10 +301,10 @@ class Mission:
             self._events.clear()
         return self.ready()
 
-    def _process(self, event: tuple[float, float, int, int, Any]) -> None:
+    def _process(self, event: _Event) -> None:
         end, start, i, _, payload = event
         horizon = self.params.t_max if self.declaration is None else self.declaration[0]
-        if i < 0:
+        if not isinstance(payload, tuple):  # a call_at callback (drone -1)
             if end <= horizon:
                 self.time = end
                 payload(end)
@@ -421,7 +427,7 @@ class World:
         seed: int = 0,
         n_drones: int = 1,
         policy: str = "intermittent",
-        policy_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: PolicyKwargs | None = None,
         target: Cell | None = None,
         starts: list[Cell] | None = None,
         record: bool = True,
@@ -455,7 +461,9 @@ def _random_cell(rng: np.random.Generator, params: SearchParams) -> Cell:
     return int(x), int(y)
 
 
-def _cell(params: SearchParams, name: str, cell: Any) -> Cell:
+def _cell(params: SearchParams, name: str, cell: Cell) -> Cell:
+    """``cell`` as two ints on the grid, or ValueError naming ``name``: targets, starts and actions come from
+    users, whatever their type."""
     try:
         x, y = (int(v) for v in cell)
     except (TypeError, ValueError):

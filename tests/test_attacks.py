@@ -11,9 +11,6 @@ every one of them before they listen. Two kinds of attacker:
   exercises the message-level defences: the mission must still end found and correct, and what it sent be
   rejected (and counted where the protocol counts it).
 
-Where a defence does not hold, the test says what should hold and is marked ``xfail(strict=True)`` with the
-failure observed: it turns into a failure as soon as the defence is fixed, to be unmarked then.
-
 Every wait is bounded: each launch has its own ``--timeout`` and :class:`~attacker.Launch` a hard one
 above it; every attacker thread stops when the test leaves its block.
 """
@@ -67,11 +64,6 @@ OUTSIDER_BOUND = 3.0
 """An outsider's mission's wall time must stay below this many times the unattacked one's: nothing of its
 arrives, but its flood runs on the same machine (about 1.3-1.7 here, on 2 CPUs)."""
 FAST_RETRY_CFG = "connect/retry:{period_init_ms:20,period_max_ms:100,period_increase_factor:1.5}"
-
-
-def known_failure(reason: str) -> pytest.MarkDecorator:
-    """A defence that does not hold (yet): the test fails on an assertion, for ``reason``."""
-    return pytest.mark.xfail(strict=True, raises=AssertionError, reason=reason)
 
 
 needs_proc = pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the children")
@@ -229,10 +221,10 @@ def replay(recorded: dict[str, Any], pause: float = 0.05) -> Callable[[Attacker]
     return attack
 
 
-def flood(mission: int, password: str, scan_queries: bool = True) -> Sequence[Callable[[Attacker], None]]:
+def flood(mission: int, password: str) -> Sequence[Callable[[Attacker], None]]:
     """At the attacker's full rate, garbage on every drone's evidence, pose and intent keys and control keys,
     and the world's status (puts, one thread), and queries on the world's start keys, every drone's keyframe
-    key and (``scan_queries``) the world's scan keys (another thread, which shares the interpreter with the
+    key and the world's scan keys (another thread, which shares the interpreter with the
     first: together about 60-85 000 messages per second here). The payloads cost the receivers the most they
     can: well-formed messages of the mission that fail only at their tag, and random bytes."""
     puts: list[tuple[str, bytes]] = []
@@ -248,7 +240,7 @@ def flood(mission: int, password: str, scan_queries: bool = True) -> Sequence[Ca
     gets: list[tuple[str, bytes]] = []
     for i in range(DRONES):
         request = {"mission": mission, "drone": i, "req": 2**62, "x": 0, "y": 0, "n": 1, "time": 0.0}
-        gets += [(f"swarm/{mission}/world/scan/{i}", seal(request, WRONG))] if scan_queries else []
+        gets += [(f"swarm/{mission}/world/scan/{i}", seal(request, WRONG))]
         gets += [(f"swarm/{mission}/world/start/{i}", seal({**request, "challenge": "0" * 32}, WRONG))]
         gets += [(f"swarm/{mission}/drone/{i}/keyframe", b"")]
     random.Random(7).shuffle(puts)
@@ -444,19 +436,6 @@ def test_forged_declarations_and_reports_are_rejected(key_file: Path, key: bytes
     print(f"forged controls: {forger.sent} put, the world rejected {report['rejected']}")
 
 
-UNTAGGED_STATUS = (
-    "until its start exchange an agent checks the world's status under Agent.key = None, i.e. not at all: an "
-    "untagged JSON {'mission': M} on world/status is taken for the outcome; the drones waiting at the start "
-    "barrier (here for a drone with a wrong key) stop with 0 scans and exit 0"
-)
-
-
-@pytest.mark.xfail(
-    strict=False,
-    reason="not yet reliable: agents no longer take the forged status (it is checked under the run's key, and "
-    "nothing is a status before that key is known), but under this flood the mission sometimes outlasts "
-    "launch's 45 s timeout: open in the control-plane issue",
-)
 def test_an_untagged_status_before_the_start_is_rejected(key_file: Path, key: bytes, tmp_path: Path) -> None:
     """A forged status, untagged, put on world/status from before the start; drone 3 has a wrong key, so the
     others wait BARRIER_WAIT s at the barrier, without the run's key yet. A drone that took the forgery says so
@@ -626,14 +605,13 @@ def test_a_stale_log_replayed_to_a_late_joiner_is_not_kept(key_file: Path, key: 
 
 
 def test_a_flood_by_a_password_holder(key_file: Path, key: bytes, tmp_path: Path, baseline: dict[str, Any]) -> None:
-    """The flood of :func:`flood` for the whole mission, but for the queries on the world's scan keys: with them
-    (and the world's loop kept busy by the forged controls) a drone's own scan query now and then ends without a
-    reply, and the agent exits 1 ('the world did not answer a scan query'), which stops the mission (seen in 3
-    of 5 missions flooded so, and in none of 4 another time: too rare for a test that must fail)."""
+    """The flood of :func:`flood` for the whole mission, the world's scan keys included (with ring channels, a
+    forged scan query could push a drone's own out of the world's queue: its agent then exited 1, 'the world did
+    not answer a scan query', in 3 of 5 missions; forged queries are now dropped as they arrive)."""
     run = Launch(key_file, mission_id(), SEED)
     _, password = credentials(key, run.mission)
     began = time.monotonic()
-    with attacking(run, holder(run, key, tmp_path), *flood(run.mission, password, scan_queries=False)) as flooder:
+    with attacking(run, holder(run, key, tmp_path), *flood(run.mission, password)) as flooder:
         report = run.wait()
         flooded = time.monotonic() - began
     assert not flooder.errors, flooder.errors
@@ -674,19 +652,11 @@ def every_attempt(
     return reports
 
 
-STATUS_FLOOD = (
-    "forged statuses put on world/status at full rate push the world's own status out of each agent's status "
-    "subscription (RingChannel(16)) before the agent drains it: agents exit 1 'the world is gone (its token "
-    "went) before the mission's outcome' though the world decided (in 4 of 5 missions here, 1 to 4 agents)"
-)
-
-
-@pytest.mark.xfail(
-    strict=False,
-    reason="not yet reliable: the world puts its status 5 times and agents queue 4096 statuses, which holds in "
-    "most runs; some runs still end with agents missing the world's status: open in the control-plane issue",
-)
 def test_a_status_flood_does_not_hide_the_worlds_status(key_file: Path, key: bytes, tmp_path: Path) -> None:
+    """Forged statuses at full rate on world/status, over :data:`ATTEMPTS` missions: every agent sees the world's
+    own (with a ring channel, the forgeries pushed it out of the agents' queues in 4 of 5 missions; now each is
+    checked as it arrives and takes no room)."""
+
     def attacks(mission: int) -> Sequence[Callable[[Attacker], None]]:
         forged = seal({"mission": mission, "found": True, "correct": True, "declared_cell": [0, 0]}, WRONG)
 
@@ -745,19 +715,14 @@ def test_an_outsider_is_refused_outright(key_file: Path, baseline: dict[str, Any
 # ---- (h) two runs of one mission (same id, same key) at once
 
 
-TWO_RUNS = (
-    "a start reply of the other run's world is as valid as its own (same key and mission; the drone's "
-    "challenge and req repeated): each drone keeps whichever world answers first, the two teams mix, and one "
-    "mission ends not found or its agents exit 1 ('the world did not answer a scan query'). Inherent to one id "
-    "and one key shared by two runs: launch now draws mission ids at random, so its missions do not collide"
-)
-
-
-@known_failure(TWO_RUNS)
 def test_two_runs_of_one_mission_at_once_keep_apart(key_file: Path) -> None:
     """Mission X (:data:`SEED`) by launch; mission Y (same id and key, :data:`OTHER_SEED`) by hand, its world
     and agents connected to every process of X as well; both at 0.05 s per unit of time. An agent of Y that
-    exits non-zero ends the test at once."""
+    exits non-zero ends the test at once.
+
+    Each drone's start query reaches both worlds; the other mission's world tells it so (its seed differs)
+    without changing anything of its own, and the drone waits for its own world's answer: from there on each
+    mission's messages are under its own run's key, and the other's are rejected."""
     x = Launch(key_file, mission_id(), SEED, "--time-scale", "0.05", timeout=30)
     y = Team(key_file, x.mission, OTHER_SEED, "--time-scale", "0.05", "--cfg", FAST_RETRY_CFG, connect=x.ports)
     with x, y:
@@ -773,6 +738,9 @@ def test_two_runs_of_one_mission_at_once_keep_apart(key_file: Path) -> None:
     status = outputs[0]
     assert status is not None and status["found"] and status["correct"], status
     assert status["declared_cell"] == status["target"] == target_of(OTHER_SEED)
+    # the drones of one asked the world of the other for their starts, and were told they are of another mission
+    assert report["foreign"] + status["foreign"] > 0, (summary(report), status)
+    print(f"two runs: X's world told {report['foreign']} start queries, Y's {status['foreign']}, of the other")
 
 
 def assert_exits_with_a_reason(code: int, stderr: str) -> None:

@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from comms.intake import Refused
 from comms.protocol import (
     CHANNELS,
     CONTROLS,
@@ -327,18 +328,42 @@ def test_own_messages_are_not_drained(mesh: Mesh) -> None:
     assert a.rejected == {"own_id": 1}
 
 
-def test_a_full_ring_keeps_the_newest_samples_and_is_counted(mesh: Mesh) -> None:
+def test_a_full_queue_keeps_the_oldest_samples_and_counts_the_rest(mesh: Mesh) -> None:
     a, b = mesh.open(0), mesh.open(1, channels=("evidence",), queue=8)
     assert wait_until(lambda: a.peers() == {1} and b.peers() == {0})
     for i in range(20):
         a.publish("evidence", b"e%02d" % i)
-    time.sleep(0.3)  # loopback: all 20 are in well before (b cannot look without draining)
-    items = b.drain()
-    # the ring held 8: the 12 oldest were dropped by Zenoh, and the drain says its ring was full
-    assert [data for _, _, data in items] == [b"e%02d" % i for i in range(12, 20)]
-    assert b.full_rings == 1
+    # the queue holds 8: the 12 that came after were dropped as they arrived, and each is counted
+    assert wait_until(lambda: b.overflowed == 12)
+    assert [data for _, _, data in b.drain()] == [b"e%02d" % i for i in range(8)]
     a.publish("evidence", b"one more")
-    assert collect(b, 1) == [("evidence", 0, b"one more")] and b.full_rings == 1
+    assert collect(b, 1) == [("evidence", 0, b"one more")] and b.overflowed == 12
+
+
+def test_a_flood_under_one_senders_id_leaves_the_others_queues_alone(mesh: Mesh) -> None:
+    a, c, b = mesh.open(0), mesh.open(2), mesh.open(1, channels=("evidence",), queue=8)
+    assert wait_until(lambda: 1 in a.peers() and 1 in c.peers() and b.peers() == {0, 2})
+    for i in range(50):
+        a.publish("evidence", b"flood %d" % i)
+    assert wait_until(lambda: b.overflowed == 42)
+    c.publish("evidence", b"from 2")
+    items = collect(b, 9)
+    assert ("evidence", 2, b"from 2") in items and len(items) == 9
+
+
+def test_admit_refuses_samples_before_they_are_queued(mesh: Mesh) -> None:
+    def admit(data: bytes) -> None:
+        if not data.startswith(b"ok"):
+            raise Refused("bad_tag")
+
+    a, b = mesh.open(0), mesh.open(1, channels=("evidence",), queue=4, admit=admit)
+    assert wait_until(lambda: a.peers() == {1} and b.peers() == {0})
+    for i in range(100):
+        a.publish("evidence", b"forged %d" % i)
+    a.publish("evidence", b"ok, authentic")
+    # a hundred refusals took no room in the queue of 4
+    assert collect(b, 1) == [("evidence", 0, b"ok, authentic")]
+    assert b.rejected == {"bad_tag": 100} and b.overflowed == 0
 
 
 def test_drain_takes_at_most_max_items_in_turn_per_channel(mesh: Mesh) -> None:
@@ -561,15 +586,15 @@ def test_sessions_are_closed_on_exit_and_on_failed_enter(mesh: Mesh, monkeypatch
     def failing_ring(capacity: int) -> zenoh.handlers.RingChannel:
         nonlocal rings
         rings += 1
-        if rings == 4:
-            raise MemoryError("no room for a fourth ring")
+        if rings == 2:  # the keyframe queryable's, after the subscriptions and publishers
+            raise MemoryError("no room for a second ring")
         return real_ring(capacity)
 
     monkeypatch.setattr(zenoh.handlers, "RingChannel", failing_ring)
     bus = ZenohBus(mesh.config(), mesh.mission, 2)
     with pytest.raises(MemoryError), bus:
         pass
-    assert rings == 4 and sessions[-1].is_closed()
+    assert rings == 2 and sessions[-1].is_closed()
     with pytest.raises(RuntimeError, match="not open"):
         bus.peers()
 

@@ -1,0 +1,19 @@
+"""Array types of the annotations: numpy arrays by element type.
+
+The model's arrays are float64 (maps, log-odds, kernels, times), int64 (cells, offsets, scan
+indices) or bool (masks); naming the element type lets mypy check what numpy computes from them.
+"""
+
+from __future__ import annotations
+
+from typing import TypeAlias
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray: TypeAlias = npt.NDArray[np.float64]
+"""float64 values: probabilities, log-odds, kernels, times."""
+IntArray: TypeAlias = npt.NDArray[np.int64]
+"""int64 values: cells ``(k, 2)``, offsets, scan indices, counts."""
+BoolArray: TypeAlias = npt.NDArray[np.bool_]
+"""Masks."""
