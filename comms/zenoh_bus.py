@@ -97,7 +97,7 @@ def make_config(
         try:
             conf: zenoh.Config = zenoh.Config.from_file(str(config_file))
         except zenoh.ZError as error:
-            raise ValueError(f"config_file={config_file}: {_zenoh_message(error)}") from None
+            raise ValueError(f"config_file={config_file}: {zenoh_message(error)}") from None
     else:
         conf = zenoh.Config()
     settings: list[tuple[str, str]] = []
@@ -119,7 +119,7 @@ def make_config(
         try:
             conf.insert_json5(key, value)
         except zenoh.ZError as error:
-            raise ValueError(f"zenoh config {key}={value}: {_zenoh_message(error)}") from None
+            raise ValueError(f"zenoh config {key}={value}: {zenoh_message(error)}") from None
     return conf
 
 
@@ -127,7 +127,7 @@ MAX_CONFIG_BYTES: Final = 1 << 20
 """Largest Zenoh configuration file read (``-c``)."""
 
 
-def _zenoh_message(error: BaseException) -> str:
+def zenoh_message(error: BaseException) -> str:
     """A Zenoh error as one line, without the Rust source locations it names (``at /root/.cargo/...rs:86.``)."""
     import re
 
