@@ -423,10 +423,11 @@ def open_live_plot(view: MissionView, err: IO[str]) -> LivePlot | None:
 
 def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``monitor``: the mission, its parameters and its key as the other processes have them, the
-    network flags."""
+    network flags (and its parser's description)."""
     from comms.options import add_mission_id_argument
     from swarm.options import real
 
+    parser.description = "Watch (and record) a running mission."
     add_mission_id_argument(parser)
     add_param_options(parser)
     add_key_arguments(parser)
@@ -456,9 +457,7 @@ def monitor_main(argv: Sequence[str] | None = None) -> int:
     128 + the signal's number when stopped by SIGINT or SIGTERM."""
     from swarm.options import CommandParser
 
-    parser = CommandParser(
-        prog="swarm-search monitor", description="Watch (and record) a running mission.", error_prefix="monitor"
-    )
+    parser = CommandParser(prog="swarm-search monitor", error_prefix="monitor")
     add_monitor_arguments(parser)
     return monitor_command(parser.parse_args(argv))
 

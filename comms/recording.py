@@ -576,9 +576,10 @@ def replay(recording: Recording, out: Path | str, gif: bool = False, fps: float 
 
 
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags of ``replay``."""
+    """Flags of ``replay`` (and its parser's description)."""
     from swarm.options import integer, real
 
+    parser.description = "Draw a recording of monitor --record."
     parser.add_argument("file", type=Path, help="a recording made by monitor --record")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the figures")
     parser.add_argument("--gif", action="store_true", help="also write an animated GIF (DIR/replay.gif)")
@@ -638,15 +639,20 @@ def check_replay(args: argparse.Namespace) -> None:
 
 
 def replay_main(argv: Sequence[str] | None = None) -> int:
-    """``replay``: draw a recording; 0 when drawn whole, 1 when drawn up to a malformed line (named on
-    stderr), 2 for bad flags, a missing file, a malformed header or no valid event (nothing written)."""
-    from swarm.options import CommandParser, one_line
+    """``replay`` on ``argv``: see :func:`replay_command`."""
+    from swarm.options import CommandParser
 
-    parser = CommandParser(
-        prog="swarm-search replay", description="Draw a recording of monitor --record.", error_prefix="replay"
-    )
+    parser = CommandParser(prog="swarm-search replay", error_prefix="replay")
     add_replay_arguments(parser)
-    args = parser.parse_args(argv)
+    return replay_command(parser.parse_args(argv))
+
+
+def replay_command(args: argparse.Namespace) -> int:
+    """``replay`` on arguments parsed by a parser set up with :func:`add_replay_arguments`: draw a recording;
+    0 when drawn whole, 1 when drawn up to a malformed line (named on stderr), 2 for bad flags, a missing
+    file, a malformed header or no valid event (nothing written)."""
+    from swarm.options import one_line
+
     try:
         check_replay(args)
         recording = load_recording(args.file)

@@ -1,4 +1,4 @@
-"""`swarm-search swarm-mc` and `swarm-search scaling` with tiny budgets."""
+"""The environment's commands (envs/cli.py): `swarm-search swarm-mc` and `swarm-search scaling`, with tiny budgets."""
 
 from __future__ import annotations
 
@@ -6,6 +6,10 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
+
+from swarm.commands import main
 
 SCRIPT = Path(sys.executable).parent / "swarm-search"
 SMALL = ["--b", "30", "--a", "2", "--t-max", "2000", "--target", "11,19"]
@@ -73,3 +77,19 @@ def test_scaling_writes_rows(tmp_path):
 def test_bad_mode_exits_with_a_message():
     done = cli("swarm-mc", "--mode", "telepathy", "--runs", "2", "--no-progress")
     assert done.returncode == 2 and "telepathy" in done.stderr and "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize(
+    ("argv", "line"),
+    [
+        (["scaling", "--modes", "fusion", "nope"], "swarm-search scaling: error: --modes: 'nope' is unknown: use "),
+        (["swarm-mc", "--mode", "independent", "--loss", "0.1"], "swarm-search swarm-mc: error: --mode independent "),
+        (["swarm-mc", "--link", "telegraph"], "swarm-search swarm-mc: error: --link: invalid choice: 'telegraph'"),
+    ],
+)
+def test_bad_options_are_one_line_in_process(argv, line, capsys):
+    with pytest.raises(SystemExit) as done:
+        main(argv)
+    assert done.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(line) and err.count("\n") == 1, err

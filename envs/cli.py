@@ -1,0 +1,207 @@
+"""The environment's commands of ``swarm-search``: ``swarm-mc`` and ``scaling`` (N drones through the
+PettingZoo environment, over the simulated links of :mod:`comms.bus`).
+
+Contributed to the dispatcher (:mod:`swarm.commands`) by the entry points ``swarm-mc = "envs.cli:SWARM_MC"``
+and ``scaling = "envs.cli:SCALING"``. Their options, checks and errors are the model commands' (see
+:mod:`swarm.cli`), plus the mode and the links.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Final
+
+from comms.bus import LINKS, CommModel, with_link
+from envs.experiments import MODES, SwarmScenario, scaling, swarm_monte_carlo
+from swarm.cli import add_monte_carlo_options, check_search, checked, report_monte_carlo, target, worker_processes
+from swarm.commands import Command
+from swarm.options import (
+    COUNT,
+    SEED,
+    add_param_options,
+    add_policy_options,
+    integer,
+    params_from_args,
+    policy_kwargs_from_args,
+    real,
+)
+
+MAX_TEAM: Final = 2**16
+"""Most drones of a swarm through the environment: their ids are u16 on the wire."""
+ENVIRONMENT_MAPS: Final = 2.5
+"""b x b maps per drone of a swarm through the environment: its threat map, the policy's belief, the observations."""
+
+
+def _add_link_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    parser.add_argument(
+        "--link",
+        choices=list(LINKS),
+        default=None,
+        metavar="PRESET",
+        help=f"link preset ({', '.join(LINKS)}): its bit rate, frame size and overhead, duty cycle and "
+        "propagation replace those of the mode's links (radius and loss stay the mode's); "
+        "irrelevant in mode independent, which has no links (default: the mode's own links)",
+    )
+
+
+def _add_comm_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("links (override the mode's comm model)")
+    _add_link_option(group)
+    group.add_argument(
+        "--comm-radius", type=real(0, lo_open=True, inf=True), default=None, help="comm radius R_comm in a.u."
+    )
+    group.add_argument(
+        "--loss",
+        type=real(0, 1, hi_open=True),
+        default=None,
+        help="probability that one frame of a message copy is lost",
+    )
+    group.add_argument("--latency", type=real(0), default=None, help="delivery delay in simulated time")
+    group.add_argument("--relay", action="store_true", help="drones forward evidence (multi-hop)")
+    group.add_argument(
+        "--period", type=real(0, inf=True), default=None, help="simulated time between evidence messages"
+    )
+
+
+# --- swarm-mc ----------------------------------------------------------------------------------------
+
+
+def add_swarm_mc_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--drones", type=integer(1, MAX_TEAM), default=4, help="number of drones (default: 4)")
+    parser.add_argument(
+        "--mode", default="fusion", help="independent, fusion, fusion+intent or limited (default: fusion)"
+    )
+    _add_comm_options(parser)
+    add_policy_options(parser)
+    parser.add_argument("--target", type=target, default=None, help="target X,Y or 'random' (default: random)")
+    add_monte_carlo_options(parser, runs=300)
+    add_param_options(parser)
+
+
+def swarm_comm(args: argparse.Namespace) -> CommModel | None:
+    """The comm model ``swarm-mc``'s link options ask for (None: the mode's own); ValueError naming the option."""
+    if args.mode not in MODES:
+        raise ValueError(f"--mode {args.mode!r} is unknown: use one of {', '.join(MODES)}")
+    base, _ = MODES[args.mode]
+    if base is not None and args.link is not None:
+        base = with_link(base, args.link)  # then the explicit options below win
+    overrides = {
+        key: value
+        for key, value in (
+            ("radius", args.comm_radius),
+            ("loss", args.loss),
+            ("latency", args.latency),
+            ("period", args.period),
+        )
+        if value is not None
+    }
+    if args.relay:
+        overrides["relay"] = True
+    if not overrides:
+        return None
+    if base is None:
+        raise ValueError(f"--mode {args.mode} has no links: link options need another mode")
+    return CommModel(**{**base.__dict__, **overrides})
+
+
+def check_swarm_mc(args: argparse.Namespace) -> None:
+    """``swarm-mc``'s checks before any work (the mode and the links first); ValueError naming the option."""
+    swarm_comm(args)
+    check_search(
+        args,
+        drones=args.drones,
+        maps=ENVIRONMENT_MAPS,
+        processes=worker_processes(args, args.runs),
+        runs=args.runs,
+        team=True,
+    )
+
+
+def swarm_mc_command(args: argparse.Namespace) -> int:
+    comm = swarm_comm(args)
+    scenario = SwarmScenario(
+        params=params_from_args(args),
+        n_drones=args.drones,
+        mode=args.mode,
+        policy=args.policy,
+        policy_kwargs=policy_kwargs_from_args(args),
+        target=args.target,
+        comm=comm,
+        link=args.link,
+    )
+    label = False if args.no_progress else f"{args.mode} N={args.drones}"
+    result = swarm_monte_carlo(scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=label)
+    return report_monte_carlo(result, args)
+
+
+# --- scaling -----------------------------------------------------------------------------------------
+
+
+def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="scaling", help="output folder (default: scaling)")
+    parser.add_argument("--runs", type=COUNT, default=300, help="runs per point (default: 300)")
+    parser.add_argument(
+        "--drones", type=integer(1, MAX_TEAM), nargs="+", default=[1, 2, 4, 8], help="values of N (default: 1 2 4 8)"
+    )
+    parser.add_argument("--modes", nargs="+", default=None, help="modes (default: all four)")
+    _add_link_option(parser)
+    parser.add_argument("--target", type=target, default=None, help="target X,Y or 'random' (default: random)")
+    parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
+    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_param_options(parser)
+
+
+def _scaling_modes(args: argparse.Namespace) -> tuple[str, ...]:
+    modes = tuple(args.modes or MODES)
+    for mode in modes:
+        if mode not in MODES:
+            raise ValueError(f"--modes: {mode!r} is unknown: use {', '.join(MODES)}")
+    return modes
+
+
+def check_scaling(args: argparse.Namespace) -> None:
+    """``scaling``'s checks before any work (the modes first); ValueError naming the option."""
+    modes = _scaling_modes(args)
+    check_search(
+        args,
+        drones=max(args.drones),
+        maps=ENVIRONMENT_MAPS,
+        processes=worker_processes(args, args.runs),
+        runs=args.runs * len(args.drones) * len(modes),  # every point's rows are held
+        team=True,
+    )
+
+
+def scaling_command(args: argparse.Namespace) -> int:
+    scaling(
+        args.out,
+        runs=args.runs,
+        drones=tuple(args.drones),
+        modes=_scaling_modes(args),
+        params=params_from_args(args),
+        target=args.target,
+        base_seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+        link=args.link,
+    )
+    print((Path(args.out) / "scaling.md").read_text())
+    return 0
+
+
+SWARM_MC: Final = Command(
+    "swarm-mc",
+    "Monte Carlo of N drones through the PettingZoo environment",
+    add_swarm_mc_arguments,
+    checked("swarm-mc", check_swarm_mc, swarm_mc_command),
+    order=40,
+)
+SCALING: Final = Command(
+    "scaling",
+    "mean search time and success versus the number of drones, per mode",
+    add_scaling_arguments,
+    checked("scaling", check_scaling, scaling_command),
+    order=50,
+)
