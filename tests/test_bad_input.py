@@ -25,6 +25,7 @@ from pathlib import Path
 
 import pytest
 
+from swarm.commands import load_commands
 from swarm.options import (
     CommandParser,
     check_memory,
@@ -185,6 +186,18 @@ CASES: list[Case] = [
     case("monitor-key-file-directory", "monitor --key-file {d}/folder", "--key-file"),
     case("monitor-listen-port-busy", "monitor --insecure -l tcp/127.0.0.1:{busy}", "--listen"),
     case("monitor-b-huge", f"monitor --insecure --b {HUGE}", "--b"),
+    # router
+    case("router-no-key", "router", "--key-file"),
+    case("router-insecure", "router --insecure", "--insecure"),
+    case("router-key-file-missing", "router --key-file {d}/missing.key", "--key-file"),
+    case("router-key-file-dev-zero", "router --key-file /dev/zero", "--key-file"),
+    case("router-mission-over-u32", "router --key-file {d}/good.key --mission 4294967296", "--mission"),
+    case("router-mode-peer", "router --key-file {d}/good.key -m peer", "--mode"),
+    case("router-duration-nan", "router --key-file {d}/good.key --duration nan", "--duration"),
+    case("router-duration-0", "router --key-file {d}/good.key --duration 0", "--duration"),
+    case("router-listen-port-busy", "router --key-file {d}/good.key -l tcp/127.0.0.1:{busy}", "--listen"),
+    case("router-listen-malformed", "router --key-file {d}/good.key -l nonsense", "--listen"),
+    case("router-cfg-malformed", "router --key-file {d}/good.key --cfg nope", "--cfg"),
     # replay
     case("replay-file-a-directory", "replay {d}/folder --out out", "{d}/folder"),
     case("replay-file-missing", "replay {d}/missing.jsonl --out out", "{d}/missing.jsonl"),
@@ -208,6 +221,7 @@ def _prepare(folder: Path) -> None:
     (folder / "plain.txt").write_text("a file, not a folder\n")
     (folder / "big.key").write_bytes(b"k" * 5000)
     (folder / "empty.key").write_bytes(b"")
+    (folder / "good.key").write_bytes(b"a mission's key of 32 bytes long")
     (folder / "bad.json5").write_text("{ not json5 at all")
     good = json.dumps(HEADER) + "\n" + json.dumps({"t": 0.1, "type": "world", "up": True}) + "\n"
     (folder / "good.jsonl").write_text(good)
@@ -290,19 +304,8 @@ def outcomes(files: Path, busy_port: int, tmp_path_factory: pytest.TempPathFacto
 
 def test_the_table_covers_every_command_and_enough_lines() -> None:
     assert len(CASES) >= 60 and len({c.name for c in CASES}) == len(CASES)
-    commands = {c.argv[0] for c in CASES}
-    assert commands == {
-        "reproduce",
-        "run",
-        "mc",
-        "swarm-mc",
-        "scaling",
-        "world",
-        "agent",
-        "launch",
-        "monitor",
-        "replay",
-    }
+    # every command the dispatcher knows, and no other
+    assert {c.argv[0] for c in CASES} == set(load_commands())
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
