@@ -51,3 +51,25 @@ def test_random_policy_loop_example(tmp_path: Path) -> None:
 def test_gymnasium_example(tmp_path: Path) -> None:
     out = _run("gymnasium_single_drone.py", "--seed", "2", cwd=tmp_path)
     assert "declared" in out
+
+
+def test_diagnose_fusion_example_writes_its_tables(tmp_path: Path) -> None:
+    _run(
+        "diagnose_fusion.py",
+        "--runs",
+        "3",
+        "--drones",
+        "2",
+        "--targets",
+        "2",
+        "--workers",
+        "1",
+        "--out",
+        "ft",
+        cwd=tmp_path,
+    )
+    report = (tmp_path / "ft" / "REPORT.md").read_text()
+    # two targets, two modes each, and the slow missions of the paper's target
+    assert report.count("| (50, 50) |") == 2 and report.count("| (35, 60) |") == 2
+    assert "ten slowest fused missions" in report
+    assert (tmp_path / "ft" / "targets.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
