@@ -117,7 +117,6 @@ def test_gain_is_non_negative():
     every_cell = np.stack(np.meshgrid(np.arange(SMALL.b), np.arange(SMALL.b), indexing="ij"), axis=-1).reshape(-1, 2)
     for tm in [ThreatMap(SMALL), scanned_map(SMALL, 4), arbitrary_map(SMALL, rng.normal(0, 5, (30, 30)))]:
         gains = expected_gain(tm, every_cell)
-        assert np.all(gains >= 0.0)
         assert np.all(gains > 0.0)
 
 

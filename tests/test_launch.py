@@ -112,6 +112,7 @@ def cmdlines_with(marker: str) -> list[str]:
     return found
 
 
+@pytest.mark.slow
 def test_base_port_puts_the_world_and_the_agents_on_known_ports() -> None:
     base = free_port_block(4)
     # no key option: a fresh key; drone 2 gets another one and is shut out, as with a key file
@@ -141,6 +142,7 @@ def test_base_port_puts_the_world_and_the_agents_on_known_ports() -> None:
     assert "--key-out" in first  # the generated key was not saved: the line says how to save it
 
 
+@pytest.mark.slow
 def test_listen_sets_the_worlds_endpoint(tmp_path: Path) -> None:
     key_file = tmp_path / "mission.key"
     key_file.write_bytes(b"0123456789abcdef0123456789abcdef")
@@ -152,6 +154,7 @@ def test_listen_sets_the_worlds_endpoint(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to read the children's argv")
+@pytest.mark.slow
 def test_a_generated_key_stays_off_the_command_lines_and_key_out_lets_a_monitor_join(tmp_path: Path) -> None:
     began = time.monotonic()
     mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
@@ -218,6 +221,7 @@ def test_a_generated_key_stays_off_the_command_lines_and_key_out_lets_a_monitor_
     print(f"join test wall time: {time.monotonic() - began:.2f} s (launch: {report['wall_seconds']:.2f} s)")
 
 
+@pytest.mark.slow
 def test_every_model_and_policy_option_reaches_the_world_and_the_agents() -> None:
     code, report, err = run(
         *("--drones", "2", "--lam", "0.1", "--a", "4", "--zeta", "0.8", "--policy", "levy", "--b", "40"),

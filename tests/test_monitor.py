@@ -23,13 +23,14 @@ import pytest
 import zenoh
 from PIL import Image
 
+import comms.recording
 from comms.auth import admitted
 from comms.codec import encode
 from comms.launch import free_ports
 from comms.message import Message, Phase
 from comms.monitor import Monitor, open_live_plot, watch
 from comms.protocol import MAX_MISSION, control_key, drone_key, run_key, seal, unseal_from, world_key
-from comms.recording import NO_OBSERVER, MissionView, RecordingError, Stop, load_recording, replay_main
+from comms.recording import NO_OBSERVER, MissionView, Recording, RecordingError, Stop, load_recording, replay_main
 from comms.zenoh_bus import ZenohBus, make_config
 from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
 from swarm.params import SearchParams
@@ -150,6 +151,7 @@ def processes() -> Iterator[list[subprocess.Popen[bytes]]]:
             process.wait()
 
 
+@pytest.mark.slow
 @pytest.mark.zenoh
 def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, tmp_path: Path) -> None:
     key_file = tmp_path / "mission.key"
@@ -222,6 +224,7 @@ def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, t
     print(f"mission watched in {wall:.2f} s, replay drawn in {replay_wall:.2f} s")
 
 
+@pytest.mark.slow
 @pytest.mark.zenoh
 def test_the_replay_of_a_live_recording_is_the_live_view_bit_for_bit(mission: int, tmp_path: Path) -> None:
     # the monitor in this process (its live view at hand), a real mission of a world and two agents
@@ -412,8 +415,15 @@ def test_a_well_formed_recording_replays(tmp_path: Path, capsys: pytest.CaptureF
     path = tmp_path / "recording.jsonl"
     path.write_text(json.dumps(HEADER) + "\n" + json.dumps(EVIDENCE) + "\n")
     assert replay_main([str(path), "--out", str(tmp_path / "out")]) == 0
-    assert (tmp_path / "out" / "final.png").exists() and capsys.readouterr().err == ""
-    assert load_recording(path).stopped_at is None
+    final = tmp_path / "out" / "final.png"
+    assert capsys.readouterr() == (f"{final}\n", "")  # the figure written, and not a word on stderr
+    with Image.open(final) as png:
+        assert png.format == "PNG"
+    recording = load_recording(path)
+    assert recording.stopped_at is None and recording.lines == 2 and [line for line, _ in recording.events] == [2]
+    # the event applies: its batch is held, and the cell it detected (5, 6) is the map's most probable
+    view = _view_of([EVIDENCE])
+    assert view.fusion.batches_of(0) == 1 and view.threat_map.argmax() == (5, 6)
 
 
 def _bad_evidence(**fields: object) -> list[str]:
@@ -546,22 +556,56 @@ POSE = {"t": 0.2, "type": "pose", "drone": 0, "seq": 1, "time": 1.0, "cell": [5,
 )
 @pytest.mark.parametrize("after", [0, 2], ids=["last", "middle"])
 def test_replay_of_a_damaged_recording_draws_up_to_the_bad_line_and_exits_1(
-    damage: str, problem: str, after: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    damage: str,
+    problem: str,
+    after: int,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     # a valid header and valid events, then a bad line (and, "middle", valid events after it): the
-    # events before it are drawn, the figures written, and one line says where and why it stopped
+    # events before it are drawn, the figures written, and one line says where and why it stopped.
+    # What is drawn is the same two events in every case: the drawing (a quarter of a second of matplotlib)
+    # is recorded here, not made; the next test draws a damaged recording for real
+    drawn: list[tuple[list[int], Path]] = []
+
+    def draw(recording: Recording, out: Path, **options: object) -> list[Path]:
+        drawn.append(([line for line, _ in recording.events], Path(out)))
+        return [Path(out) / "final.png"]
+
+    monkeypatch.setattr(comms.recording, "replay", draw)
     lines = [json.dumps(HEADER), WORLD_UP, json.dumps(EVIDENCE), damage, *[json.dumps(POSE)] * after]
     path = tmp_path / "recording.jsonl"
     path.write_bytes("\n".join(lines).encode("utf-8", "surrogateescape"))  # "\udcff": the byte 0xff
     assert replay_main([str(path), "--out", str(tmp_path / "out")]) == 1
     out, err = capsys.readouterr()
-    assert out == f"{tmp_path / 'out' / 'final.png'}\n" and (tmp_path / "out" / "final.png").stat().st_size
+    assert drawn == [([2, 3], tmp_path / "out")]  # the events before the bad line, nothing after it
+    assert out == f"{tmp_path / 'out' / 'final.png'}\n"
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert err.startswith(f"replay: {path}: line 4: {problem}") and err.endswith(f": drew lines 1-3 of {4 + after}\n")
     recording = load_recording(path)
     assert [line for line, _ in recording.events] == [2, 3] and recording.lines == 4 + after
     assert recording.stopped_at is not None and recording.stopped_at.line == 4
     assert problem in recording.stopped_at.problem
+
+
+def test_a_recording_damaged_in_the_middle_draws_what_its_lines_before_the_damage_draw(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # valid events after the bad line are not drawn: the figure is, pixel for pixel, that of the lines before it
+    before = [json.dumps(HEADER), WORLD_UP, json.dumps(EVIDENCE)]
+    (tmp_path / "damaged.jsonl").write_text("\n".join([*before, "garbage in the middle", json.dumps(POSE)]) + "\n")
+    (tmp_path / "before.jsonl").write_text("\n".join(before) + "\n")
+    assert replay_main([str(tmp_path / "damaged.jsonl"), "--out", str(tmp_path / "damaged")]) == 1
+    assert replay_main([str(tmp_path / "before.jsonl"), "--out", str(tmp_path / "before")]) == 0
+    out, _ = capsys.readouterr()
+    assert out == f"{tmp_path / 'damaged' / 'final.png'}\n{tmp_path / 'before' / 'final.png'}\n"
+    assert _pixels(tmp_path / "damaged" / "final.png") == _pixels(tmp_path / "before" / "final.png")
+    # and the pose after the damage would have shown: a recording that keeps it draws another figure
+    kept = tmp_path / "kept.jsonl"
+    kept.write_text("\n".join([*before, json.dumps(POSE)]) + "\n")
+    assert replay_main([str(kept), "--out", str(tmp_path / "kept")]) == 0
+    assert _pixels(tmp_path / "kept" / "final.png") != _pixels(tmp_path / "before" / "final.png")
 
 
 def _mission_events() -> list[dict[str, object]]:

@@ -41,11 +41,12 @@ def test_success_and_mean_search_time_at_a4(mc_a4):
     # sqrt(sd^2/100 + sd^2/400) = 39; allow 3.5 of them (about 136 a.u.).
     sd = REF_HALF_WIDTH / 1.959964 * math.sqrt(REF_RUNS)
     tolerance = 3.5 * math.sqrt(sd**2 / 100 + sd**2 / REF_RUNS)
-    assert 120 < tolerance < 150
     assert abs(s["mean_search_time"] - REF_MEAN) < tolerance
     assert s["median_search_time"] < s["mean_search_time"]  # heavy right tail (Fig. 3)
-    lo, hi = s["mean_search_time_ci95"]
-    assert lo < s["mean_search_time"] < hi
+    # the interval is the normal one, mean +- 1.96 s / sqrt(n), over the search times of the runs that declared
+    times = mc_a4.times()
+    half = 1.959964 * times.std(ddof=1) / math.sqrt(times.size)
+    assert s["mean_search_time_ci95"] == pytest.approx([times.mean() - half, times.mean() + half], rel=1e-6)
 
 
 def test_summary_keys_and_consistency(mc_a4):
@@ -104,8 +105,11 @@ def test_wilson_against_hand_computation():
     assert hi == pytest.approx(0.94332, abs=1e-4)
     lo, hi = wilson(0, 50)
     assert lo == pytest.approx(0.0, abs=1e-15) and hi == pytest.approx(1.959964**2 / (50 + 1.959964**2), rel=1e-6)
+    # 997 in 1000: centre (0.997 + z^2/2000) / (1 + z^2/1000) = 0.995098, half-width
+    # z sqrt(0.997 * 0.003 / 1000 + z^2/4e6) / (1 + z^2/1000) = 0.003881 -> [0.991217, 0.998979], not clipped at 1
     lo, hi = wilson(997, 1000)
-    assert lo < 0.997 < hi <= 1.0
+    assert lo == pytest.approx(0.991217, abs=1e-6)
+    assert hi == pytest.approx(0.998979, abs=1e-6)
     assert all(math.isnan(v) for v in wilson(0, 0))
 
 

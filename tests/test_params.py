@@ -96,15 +96,15 @@ def test_every_pfa_model_is_covered():
     ],
 )
 def test_validation_names_the_field(changes, field):
-    with pytest.raises(ValueError, match=rf"^{field}=") as info:
+    with pytest.raises(ValueError, match=rf"^{field}="):
         SearchParams(**changes)
-    assert field in str(info.value)
 
 
 def test_gamma_boundary_is_exclusive():
     # ln(b/a) must exceed 1/2: just inside works, just outside fails
     limit = 100 / math.exp(0.5)
-    assert SearchParams(a=limit * 0.999).gamma > 0
+    # just inside: ln(b/a) - 1/2 = -ln(0.999), so gamma = sqrt(-ln 0.999) = 0.0316
+    assert SearchParams(a=limit * 0.999).gamma == pytest.approx(math.sqrt(-math.log(0.999)), rel=1e-9)
     with pytest.raises(ValueError, match=r"^a="):
         SearchParams(a=limit * 1.001)
 

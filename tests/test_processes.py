@@ -17,11 +17,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from comms.agent import agent_main, batches_digest
 from comms.launch import free_ports
+from comms.monitor import Monitor
 from comms.protocol import seal, unseal
 from comms.world import WorldService, world_main
+from comms.zenoh_bus import make_config
 from swarm.params import SearchParams
 from swarm.world import Mission, mission_seeds
 
@@ -160,6 +163,7 @@ def test_the_world_refuses_a_start_whose_team_differs() -> None:
     assert [drone["trusted"] for drone in status["drones"]] == [False, False, False]  # nobody was heard here
 
 
+@pytest.mark.slow
 def test_a_drone_whose_parameters_differ_is_refused_and_says_why() -> None:
     ports = free_ports(3)  # the world, agent 0, agent 1
     mission = str(random.randrange(10**6, 10**7))  # marks these processes in the process table
@@ -203,6 +207,7 @@ def test_a_drone_whose_parameters_differ_is_refused_and_says_why() -> None:
     assert processes_with(f"--mission {mission}") == []
 
 
+@pytest.mark.slow
 def test_launch_two_drones_find_the_target() -> None:
     report = launch("--drones", "2", "--seed", "0", "--insecure")
     assert report["ok"] and report["error"] is None
@@ -221,6 +226,7 @@ def test_launch_two_drones_find_the_target() -> None:
     print(f"launch wall time: {report['wall_seconds']:.2f} s")
 
 
+@pytest.mark.slow
 def test_a_drone_with_the_wrong_key_is_shut_out(tmp_path: Path) -> None:
     key_file = tmp_path / "mission.key"
     key_file.write_bytes(b"0123456789abcdef0123456789abcdef")
@@ -244,20 +250,31 @@ def test_launch_fails_fast_and_stops_the_agents_when_the_world_dies() -> None:
 
 
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the children")
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_launch_stops_its_children_when_interrupted(sig: signal.Signals) -> None:
     mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
-    # the paper's 100 x 100 sea at 0.05 s per unit of time: minutes of mission, interrupted after a second
+    # the paper's 100 x 100 sea at 0.05 s per unit of time: minutes of mission, interrupted once both drones search
+    (port,) = free_ports(1)
+    world = f"tcp/127.0.0.1:{port}"
     argv = ["--mission", mission, "--drones", "2", "--insecure", "--time-scale", "0.05", "--timeout", "60"]
     process = subprocess.Popen(
-        [sys.executable, "-c", LAUNCH, *argv], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT
+        [sys.executable, "-c", LAUNCH, *argv, "--listen", world],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=ROOT,
     )
     try:
-        deadline = time.monotonic() + 20
-        while len(processes_with(f"--mission {mission}")) < 4 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        # a passive listener on the world's endpoint sees the drones' clocks: mid-mission is when both are past 0
+        conf = make_config(connect=[world], multicast_scouting=False)
+        with Monitor(conf, int(mission), SearchParams(), None) as monitor:
+
+            def searching() -> bool:
+                drones = monitor.view.drones
+                return len(drones) == 2 and all(state.clock > 0 for state in drones.values())
+
+            wait_until(searching, 40.0, "both drones' clocks past 0 (the mission under way)", step=monitor.poll)
         assert len(processes_with(f"--mission {mission}")) == 4  # launch, the world and two agents
-        time.sleep(1.0)
         process.send_signal(sig)
         code = process.wait(timeout=20)
     finally:
@@ -269,6 +286,7 @@ def test_launch_stops_its_children_when_interrupted(sig: signal.Signals) -> None
 
 
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the children")
+@pytest.mark.slow
 def test_a_drone_killed_mid_mission_is_noticed_and_the_others_finish() -> None:
     mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
     # 0.2 s per unit of time: the children start in ~1.5 s and the mission is decided ~5 s later, so the
@@ -301,6 +319,7 @@ def test_a_drone_killed_mid_mission_is_noticed_and_the_others_finish() -> None:
 
 
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the children")
+@pytest.mark.slow
 def test_a_drone_that_joins_late_catches_up_on_the_keyframes() -> None:
     mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
     # 0.2 s per unit of time: drones 0 and 1 start searching ~1.5 s in and the mission lasts ~15 s more;
@@ -336,6 +355,7 @@ def test_a_drone_that_joins_late_catches_up_on_the_keyframes() -> None:
     print(f"late-join test wall time: {wall:.2f} s (launch: {report['wall_seconds']:.2f} s)")
 
 
+@pytest.mark.slow
 def test_a_restarted_drone_takes_back_its_evidence_and_resumes() -> None:
     mission = str(random.randrange(10**6, 10**7))
     # 0.2 s per unit of time, as in the late-join test: drone 1 is SIGKILLed 3 s in, mid-search, and

@@ -41,6 +41,7 @@ def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_a_mission_through_a_router_that_admits_only_its_processes(tmp_path: Path) -> None:
     key_file = tmp_path / "mission.key"
     key_file.write_bytes(KEY)

@@ -194,7 +194,9 @@ def test_entropy_nats_is_stable():
     h = entropy_nats(ell)
     assert h[3] == math.log(2.0)
     np.testing.assert_allclose(h, h[::-1], rtol=1e-15)  # symmetric in the log-odds
-    assert np.all(np.isfinite(h)) and np.all(h >= 0)
+    # finite at |ℓ| = 800, where a saturated cell holds no uncertainty; h rises towards ℓ = 0
+    assert np.all(np.isfinite(h)) and h[0] == h[-1] == 0.0
+    assert np.all(np.diff(h[:4]) > 0)
     p = 1 / (1 + math.exp(1.0))
     assert h[2] == pytest.approx(-p * math.log(p) - (1 - p) * math.log(1 - p), rel=1e-14)
     assert logit(0.5) == 0.0 and logit(0.999) == pytest.approx(math.log(999.0))

@@ -41,7 +41,8 @@ def test_seeded_runs_are_bit_identical_across_processes():
     theirs = json.loads(out.stdout)
     ours = json.loads(json.dumps(run(seed=11, target=PAPER_TARGET).row()))
     assert theirs == ours
-    assert isinstance(theirs["search_time"], float)
+    # the rows compared are a real search's, not two truncated ones that would agree anyway
+    assert theirs["declared"] == theirs["correct"] == 1 and 0 < theirs["search_time"] < SearchParams().t_max
 
 
 def test_different_seeds_differ():
@@ -146,14 +147,19 @@ def test_truncation_drops_a_flight_that_would_end_after_t_max():
 
 @pytest.mark.parametrize("policy", sorted(POLICIES))
 def test_every_policy_runs_to_completion(policy):
-    result = run(SMALL, seed=1, policy=policy, target=(20, 9), starts=[(3, 25)])
-    assert result.search_time <= SMALL.t_max
+    result = run(SMALL, seed=1, policy=policy, target=(20, 9), starts=[(3, 25)], keep_maps=True)
+    # seeded: every policy declares the target well before t_max (infotaxis, the slowest, at t = 629 of 3000),
+    # and the mission's clock stops at the declaring scan
+    assert result.declared and result.correct and not result.timed_out
     log = result.drones[0]
-    assert log.scans > 0
+    assert log.scans > 0 and log.path[-1][3] == "scan"
+    assert result.search_time == log.path[-1][0] < SMALL.t_max
     assert result.search_time == pytest.approx(log.time_scanning + log.time_flying + log.time_surface, rel=1e-12)
+    # the entropy trace is the map's: its value at the start, then after every scan, ending at the final map's
+    assert [t for t, _ in log.entropy] == [0.0, *(t for t, _, _, kind in log.path if kind == "scan")]
     entropy = [h for _, h in log.entropy]
     assert entropy[0] == pytest.approx(1.0, abs=1e-15)
-    assert all(0.0 <= h <= 1.0 for h in entropy)
+    assert entropy[-1] == result.maps[0].entropy()
     assert entropy[-1] < entropy[0]
     # the running minimum of the trace falls (the envelope), detections may raise H briefly
     envelope = np.minimum.accumulate(entropy)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import re
 import stat
 import time
 from collections.abc import Callable, Iterable
@@ -239,7 +240,7 @@ def test_a_client_without_the_credentials_cannot_open_a_session(tmp_path: Path, 
 def test_credentials_differ_per_mission_and_key() -> None:
     user, password = credentials(KEY, MISSION)
     assert user == f"swarm-{MISSION}"
-    assert len(password) == 64 and int(password, 16) >= 0 and password == password.lower()
+    assert re.fullmatch("[0-9a-f]{64}", password), password  # a SHA-256 in lower-case hex
     assert credentials(KEY, MISSION) == (user, password)
     others = {credentials(KEY, MISSION + 1)[1], credentials(OTHER_KEY, MISSION)[1], credentials(KEY, 0)[1]}
     assert len(others | {password}) == 4
