@@ -1,9 +1,11 @@
-"""Macro-actions of a drone and what a policy sees when it chooses one."""
+"""Macro-actions of a drone, their durations, and what a policy sees when it chooses one."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import ProbabilityMap
 
@@ -30,6 +32,17 @@ class SurfaceMove:
 
 
 Action = Scan | Fly | SurfaceMove
+
+
+def travel_time(params: SearchParams, start: Cell, action: Fly | SurfaceMove) -> float:
+    """Duration of a flight (at ``V0``) or a surface move (at ``v0``) from ``start`` to ``action.cell``."""
+    speed = params.V0 if isinstance(action, Fly) else params.v0
+    return params.R0 * math.dist(start, action.cell) / speed
+
+
+def scans_that_fit(params: SearchParams, now: float, horizon: float) -> int:
+    """How many scans of ``τ0`` started at ``now`` end by ``horizon`` (e.g. ``t_max``)."""
+    return math.floor((horizon - now) / params.tau0 + 1e-9)
 
 
 @dataclass(frozen=True)

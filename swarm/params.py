@@ -14,11 +14,11 @@ from dataclasses import dataclass, fields, replace
 from typing import Any, Literal, TypeAlias
 
 PfaModel = Literal["disc", "literal", "disc_tail", "disc_scaled"]
-PhaseLength = Literal["fixed", "exponential"]
+PhaseLength = Literal["fixed", "exponential", "flux"]
 L0Rule = Literal["mean", "last_flight"]
 
 PFA_MODELS: tuple[str, ...] = ("disc", "literal", "disc_tail", "disc_scaled")
-PHASE_LENGTHS: tuple[str, ...] = ("fixed", "exponential")
+PHASE_LENGTHS: tuple[str, ...] = ("fixed", "exponential", "flux")
 L0_RULES: tuple[str, ...] = ("mean", "last_flight")
 
 ParamValue: TypeAlias = int | float | str
@@ -44,7 +44,7 @@ class SearchParams:
     v0: float = 1.0
     """Speed of a surface move."""
     p_star: float = 0.05
-    """Miss probability ``p*`` that ends a diffusion phase (sets ``n``)."""
+    """Miss probability ``p*`` that ends a diffusion phase (sets ``n``; unused by ``phase_length=flux``)."""
     lam: float = 0.05
     """Mean number of false alarms per scan in the sensing disc (Poisson rate ``λ``)."""
     zeta: float = 0.7
@@ -74,8 +74,9 @@ class SearchParams:
     gain_window: float = 8.0
     """Radius, in units of ``a``, of the disc of cells summed in the expected gain (eq. 4)."""
     phase_length: PhaseLength = "fixed"
-    """Diffusion phase of ``round(n)`` scans (``fixed``) or of a geometric number of scans with
-    mean ``n`` (``exponential``, eq. 6 read literally)."""
+    """Diffusion phase of ``round(n)`` scans (``fixed``), of a geometric number of scans with
+    mean ``n`` (``exponential``, eq. 6 read literally), or of single scans while the next scan's
+    information-gain flux is at least a relocation's (``flux``: no ``p*``, see swarm/flux.py)."""
     L0_rule: L0Rule = "mean"
     """``L0`` used for ``n``: the mean flight ``γa`` (``mean``) or the last flight's length."""
 

@@ -141,3 +141,46 @@ def plot_comparison(
     ax.set_title("Policies at a = 3 (labels: success rate)", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
     fig.savefig(path, dpi=110)
+
+
+MeanWithCI = tuple[float, float, float]
+"""``(mean, low, high)``: a mean with its 95 % interval."""
+PhasePanel = tuple[float, Sequence[MeanWithCI], Sequence[float], MeanWithCI, float]
+"""One panel of :func:`plot_phase_length`: ``(a, means, success, flux_mean, flux_success)``."""
+
+
+def plot_phase_length(
+    p_values: Sequence[float],
+    panels: Sequence[PhasePanel],
+    path: Path | str,
+) -> None:
+    """Mean search time (95 % CI) and success versus ``p*`` (log x), one panel per ``a``; the flux rule,
+    which has no ``p*``, as a horizontal line with its interval as a band.
+
+    ``panels`` holds ``(a, means, success, flux_mean, flux_success)`` with ``means[i]`` and ``success[i]``
+    at ``p_values[i]`` and every mean a ``(mean, low, high)``.
+    """
+    fig = Figure(figsize=(5.2 * len(panels), 4.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(panels)))
+    x = np.asarray(p_values, dtype=float)
+    for ax, (a, means, success, flux, flux_success) in zip(axes, panels):
+        m = np.array(means)
+        ax.errorbar(x, m[:, 0], yerr=[m[:, 0] - m[:, 1], m[:, 2] - m[:, 0]], fmt="o-", capsize=3, label="fixed n(p*)")
+        ax.axhline(flux[0], color="tab:red", lw=1.5, label="flux rule (no p*)")
+        ax.axhspan(flux[1], flux[2], color="tab:red", alpha=0.15, lw=0, label="flux rule, 95% CI")
+        ax.set_xscale("log")
+        ax.set_xlabel("p* (log scale)")
+        ax.set_ylabel("mean search time of successful runs (a.u.)")
+        ax.grid(alpha=0.3, which="both")
+        twin = ax.twinx()
+        twin.plot(x, 100 * np.asarray(success), "s--", color="tab:green", ms=4, label="success, fixed n(p*)")
+        twin.axhline(100 * flux_success, color="tab:green", ls=":", lw=1.2, label="success, flux rule")
+        twin.set_ylabel("success (%)", color="tab:green")
+        twin.set_ylim(min(90.0, 100 * min(*success, flux_success) - 2.0), 100.5)
+        ax.set_title(f"a = {a:g}: fixed phases of round(n(p*)) scans against the flux rule", fontsize=9)
+    # one legend for the figure: the panels (and their success axes) share their entries
+    handles, labels = axes[0].get_legend_handles_labels()
+    more_handles, more_labels = twin.get_legend_handles_labels()
+    entries = dict(zip([*labels, *more_labels], [*handles, *more_handles]))
+    fig.legend(entries.values(), entries.keys(), loc="outside lower center", ncols=5, fontsize=8, frameon=False)
+    fig.savefig(path, dpi=110)

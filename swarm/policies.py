@@ -15,10 +15,11 @@ import numpy as np
 
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.arrays import FloatArray, IntArray
+from swarm.flux import flux_decision
 from swarm.gain import expected_gain
 from swarm.params import SearchParams
 from swarm.sensor import Cell
-from swarm.threatmap import BeliefMap
+from swarm.threatmap import BeliefMap, ProbabilityMap
 
 
 def _number(name: str, value: float) -> float:
@@ -89,6 +90,11 @@ class _Intermittent(abc.ABC):
     After a phase: if ``max P >= ζ`` move on the surface to the arg-max cell (or stay there and
     scan again), otherwise relocate to the cell :meth:`_relocate` chooses.
 
+    With ``phase_length="flux"`` a phase is made of single scans: after each one without a suspect
+    the drone scans again while the next scan's information-gain flux is at least that of relocating
+    (:func:`swarm.flux.flux_decision`), the relocation being to the cell :meth:`_relocate` would choose
+    among the options :meth:`_options` draws once per cell (the same draws, made when first needed).
+
     ``suspect_radius`` (a.u.) limits the suspects a drone investigates to those within that
     distance, and ``flight_beyond`` (a.u.) makes a drone fly (blind, at ``V0``) to a suspect
     farther than that rather than move there on the surface (at ``v0``). A lone drone's suspects
@@ -109,9 +115,13 @@ class _Intermittent(abc.ABC):
         self._max_scans = max(1, math.ceil(params.t_max / params.tau0))
         self.suspect_radius = _distance("suspect_radius", suspect_radius)
         self.flight_beyond = _distance("flight_beyond", flight_beyond)
+        self._flux = params.phase_length == "flux"
+        self._held: tuple[Cell, IntArray] | None = None
+        """The flux rule's relocation options from a cell: ``(cell, options)``, drawn once per stay there."""
 
     def act(self, obs: Observation) -> Action:
         if not isinstance(obs.last_action, Scan):
+            self._held = None
             return Scan(self._phase_scans(obs))
         suspect = self._suspect(obs)
         if suspect is not None:
@@ -120,7 +130,36 @@ class _Intermittent(abc.ABC):
             distance = self.params.R0 * math.dist(suspect, obs.position)
             far = self.flight_beyond is not None and distance > self.flight_beyond
             return Fly(suspect) if far else SurfaceMove(suspect)
+        if self._flux:
+            return self._flux_step(obs)
         return self._relocate(obs)
+
+    def _flux_step(self, obs: Observation) -> Action:
+        """Scan once more, or relocate: the flux rule (:mod:`swarm.flux`) after a scan without a suspect."""
+        if self._held is None or self._held[0] != obs.position:
+            self._held = (obs.position, self._options(obs))
+        options = self._held[1]
+        belief = self._scoring_map(obs)
+        gains = expected_gain(belief, np.concatenate([np.asarray(obs.position, dtype=np.int64)[None, :], options]))
+        best = options[int(np.argmax(gains[1:]))]
+        destination = (int(best[0]), int(best[1]))
+        decision = flux_decision(belief, obs.position, destination, obs.time, self.params, stay_gain=float(gains[0]))
+        if decision.stay:
+            return Scan(1)
+        self._held = None
+        return self._leave(obs, destination)
+
+    @abc.abstractmethod
+    def _options(self, obs: Observation) -> IntArray:
+        """The cells :meth:`_relocate` chooses among from ``obs.position`` (``(k, 2)``), drawn as it draws them."""
+
+    def _scoring_map(self, obs: Observation) -> ProbabilityMap:
+        """The map the relocation options are scored on (eq. 4)."""
+        return obs.threat_map
+
+    def _leave(self, obs: Observation, cell: Cell) -> Action:
+        """The relocation to ``cell``, the best of :meth:`_options` by eq. (4)."""
+        return Fly(cell)
 
     def _suspect(self, obs: Observation) -> Cell | None:
         """The cell to investigate: the most likely one if it reaches ζ (within the radius)."""
@@ -148,6 +187,8 @@ class _Intermittent(abc.ABC):
 
     def _phase_scans(self, obs: Observation) -> int:
         p = self.params
+        if self._flux:
+            return 1  # a phase of the flux rule is decided scan by scan (_flux_step)
         length = p.L0
         if p.L0_rule == "last_flight" and obs.last_flight_length is not None:
             length = obs.last_flight_length
@@ -186,27 +227,36 @@ class IntermittentInfotaxis(_Intermittent):
         self.global_candidates = global_candidates
 
     def _relocate(self, obs: Observation) -> Action:
+        cands = self._options(obs)
+        gains = expected_gain(self._scoring_map(obs), cands)
+        best = cands[int(np.argmax(gains))]
+        return Fly((int(best[0]), int(best[1])))
+
+    def _options(self, obs: Observation) -> IntArray:
         p = self.params
         cands = jump_candidates(self.rng, p, obs.position, exponential_lengths(p), p.A)
         if self.global_candidates:
             cands = np.concatenate([cands, self.rng.integers(0, p.b, size=(self.global_candidates, 2))])
-        belief = obs.threat_map
-        if obs.intents:
-            belief = BeliefMap(p, obs.threat_map.p)
-            for cell, scans in obs.intents:
-                belief.apply_expected_scans(cell, scans)
-        gains = expected_gain(belief, cands)
-        best = cands[int(np.argmax(gains))]
-        return Fly((int(best[0]), int(best[1])))
+        return cands
+
+    def _scoring_map(self, obs: Observation) -> ProbabilityMap:
+        if not obs.intents:
+            return obs.threat_map
+        belief = BeliefMap(self.params, obs.threat_map.p)
+        for cell, scans in obs.intents:
+            belief.apply_expected_scans(cell, scans)
+        return belief
 
 
 class RandomIntermittent(_Intermittent):
     """Bénichou's intermittent search: the same phases, a random jump of length ``Exp(τ_b) V0``."""
 
     def _relocate(self, obs: Observation) -> Action:
-        p = self.params
-        cell = jump_candidates(self.rng, p, obs.position, exponential_lengths(p), 1)[0]
+        cell = self._options(obs)[0]
         return Fly((int(cell[0]), int(cell[1])))
+
+    def _options(self, obs: Observation) -> IntArray:
+        return jump_candidates(self.rng, self.params, obs.position, exponential_lengths(self.params), 1)
 
 
 class LevyWalk(_Intermittent):
@@ -234,13 +284,16 @@ class LevyWalk(_Intermittent):
             raise ValueError(f"l_min={l_min!r} is out of range: l_min must be > 0")
 
     def _relocate(self, obs: Observation) -> Action:
+        cell = self._options(obs)[0]
+        return Fly((int(cell[0]), int(cell[1])))
+
+    def _options(self, obs: Observation) -> IntArray:
         exponent = -1.0 / (self.mu - 1.0)
 
         def lengths(rng: np.random.Generator, k: int) -> FloatArray:
             return self.l_min * (1.0 - rng.random(k)) ** exponent
 
-        cell = jump_candidates(self.rng, self.params, obs.position, lengths, 1)[0]
-        return Fly((int(cell[0]), int(cell[1])))
+        return jump_candidates(self.rng, self.params, obs.position, lengths, 1)
 
 
 class ParallelSweep(_Intermittent):
@@ -276,11 +329,24 @@ class ParallelSweep(_Intermittent):
         points = [(x, y) for i, x in enumerate(lanes) for y in (lanes if i % 2 == 0 else lanes[::-1])]
         return np.rint(np.clip(np.array(points, dtype=np.float64), 0, p.b - 1)).astype(np.int64)
 
+    def _waypoint(self, position: Cell) -> int:
+        """Index of the next waypoint of the current pass (the nearest to ``position`` at the start)."""
+        if self._next is not None:
+            return self._next
+        gaps = np.abs(self._passes[self._pass] - np.asarray(position)).sum(axis=1)
+        return int(np.argmin(gaps))
+
+    def _options(self, obs: Observation) -> IntArray:
+        route = self._passes[self._pass]
+        i = self._waypoint(obs.position)
+        return route[i : i + 1]
+
+    def _leave(self, obs: Observation, cell: Cell) -> Action:
+        return self._relocate(obs)  # the waypoint of _options, now visited
+
     def _relocate(self, obs: Observation) -> Action:
         route = self._passes[self._pass]
-        if self._next is None:
-            gaps = np.abs(route - np.asarray(obs.position)).sum(axis=1)
-            self._next = int(np.argmin(gaps))
+        self._next = self._waypoint(obs.position)
         cell = route[self._next]
         self._next += 1
         if self._next == len(route):

@@ -1,12 +1,14 @@
 """``swarm-search reproduce``: the paper's figures and numbers, and what the paper leaves open.
 
-Writes into one folder: ``fig1_threat_map.png`` … ``fig5_policies.png``, ``REPORT.md`` (the
-tables) and ``results.json`` (every number in the tables, with its runs and intervals).
+Writes into one folder: ``fig1_threat_map.png`` … ``fig5_policies.png``, ``fig6_phase_length.png``
+(the ``p*`` sweep against the flux rule), ``REPORT.md`` (the tables) and ``results.json`` (every number
+in the tables, with its runs and intervals).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -16,9 +18,9 @@ import numpy as np
 
 from swarm.montecarlo import JSONObject, MonteCarloResult, Scenario, monte_carlo
 from swarm.params import SearchParams
-from swarm.plots import plot_comparison, plot_histogram, plot_run, plot_sweep, plot_threat_maps
+from swarm.plots import plot_comparison, plot_histogram, plot_phase_length, plot_run, plot_sweep, plot_threat_maps
 from swarm.sensor import ScanReport
-from swarm.stats import fit_ig_mixture
+from swarm.stats import fit_ig_mixture, paired_difference_ci
 from swarm.threatmap import ThreatMap
 from swarm.world import PAPER_TARGET, World
 
@@ -35,6 +37,15 @@ OPEN_CHOICES: list[tuple[str, str, dict[str, str]]] = [
     ("L0 in n = ln p*/ln(1-exp(-L0/a))", "the last flight's length (`last_flight`)", {"L0_rule": "last_flight"}),
 ]
 """Alternatives to the defaults of docs/design.md: (choice, alternative, parameter changes)."""
+
+P_STAR_VALUES = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3)
+"""``p*`` of the phase-length sweep (``n = ln p* / ln(1 - exp(-L0/a))``, eq. 13), at each ``a`` of
+:data:`PHASE_A_VALUES`."""
+P_STAR_SHORT = (0.4, 0.5, 0.6, 0.7, 0.8)
+"""Larger ``p*`` swept beside them: phases of ``round(n)`` = 5 down to 1 scan (a = 3), where the sweep's
+best lies (its mean falls towards the shortest phases)."""
+PHASE_A_VALUES = (3.0, 4.0)
+"""``a`` of the phase-length sweep and of the flux rule (``phase_length="flux"``, swarm/flux.py)."""
 
 
 def figure1(params: SearchParams, path: Path) -> dict[str, float]:
@@ -126,14 +137,20 @@ def reproduce(
     base = params or SearchParams()
     started = time.perf_counter()
     timings: dict[str, float] = {}
+    done: dict[tuple[SearchParams, str, str, int], MonteCarloResult] = {}
 
     def mc(
         label: str, n: int, params: SearchParams = base, policy: str = "intermittent", **kw: Any
     ) -> MonteCarloResult:
+        # a configuration asked for twice (e.g. p* = 0.05 at a = 3 is the main run) runs once
+        key = (params, policy, json.dumps(kw, sort_keys=True), n)
+        if key in done:
+            return done[key]
         t0 = time.perf_counter()
         scenario = Scenario(params=params, policy=policy, policy_kwargs=kw, target=PAPER_TARGET)
         result = monte_carlo(scenario, n, base_seed=base_seed, workers=workers, progress=label if progress else False)
         timings[label] = time.perf_counter() - t0
+        done[key] = result
         return result
 
     results: JSONObject = {"paper": PAPER, "params": base.to_dict(), "base_seed": base_seed}
@@ -188,6 +205,23 @@ def reproduce(
     results["open_choices"] = [
         {"choice": c, "alternative": label, "changes": ch, **_stats(s)} for c, label, ch, s in alternatives
     ]
+    phases = phase_length_study(mc, base, sweep_runs)
+    results["phase_length"] = phases
+    p_values = [*P_STAR_VALUES, *P_STAR_SHORT]
+    plot_phase_length(
+        p_values,
+        [
+            (
+                float(a),
+                [(s["mean_search_time"], *s["mean_search_time_ci95"]) for s in study["fixed"].values()],
+                [s["success_rate"] for s in study["fixed"].values()],
+                (study["flux"]["mean_search_time"], *study["flux"]["mean_search_time_ci95"]),
+                study["flux"]["success_rate"],
+            )
+            for a, study in phases.items()
+        ],
+        out / "fig6_phase_length.png",
+    )
     results["timings_seconds"] = {**timings, "total": time.perf_counter() - started}
     (out / "results.json").write_text(json.dumps(results, indent=2, default=float) + "\n")
     report = out / "REPORT.md"
@@ -203,7 +237,7 @@ def _report(
     alternatives: list[tuple[str, str, dict[str, str], JSONObject]],
     params: SearchParams,
 ) -> str:
-    f1, f2 = results["figure1"], results["figure2"]
+    f1, f2, phases = results["figure1"], results["figure2"], results["phase_length"]
     lo, hi = main["mean_search_time_ci95"]
     sl, sh = main["success_ci95"]
     mix = results["figure3"]["ig_mixture"]
@@ -280,6 +314,7 @@ def _report(
         "Fixed by docs/design.md and not varied here: true-detection noise σ_r = 0.1 cell, σ_φ = 0.002 rad; "
         "filter clamp 1e-12; update window 10a, gain window 8a; candidates off the grid are redrawn.",
         "",
+        *_phase_length_report(phases),
         "Timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in results["timings_seconds"].items()),
         "",
     ]
@@ -293,3 +328,106 @@ def _infotaxis_verdict(policies: dict[str, JSONObject]) -> str:
         f"{trapped} of {s['runs']} runs time out at t_max; success {100 * s['success_rate']:.1f} %, "
         f"mean of the successful {s['mean_search_time']:.1f}"
     )
+
+
+MonteCarlo = Callable[..., MonteCarloResult]
+"""``mc(label, runs, params)``: :func:`reproduce`'s Monte Carlo of the paper's strategy (seeds base .. base+runs-1)."""
+
+
+def _scans_per_stay(result: MonteCarloResult) -> float:
+    """Scans per stay at a cell: all scans over all arrivals (flights, surface moves, and the start)."""
+    scans = sum(r["scans"] for r in result.rows)
+    stays = sum(r["flights"] + r["surface_moves"] + 1 for r in result.rows)
+    return scans / stays
+
+
+def _mean_or_inf(result: MonteCarloResult) -> float:
+    """Mean search time of the successful runs; infinite without one (never the best)."""
+    value = float(result.summary()["mean_search_time"])
+    return value if math.isfinite(value) else math.inf
+
+
+def paired_difference(x: MonteCarloResult, y: MonteCarloResult) -> JSONObject:
+    """Search time of ``x`` minus that of ``y``, run by run (the same seeds), over the runs both declared:
+    mean with its 95 % interval."""
+    if [r["seed"] for r in x.rows] != [r["seed"] for r in y.rows]:
+        raise ValueError("paired_difference needs the same seeds in the same order")
+    both = [(a["search_time"], b["search_time"]) for a, b in zip(x.rows, y.rows) if a["declared"] and b["declared"]]
+    ci = paired_difference_ci([t for t, _ in both], [t for _, t in both])
+    return {"mean": ci.mean, "ci95": [ci.low, ci.high], "pairs": ci.n, "runs": len(x.rows)}
+
+
+def phase_length_study(mc: MonteCarlo, base: SearchParams, runs: int) -> JSONObject:
+    """The ``p*`` sweep (fixed phases of ``round(n)`` scans) and the flux rule, on the same seeds, per ``a``.
+
+    Per ``a`` of :data:`PHASE_A_VALUES`: the statistics of each ``p*`` (``fixed``), of the flux rule
+    (``flux``), the best ``p*`` of :data:`P_STAR_VALUES` and of all the ``p*`` by mean search time, and the
+    paired difference flux − best (``paired``, ``paired_all``).
+    """
+    study: JSONObject = {}
+    for a in PHASE_A_VALUES:
+        fixed = {
+            p: mc(f"p*={p:g}, a={a:g}", runs, base.with_(a=a, p_star=p, phase_length="fixed"))
+            for p in (*P_STAR_VALUES, *P_STAR_SHORT)
+        }
+        flux = mc(f"flux, a={a:g}", runs, base.with_(a=a, phase_length="flux"))
+
+        means = {p: _mean_or_inf(r) for p, r in fixed.items()}
+        best = min(P_STAR_VALUES, key=means.__getitem__)
+        best_all = min(means, key=means.__getitem__)
+        study[f"{a:g}"] = {
+            "fixed": {
+                f"{p:g}": {
+                    **_stats(r.summary()),
+                    "n": base.with_(a=a, p_star=p).n,
+                    "scans_per_stay": _scans_per_stay(r),
+                }
+                for p, r in fixed.items()
+            },
+            "flux": {**_stats(flux.summary()), "scans_per_stay": _scans_per_stay(flux)},
+            "best_p_star": best,
+            "paired": paired_difference(flux, fixed[best]),
+            "best_p_star_all": best_all,
+            "paired_all": paired_difference(flux, fixed[best_all]),
+        }
+    return study
+
+
+def _phase_length_report(phases: JSONObject) -> list[str]:
+    lines = [
+        "## Ending a phase by information-gain flux",
+        "",
+        "![Phase length](fig6_phase_length.png)",
+        "",
+        "Fixed phases of round(n) scans, n = ln p*/ln(1-exp(-L0/a)) (eq. 13), against the flux rule "
+        '(`phase_length="flux"`, swarm/flux.py: scan again while the next scan\'s eq. (4) gain per τ0 is at '
+        "least the best rate G(k)/(T_f + kτ0) of relocating to the cell eq. (4) picks; no p*). Same seeds "
+        "for every row. p* above 0.3 are beyond the issue's sweep: the mean keeps falling towards phases of "
+        "one scan.",
+        "",
+        "| a | setting | n | scans per stay | " + _HEADER,
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for a, study in phases.items():
+        for p, s in study["fixed"].items():
+            lines.append(_row(f"{s['scans_per_stay']:.2f}", s, a, f"fixed, p* = {p}", f"{s['n']:.2f}"))
+        flux = study["flux"]
+        lines.append(_row(f"{flux['scans_per_stay']:.2f}", flux, a, "**flux** (no p*)", "–"))
+    lines += [
+        "",
+        "Paired difference of the search times, flux − best fixed p* (the same seeds, runs both declared; "
+        "mean [95 % CI]; negative: the flux rule is faster):",
+        "",
+        "| a | against | p* | flux − fixed [95% CI] | pairs |",
+        "|---|---|---|---|---|",
+    ]
+    for a, study in phases.items():
+        for which, p, d in (
+            ("best p* of 0.005–0.3", study["best_p_star"], study["paired"]),
+            ("best p* of all", study["best_p_star_all"], study["paired_all"]),
+        ):
+            lo, hi = d["ci95"]
+            difference = f"{d['mean']:+.1f} [{lo:+.1f}, {hi:+.1f}]"
+            lines.append(f"| {a} | {which} | {p:g} | {difference} | {d['pairs']} / {d['runs']} |")
+    lines.append("")
+    return lines

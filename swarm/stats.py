@@ -39,6 +39,19 @@ def mean_ci(values: npt.ArrayLike) -> MeanCI:
     return MeanCI(m, m - half, m + half, n)
 
 
+def paired_difference_ci(x: npt.ArrayLike, y: npt.ArrayLike) -> MeanCI:
+    """Mean of the paired differences ``x_i - y_i`` with its 95 % interval (normal, as :func:`mean_ci`).
+
+    Run ``i`` of both samples shares its seed (common random numbers): the interval is that of the mean of
+    the ``n`` differences, narrower than the two samples' intervals when the runs are correlated.
+    """
+    a = np.asarray(x, dtype=float)
+    b = np.asarray(y, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"x and y must be paired 1-D samples of the same length, got {a.shape}, {b.shape}")
+    return mean_ci(a - b)
+
+
 def paired_ratio_ci(
     numerator: npt.ArrayLike, denominator: npt.ArrayLike, resamples: int = 10_000, seed: int = 0
 ) -> tuple[float, float, float]:

@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
+from swarm.actions import scans_that_fit as scans_that_fit  # re-exported: the agents use them from here
+from swarm.actions import travel_time as travel_time
 from swarm.arrays import IntArray
 from swarm.params import SearchParams
 from swarm.policies import Policy, PolicyKwargs, make_policy
@@ -52,17 +54,6 @@ def verdict(declared: Cell, target: Cell) -> tuple[bool, bool]:
     """``(correct, within_one)``: the declared cell is the target's, or one of its 8 neighbours at most."""
     miss = max(abs(declared[0] - target[0]), abs(declared[1] - target[1]))
     return miss == 0, miss <= 1
-
-
-def travel_time(params: SearchParams, start: Cell, action: Fly | SurfaceMove) -> float:
-    """Duration of a flight (at ``V0``) or a surface move (at ``v0``) from ``start`` to ``action.cell``."""
-    speed = params.V0 if isinstance(action, Fly) else params.v0
-    return params.R0 * math.dist(start, action.cell) / speed
-
-
-def scans_that_fit(params: SearchParams, now: float, horizon: float) -> int:
-    """How many scans of ``τ0`` started at ``now`` end by ``horizon`` (e.g. ``t_max``)."""
-    return math.floor((horizon - now) / params.tau0 + 1e-9)
 
 
 ScanListener = Callable[[int, float, int, IntArray], None]

@@ -231,12 +231,13 @@ def test_main_in_process(capsys):
         (["mc", "--runs", "0", "--no-progress"], "runs"),
     ],
 )
-def test_bad_values_exit_with_a_message(args, field):
-    proc = cli(*args)
-    assert proc.returncode != 0
-    assert field in proc.stderr
-    assert "error" in proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_bad_values_exit_with_a_message(args, field, capsys):
+    # in-process (the console script itself is run by the tests around): exit 2, one line naming the option
+    with pytest.raises(SystemExit) as exited:
+        main(args)
+    err = capsys.readouterr().err
+    assert exited.value.code == 2
+    assert field in err and err.startswith(f"swarm-search {args[0]}: error: ") and err.count("\n") == 1
 
 
 def test_bad_policy_argument_exits_with_a_message():
@@ -247,12 +248,14 @@ def test_bad_policy_argument_exits_with_a_message():
 
 
 @pytest.mark.parametrize("command", [[], ["run"], ["mc"], ["reproduce"]])
-def test_help(command):
-    proc = cli(*command, "--help")
-    assert proc.returncode == 0
-    assert proc.stdout.startswith("usage: swarm-search")
+def test_help(command, capsys):
+    with pytest.raises(SystemExit) as exited:
+        main([*command, "--help"])
+    out = capsys.readouterr().out
+    assert exited.value.code == 0
+    assert out.startswith("usage: swarm-search")
     if command in (["run"], ["mc"]):
-        assert "--pfa-model" in proc.stdout and "--a A" in proc.stdout
+        assert "--pfa-model" in out and "--a A" in out
 
 
 def test_no_command_is_an_error():

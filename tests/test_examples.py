@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
@@ -53,6 +55,7 @@ def test_gymnasium_example(tmp_path: Path) -> None:
     assert "declared" in out
 
 
+@pytest.mark.slow  # about three seconds: Monte Carlo runs of a fused and an independent team at several targets
 def test_diagnose_fusion_example_writes_its_tables(tmp_path: Path) -> None:
     _run(
         "diagnose_fusion.py",
