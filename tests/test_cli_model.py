@@ -147,6 +147,7 @@ def test_a_command_that_cannot_be_loaded_leaves_the_others(monkeypatch, capsys):
         assert err.startswith(f"swarm-search {name}: error: ") and why in err and err.count("\n") == 1, err
 
 
+@pytest.mark.slow
 def test_python_m_swarm_cli_is_the_dispatcher():
     proc = subprocess.run(
         [sys.executable, "-m", "swarm.cli", "mc", "--runs", "0"], capture_output=True, text=True, timeout=60
@@ -162,6 +163,7 @@ def test_console_script_is_installed():
     assert SCRIPT.exists()
 
 
+@pytest.mark.slow
 def test_mc_writes_summary(tmp_path):
     out = tmp_path / "mc"
     proc = cli("mc", "--runs", "20", "--out", str(out), "--json", "--no-progress")
@@ -178,6 +180,7 @@ def test_mc_writes_summary(tmp_path):
     assert len(lines) == 21 and lines[0].startswith("seed,search_time")
 
 
+@pytest.mark.slow
 def test_mc_parameters_reach_the_scenario(tmp_path):
     proc = cli("mc", "--runs", "4", "--json", "--no-progress", "--a", "4", "--b", "60", "--target", "10,20")
     assert proc.returncode == 0, proc.stderr
@@ -186,6 +189,7 @@ def test_mc_parameters_reach_the_scenario(tmp_path):
     assert summary["target"] == [10, 20]
 
 
+@pytest.mark.slow
 def test_run_prints_a_json_row():
     proc = cli("run", "--seed", "3", "--json")
     assert proc.returncode == 0, proc.stderr
@@ -200,6 +204,7 @@ def test_run_prints_a_json_row():
     assert row == json.loads(json.dumps(World(SearchParams(), seed=3, target=PAPER_TARGET).run().row()))
 
 
+@pytest.mark.slow
 def test_run_plot_creates_a_png(tmp_path):
     path = tmp_path / "run.png"
     proc = cli("run", "--seed", "3", "--b", "40", "--a", "2", "--target", "30,10", "--plot", str(path))
@@ -240,6 +245,7 @@ def test_bad_values_exit_with_a_message(args, field, capsys):
     assert field in err and err.startswith(f"swarm-search {args[0]}: error: ") and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_bad_policy_argument_exits_with_a_message():
     proc = cli("run", "--policy", "infotaxis", "--policy-arg", "foo=1")
     assert proc.returncode != 0
@@ -258,6 +264,7 @@ def test_help(command, capsys):
         assert "--pfa-model" in out and "--a A" in out
 
 
+@pytest.mark.slow
 def test_no_command_is_an_error():
     proc = cli()
     assert proc.returncode == 2 and "Traceback" not in proc.stderr

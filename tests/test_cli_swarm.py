@@ -19,6 +19,7 @@ def cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([str(SCRIPT), *args], capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_swarm_mc_summary(tmp_path):
     done = cli(
         "swarm-mc",
@@ -44,6 +45,7 @@ def test_swarm_mc_summary(tmp_path):
     assert (tmp_path / "runs.csv").read_text().splitlines()[0].count("messages_sent") == 1
 
 
+@pytest.mark.slow
 def test_scaling_writes_rows(tmp_path):
     done = cli(
         "scaling",

@@ -354,6 +354,7 @@ def test_constructor_validation_names_the_field(name: str, build: Callable[[], M
         build()
 
 
+@pytest.mark.slow
 def test_a_message_that_exists_is_one_the_codec_can_encode_up_to_the_u16_counts() -> None:
     many = tuple(batch(seq, (0, 0), 1) for seq in range(2**16 - 1))
     assert len(encode(log(*many))) == 32 + 16 * (2**16 - 1)

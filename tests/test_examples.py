@@ -8,6 +8,9 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow
+"""Each example is a process of its own: about ten seconds in all."""
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
@@ -55,7 +58,6 @@ def test_gymnasium_example(tmp_path: Path) -> None:
     assert "declared" in out
 
 
-@pytest.mark.slow  # about three seconds: Monte Carlo runs of a fused and an independent team at several targets
 def test_diagnose_fusion_example_writes_its_tables(tmp_path: Path) -> None:
     _run(
         "diagnose_fusion.py",

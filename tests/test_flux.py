@@ -173,6 +173,7 @@ def test_flux_phases_are_single_scans_within_the_budget(policy, t_max):
 
 
 @pytest.mark.parametrize("policy", ["intermittent", "random", "levy", "sweep"])
+@pytest.mark.slow
 def test_flux_runs_find_the_target_and_are_seeded(policy):
     first = World(SMALL, seed=4, policy=policy).run()
     again = World(SMALL, seed=4, policy=policy).run()

@@ -22,6 +22,8 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("swarm", "envs", "comms")
 MODEL_MUST_NOT = ("envs", "comms", "zenoh", "pettingzoo", "gymnasium")
@@ -179,6 +181,7 @@ def test_the_packages_keep_their_layers():
     assert violations(modules, packages) == []
 
 
+@pytest.mark.slow
 def test_every_comms_module_is_wire_or_process_and_the_wire_list_is_exact():
     # a comms module outside WIRE must need Zenoh (directly or through the modules it imports): otherwise it
     # belongs in WIRE, where the check above keeps it free of Zenoh

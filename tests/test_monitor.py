@@ -410,6 +410,7 @@ HEADER = {
 EVIDENCE = {"t": 0.1, "type": "evidence", "drone": 0, "seq": 0, "time": 1.0, "batches": [[0, 5, 5, 2, [5, 6]]]}
 
 
+@pytest.mark.slow
 def test_a_well_formed_recording_replays(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # the EVIDENCE event the malformed cases below spoil is itself fine
     path = tmp_path / "recording.jsonl"
@@ -589,6 +590,7 @@ def test_replay_of_a_damaged_recording_draws_up_to_the_bad_line_and_exits_1(
     assert problem in recording.stopped_at.problem
 
 
+@pytest.mark.slow
 def test_a_recording_damaged_in_the_middle_draws_what_its_lines_before_the_damage_draw(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -652,6 +654,7 @@ def _pixels(path: Path) -> bytes:
         return image.convert("RGB").tobytes()
 
 
+@pytest.mark.slow
 def test_a_recording_cut_in_its_last_line_replays_the_rest_bit_for_bit(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

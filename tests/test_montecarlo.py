@@ -31,6 +31,7 @@ def mc_a4():
     return monte_carlo(scenario, 100, base_seed=10_000, workers=2)
 
 
+@pytest.mark.slow
 def test_success_and_mean_search_time_at_a4(mc_a4):
     s = mc_a4.summary()
     assert s["runs"] == 100

@@ -40,6 +40,7 @@ def results() -> dict[str, object]:
     return bench.fuzz(INPUTS, seed=12345)
 
 
+@pytest.mark.slow
 def test_the_fuzz_covers_every_path_with_the_inputs_asked(results: dict[str, object]) -> None:
     assert set(results) == set(bench.SHARES)
     assert sum(result.inputs for result in results.values()) == INPUTS
