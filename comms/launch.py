@@ -126,6 +126,14 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --kill-drone: kill it S wall seconds after all children started (default: 1)",
     )
     faults.add_argument(
+        "--kill-at-clock",
+        type=float,
+        default=None,
+        metavar="T",
+        help="with --kill-drone: kill it once its mission clock has reached T a.u., as launch's monitor sees it "
+        "(instead of --kill-after: a state of the mission, not a wall time)",
+    )
+    faults.add_argument(
         "--restart",
         action="store_true",
         help="with --kill-drone: start drone K's process again right after killing it (it resumes the mission)",
@@ -143,6 +151,14 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
         default=2.0,
         metavar="S",
         help="with --late-drone: start it S wall seconds after the others (default: 2)",
+    )
+    faults.add_argument(
+        "--late-at-clock",
+        type=float,
+        default=None,
+        metavar="T",
+        help="with --late-drone: start it once the others' mission time has reached T a.u., as launch's monitor "
+        "sees it (instead of --late-after)",
     )
 
 
@@ -277,6 +293,16 @@ def plan_launch(args: argparse.Namespace) -> LaunchPlan:
         raise ValueError(f"--kill-after={args.kill_after}: must be a finite number of seconds >= 0")
     if not math.isfinite(args.late_after) or args.late_after < 0:
         raise ValueError(f"--late-after={args.late_after}: must be a finite number of seconds >= 0")
+    for option, clock, needs in (
+        ("--kill-at-clock", args.kill_at_clock, ("--kill-drone", args.kill_drone)),
+        ("--late-at-clock", args.late_at_clock, ("--late-drone", args.late_drone)),
+    ):
+        if clock is None:
+            continue
+        if not math.isfinite(clock) or clock < 0:
+            raise ValueError(f"{option}={clock}: must be a finite mission time >= 0")
+        if needs[1] is None:
+            raise ValueError(f"{option}={clock}: needs {needs[0]}")
     key, source, flags, env = _plan_key(args)
     if args.key_out is not None and key is None:
         raise ValueError(f"--key-out={args.key_out}: there is no key to write with --insecure")
@@ -423,11 +449,13 @@ def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict
             report["argv"]["world"] = world_argv
             print(join_hint(args, plan), file=sys.stderr, flush=True)
             progress = None
-            if not args.quiet:
+            monitor: Monitor | None = None
+            # the clock triggers are states of the mission: launch's monitor sees the drones' clocks
+            if not args.quiet or args.kill_at_clock is not None or args.late_at_clock is not None:
                 watch_conf = make_config(connect=[plan.world_connect], multicast_scouting=False)
                 files.enter_context(admitted(plan.key, args.mission, watch_conf))
                 monitor = files.enter_context(Monitor(watch_conf, args.mission, params, plan.key))
-                progress = _Progress(monitor, args.drones, sys.stderr)
+                progress = None if args.quiet else _Progress(monitor, args.drones, sys.stderr)
             agents: dict[int, _Child] = {}
 
             def spawn_agent(i: int, restart: bool = False) -> None:
@@ -458,16 +486,35 @@ def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict
             kill_at = time.monotonic() + args.kill_after
             late_at = time.monotonic() + args.late_after
             while world.process.poll() is None:
-                if args.late_drone is not None and "late" not in report and time.monotonic() >= late_at:
-                    spawn_agent(args.late_drone)
-                    report["late"] = {"drone": args.late_drone, "after": time.monotonic() - began}
+                if monitor is not None and progress is None:
+                    monitor.poll()
+                clocks = {} if monitor is None else {i: s.clock for i, s in monitor.view.drones.items()}
+                if args.late_drone is not None and "late" not in report:
+                    others = [clock for i, clock in clocks.items() if i != args.late_drone]
+                    if (
+                        time.monotonic() >= late_at
+                        if args.late_at_clock is None
+                        else min(others, default=0.0) >= args.late_at_clock and len(others) == args.drones - 1
+                    ):
+                        spawn_agent(args.late_drone)
+                        report["late"] = {"drone": args.late_drone, "after": time.monotonic() - began}
+                        report["late"]["clock"] = min(others, default=0.0)
                 victim = None if args.kill_drone is None else agents.get(args.kill_drone)
-                if victim is not None and "killed" not in report and time.monotonic() >= kill_at:
+                if (
+                    victim is not None
+                    and "killed" not in report
+                    and (
+                        time.monotonic() >= kill_at
+                        if args.kill_at_clock is None
+                        else clocks.get(args.kill_drone, 0.0) >= args.kill_at_clock
+                    )
+                ):
                     running = victim.process.poll() is None
                     if running:
                         victim.process.send_signal(signal.SIGKILL)
                         killed = victim
                     report["killed"] = {"drone": args.kill_drone, "after": time.monotonic() - began, "running": running}
+                    report["killed"]["clock"] = clocks.get(args.kill_drone)
                     if args.restart:
                         victim.process.wait()
                         spawn_agent(args.kill_drone, restart=True)

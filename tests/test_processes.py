@@ -289,18 +289,19 @@ def test_launch_stops_its_children_when_interrupted(sig: signal.Signals) -> None
 @pytest.mark.slow
 def test_a_drone_killed_mid_mission_is_noticed_and_the_others_finish() -> None:
     mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
-    # 0.2 s per unit of time: the children start in ~1.5 s and the mission is decided ~5 s later, so the
-    # kill at 3 s falls mid-search (drone 1's clock is past 0, the declaration still to come)
+    # killed once launch's monitor sees drone 1's clock at 5 a.u.: mid-search whatever the machine's load
+    # (the mission is decided later, at 0.2 s per unit of time)
     began = time.monotonic()
     report = launch(
         *("--mission", mission, "--drones", "4", "--seed", "0", "--insecure", "--time-scale", "0.2"),
-        *("--kill-drone", "1", "--kill-after", "3"),
+        *("--kill-drone", "1", "--kill-at-clock", "5"),
         *("--period", "5"),  # evidence every 5 units of time: the mission is decided well within the timeout
         timeout=60.0,
     )
     wall = time.monotonic() - began
     assert report["ok"] and report["error"] is None
     assert report["killed"]["drone"] == 1 and report["killed"]["running"]  # launch killed it, while it ran
+    assert report["killed"]["clock"] >= 5.0
     assert report["found"] and report["correct"] and report["declared_by"] != 1
     # the world noticed its token go: it did not wait for it, and reports it gone (the others not)
     world_drones = report["world_drones"]
@@ -322,19 +323,18 @@ def test_a_drone_killed_mid_mission_is_noticed_and_the_others_finish() -> None:
 @pytest.mark.slow
 def test_a_drone_that_joins_late_catches_up_on_the_keyframes() -> None:
     mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
-    # 0.2 s per unit of time: drones 0 and 1 start searching ~1.5 s in and the mission lasts ~15 s more;
-    # drone 2's process starts 2 s after theirs, so it joins mid-search
+    # drone 2's process starts once launch's monitor sees drones 0 and 1 at 3 a.u.: it joins mid-search
     began = time.monotonic()
     report = launch(
         *("--mission", mission, "--drones", "3", "--seed", "0", "--insecure", "--time-scale", "0.2"),
-        *("--late-drone", "2", "--late-after", "2"),
+        *("--late-drone", "2", "--late-at-clock", "3"),
         *("--period", "1"),  # scans go out (and into the logs) every unit of time, not only on leaving a cell
         timeout=60.0,
     )
     wall = time.monotonic() - began
     assert report["ok"] and report["error"] is None
     assert report["found"] and report["correct"] and not report["forced"]
-    assert report["late"]["drone"] == 2 and report["exit_codes"] == [0, 0, 0, 0]
+    assert report["late"]["drone"] == 2 and report["late"]["clock"] >= 3.0 and report["exit_codes"] == [0, 0, 0, 0]
     late = report["drones"][2]
     assert late["late"] and late["status_seen"] and late["scans"] > 0  # it joined and searched
     # on joining it requested the others' logs and fused them: for each origin, what it then held of that
@@ -358,11 +358,11 @@ def test_a_drone_that_joins_late_catches_up_on_the_keyframes() -> None:
 @pytest.mark.slow
 def test_a_restarted_drone_takes_back_its_evidence_and_resumes() -> None:
     mission = str(random.randrange(10**6, 10**7))
-    # 0.2 s per unit of time, as in the late-join test: drone 1 is SIGKILLed 3 s in, mid-search, and
-    # started again at once; it resumes where it scanned last, at its clock
+    # drone 1 is SIGKILLed once its clock is at 5 a.u., mid-search, and started again at once; it resumes
+    # where it scanned last, at its clock
     report = launch(
         *("--mission", mission, "--drones", "3", "--seed", "0", "--insecure", "--time-scale", "0.2"),
-        *("--kill-drone", "1", "--kill-after", "3", "--restart"),
+        *("--kill-drone", "1", "--kill-at-clock", "5", "--restart"),
         *("--period", "1"),  # as in the late-join test: the others hold drone 1's scans when it is killed
         timeout=60.0,
     )
