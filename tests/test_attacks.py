@@ -183,7 +183,9 @@ def recording(key_file: Path, key: bytes, tmp_path_factory: pytest.TempPathFacto
             for what in ("start", "scan"):
                 recorder.queryable(f"swarm/{run.mission}/world/{what}/{i}", lambda where, query: [])
         report = run.wait()
-        time.sleep(0.3)  # the status is put last: let it arrive
+        status_key = f"swarm/{run.mission}/world/status"
+        # the status is put last: wait for it to arrive
+        assert recorder.until(lambda: any(key == status_key for key, _ in list(recorder.samples)), 5.0)
     assert_found(report)
     keys = {key for key, _ in recorder.samples}
     # what it holds: the status, every drone's declarations or reports and evidence, their tokens, queries
