@@ -167,19 +167,8 @@ class _Intermittent(abc.ABC):
         zeta = self.params.zeta
         if self.suspect_radius is None:
             return tm.argmax() if tm.max_probability() >= zeta else None
-        reach = int(self.suspect_radius / self.params.R0)
-        x, y = obs.position
-        b = self.params.b
-        x0, y0 = max(x - reach, 0), max(y - reach, 0)
-        window = tm.p[x0 : x + reach + 1, y0 : min(y + reach + 1, b)]
-        dx = np.arange(x0, x0 + window.shape[0])[:, None] - x
-        dy = np.arange(y0, y0 + window.shape[1])[None, :] - y
-        near = np.where(self.params.R0 * np.hypot(dx, dy) <= self.suspect_radius, window, -1.0)
-        i = int(np.argmax(near))
-        if near.flat[i] < zeta:
-            return None
-        cx, cy = divmod(i, near.shape[1])
-        return x0 + cx, y0 + cy
+        cell, p = _most_likely_within(obs, self.suspect_radius)
+        return cell if p >= zeta else None
 
     @abc.abstractmethod
     def _relocate(self, obs: Observation) -> Action:
@@ -200,6 +189,23 @@ class _Intermittent(abc.ABC):
         return int(min(max(scans, 1), self._max_scans))
 
 
+def _most_likely_within(obs: Observation, radius: float) -> tuple[Cell, float]:
+    """The most probable cell within ``radius`` (a.u.) of the drone, and its probability."""
+    p = obs.threat_map.p
+    R0 = obs.threat_map.params.R0
+    reach = int(radius / R0)
+    x, y = obs.position
+    b = p.shape[0]
+    x0, y0 = max(x - reach, 0), max(y - reach, 0)
+    window = p[x0 : x + reach + 1, y0 : min(y + reach + 1, b)]
+    dx = np.arange(x0, x0 + window.shape[0])[:, None] - x
+    dy = np.arange(y0, y0 + window.shape[1])[None, :] - y
+    near = np.where(R0 * np.hypot(dx, dy) <= radius, window, -1.0)
+    i = int(np.argmax(near))
+    cx, cy = divmod(i, near.shape[1])
+    return (x0 + cx, y0 + cy), float(near.flat[i])
+
+
 class IntermittentInfotaxis(_Intermittent):
     """The paper's strategy: fly to the best of ``A`` random jumps by expected gain (eq. 4).
 
@@ -211,6 +217,13 @@ class IntermittentInfotaxis(_Intermittent):
     jumps (the paper: 0). A drone of a team whose maps are fused knows where the others have
     searched; its neighbourhood is soon cleared, and a flight at ``V0`` across the sea costs a
     fraction of a diffusion phase, so the unexplored region may be far away.
+
+    ``nearby_suspects`` (the paper: None): a cell within the sensing radius whose probability is at least
+    this is investigated as a suspect is (when no cell reaches ``ζ``). A pass at 4–8 cells from the target
+    (``Pd`` 0.07–0.26 a scan) often detects it and yet, its misses outweighing the detections, leaves it
+    below the prior; in a fused team those misses are the team's, and nobody comes back for a long time
+    (``docs/fusion_tail``). With 0.5, the prior, a net detection nearby makes the drone go and look close
+    up, where one scan settles it.
     """
 
     def __init__(
@@ -220,11 +233,22 @@ class IntermittentInfotaxis(_Intermittent):
         suspect_radius: float | None = None,
         flight_beyond: float | None = None,
         global_candidates: int = 0,
+        nearby_suspects: float | None = None,
     ) -> None:
         super().__init__(params, rng, suspect_radius, flight_beyond)
         if isinstance(global_candidates, bool) or not isinstance(global_candidates, int) or global_candidates < 0:
             raise ValueError(f"global_candidates={global_candidates!r} is out of range: it must be an integer >= 0")
         self.global_candidates = global_candidates
+        if nearby_suspects is not None and not 0.0 < _number("nearby_suspects", nearby_suspects) < 1.0:
+            raise ValueError(f"nearby_suspects={nearby_suspects!r} is out of range: it must be in (0, 1) or None")
+        self.nearby_suspects = nearby_suspects
+
+    def _suspect(self, obs: Observation) -> Cell | None:
+        suspect = super()._suspect(obs)
+        if suspect is not None or self.nearby_suspects is None:
+            return suspect
+        cell, p = _most_likely_within(obs, self.params.sensing_radius)
+        return cell if p >= self.nearby_suspects else None
 
     def _relocate(self, obs: Observation) -> Action:
         cands = self._options(obs)

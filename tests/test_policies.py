@@ -71,3 +71,36 @@ def test_global_candidates_reach_the_unexplored_region_across_a_cleared_sea():
 def test_negative_distances_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         make_policy("intermittent", PARAMS, np.random.default_rng(0), **{field: value})
+
+
+def after_a_phase_with(cell: tuple[int, int], probability: float) -> Observation:
+    """A drone at ``POSITION`` that has just scanned; one cell at ``probability``, the rest cleared."""
+    p = np.full((PARAMS.b, PARAMS.b), 1e-3)
+    p[cell] = probability
+    return Observation(POSITION, 100.0, BeliefMap(PARAMS, p), Scan(10), None)
+
+
+def test_nearby_suspects_investigates_a_net_detection_within_the_sensing_radius():
+    reach = int(PARAMS.sensing_radius / PARAMS.R0)
+    near, beyond = (10, 10 + reach - 1), (10, 10 + reach + 2)
+    below_zeta = (0.5 + PARAMS.zeta) / 2  # above the prior, below ζ: the paper's drone moves on
+    assert below_zeta < PARAMS.zeta
+
+    def policy(nearby: float | None) -> object:
+        return make_policy("intermittent", PARAMS, np.random.default_rng(0), nearby_suspects=nearby)
+
+    assert policy(0.5).act(after_a_phase_with(near, below_zeta)) == SurfaceMove(near)
+    # the paper's rule (None) flies to a jump candidate; so does the option when the cell is beyond the radius,
+    # or below its threshold; and the same draws give the same candidate
+    paper = policy(None).act(after_a_phase_with(near, below_zeta))
+    assert isinstance(paper, Fly) and paper.cell != near
+    assert policy(0.5).act(after_a_phase_with(beyond, below_zeta)) == policy(None).act(
+        after_a_phase_with(beyond, below_zeta)
+    )
+    assert policy(0.5).act(after_a_phase_with(near, 0.45)) == policy(None).act(after_a_phase_with(near, 0.45))
+
+
+@pytest.mark.parametrize("value", [0.0, 1.0, -0.2, float("nan")])
+def test_nearby_suspects_out_of_range_is_refused(value):
+    with pytest.raises(ValueError, match="nearby_suspects"):
+        make_policy("intermittent", PARAMS, np.random.default_rng(0), nearby_suspects=value)
