@@ -14,7 +14,17 @@ from typing import Final
 
 from comms.bus import LINKS, CommModel, with_link
 from envs.experiments import MODES, SwarmScenario, scaling, swarm_monte_carlo
-from swarm.cli import add_monte_carlo_options, check_search, checked, report_monte_carlo, target, worker_processes
+from swarm.cli import (
+    add_executor_options,
+    add_monte_carlo_options,
+    check_executor_options,
+    check_search,
+    checked,
+    open_executor,
+    report_monte_carlo,
+    target,
+    worker_processes,
+)
 from swarm.commands import Command
 from swarm.options import (
     COUNT,
@@ -116,6 +126,7 @@ def check_swarm_mc(args: argparse.Namespace) -> None:
         runs=args.runs,
         team=True,
     )
+    check_executor_options(args)
 
 
 def swarm_mc_command(args: argparse.Namespace) -> int:
@@ -131,7 +142,10 @@ def swarm_mc_command(args: argparse.Namespace) -> int:
         link=args.link,
     )
     label = False if args.no_progress else f"{args.mode} N={args.drones}"
-    result = swarm_monte_carlo(scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=label)
+    with open_executor(args) as executor:
+        result = swarm_monte_carlo(
+            scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=label, executor=executor
+        )
     return report_monte_carlo(result, args)
 
 
@@ -148,7 +162,14 @@ def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
     _add_link_option(parser)
     parser.add_argument("--target", type=target, default=None, help="target X,Y or 'random' (default: random)")
     parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
-    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
+    parser.add_argument(
+        "--workers",
+        type=COUNT,
+        default=None,
+        help="worker processes (default: all cores); with --executor ray, Ray tasks at once (default: every "
+        "CPU of the cluster)",
+    )
+    add_executor_options(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_param_options(parser)
 
@@ -172,21 +193,24 @@ def check_scaling(args: argparse.Namespace) -> None:
         runs=args.runs * len(args.drones) * len(modes),  # every point's rows are held
         team=True,
     )
+    check_executor_options(args)
 
 
 def scaling_command(args: argparse.Namespace) -> int:
-    scaling(
-        args.out,
-        runs=args.runs,
-        drones=tuple(args.drones),
-        modes=_scaling_modes(args),
-        params=params_from_args(args),
-        target=args.target,
-        base_seed=args.seed,
-        workers=args.workers,
-        progress=not args.no_progress,
-        link=args.link,
-    )
+    with open_executor(args) as executor:
+        scaling(
+            args.out,
+            runs=args.runs,
+            drones=tuple(args.drones),
+            modes=_scaling_modes(args),
+            params=params_from_args(args),
+            target=args.target,
+            base_seed=args.seed,
+            workers=args.workers,
+            progress=not args.no_progress,
+            link=args.link,
+            executor=executor,
+        )
     print((Path(args.out) / "scaling.md").read_text())
     return 0
 

@@ -31,7 +31,7 @@ from comms.bus import LINKS, CommModel, with_link
 from envs.policies import rollout
 from envs.threat_search import ThreatSearchEnv
 from swarm.arrays import FloatArray
-from swarm.montecarlo import JSONObject, MonteCarloResult, Row, monte_carlo
+from swarm.montecarlo import Executor, JSONObject, MonteCarloResult, Row, executor_session, monte_carlo
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs, team_policy_kwargs
 from swarm.sensor import Cell
@@ -151,10 +151,20 @@ class ScalingRow(_ScalingPoint, total=False):
 
 
 def swarm_monte_carlo(
-    scenario: SwarmScenario, runs: int, base_seed: int = 0, workers: int | None = None, progress: bool | str = False
+    scenario: SwarmScenario,
+    runs: int,
+    base_seed: int = 0,
+    workers: int | None = None,
+    progress: bool | str = False,
+    *,
+    executor: str | Executor = "pool",
+    address: str | None = None,
 ) -> MonteCarloResult:
-    """Monte Carlo of a swarm scenario (see :func:`swarm.montecarlo.monte_carlo`)."""
-    return monte_carlo(scenario, runs, base_seed=base_seed, workers=workers, progress=progress)
+    """Monte Carlo of a swarm scenario (see :func:`swarm.montecarlo.monte_carlo`, also for ``executor``,
+    ``pool`` or ``ray``, and ``address``)."""
+    return monte_carlo(
+        scenario, runs, base_seed=base_seed, workers=workers, progress=progress, executor=executor, address=address
+    )
 
 
 def scaling(
@@ -168,14 +178,35 @@ def scaling(
     workers: int | None = None,
     progress: bool = True,
     link: str | None = None,
+    *,
+    executor: str | Executor = "pool",
+    address: str | None = None,
 ) -> list[ScalingRow]:
     """Mean search time and success versus N for each mode; writes scaling.json/.md/.png in ``out``.
 
     ``link``: a preset of :data:`comms.bus.LINKS` for the modes with links (None: their own), recorded
-    in every row and in the table's caption.
+    in every row and in the table's caption. ``executor`` and ``address``: see
+    :func:`swarm.montecarlo.monte_carlo`; Ray is started or connected to once for every point.
     """
     if link is not None and link not in LINKS:
         raise ValueError(f"link={link!r} is unknown: link must be one of {', '.join(LINKS)}")
+    with executor_session(executor, address) as session:
+        return _scaling(out, runs, drones, modes, params, target, base_seed, workers, progress, link, session)
+
+
+def _scaling(
+    out: str | Path,
+    runs: int,
+    drones: tuple[int, ...],
+    modes: tuple[str, ...],
+    params: SearchParams | None,
+    target: Cell | None,
+    base_seed: int,
+    workers: int | None,
+    progress: bool,
+    link: str | None,
+    executor: Executor,
+) -> list[ScalingRow]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     params = params or SearchParams()
@@ -189,7 +220,7 @@ def scaling(
             else:
                 scenario = SwarmScenario(params=params, n_drones=n, mode=mode, target=target, link=link)
                 label = f"{mode} N={n}" if progress else False
-                result = swarm_monte_carlo(scenario, runs, base_seed, workers, label)
+                result = swarm_monte_carlo(scenario, runs, base_seed, workers, label, executor=executor)
                 if n == 1:
                     one = result
             summary = result.summary()

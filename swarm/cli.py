@@ -18,6 +18,7 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from typing import TYPE_CHECKING, Any, Final
 
 from swarm.commands import Command
@@ -42,7 +43,7 @@ from swarm.params import SearchParams
 from swarm.world import PAPER_TARGET
 
 if TYPE_CHECKING:
-    from swarm.montecarlo import MonteCarloResult
+    from swarm.montecarlo import Executor, MonteCarloResult
 
 
 def target(text: str) -> tuple[int, int] | None:
@@ -70,10 +71,73 @@ def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
 def add_monte_carlo_options(parser: argparse.ArgumentParser, runs: int) -> None:
     parser.add_argument("--runs", type=COUNT, default=runs, help=f"number of runs (default: {runs})")
     parser.add_argument("--seed", type=SEED, default=0, help="base seed: run i uses seed + i (default: 0)")
-    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
+    parser.add_argument(
+        "--workers",
+        type=COUNT,
+        default=None,
+        help="worker processes (default: all cores); with --executor ray, Ray tasks at once (default: every "
+        "CPU of the cluster)",
+    )
+    add_executor_options(parser)
     parser.add_argument("--out", metavar="DIR", help="write DIR/runs.csv and DIR/summary.json")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def ray_address(text: str) -> str:
+    """``--address``'s converter: an address ``ray.init`` takes (HOST:PORT, ray://HOST:PORT, auto, local)."""
+    from swarm.montecarlo import parse_ray_address
+
+    try:
+        parse_ray_address(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+def add_executor_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--executor {pool,ray}`` and ``--address ADDR``, read by :func:`check_executor_options` and passed to
+    :func:`swarm.montecarlo.monte_carlo` (or :func:`~swarm.montecarlo.executor_session` for a study)."""
+    parser.add_argument(
+        "--executor",
+        choices=("pool", "ray"),
+        default="pool",
+        help="where the runs run: pool, a process pool on this machine (default); ray, tasks on a Ray cluster "
+        "(pip install 'swarm-search[ray]'). The same seeds give the same rows",
+    )
+    parser.add_argument(
+        "--address",
+        type=ray_address,
+        default=None,
+        metavar="ADDR",
+        help="with --executor ray: the cluster's head HOST:PORT (its GCS port, 6379 by default), "
+        "ray://HOST:PORT (Ray Client), auto, or local (a new local instance). Default: Ray's discovery, "
+        "RAY_ADDRESS, else the cluster `ray start` started on this machine, else a new local instance",
+    )
+
+
+def check_executor_options(args: argparse.Namespace) -> None:
+    """``--executor`` and ``--address`` before any work, in bounded time: the address (or ``RAY_ADDRESS``)
+    answers as a Ray head, Ray is installed. ValueError naming the option."""
+    if args.executor != "ray":
+        if args.address is not None:
+            raise ValueError(f"--address={args.address}: only with --executor ray (the pool runs on this machine)")
+        return
+    from swarm.montecarlo import RAY_NOT_INSTALLED, RayExecutor
+
+    try:
+        RayExecutor(args.address, label="--address").check()
+    except ImportError as error:
+        why = RAY_NOT_INSTALLED if str(error) == RAY_NOT_INSTALLED else f"cannot import ray: {error}"
+        raise ValueError(f"--executor ray: {why}") from None
+
+
+def open_executor(args: argparse.Namespace) -> AbstractContextManager[Executor]:
+    """The executor ``--executor`` and ``--address`` ask for, opened (Ray started or connected to once for
+    the command's Monte Carlos) and closed on exit; its errors name ``--address``."""
+    from swarm.montecarlo import executor_session
+
+    return executor_session(args.executor, args.address, label="--address")
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -91,8 +155,19 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"correct cell {100 * summary['correct_rate']:.1f}%  (Wilson 95% {100 * c_lo:.1f} - {100 * c_hi:.1f});"
             f"  within one cell {100 * summary['within_one_rate']:.1f}%",
             f"failures: {summary['failures']['timeout']} timeout, {summary['failures']['wrong_cell']} wrong cell",
-            f"{summary['runs_per_second']:.1f} runs/s on {summary['workers']} worker(s)",
+            f"{summary['runs_per_second']:.1f} runs/s on {summary['workers']} worker(s)" + _on_ray(summary),
         ]
+    )
+
+
+def _on_ray(summary: dict[str, Any]) -> str:
+    if summary.get("executor") != "ray":
+        return ""
+    ray = summary["ray"]
+    where = "a local Ray instance" if ray["started_local_instance"] else "a Ray cluster"
+    return (
+        f" of {where} at {ray['address']} ({ray['tasks']} tasks of {ray['chunk_runs']} runs); "
+        f"Ray's start or connection, {summary['startup_seconds']:.1f} s, not counted"
     )
 
 
@@ -269,6 +344,7 @@ def add_mc_arguments(parser: argparse.ArgumentParser) -> None:
 
 def check_mc(args: argparse.Namespace) -> None:
     check_search(args, drones=args.drones, maps=1.0, processes=worker_processes(args, args.runs), runs=args.runs)
+    check_executor_options(args)
 
 
 def mc_command(args: argparse.Namespace) -> int:
@@ -281,7 +357,15 @@ def mc_command(args: argparse.Namespace) -> int:
         n_drones=args.drones,
         target=args.target,
     )
-    result = monte_carlo(scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=not args.no_progress)
+    with open_executor(args) as executor:
+        result = monte_carlo(
+            scenario,
+            args.runs,
+            base_seed=args.seed,
+            workers=args.workers,
+            progress=not args.no_progress,
+            executor=executor,
+        )
     return report_monte_carlo(result, args)
 
 

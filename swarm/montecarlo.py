@@ -1,26 +1,41 @@
-"""Monte Carlo evaluation over a process pool, with common random numbers.
+"""Monte Carlo evaluation over a process pool or a Ray cluster, with common random numbers.
 
 Run ``i`` uses seed ``base_seed + i`` whatever the policy or the parameters, so two
 configurations evaluated with the same seeds see the same targets, starts and sensor noise
 streams: their difference is measured on paired runs.
+
+Two executors run the seeds (:func:`executor_session`): ``pool``, a process pool on this machine (the
+default), and ``ray``, tasks of :data:`MIN_CHUNK_RUNS`-:data:`MAX_CHUNK_RUNS` runs each on a Ray cluster
+(:class:`RayExecutor`; ``pip install 'swarm-search[ray]'``). Both give the same rows in run order: a run
+depends on its seed alone. Ray is imported only when the ``ray`` executor is asked for.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import importlib.util
 import json
+import logging
 import math
+import multiprocessing
+import multiprocessing.context
 import os
+import socket
+import sys
+import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, TypeAlias
+from types import TracebackType
+from typing import Any, Final, Protocol, TypeAlias, cast
 
 import numpy as np
 
 from swarm.arrays import FloatArray
+from swarm.options import one_line
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs
 from swarm.sensor import Cell
@@ -89,6 +104,11 @@ def _run_chunk(args: tuple[RunSpec, list[int]]) -> list[Row]:
     return [scenario.run(seed) for seed in seeds]
 
 
+def _run_seeds(scenario: RunSpec, first: int, stop: int) -> list[Row]:
+    """One Ray task: the rows of seeds ``first .. stop - 1`` (a module function: workers import it by name)."""
+    return [scenario.run(seed) for seed in range(first, stop)]
+
+
 def default_workers() -> int:
     """Worker processes by default: every core this process may use."""
     try:
@@ -97,24 +117,568 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def iterate_runs(scenario: RunSpec, runs: int, base_seed: int = 0, workers: int | None = None) -> Iterator[Row]:
-    """Result rows of runs ``base_seed .. base_seed + runs - 1``, in seed order."""
+def _check_counts(runs: int, workers: int | None) -> None:
     if runs < 1:
         raise ValueError(f"runs={runs!r} is out of range: runs must be >= 1")
-    workers = default_workers() if workers is None else workers
-    if workers < 1:
+    if workers is not None and workers < 1:
         raise ValueError(f"workers={workers!r} is out of range: workers must be >= 1")
-    seeds = list(range(base_seed, base_seed + runs))
-    if workers == 1:
-        for seed in seeds:
-            yield scenario.run(seed)
+
+
+# --- executors ------------------------------------------------------------------------------------------
+
+
+EXECUTORS: Final = ("pool", "ray")
+"""The executors of a Monte Carlo: a process pool on this machine, or tasks on a Ray cluster."""
+RAY_NOT_INSTALLED: Final = "ray is not installed: pip install 'swarm-search[ray]'"
+TASKS_PER_CPU: Final = 4
+"""Ray tasks per CPU a Monte Carlo aims at: runs have heavy tails, so a CPU done early takes another task."""
+MIN_CHUNK_RUNS: Final = 50
+"""Fewest runs of a Ray task, unless that would leave CPUs idle. A run takes 5-25 ms (a 40 x 40 grid, the
+paper's 100 x 100), and Ray's guidance is that tasks under about 10 ms do not pay for their scheduling:
+50 runs make its cost (about a millisecond a task) well under 1 %."""
+MAX_CHUNK_RUNS: Final = 200
+"""Most runs of a Ray task: the progress bar moves, and a task lost with its node is cheap to run again."""
+PROBE_SECONDS: Final = 3.0
+"""Time a Ray cluster's head has to accept a connection and answer as a gRPC server (:func:`probe_ray`)."""
+CONNECT_SECONDS: Final = 60.0
+"""Time ``ray.init`` has to connect to a cluster that answered the probe (it retries for many minutes)."""
+
+
+class Executor(Protocol):
+    """What runs the seeds of a Monte Carlo: :class:`PoolExecutor` or :class:`RayExecutor`."""
+
+    @property
+    def name(self) -> str:
+        """``pool`` or ``ray`` (the summary's ``executor``)."""
+        ...
+
+    @property
+    def startup_seconds(self) -> float:
+        """Seconds it took to start (or connect to) the executor's workers before the first run."""
+        ...
+
+    def rows(self, scenario: RunSpec, runs: int, base_seed: int, workers: int | None) -> Generator[Row, None, None]:
+        """The rows of seeds ``base_seed .. base_seed + runs - 1``, in seed order (closing it stops the runs)."""
+        ...
+
+    def workers(self, workers: int | None) -> int:
+        """The processes (CPUs) ``workers`` (None: the default) means: the summary's ``workers``."""
+        ...
+
+    def describe(self) -> JSONObject:
+        """What the summary says of the executor (nothing for the pool)."""
+        ...
+
+
+class ExecutorError(ValueError):
+    """The Ray executor cannot be used: its address is malformed, nothing answers there, or ``ray.init``
+    failed. A ValueError, like every bad argument: the commands report it as one line (status 2)."""
+
+
+class PoolExecutor:
+    """Runs over a :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes (default: every
+    core), in chunks of at most 16 runs; with one worker, in this process."""
+
+    name: Final = "pool"
+    startup_seconds: Final = 0.0
+    """The pool is started by :meth:`rows`: its start is inside a Monte Carlo's ``wall_seconds``."""
+
+    def rows(self, scenario: RunSpec, runs: int, base_seed: int, workers: int | None) -> Generator[Row, None, None]:
+        _check_counts(runs, workers)
+        workers = self.workers(workers)
+        seeds = list(range(base_seed, base_seed + runs))
+        if workers == 1:
+            for seed in seeds:
+                yield scenario.run(seed)
+            return
+        # Small chunks keep the progress bar live and the two cores evenly loaded with heavy tails.
+        size = max(1, min(16, runs // (8 * workers)))
+        chunks = [(scenario, seeds[i : i + size]) for i in range(0, runs, size)]
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+            for rows in pool.map(_run_chunk, chunks):
+                yield from rows
+
+    def workers(self, workers: int | None) -> int:
+        return default_workers() if workers is None else workers
+
+    def describe(self) -> JSONObject:
+        return {}
+
+
+def _pool_context() -> multiprocessing.context.BaseContext | None:
+    """The pool's way of starting its workers: the platform's default (``fork`` on Linux) unless Ray has
+    been imported in this process. Then a fork server: a process forked from one running Ray's threads (gRPC)
+    crashes when it frees Ray's objects."""
+    if sys.modules.get("ray") is not None:
+        return multiprocessing.get_context("forkserver" if os.name == "posix" else "spawn")
+    return None
+
+
+def ray_chunks(runs: int, cpus: int) -> list[range]:
+    """Runs ``0 .. runs - 1`` cut into consecutive ranges, one per Ray task, for a cluster of ``cpus`` CPUs.
+
+    About :data:`TASKS_PER_CPU` tasks per CPU, of at least :data:`MIN_CHUNK_RUNS` runs unless that would
+    leave CPUs idle (then ``ceil(runs / cpus)``), and of at most :data:`MAX_CHUNK_RUNS`. Every range but the
+    last has the same size.
+    """
+    if runs < 1:
+        raise ValueError(f"runs={runs!r} is out of range: runs must be >= 1")
+    if cpus < 1:
+        raise ValueError(f"cpus={cpus!r} is out of range: cpus must be >= 1")
+    size = math.ceil(runs / (TASKS_PER_CPU * cpus))
+    size = max(size, min(MIN_CHUNK_RUNS, math.ceil(runs / cpus)))
+    size = min(size, MAX_CHUNK_RUNS)
+    return [range(first, min(first + size, runs)) for first in range(0, runs, size)]
+
+
+def import_ray() -> None:
+    """Import Ray: :class:`ImportError` with the line to install it when it is not installed."""
+    try:
+        import ray  # noqa: F401
+    except ModuleNotFoundError as error:
+        if error.name != "ray":
+            raise
+        raise ImportError(RAY_NOT_INSTALLED) from None
+
+
+def parse_ray_address(text: str) -> tuple[str, int] | None:
+    """The host and port of a Ray address (``HOST:PORT``, ``[IPv6]:PORT``, ``ray://HOST:PORT``); None for
+    ``auto`` and ``local`` (Ray's discovery, a new local instance). ValueError saying what to give otherwise."""
+    give = "give HOST:PORT (the head's GCS port, 6379 by default), ray://HOST:PORT (Ray Client), auto or local"
+    if text in ("auto", "local"):
+        return None
+    rest = text
+    scheme, sep, after = text.partition("://")
+    if sep:
+        if scheme != "ray":
+            hint = " (http:// is the dashboard's or the jobs' address, not the cluster's)" if "http" in scheme else ""
+            raise ValueError(f"{text!r}: unknown scheme {scheme}://{hint}: {give}")
+        rest = after
+    host, colon, port_text = rest.rpartition(":")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if not colon or not host or any(c.isspace() or c in "/[]" for c in host):
+        raise ValueError(f"{text!r}: {give}")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ValueError(f"{text!r}: the port must be an integer in [1, 65535]: {give}") from None
+    if not 1 <= port <= 65535:
+        raise ValueError(f"{text!r}: the port must be an integer in [1, 65535], got {port}")
+    return host, port
+
+
+_HTTP2_PREFACE: Final = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
+_PROBE_PATH: Final = b"/ray.rpc.NodeInfoGcsService/GetClusterId"
+"""A method of a Ray head's GCS; any gRPC server answers a call (of any method) with HTTP status 200."""
+_STATIC_STATUS: Final = {0x88: "200", 0x89: "204", 0x8A: "206", 0x8B: "304", 0x8C: "400", 0x8D: "404", 0x8E: "500"}
+"""The ``:status`` fields of HPACK's static table (RFC 7541, appendix A), by their one-byte encoding."""
+
+
+def _h2_frame(kind: int, flags: int, stream: int, payload: bytes = b"") -> bytes:
+    return len(payload).to_bytes(3, "big") + bytes((kind, flags)) + stream.to_bytes(4, "big") + payload
+
+
+def _hpack_int(value: int, prefix: int, first: int = 0) -> bytes:
+    limit = (1 << prefix) - 1
+    if value < limit:
+        return bytes((first | value,))
+    out = bytearray((first | limit,))
+    value -= limit
+    while value >= 128:
+        out.append(value % 128 + 128)
+        value //= 128
+    out.append(value)
+    return bytes(out)
+
+
+def _hpack_text(text: bytes) -> bytes:
+    return _hpack_int(len(text), 7) + text
+
+
+def _grpc_call(host: str, port: int) -> bytes:
+    """A client's HTTP/2 preface, its SETTINGS, and one gRPC call of an empty message on stream 1."""
+    block = (
+        b"\x83\x86"  # :method POST, :scheme http (HPACK's static table)
+        + _hpack_int(4, 4)  # the fields below: literals without indexing, named from the static table
+        + _hpack_text(_PROBE_PATH)
+        + _hpack_int(1, 4)
+        + _hpack_text(f"{host}:{port}".encode())
+        + _hpack_int(31, 4)
+        + _hpack_text(b"application/grpc")
+        + b"\x00"  # a literal with a new name
+        + _hpack_text(b"te")
+        + _hpack_text(b"trailers")
+    )
+    return (
+        _HTTP2_PREFACE
+        + _h2_frame(4, 0, 0)  # SETTINGS
+        + _h2_frame(1, 0x4, 1, block)  # HEADERS, END_HEADERS
+        + _h2_frame(0, 0x1, 1, b"\x00\x00\x00\x00\x00")  # DATA, END_STREAM: an empty uncompressed message
+    )
+
+
+def _status(block: bytes) -> str | None:
+    """The ``:status`` of a response's header block when its first field is one (as every server sends it)."""
+    i = 0
+    while i < len(block) and block[i] & 0xE0 == 0x20:  # dynamic table size updates come first
+        long = block[i] & 0x1F == 0x1F
+        i += 1
+        while long and i < len(block) and block[i] & 0x80:
+            i += 1
+        i += long
+    if i >= len(block):
+        return None
+    if block[i] in _STATIC_STATUS:
+        return _STATIC_STATUS[block[i]]
+    if block[i] in (0x48, 0x08, 0x18) and i + 1 < len(block):  # a literal named :status (static index 8)
+        size = block[i + 1] & 0x7F
+        value = block[i + 2 : i + 2 + size]
+        if block[i + 1] & 0x80:  # Huffman-coded: "200" is 0x10 0x01
+            return "200" if value == b"\x10\x01" else "not 200"
+        return value.decode("latin-1")
+    return None
+
+
+def probe_ray(host: str, port: int, timeout: float = PROBE_SECONDS) -> str | None:
+    """Why no Ray head answers at ``host:port`` within ``timeout`` seconds, or None when one does.
+
+    A Ray head's GCS (and the Ray Client server) is a gRPC server: over a TCP connection it answers an HTTP/2
+    preface with its SETTINGS and a gRPC call with HTTP status 200 (whatever the call's own status). This
+    tells "refused", "no answer" (a firewall, a host that is off, a listener that never speaks), "another
+    protocol" (the dashboard's HTTP, a database) and "another HTTP/2 server" (a proxy answering 404) apart, in
+    bounded time, before ``ray.init`` (which retries such an address for minutes, logging as it goes).
+    """
+    deadline = time.monotonic() + timeout
+
+    def receive(sock: socket.socket, size: int) -> bytes:
+        data = b""
+        while len(data) < size:
+            sock.settimeout(max(0.01, deadline - time.monotonic()))
+            part = sock.recv(size - len(data))
+            if not part:
+                raise EOFError
+            data += part
+        return data
+
+    not_grpc = "not a Ray head: the server there does not answer as a gRPC server (a head's port is 6379 by default)"
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            if os.environ.get("RAY_USE_TLS", "0") not in ("", "0"):
+                return None  # TLS: plain HTTP/2 is not the protocol; the connection has to do
+            sock.settimeout(max(0.01, deadline - time.monotonic()))
+            sock.sendall(_grpc_call(host, port))
+            first = True
+            while True:
+                header = receive(sock, 9)
+                size, kind, flags = int.from_bytes(header[:3], "big"), header[3], header[4]
+                stream = int.from_bytes(header[5:], "big") & 0x7FFFFFFF
+                if (first and kind != 4) or size > 1 << 20:  # a server's first frame is its SETTINGS
+                    return not_grpc
+                first = False
+                payload = receive(sock, size)
+                if kind == 4 and not flags & 0x1:
+                    sock.sendall(_h2_frame(4, 0x1, 0))  # SETTINGS ACK
+                elif kind == 7 or (kind == 3 and stream == 1):  # GOAWAY, RST_STREAM
+                    frame = "GOAWAY" if kind == 7 else "RST_STREAM"
+                    return f"not a Ray head: the HTTP/2 server there refused a gRPC call ({frame})"
+                elif kind == 1 and stream == 1:  # the response's HEADERS
+                    if flags & 0x8:  # PADDED
+                        payload = payload[1 : len(payload) - payload[0]]
+                    if flags & 0x20:  # PRIORITY
+                        payload = payload[5:]
+                    status = _status(payload)
+                    if status == "200":
+                        return None
+                    status = status or "(unreadable)"
+                    return f"not a Ray head: the HTTP/2 server there answered a gRPC call with HTTP status {status}"
+    except socket.gaierror:
+        return f"unknown host {host!r}"
+    except ConnectionRefusedError:
+        return "connection refused: no Ray head listens there"
+    except TimeoutError:
+        return f"no answer within {timeout:g} s"
+    except EOFError:
+        return f"{not_grpc}: it closed the connection"
+    except OSError as error:
+        return one_line(error.strerror or error)
+
+
+class _NoThreadWarning(logging.Filter):
+    """Drops ``ray.init``'s warning that it sets no SIGTERM handler off the main thread (:meth:`RayExecutor._init`)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "SIGTERM handler is not set" not in record.getMessage()
+
+
+class RayExecutor:
+    """Runs on a Ray cluster: tasks of :func:`ray_chunks` runs, the scenario sent once (``ray.put``).
+
+    ``address`` is ``ray.init``'s: ``HOST:PORT`` of a running cluster's head, ``ray://HOST:PORT`` (Ray
+    Client), ``auto``, ``local`` (a new local instance), or None: Ray's own discovery (``RAY_ADDRESS``, else
+    the cluster ``ray start`` started on this machine, else a new local instance). ``label`` names the
+    address in errors (the commands pass ``--address``).
+
+    Use it as a context manager (or :meth:`open` and :meth:`close`): it connects when opened and, if it
+    called ``ray.init``, calls ``ray.shutdown`` when closed, which stops a local instance it started and only
+    disconnects from a cluster. When Ray is already initialised in this process (a notebook, a test), it uses
+    that connection and leaves it open.
+
+    ``workers`` of :meth:`rows`: at most that many tasks at once (None: every task is submitted at once, and
+    the cluster's CPUs run them).
+    """
+
+    name: Final = "ray"
+
+    def __init__(self, address: str | None = None, *, label: str = "address") -> None:
+        if address is not None:
+            try:
+                parse_ray_address(address)
+            except ValueError as error:
+                raise ExecutorError(f"{label}={address}: {error}") from None
+        self.address = address
+        self.label = label
+        self.startup_seconds = 0.0
+        """Seconds :meth:`open` took: importing Ray if not yet imported, :meth:`check`, ``ray.init`` (about 0
+        when Ray was initialised already)."""
+        self.cpus = 0
+        """The cluster's CPUs when it connected (at least 1)."""
+        self.started_local_instance = False
+        self.connected_to: str | None = None
+        self._owned = False
+        self._remote: Any = None
+        self._last: JSONObject = {}
+
+    # -- connection
+
+    def check(self) -> tuple[str, str]:
+        """The checks before any work, in bounded time (:data:`PROBE_SECONDS` per address): the address (or
+        ``RAY_ADDRESS``) is well formed and a Ray head answers there; Ray is installed; the cluster Ray's
+        discovery finds, if any, answers. :class:`ExecutorError` naming the address at fault, or
+        :class:`ImportError`. Returns what ``ray.init`` is to be given (``local``: start a local instance)
+        and how errors name it."""
+        address, label = self.address, self.label
+        env = os.environ.get("RAY_ADDRESS") or None  # Ray ignores an empty one
+        if env is not None and address in (None, "auto"):
+            address, label = env, "RAY_ADDRESS"
+            try:
+                parse_ray_address(env)
+            except ValueError as error:
+                raise ExecutorError(f"RAY_ADDRESS={env}: {error}") from None
+        if address is not None and address not in ("auto", "local"):
+            self._probe(address, f"{label}={address}")
+            if address.startswith("ray://") and importlib.util.find_spec("grpc") is None:
+                raise ExecutorError(f"{label}={address}: the Ray Client (ray://) needs pip install 'ray[client]'")
+        import_ray()
+        if address is None or address == "auto":
+            found = self._discover(address, label)
+            if found is None:
+                return "local", f"{label}=local"
+            shown = f"{label}={address}" if address else f"{label} not given"
+            where = f"{shown}: Ray's discovery found {found} (the cluster `ray start` started on this machine)"
+            self._probe(found, where, hint=f"; give {label}=local for a new local instance")
+            return found, where
+        return address, f"{label}={address}"
+
+    @staticmethod
+    def _probe(address: str, shown: str, hint: str = "") -> None:
+        where = parse_ray_address(address)
+        if where is not None:
+            why = probe_ray(*where)
+            if why is not None:
+                raise ExecutorError(f"{shown}: cannot reach a Ray cluster: {why}{hint}")
+
+    @staticmethod
+    def _discover(address: str | None, label: str) -> str | None:
+        """The cluster Ray's discovery finds for ``address`` (None or ``auto``), or None (start one)."""
+        try:
+            from ray._private.services import canonicalize_bootstrap_address
+        except ImportError:  # pragma: no cover - Ray moved its internals: let ray.init discover
+            return address
+        try:
+            # typed `str`, but None is the documented "no address given" (Ray's own ray.init passes it)
+            found: str | None = canonicalize_bootstrap_address(cast(str, address))
+        except Exception as error:
+            raise ExecutorError(f"{label}={address or 'auto'}: {one_line(error)}") from None
+        return found
+
+    def open(self) -> RayExecutor:
+        """Connect (or start a local instance) after :meth:`check`: :class:`ExecutorError` in one line, in
+        bounded time, when the cluster cannot be reached; :class:`ImportError` when Ray is not installed."""
+        began = time.perf_counter()
+        import_ray()
+        import ray
+
+        if not ray.is_initialized():
+            address, shown = self.check()
+            self.started_local_instance = self._init(address, shown)
+            self._owned = True
+        resources = ray.cluster_resources()
+        self.cpus = max(1, int(resources.get("CPU", 1)))
+        self.connected_to = self._gcs_address()
+        self.startup_seconds = time.perf_counter() - began
+        return self
+
+    @staticmethod
+    def _init(address: str, shown: str) -> bool:
+        """``ray.init`` for ``address`` (``shown`` in errors): whether it started a local instance."""
+        import ray
+
+        if address == "local":
+            # a new local instance: Ray bounds its own start; no dashboard (it is slow to start, and optional)
+            ray.init(address="local", include_dashboard=False, logging_level=logging.WARNING)
+            return True
+        # A cluster: ray.init retries an address that accepts connections but never serves for many minutes.
+        # It runs in a thread waited on for CONNECT_SECONDS (ray.init sets no SIGTERM handler there: a
+        # driver killed by SIGTERM is then not shut down cleanly, and the cluster drops its job).
+        outcome: dict[str, BaseException] = {}
+
+        def connect() -> None:
+            try:
+                ray.init(address=address, logging_level=logging.WARNING)
+            except BaseException as error:  # reported by the caller's thread
+                outcome["error"] = error
+
+        logger = logging.getLogger("ray._private.worker")
+        hush = _NoThreadWarning()
+        logger.addFilter(hush)
+        try:
+            thread = threading.Thread(target=connect, name="ray.init", daemon=True)
+            thread.start()
+            thread.join(CONNECT_SECONDS)
+        finally:
+            logger.removeFilter(hush)
+        if thread.is_alive():
+            raise ExecutorError(f"{shown}: no Ray cluster answered within {CONNECT_SECONDS:g} s")
+        if "error" in outcome:
+            error = outcome["error"]
+            if isinstance(error, KeyboardInterrupt):
+                raise error
+            cause = one_line(error.__cause__ or error)
+            raise ExecutorError(f"{shown}: cannot connect: {type(error).__name__}: {cause}") from None
+        return False
+
+    @staticmethod
+    def _gcs_address() -> str | None:
+        import ray
+
+        with contextlib.suppress(Exception):
+            return str(ray.get_runtime_context().gcs_address)
+        return None  # pragma: no cover - a Ray Client connection: no GCS address
+
+    def close(self) -> None:
+        """``ray.shutdown()`` if :meth:`open` called ``ray.init``: a local instance it started stops, a
+        cluster it connected to stays up (this driver disconnects)."""
+        if self._owned:
+            import ray
+
+            self._owned = False
+            self._remote = None
+            ray.shutdown()
+
+    def __enter__(self) -> RayExecutor:
+        return self.open()
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+    # -- runs
+
+    def workers(self, workers: int | None) -> int:
+        return self.cpus if workers is None else workers
+
+    def describe(self) -> JSONObject:
+        return {
+            "address": self.connected_to,
+            "started_local_instance": self.started_local_instance,
+            "cluster_cpus": self.cpus,
+            **self._last,
+        }
+
+    def rows(self, scenario: RunSpec, runs: int, base_seed: int, workers: int | None) -> Generator[Row, None, None]:
+        _check_counts(runs, workers)
+        import_ray()
+        import ray
+
+        if not ray.is_initialized():
+            raise RuntimeError("RayExecutor.rows: open the executor first (with RayExecutor(...) as executor)")
+        chunks = ray_chunks(runs, self.workers(workers))
+        self._last = {"chunk_runs": len(chunks[0]), "tasks": len(chunks)}
+        if self._remote is None:
+            self._remote = ray.remote(num_cpus=1)(_run_seeds)
+        spec = ray.put(scenario)  # once: every task gets a reference to the same object
+        limit = len(chunks) if workers is None else workers
+        pending: dict[ray.ObjectRef[list[Row]], int] = {}
+        done: dict[int, list[Row]] = {}
+        submitted = delivered = 0
+        try:
+            while delivered < len(chunks):
+                while submitted < len(chunks) and len(pending) < limit:
+                    chunk = chunks[submitted]
+                    ref = self._remote.remote(spec, base_seed + chunk.start, base_seed + chunk.stop)
+                    pending[ref] = submitted
+                    submitted += 1
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    index = pending.pop(ref)
+                    try:
+                        done[index] = ray.get(ref)
+                    except ray.exceptions.RayTaskError as error:
+                        # the run's own exception, as the pool raises it (Ray's wraps the remote traceback)
+                        if isinstance(error.cause, Exception):
+                            raise error.cause from error
+                        raise
+                while delivered in done:  # in run order, whatever the order the tasks end in
+                    yield from done.pop(delivered)
+                    delivered += 1
+        finally:
+            for ref in pending:  # interrupted, or a task failed: the others stop
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref)
+
+
+def check_executor(executor: str, address: str | None = None) -> None:
+    """ValueError unless ``executor`` is one of :data:`EXECUTORS` and ``address`` is only given to ``ray``."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor={executor!r} is unknown: executor must be one of {', '.join(EXECUTORS)}")
+    if address is not None and executor != "ray":
+        raise ValueError(f"address={address!r}: an address is for executor='ray' (the pool runs on this machine)")
+
+
+@contextlib.contextmanager
+def executor_session(
+    executor: str | Executor = "pool", address: str | None = None, *, label: str = "address"
+) -> Iterator[Executor]:
+    """An open executor: ``executor`` itself when it is one (left open), else a new :class:`PoolExecutor` or
+    :class:`RayExecutor` (``address``, ``label``: see there) closed on exit. Open one session for many Monte
+    Carlos (a study), so that Ray starts or connects once."""
+    if not isinstance(executor, str):
+        if address is not None:
+            raise ValueError("address: give it to the executor, which is already open")
+        yield executor
         return
-    # Small chunks keep the progress bar live and the two cores evenly loaded with heavy tails.
-    size = max(1, min(16, runs // (8 * workers)))
-    chunks = [(scenario, seeds[i : i + size]) for i in range(0, runs, size)]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for rows in pool.map(_run_chunk, chunks):
-            yield from rows
+    check_executor(executor, address)
+    if executor == "pool":
+        yield PoolExecutor()
+        return
+    with RayExecutor(address, label=label) as session:
+        yield session
+
+
+def iterate_runs(
+    scenario: RunSpec,
+    runs: int,
+    base_seed: int = 0,
+    workers: int | None = None,
+    *,
+    executor: str | Executor = "pool",
+    address: str | None = None,
+) -> Iterator[Row]:
+    """Result rows of runs ``base_seed .. base_seed + runs - 1``, in seed order (see :func:`executor_session`
+    for ``executor`` and ``address``)."""
+    _check_counts(runs, workers)
+    with executor_session(executor, address) as session:
+        yield from session.rows(scenario, runs, base_seed, workers)
 
 
 @dataclass(frozen=True)
@@ -124,8 +688,17 @@ class MonteCarloResult:
     scenario: RunSpec
     rows: list[Row]
     wall_seconds: float
+    """From the first run submitted to the last row: the pool's start is inside it, Ray's start or connection
+    is not (:attr:`startup_seconds`)."""
     workers: int
     base_seed: int
+    executor: str = "pool"
+    startup_seconds: float = 0.0
+    """Seconds the Ray session of these runs took to start or connect (importing Ray if it was not yet, the
+    check of the address, ``ray.init``), once per session, before the first task: outside
+    :attr:`wall_seconds` and ``runs_per_second`` (0 for the pool, whose start is inside :attr:`wall_seconds`)."""
+    execution: JSONObject = field(default_factory=dict)
+    """What the executor says of itself (Ray: the cluster's address and CPUs, the runs per task)."""
 
     def times(self, successful_only: bool = True) -> FloatArray:
         """Search times (of the runs that declared, by default)."""
@@ -160,6 +733,8 @@ class MonteCarloResult:
             "wall_seconds": self.wall_seconds,
             "workers": self.workers,
             "runs_per_second": n / self.wall_seconds if self.wall_seconds > 0 else math.inf,
+            "executor": self.executor,
+            **({"startup_seconds": self.startup_seconds, "ray": self.execution} if self.executor == "ray" else {}),
             "params": self.scenario.params.to_dict(),
         }
 
@@ -181,20 +756,31 @@ def monte_carlo(
     base_seed: int = 0,
     workers: int | None = None,
     progress: bool | str = False,
+    *,
+    executor: str | Executor = "pool",
+    address: str | None = None,
 ) -> MonteCarloResult:
     """Run ``runs`` missions of ``scenario`` (seeds ``base_seed + i``) over ``workers`` processes.
 
-    ``progress`` shows a tqdm bar (a string is used as its label).
+    ``progress`` shows a tqdm bar (a string is used as its label). ``executor``: ``pool`` (a process pool
+    here), ``ray`` (a Ray cluster at ``address``: see :class:`RayExecutor`), or a session of
+    :func:`executor_session` to share between Monte Carlos. The rows are the same, in run order, whatever
+    the executor; ``wall_seconds`` and ``runs_per_second`` leave out Ray's start (``startup_seconds``).
     """
-    if runs < 1:
-        raise ValueError(f"runs={runs!r} is out of range: runs must be >= 1")
-    workers = default_workers() if workers is None else workers
-    start = time.perf_counter()
-    rows: Iterable[Row] = iterate_runs(scenario, runs, base_seed, workers)
-    if progress:
-        from tqdm import tqdm
+    _check_counts(runs, workers)
+    with executor_session(executor, address) as session:
+        startup = session.startup_seconds
+        start = time.perf_counter()
+        # closed before the session is: an interrupted Ray Monte Carlo cancels its tasks while connected
+        with contextlib.closing(session.rows(scenario, runs, base_seed, workers)) as generated:
+            rows: Iterable[Row] = generated
+            if progress:
+                from tqdm import tqdm
 
-        label = progress if isinstance(progress, str) else str(scenario.describe().get("policy", "runs"))
-        rows = tqdm(rows, total=runs, desc=label, unit="run", leave=False, dynamic_ncols=True)
-    collected = list(rows)
-    return MonteCarloResult(scenario, collected, time.perf_counter() - start, workers, base_seed)
+                label = progress if isinstance(progress, str) else str(scenario.describe().get("policy", "runs"))
+                rows = tqdm(rows, total=runs, desc=label, unit="run", leave=False, dynamic_ncols=True)
+            collected = list(rows)
+        wall = time.perf_counter() - start
+        used = session.workers(workers)
+        described = session.describe()
+    return MonteCarloResult(scenario, collected, wall, used, base_seed, session.name, startup, described)

@@ -189,6 +189,18 @@ CASES: list[Case] = [
     case("monitor-key-file-directory", "monitor --key-file {d}/folder", "--key-file"),
     case("monitor-listen-port-busy", "monitor --insecure -l tcp/127.0.0.1:{busy}", "--listen"),
     case("monitor-b-huge", f"monitor --insecure --b {HUGE}", "--b"),
+    # the Ray executor (checked before ray is imported: the same whether it is installed or not)
+    case("mc-executor-unknown", "mc --executor dask", "--executor"),
+    case("mc-address-without-executor-ray", "mc --address 127.0.0.1:6379", "--address"),
+    case("mc-address-malformed", "mc --executor ray --address nonsense", "--address"),
+    case("mc-address-port-out-of-range", "mc --executor ray --address 127.0.0.1:70000", "--address"),
+    case("mc-address-dashboard-url", "mc --executor ray --address http://127.0.0.1:8265", "--address"),
+    case("mc-address-refused", "mc --executor ray --address 127.0.0.1:1", "--address"),
+    case("mc-address-silent", "mc --executor ray --address 127.0.0.1:{busy}", "--address"),
+    case("swarm-mc-executor-unknown", "swarm-mc --executor dask", "--executor"),
+    case("swarm-mc-address-silent", "swarm-mc --executor ray --address 127.0.0.1:{busy}", "--address"),
+    case("scaling-address-without-executor-ray", "scaling --address 127.0.0.1:6379", "--address"),
+    case("scaling-address-silent", "scaling --executor ray --address 127.0.0.1:{busy}", "--address"),
     # router
     case("router-no-key", "router", "--key-file"),
     case("router-insecure", "router --insecure", "--insecure"),
