@@ -261,29 +261,40 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> None:
         help="runs per point of the a sweep, the baselines and the open choices (default: 1000)",
     )
     parser.add_argument("--infotaxis-runs", type=COUNT, default=300, help="runs of pure infotaxis (default: 300)")
+    parser.add_argument(
+        "--phase-runs",
+        type=COUNT,
+        default=300,
+        help="runs per point of the phase-length study: the p* sweep and the flux rule at a = 3 and 4 (default: 300)",
+    )
     parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
     parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
+    add_executor_options(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def check_reproduce(args: argparse.Namespace) -> None:
     check_output_dir("--out", args.out)
-    rows = args.runs + 16 * args.sweep_runs + args.infotaxis_runs
+    rows = args.runs + 16 * args.sweep_runs + args.infotaxis_runs + 26 * args.phase_runs
     check_memory(estimate_memory(SearchParams(), processes=worker_processes(args, args.runs), runs=rows))
+    check_executor_options(args)
 
 
 def reproduce_command(args: argparse.Namespace) -> int:
     from swarm.reproduce import reproduce
 
-    report = reproduce(
-        args.out,
-        runs=args.runs,
-        sweep_runs=args.sweep_runs,
-        infotaxis_runs=args.infotaxis_runs,
-        base_seed=args.seed,
-        workers=args.workers,
-        progress=not args.no_progress,
-    )
+    with open_executor(args) as executor:
+        report = reproduce(
+            args.out,
+            runs=args.runs,
+            sweep_runs=args.sweep_runs,
+            infotaxis_runs=args.infotaxis_runs,
+            base_seed=args.seed,
+            workers=args.workers,
+            progress=not args.no_progress,
+            phase_runs=args.phase_runs,
+            executor=executor,
+        )
     print(report.read_text())
     return 0
 
@@ -371,7 +382,7 @@ def mc_command(args: argparse.Namespace) -> int:
 
 REPRODUCE: Final = Command(
     "reproduce",
-    "reproduce the paper's figures and numbers (about 3 minutes on 2 cores)",
+    "reproduce the paper's figures and numbers (about 6 minutes on 2 cores)",
     add_reproduce_arguments,
     checked("reproduce", check_reproduce, reproduce_command),
     order=10,

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.montecarlo import JSONObject, MonteCarloResult, Scenario, monte_carlo
+from swarm.montecarlo import Executor, JSONObject, MonteCarloResult, Scenario, executor_session, monte_carlo
 from swarm.params import SearchParams
 from swarm.plots import plot_comparison, plot_histogram, plot_phase_length, plot_run, plot_sweep, plot_threat_maps
 from swarm.sensor import ScanReport
@@ -130,8 +130,35 @@ def reproduce(
     workers: int | None = None,
     progress: bool = True,
     params: SearchParams | None = None,
+    phase_runs: int = 300,
+    *,
+    executor: str | Executor = "pool",
+    address: str | None = None,
 ) -> Path:
-    """Run the whole reproduction into ``out``; returns the path of ``REPORT.md``."""
+    """Run the whole reproduction into ``out``; returns the path of ``REPORT.md``.
+
+    ``phase_runs``: missions per point of the phase-length study (the p* sweep and the flux rule at two
+    values of ``a``: 26 points, the flux rule's the slowest). ``executor`` and ``address``: where the runs
+    run (:func:`~swarm.montecarlo.executor_session`; Ray starts or is connected to once for the whole study).
+    """
+    with executor_session(executor, address) as session:
+        return _reproduce(
+            out, runs, sweep_runs, infotaxis_runs, base_seed, workers, progress, params, phase_runs, session
+        )
+
+
+def _reproduce(
+    out: str | Path,
+    runs: int,
+    sweep_runs: int,
+    infotaxis_runs: int,
+    base_seed: int,
+    workers: int | None,
+    progress: bool,
+    params: SearchParams | None,
+    phase_runs: int,
+    executor: Executor,
+) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     base = params or SearchParams()
@@ -148,7 +175,9 @@ def reproduce(
             return done[key]
         t0 = time.perf_counter()
         scenario = Scenario(params=params, policy=policy, policy_kwargs=kw, target=PAPER_TARGET)
-        result = monte_carlo(scenario, n, base_seed=base_seed, workers=workers, progress=label if progress else False)
+        result = monte_carlo(
+            scenario, n, base_seed=base_seed, workers=workers, progress=label if progress else False, executor=executor
+        )
         timings[label] = time.perf_counter() - t0
         done[key] = result
         return result
@@ -205,7 +234,7 @@ def reproduce(
     results["open_choices"] = [
         {"choice": c, "alternative": label, "changes": ch, **_stats(s)} for c, label, ch, s in alternatives
     ]
-    phases = phase_length_study(mc, base, sweep_runs)
+    phases = phase_length_study(mc, base, phase_runs)
     results["phase_length"] = phases
     p_values = [*P_STAR_VALUES, *P_STAR_SHORT]
     plot_phase_length(

@@ -283,6 +283,8 @@ def test_reproduce_writes_figures_report_and_results(tmp_path):
         "10",
         "--infotaxis-runs",
         "3",
+        "--phase-runs",
+        "5",
         "--no-progress",
         timeout=300,
     )
