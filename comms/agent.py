@@ -245,7 +245,8 @@ class Agent:
             message = self.peer.decoder.decode(data)
             if message is None or (message.mission, message.kind, message.origin) != (self.mission, Kind.LOG, origin):
                 continue
-            if newest is None or message.seq > newest.seq:
+            # the same batches may go out in two LOGs (nothing new between them): the later one is the answer
+            if newest is None or (message.seq, message.time) > (newest.seq, newest.time):
                 newest = message
         return newest
 
