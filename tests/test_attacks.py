@@ -401,7 +401,10 @@ def test_hijacked_queryables_do_not_feed_the_drones(key_file: Path, key: bytes, 
     assert asked and asked <= set(range(DRONES)), asked
     if variant == "garbage":
         assert hijacker.sent > 0
-        assert all(count > 0 for count in counters(report, "replies_rejected")), counters(report, "replies_rejected")
+        # every drone whose queries reached the attacker dropped its garbage (one whose session never learnt
+        # of the attacker's queryables, seen once in CI, was not attacked)
+        rejected = counters(report, "replies_rejected")
+        assert all(rejected[i] > 0 for i in asked), (sorted(asked), rejected)
     if variant == "silent":
         assert counters(report, "replies_rejected") == [0] * DRONES
     assert report["exit_codes"] == [0] * (DRONES + 1)
