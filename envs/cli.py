@@ -33,6 +33,7 @@ from swarm.options import (
     add_policy_options,
     integer,
     params_from_args,
+    policy_arg,
     policy_kwargs_from_args,
     real,
 )
@@ -171,6 +172,15 @@ def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_executor_options(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--policy-arg",
+        type=policy_arg,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a keyword argument of the team's paper strategy on top of the team's own, for every mode "
+        "(e.g. nearby_suspects=0.5; repeatable)",
+    )
     add_param_options(parser)
 
 
@@ -209,6 +219,7 @@ def scaling_command(args: argparse.Namespace) -> int:
             workers=args.workers,
             progress=not args.no_progress,
             link=args.link,
+            policy_kwargs=policy_kwargs_from_args(args),
             executor=executor,
         )
     print((Path(args.out) / "scaling.md").read_text())

@@ -179,19 +179,23 @@ def scaling(
     progress: bool = True,
     link: str | None = None,
     *,
+    policy_kwargs: PolicyKwargs | None = None,
     executor: str | Executor = "pool",
     address: str | None = None,
 ) -> list[ScalingRow]:
     """Mean search time and success versus N for each mode; writes scaling.json/.md/.png in ``out``.
 
     ``link``: a preset of :data:`comms.bus.LINKS` for the modes with links (None: their own), recorded
-    in every row and in the table's caption. ``executor`` and ``address``: see
+    in every row and in the table's caption. ``policy_kwargs`` go to the team's policy on top of
+    :func:`~swarm.policies.team_policy_kwargs`, in every mode. ``executor`` and ``address``: see
     :func:`swarm.montecarlo.monte_carlo`; Ray is started or connected to once for every point.
     """
     if link is not None and link not in LINKS:
         raise ValueError(f"link={link!r} is unknown: link must be one of {', '.join(LINKS)}")
     with executor_session(executor, address) as session:
-        return _scaling(out, runs, drones, modes, params, target, base_seed, workers, progress, link, session)
+        return _scaling(
+            out, runs, drones, modes, params, target, base_seed, workers, progress, link, policy_kwargs or {}, session
+        )
 
 
 def _scaling(
@@ -205,6 +209,7 @@ def _scaling(
     workers: int | None,
     progress: bool,
     link: str | None,
+    policy_kwargs: PolicyKwargs,
     executor: Executor,
 ) -> list[ScalingRow]:
     out = Path(out)
@@ -218,7 +223,9 @@ def _scaling(
             if n == 1 and one is not None:
                 result = one  # one drone has nobody to talk to: every mode is the same mission
             else:
-                scenario = SwarmScenario(params=params, n_drones=n, mode=mode, target=target, link=link)
+                scenario = SwarmScenario(
+                    params=params, n_drones=n, mode=mode, target=target, link=link, policy_kwargs=policy_kwargs
+                )
                 label = f"{mode} N={n}" if progress else False
                 result = swarm_monte_carlo(scenario, runs, base_seed, workers, label, executor=executor)
                 if n == 1:

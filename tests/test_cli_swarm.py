@@ -87,6 +87,11 @@ def test_bad_mode_exits_with_a_message():
         (["scaling", "--modes", "fusion", "nope"], "swarm-search scaling: error: --modes: 'nope' is unknown: use "),
         (["swarm-mc", "--mode", "independent", "--loss", "0.1"], "swarm-search swarm-mc: error: --mode independent "),
         (["swarm-mc", "--link", "telegraph"], "swarm-search swarm-mc: error: --link: invalid choice: 'telegraph'"),
+        (["scaling", "--policy-arg", "bogus=1"], "swarm-search scaling: error: --policy-arg bogus=1: policy "),
+        (
+            ["scaling", "--policy-arg", "nonsense"],
+            "swarm-search scaling: error: --policy-arg: 'nonsense': give KEY=VALUE",
+        ),
     ],
 )
 def test_bad_options_are_one_line_in_process(argv, line, capsys):
@@ -95,3 +100,14 @@ def test_bad_options_are_one_line_in_process(argv, line, capsys):
     assert done.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith(line) and err.count("\n") == 1, err
+
+
+def test_scaling_passes_policy_arguments_to_every_mode(tmp_path, monkeypatch):
+    from envs import cli as envs_cli
+
+    seen: list[dict[str, object]] = []
+    monkeypatch.setattr(envs_cli, "scaling", lambda out, **kwargs: seen.append(kwargs["policy_kwargs"]))
+    (tmp_path / "scaling.md").write_text("table\n")
+    argv = ["scaling", "--runs", "2", "--drones", "2", "--policy-arg", "nearby_suspects=0.5", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    assert seen == [{"nearby_suspects": 0.5}]
