@@ -19,13 +19,12 @@ from swarm.cli import (
     add_monte_carlo_options,
     check_executor_options,
     check_search,
-    checked,
+    checked_command,
     open_executor,
     report_monte_carlo,
     target,
     worker_processes,
 )
-from swarm.commands import Command
 from swarm.options import (
     COUNT,
     SEED,
@@ -226,17 +225,19 @@ def scaling_command(args: argparse.Namespace) -> int:
     return 0
 
 
-SWARM_MC: Final = Command(
+SWARM_MC: Final = checked_command(
     "swarm-mc",
     "Monte Carlo of N drones through the PettingZoo environment",
     add_swarm_mc_arguments,
-    checked("swarm-mc", check_swarm_mc, swarm_mc_command),
+    check_swarm_mc,
+    swarm_mc_command,
     order=40,
 )
-SCALING: Final = Command(
+SCALING: Final = checked_command(
     "scaling",
     "mean search time and success versus the number of drones, per mode",
     add_scaling_arguments,
-    checked("scaling", check_scaling, scaling_command),
+    check_scaling,
+    scaling_command,
     order=50,
 )

@@ -248,6 +248,18 @@ def checked(
     return run
 
 
+def checked_command(
+    name: str,
+    help: str,
+    add_arguments: Callable[[argparse.ArgumentParser], None],
+    check: Callable[[argparse.Namespace], None],
+    work: Callable[[argparse.Namespace], int],
+    order: int,
+) -> Command:
+    """The :class:`~swarm.commands.Command` ``name`` whose run is :func:`checked` ``check`` then ``work``."""
+    return Command(name, help, add_arguments, checked(name, check, work), order=order)
+
+
 # --- reproduce, run, mc ------------------------------------------------------------------------------
 
 
@@ -380,26 +392,19 @@ def mc_command(args: argparse.Namespace) -> int:
     return report_monte_carlo(result, args)
 
 
-REPRODUCE: Final = Command(
+REPRODUCE: Final = checked_command(
     "reproduce",
     "reproduce the paper's figures and numbers (about 6 minutes on 2 cores)",
     add_reproduce_arguments,
-    checked("reproduce", check_reproduce, reproduce_command),
+    check_reproduce,
+    reproduce_command,
     order=10,
 )
-RUN: Final = Command(
-    "run",
-    "one search; prints its outcome, optionally draws it",
-    add_run_arguments,
-    checked("run", check_run, run_command),
-    order=20,
+RUN: Final = checked_command(
+    "run", "one search; prints its outcome, optionally draws it", add_run_arguments, check_run, run_command, order=20
 )
-MC: Final = Command(
-    "mc",
-    "Monte Carlo evaluation of a policy",
-    add_mc_arguments,
-    checked("mc", check_mc, mc_command),
-    order=30,
+MC: Final = checked_command(
+    "mc", "Monte Carlo evaluation of a policy", add_mc_arguments, check_mc, mc_command, order=30
 )
 
 
