@@ -419,9 +419,9 @@ class ZenohBus:
             key = parse_key(sample.key_expr)
         except ValueError:
             raise Refused("bad_key") from None
-        channel = next((c for c in self.channels if c == key.channel), None)
-        if key.mission != self.mission or channel is None:
+        if key.mission != self.mission or key.channel not in self.channels:
             raise Refused("bad_key")
+        channel = key.channel
         if key.drone == self.drone_id:
             raise Refused("own_id")
         if sample.kind != zenoh.SampleKind.PUT:

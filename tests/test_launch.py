@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import IO
 
 import pytest
+from attacker import port_block
 
 from comms import launch as launch_module
 from comms.auth import admitted
@@ -39,20 +40,6 @@ LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main
 TINY = ["--b", "30", "--a", "3", "--timeout", "45"]
 TINY_PARAMS = SearchParams(b=30, a=3.0)
 """The parameters TINY gives the mission (a monitor needs them: the messages carry their fingerprint)."""
-
-
-def free_port_block(n: int) -> int:
-    """A port P with P .. P+n-1 all free on 127.0.0.1 now (below Linux's ephemeral range)."""
-    for _ in range(100):
-        base = random.randrange(20000, 32000)
-        with contextlib.ExitStack() as stack:
-            try:
-                for port in range(base, base + n):
-                    stack.enter_context(socket.socket()).bind(("127.0.0.1", port))
-            except OSError:
-                continue
-            return base
-    raise RuntimeError("no free block of ports")
 
 
 @contextlib.contextmanager
@@ -114,7 +101,7 @@ def cmdlines_with(marker: str) -> list[str]:
 
 @pytest.mark.slow
 def test_base_port_puts_the_world_and_the_agents_on_known_ports() -> None:
-    base = free_port_block(4)
+    base = port_block(4)
     # no key option: a fresh key; drone 2 gets another one and is shut out, as with a key file
     code, report, err = run("--drones", "3", "--seed", "0", "--base-port", str(base), "--wrong-key-drone", "2")
     assert code == 0, report
@@ -146,7 +133,7 @@ def test_base_port_puts_the_world_and_the_agents_on_known_ports() -> None:
 def test_listen_sets_the_worlds_endpoint(tmp_path: Path) -> None:
     key_file = tmp_path / "mission.key"
     key_file.write_bytes(b"0123456789abcdef0123456789abcdef")
-    port = free_port_block(1)
+    port = port_block(1)
     code, report, err = run("--drones", "2", "--listen", f"tcp/127.0.0.1:{port}", "--key-file", str(key_file))
     assert code == 0 and report["ok"] and report["found"], report
     assert report["key_source"] == "file" and report["endpoints"]["world"] == [f"tcp/127.0.0.1:{port}"]
@@ -159,7 +146,7 @@ def test_a_generated_key_stays_off_the_command_lines_and_key_out_lets_a_monitor_
     began = time.monotonic()
     mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
     key_out = tmp_path / "mission.key"
-    base = free_port_block(3)
+    base = port_block(3)
     # 0.3 s per unit of time and evidence every unit: ~5 s of mission, with a message every 0.3 s
     argv = [*TINY, "--json", "--mission", mission, "--drones", "2", "--time-scale", "0.3", "--period", "1"]
     argv += ["--base-port", str(base), "--key-out", str(key_out)]
@@ -280,7 +267,7 @@ def test_bad_ports_and_key_out_exit_2_with_one_line_and_start_nothing(
 ) -> None:
     started: list[str] = []
     monkeypatch.setattr(launch_module, "_spawn", lambda children, files, name, *rest: started.append(name))
-    busy = free_port_block(2) + 1
+    busy = port_block(2) + 1
     key_out = tmp_path / "written.key"
     with listening(busy):
         for flags, option in _bad_flags(tmp_path, busy):
