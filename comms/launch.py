@@ -418,6 +418,14 @@ class _Progress:
         self.out.flush()
 
 
+def _due(at: float, clock: float | None, clocks: list[float]) -> bool:
+    """Whether a fault is due: at wall time ``at`` (monotonic), or, with ``clock``, once every drone it waits on
+    is seen (``clocks``, their mission clocks as the monitor sees them) at ``clock`` or beyond."""
+    if clock is None:
+        return time.monotonic() >= at
+    return bool(clocks) and min(clocks) >= clock
+
+
 def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict[str, Any]:
     """Start a world and ``args.drones`` agents on loopback, wait for the outcome; the launch's report.
 
@@ -489,32 +497,21 @@ def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict
                 if monitor is not None and progress is None:
                     monitor.poll()
                 clocks = {} if monitor is None else {i: s.clock for i, s in monitor.view.drones.items()}
-                if args.late_drone is not None and "late" not in report:
-                    others = [clock for i, clock in clocks.items() if i != args.late_drone]
-                    if (
-                        time.monotonic() >= late_at
-                        if args.late_at_clock is None
-                        else min(others, default=0.0) >= args.late_at_clock and len(others) == args.drones - 1
-                    ):
-                        spawn_agent(args.late_drone)
-                        report["late"] = {"drone": args.late_drone, "after": time.monotonic() - began}
-                        report["late"]["clock"] = min(others, default=0.0)
+                others = [clock for i, clock in clocks.items() if i != args.late_drone]
+                others = others if len(others) == args.drones - 1 else []  # every other drone seen
+                if args.late_drone is not None and "late" not in report and _due(late_at, args.late_at_clock, others):
+                    spawn_agent(args.late_drone)
+                    report["late"] = {"drone": args.late_drone, "after": time.monotonic() - began}
+                    report["late"]["clock"] = min(others)
                 victim = None if args.kill_drone is None else agents.get(args.kill_drone)
-                if (
-                    victim is not None
-                    and "killed" not in report
-                    and (
-                        time.monotonic() >= kill_at
-                        if args.kill_at_clock is None
-                        else clocks.get(args.kill_drone, 0.0) >= args.kill_at_clock
-                    )
-                ):
+                victim_clock = [clocks[args.kill_drone]] if args.kill_drone in clocks else []
+                if victim is not None and "killed" not in report and _due(kill_at, args.kill_at_clock, victim_clock):
                     running = victim.process.poll() is None
                     if running:
                         victim.process.send_signal(signal.SIGKILL)
                         killed = victim
                     report["killed"] = {"drone": args.kill_drone, "after": time.monotonic() - began, "running": running}
-                    report["killed"]["clock"] = clocks.get(args.kill_drone)
+                    report["killed"]["clock"] = victim_clock[0] if victim_clock else None
                     if args.restart:
                         victim.process.wait()
                         spawn_agent(args.kill_drone, restart=True)
