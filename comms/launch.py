@@ -502,7 +502,7 @@ def run_launch(args: argparse.Namespace, plan: LaunchPlan | None = None) -> dict
                 if args.late_drone is not None and "late" not in report and _due(late_at, args.late_at_clock, others):
                     spawn_agent(args.late_drone)
                     report["late"] = {"drone": args.late_drone, "after": time.monotonic() - began}
-                    report["late"]["clock"] = min(others)
+                    report["late"]["clock"] = min(others) if others else None
                 victim = None if args.kill_drone is None else agents.get(args.kill_drone)
                 victim_clock = [clocks[args.kill_drone]] if args.kill_drone in clocks else []
                 if victim is not None and "killed" not in report and _due(kill_at, args.kill_at_clock, victim_clock):
