@@ -1,7 +1,8 @@
 """PettingZoo and Gymnasium environments over :mod:`swarm`.
 
-Importing ``envs`` registers ``swarm/threat_search-v0`` with PettingZoo (parallel API) and
-``swarm/ThreatSearch-v0`` with Gymnasium (one drone).
+Importing ``envs`` registers ``swarm/threat_search-v0`` with PettingZoo (the parallel API, and the same id
+through the AEC API: ``pettingzoo.make("aec", ...)``) and ``swarm/ThreatSearch-v0`` with Gymnasium (one
+drone).
 """
 
 import gymnasium
@@ -15,5 +16,7 @@ __all__ = ["EnvPolicy", "ThreatSearchEnv", "ThreatSearchGymEnv", "make_policies"
 
 if "swarm/threat_search-v0" not in pettingzoo.parallel_registry:
     pettingzoo.register("parallel", "swarm/threat_search-v0", entry_point="envs.threat_search:ThreatSearchEnv")
+if "swarm/threat_search-v0" not in pettingzoo.aec_registry:
+    pettingzoo.register("aec", "swarm/threat_search-v0", entry_point="envs.threat_search:env")
 if "swarm/ThreatSearch-v0" not in gymnasium.registry:
     gymnasium.register("swarm/ThreatSearch-v0", entry_point="envs.gym_env:ThreatSearchGymEnv", max_episode_steps=20_000)

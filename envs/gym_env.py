@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -24,8 +25,12 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     ``MultiDiscrete([3, b, b])``: ``(mode, x, y)``; mode 0 scans where the drone is, 1 flies to
     ``(x, y)``, 2 moves there on the surface. A scripted policy may also pass a ``swarm.actions``
     macro-action (``Scan(n)``: a whole sensing phase as one step; ``Fly``, ``SurfaceMove``).
+    ``actions="relative"`` and ``actions="candidates"`` are the learner's options of
+    :mod:`envs.learning` (a ``Discrete`` space each; the mask is ``info["action_mask"]``).
 
     ## Observation Space
+    By default:
+
     | key       | space                          | meaning                                  |
     |-----------|--------------------------------|------------------------------------------|
     | belief    | ``Box(0, 1, (b, b), float32)`` | the drone's threat map ``P(target)``     |
@@ -33,8 +38,12 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     | time      | ``Box(0, t_max, (1,))``        | simulated time                           |
     | last_mode | ``Discrete(4)``                | 0 before any action, else 1 + last mode  |
 
+    ``observation="egocentric"`` (a ``Dict`` of a ``C x H x W`` crop, features and the action mask) and
+    ``observation="flat"`` (one float32 ``Box``) are described in :mod:`envs.learning`.
+
     ## Rewards
-    The entropy reduction of the map over the step (eq. 5, bits per cell).
+    The entropy reduction of the map over the step (eq. 5, bits per cell); with ``reward="time"``,
+    ``-Δt / t_max`` a step and ``+1`` for the target's cell declared.
 
     ## Starting State
     Target and start cells uniform over the grid (or the given ``target``), from the seed.
@@ -44,7 +53,9 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     or by ``max_episode_steps`` of the registration.
 
     ## Arguments
-    ``gymnasium.make("swarm/ThreatSearch-v0", params=None, target=None, render_mode=None)``
+    ``gymnasium.make("swarm/ThreatSearch-v0", params=None, target=None, render_mode=None,
+    observation="dict", actions="absolute", reward="entropy", view_radius=15, flight_lengths=None)``:
+    the arguments of :class:`ThreatSearchEnv` for one drone.
 
     ## Version History
     * v0: initial release (swarm-search 0.1.0).
@@ -54,9 +65,27 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     metadata: dict[str, Any] = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}  # noqa: RUF012
 
     def __init__(
-        self, params: SearchParams | None = None, target: Cell | None = None, render_mode: str | None = None
+        self,
+        params: SearchParams | None = None,
+        target: Cell | None = None,
+        render_mode: str | None = None,
+        observation: str = "dict",
+        actions: str = "absolute",
+        reward: str = "entropy",
+        view_radius: int = 15,
+        flight_lengths: Sequence[float] | None = None,
     ) -> None:
-        self._env = ThreatSearchEnv(n_drones=1, params=params, target=target, render_mode=render_mode)
+        self._env = ThreatSearchEnv(
+            n_drones=1,
+            params=params,
+            target=target,
+            render_mode=render_mode,
+            observation=observation,
+            actions=actions,
+            reward=reward,
+            view_radius=view_radius,
+            flight_lengths=flight_lengths,
+        )
         self._agent = self._env.possible_agents[0]
         self.observation_space = self._env.observation_space(self._agent)
         self.action_space = self._env.action_space(self._agent)

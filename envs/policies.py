@@ -57,6 +57,8 @@ class EnvPolicy:
 
     def act(self, observation: AgentObservation, info: AgentInfo) -> Action | IntArray:
         """The environment action for a ready drone."""
+        if not isinstance(observation, dict) or "belief" not in observation:
+            raise ValueError("EnvPolicy reads the default observation (observation='dict'): build the env with it")
         position = (int(observation["position"][0]), int(observation["position"][1]))
         if self._scans_left:
             self._scans_left -= 1

@@ -3,7 +3,8 @@
 | Import             | `from envs import ThreatSearchEnv`                        |
 |--------------------|-----------------------------------------------------------|
 | Creation           | `pettingzoo.make("parallel", "swarm/threat_search-v0")`   |
-| Actions            | Discrete (multi)                                          |
+| AEC creation       | `pettingzoo.make("aec", "swarm/threat_search-v0")`        |
+| Actions            | Discrete (multi); `Discrete` with the learner's options   |
 | Parallel API       | Yes                                                       |
 | Manual Control     | No                                                        |
 | Agents             | `agents = ["drone_0", ..., "drone_{n-1}"]`                |
@@ -33,6 +34,18 @@ are ignored. One drone therefore follows the paper's clock exactly.
 `(mode, x, y)`: mode 0 scans once where the drone is (the cell is ignored), mode 1 flies to
 cell `(x, y)` (blind), mode 2 moves there on the surface (blind, slow).
 
+An action must be one of the action space: a fraction, a value outside it or an agent name that
+is not one of `possible_agents` raises `ValueError` (integer-valued floats are taken, as some
+trainers hand them over). `infos[agent]["action_mask"]` is the mask `action_space.sample(mask=...)`
+takes (a tuple of three arrays here): everything for a ready drone, only `(0, 0, 0)` for a busy one.
+
+`actions="relative"`: `Discrete(1 + 8 + 8 L)`, a scan, a surface step to one of the 8 neighbours,
+or a flight in one of 8 directions over one of `L` lengths (`flight_lengths`, a.u.; by default
+0.5, 1 and 2 mean flights `γa`). `actions="candidates"`: `Discrete(3 + A)`, a scan, a diffusion
+phase of `round(n)` scans, a move to the most likely cell, or a flight to one of the `A` random jumps
+the paper's strategy scores (drawn from the drone's policy stream when it first decides in a cell,
+listed best first by expected gain). Index 0 of both is the busy drone's no-op. See `envs.learning`.
+
 `step` also takes the macro-actions of `swarm.actions` (`Scan(n)`, `Fly(cell)`,
 `SurfaceMove(cell)`), which scripted policies make: a diffusive sensing phase `Scan(n)` is then
 one action, and the drone is ready again after its `n` scans (or when the mission ends). The
@@ -46,9 +59,21 @@ drone, the phase is integrated in one windowed update, as `swarm.World` does.
 the simulated time; `last_mode`: 0 before the first action, else 1 + the mode of its last
 completed action.
 
+`observation="egocentric"`: `Dict(observation=Box(0, 1, (5, 2r+1, 2r+1), float32), features=Box(F,),
+action_mask=Box(0, 1, (n,), int8))`, PettingZoo's masked-observation convention (with absolute
+actions the mask, a tuple, stays in `infos` only): a crop of radius
+`r = view_radius` cells centred on the drone (channels `envs.learning.CHANNELS`: belief, own belief,
+teammates, intents, on-grid) and normalised scalars (`envs.learning.FEATURES`: time over `t_max`,
+position, readiness, last action, scans in this cell over `n`, largest `P`, the most likely cell's
+offset, the expected gain here; with `actions="candidates"` each candidate's gain, offset and flight
+time). `observation="flat"`: the crop and the features in one float32 `Box` (for MLP policies and
+SuperSuit's wrappers), the mask in `infos`.
+
 ### Rewards
 
 Each drone's own entropy reduction (eq. 5, bits per cell) over the step: the paper's reward.
+`reward="time"`: `-Δt / t_max` for the step's simulated time, and `+1` to every drone when the
+target's cell is declared, so that an episode's return is `1[correct] - T / t_max`.
 
 ### Episode end
 
@@ -59,7 +84,9 @@ at `t_max` of simulated time or after `max_cycles` steps.
 
 ``` python
 ThreatSearchEnv(n_drones=1, params=None, comm=None, intents=False, target=None,
-                max_cycles=100_000, render_mode=None, render_drone=0, key=None)
+                max_cycles=100_000, render_mode=None, render_drone=0, key=None,
+                observation="dict", actions="absolute", reward="entropy", view_radius=15,
+                flight_lengths=None)
 ```
 
 `n_drones`: number of drones. `params`: `swarm.SearchParams` (the paper's by default).
@@ -70,7 +97,8 @@ and a scripted policy scores its candidates against the others' announced scans 
 `max_cycles`: step limit. `render_mode`: `"rgb_array"`, `"ansi"` or `"human"` (no window:
 the latest frame is kept in `last_frame`). `render_drone`: whose map the frames show. `key`: the
 mission's key: messages are tagged (16 bytes each, as a keyed mission of processes sends them) and
-checked, so that a link with a rate carries their real size.
+checked, so that a link with a rate carries their real size. `observation`, `actions`, `reward`,
+`view_radius`, `flight_lengths`: the learner's options above (the defaults are the spaces of v0).
 
 ### Version History
 
@@ -80,7 +108,7 @@ checked, so that a link with a rate carries their real size.
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, TypeAlias
 
 import numpy as np
@@ -91,6 +119,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from comms.bus import CommModel, Delivery, InProcessBus
 from comms.peer import DronePeer, Outgoing
+from envs.learning import ACTIONS, OBSERVATIONS, REWARDS, CandidateActions, DroneView, Egocentric, action_coding
 from envs.rendering import Frame, render_ansi, render_rgb
 from swarm.actions import Action, Fly, Scan, SurfaceMove
 from swarm.arrays import IntArray
@@ -106,9 +135,10 @@ EnvAction: TypeAlias = Action | npt.ArrayLike
 any sequence of three integers) or a :mod:`swarm.actions` macro-action; ``step`` also takes None (one
 scan), as PettingZoo's AEC wrapper gives for a drone that is done."""
 
-AgentObservation: TypeAlias = dict[str, Any]
-"""One drone's observation: ``belief``, ``position``, ``time``, ``last_mode`` (the samples of
-Gymnasium's ``spaces.Dict``, whose type fixes this one)."""
+AgentObservation: TypeAlias = dict[str, Any] | npt.NDArray[np.float32]
+"""One drone's observation: by default a dict of ``belief``, ``position``, ``time``, ``last_mode`` (the samples
+of Gymnasium's ``spaces.Dict``, whose type fixes this one); with ``observation="egocentric"`` a dict of
+``observation``, ``features``, ``action_mask``; with ``observation="flat"`` one float32 array."""
 
 AgentInfo: TypeAlias = dict[str, Any]
 """One drone's info: ``ready``, ``time`` and its counters, with a comm model its message counters, with
@@ -137,7 +167,23 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         render_mode: str | None = None,
         render_drone: int = 0,
         key: bytes | None = None,
+        observation: str = "dict",
+        actions: str = "absolute",
+        reward: str = "entropy",
+        view_radius: int = 15,
+        flight_lengths: Sequence[float] | None = None,
     ) -> None:
+        for name, value, allowed in (
+            ("observation", observation, OBSERVATIONS),
+            ("actions", actions, ACTIONS),
+            ("reward", reward, REWARDS),
+        ):
+            if value not in allowed:
+                raise ValueError(f"{name}={value!r} is unknown: use one of {', '.join(allowed)}")
+        if isinstance(view_radius, bool) or not isinstance(view_radius, int) or view_radius < 1:
+            raise ValueError(f"view_radius={view_radius!r} is out of range: view_radius must be an integer >= 1")
+        if flight_lengths is not None and actions != "relative":
+            raise ValueError("flight_lengths is an option of actions='relative'")
         if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
             raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be an integer >= 1")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -158,15 +204,36 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         self.possible_agents = [f"drone_{i}" for i in range(n_drones)]
         self.agent_index = {agent: i for i, agent in enumerate(self.possible_agents)}
         b = self.params.b
-        self._action_space = spaces.MultiDiscrete([3, b, b])
-        self._observation_space = spaces.Dict(
-            {
-                "belief": spaces.Box(0.0, 1.0, (b, b), np.float32),
-                "position": spaces.MultiDiscrete([b, b]),
-                "time": spaces.Box(0.0, np.float32(self.params.t_max), (1,), np.float32),
-                "last_mode": spaces.Discrete(4),
-            }
+        self.observation_option = observation
+        self.actions_option = actions
+        self.reward_option = reward
+        self.coding = action_coding(actions, self.params, flight_lengths)
+        # PettingZoo's convention wants a flat array in the observation; a MultiDiscrete mask is a tuple
+        self._mask_in_observation = observation == "egocentric" and actions != "absolute"
+        self._action_space = self.coding.space
+        self._egocentric = Egocentric(
+            self.params, view_radius, self.coding.count if isinstance(self.coding, CandidateActions) else 0
         )
+        self._observation_space: spaces.Space[Any]
+        if observation == "dict":
+            self._observation_space = spaces.Dict(
+                {
+                    "belief": spaces.Box(0.0, 1.0, (b, b), np.float32),
+                    "position": spaces.MultiDiscrete([b, b]),
+                    "time": spaces.Box(0.0, np.float32(self.params.t_max), (1,), np.float32),
+                    "last_mode": spaces.Discrete(4),
+                }
+            )
+        elif observation == "egocentric":
+            egocentric: dict[str, spaces.Space[Any]] = {
+                "observation": self._egocentric.crop_space(),
+                "features": self._egocentric.feature_space(),
+            }
+            if self._mask_in_observation:
+                egocentric["action_mask"] = spaces.Box(0, 1, (self.coding.mask_size,), np.int8)
+            self._observation_space = spaces.Dict(egocentric)
+        else:
+            self._observation_space = self._egocentric.flat_space()
         self.state_space = spaces.Box(0.0, float(n_drones), (2, b, b), np.float32)
         self.last_frame: Frame | None = None
         self._np_random = np.random.default_rng()
@@ -174,11 +241,11 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         self.mission: Mission | None = None
 
     @functools.cache  # noqa: B019  # one space object per agent, as PettingZoo checks
-    def observation_space(self, agent: str) -> spaces.Dict:
+    def observation_space(self, agent: str) -> spaces.Space[Any]:
         return self._observation_space
 
     @functools.cache  # noqa: B019
-    def action_space(self, agent: str) -> spaces.MultiDiscrete:
+    def action_space(self, agent: str) -> spaces.Space[Any]:
         return self._action_space
 
     def reset(
@@ -201,6 +268,11 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         self.num_cycles = 0
         self._entropy = [d.threat_map.entropy() for d in self.mission.drones]
         self._last_mode = [0] * self.n_drones
+        self._scans_here = [0] * self.n_drones
+        self._decisions = [0] * self.n_drones
+        self._candidates: list[tuple[Cell, IntArray] | None] = [None] * self.n_drones
+        self._candidate_rngs = [np.random.default_rng(d.policy_seed) for d in self.mission.drones]
+        self._gains = [np.zeros(0)] * self.n_drones
         self._declared = False
         self.peers: list[DronePeer] = []
         """The drones' :class:`~comms.peer.DronePeer` (with a comm model): maps, fusion, decoders, intents."""
@@ -226,7 +298,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         ready = set(self.mission.ready())
         if self.render_mode == "human":
             self.last_frame = self._frame()
-        return self._observations(), self._infos(ready)
+        return self._observations(ready), self._infos(ready)
 
     def policy_seed(self, agent: str) -> np.random.SeedSequence:
         """The seed a scripted policy of ``agent`` should use: the one :class:`swarm.World` uses."""
@@ -244,9 +316,19 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         mission = self._require_mission()
         if not self.agents:
             raise RuntimeError("step() after the episode ended: call reset()")
-        for i in mission.ready():
-            agent = self.possible_agents[i]
-            action = self._to_action(i, actions.get(agent))
+        unknown = sorted(set(actions) - set(self.possible_agents), key=str)
+        if unknown:
+            raise ValueError(f"actions for unknown agents {unknown}: the agents are {self.possible_agents}")
+        ready_now = mission.ready()
+        decided = {i: self._to_action(i, actions.get(self.possible_agents[i])) for i in ready_now}
+        for agent, value in actions.items():
+            i = self.agent_index[agent]
+            if i not in decided and value is not None and not isinstance(value, (Scan, Fly, SurfaceMove)):
+                self._to_action(i, value)  # a busy drone's action is ignored, but it must be one of the space
+        start_time = mission.time
+        for i, action in decided.items():
+            self._decisions[i] += 1
+            self._scans_here[i] = self._scans_here[i] + action.count if isinstance(action, Scan) else 0
             if self.peers and not isinstance(action, Scan) and mission.drones[i].position != action.cell:
                 self._send(i, self.peers[i].leaving(mission.time))
             mission.submit(i, action)
@@ -263,18 +345,22 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                 for delivery in self.bus.broadcast(i, message.data, now, positions, self.params.R0):
                     self._deliver(delivery, now)
         self.num_cycles += 1
+        declared = mission.declaration is not None
+        found = mission.declaration is not None and mission.declaration[2] == mission.target
         rewards = {}
         for agent in self.agents:
             i = self.agent_index[agent]
-            h = mission.drones[i].threat_map.entropy()
-            rewards[agent] = self._entropy[i] - h
-            self._entropy[i] = h
             drone = mission.drones[i]
+            if self.reward_option == "entropy":
+                h = drone.threat_map.entropy()
+                rewards[agent] = self._entropy[i] - h
+                self._entropy[i] = h
+            else:
+                rewards[agent] = (start_time - mission.time) / self.params.t_max + float(found)
             if i in ready or mission.declaration is not None or mission.over:
                 self._last_mode[i] = _mode_code(drone.last_action)
-        observations = self._observations()
+        observations = self._observations(ready)
         infos = self._infos(ready)
-        declared = mission.declaration is not None
         truncated = not declared and (mission.over or self.num_cycles >= self.max_cycles)
         terminations = dict.fromkeys(self.agents, declared)
         truncations = dict.fromkeys(self.agents, truncated)
@@ -324,22 +410,53 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             return Scan(1)
         if isinstance(action, (Scan, Fly, SurfaceMove)):
             return action
-        mode, x, y = (int(v) for v in np.asarray(action).reshape(3))
-        if mode == MODE_SCAN:
-            return Scan(1)
-        b = self.params.b
-        if not (0 <= x < b and 0 <= y < b):
-            raise ValueError(f"action of {self.possible_agents[i]}: cell ({x}, {y}) is off the {b}x{b} grid")
-        if mode == MODE_FLY:
-            return Fly((x, y))
-        if mode == MODE_MOVE:
-            return SurfaceMove((x, y))
-        raise ValueError(f"action of {self.possible_agents[i]}: mode {mode} is not 0 (scan), 1 (fly) or 2 (move)")
+        return self.coding.decode(self.possible_agents[i], action, self._view(i, ready=True))
 
-    def _observations(self) -> dict[str, AgentObservation]:
+    def _view(self, i: int, ready: bool) -> DroneView:
         mission = self._require_mission()
+        drone = mission.drones[i]
+        held = self._candidates[i]
+        teammates: tuple[Cell, ...] = ()
+        intents: tuple[tuple[Cell, int], ...] = ()
+        if self.peers:
+            teammates = tuple(self.peers[i].fusion.positions().values())
+            intents = self.peers[i].announced()
+        return DroneView(
+            position=drone.position,
+            threat_map=drone.threat_map,
+            time=min(mission.time, self.params.t_max),
+            ready=ready,
+            last_mode=self._last_mode[i],
+            scans_here=self._scans_here[i],
+            teammates=teammates,
+            intents=intents,
+            candidates=None if held is None else held[1],
+        )
+
+    def _observations(self, ready: set[int]) -> dict[str, AgentObservation]:
+        mission = self._require_mission()
+        if isinstance(self.coding, CandidateActions):
+            for i in ready:
+                position = mission.drones[i].position
+                held = self._candidates[i]
+                if held is None or held[0] != position:
+                    self._candidates[i] = (position, self.coding.draw(self._candidate_rngs[i], position))
+        if self.observation_option != "dict" or isinstance(self.coding, CandidateActions):
+            for i in ready:
+                self._gains[i] = self._egocentric.gains(self._view(i, True), intents_map=self.intents)
+                held = self._candidates[i]
+                if held is not None:
+                    # best first: action 3 is then the paper's greedy choice, wherever the draw put it
+                    order = np.argsort(-self._gains[i][1:], kind="stable")
+                    self._candidates[i] = (held[0], held[1][order])
+                    self._gains[i] = np.concatenate([self._gains[i][:1], self._gains[i][1:][order]])
+        if self.observation_option != "dict":
+            return {
+                agent: self._learner_observation(self.agent_index[agent], self.agent_index[agent] in ready)
+                for agent in self.agents
+            }
         t = np.array([min(mission.time, self.params.t_max)], np.float32)
-        out = {}
+        out: dict[str, AgentObservation] = {}
         for agent in self.agents:
             i = self.agent_index[agent]
             drone = mission.drones[i]
@@ -351,6 +468,17 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             }
         return out
 
+    def _learner_observation(self, i: int, ready: bool) -> AgentObservation:
+        view = self._view(i, ready)
+        crop = self._egocentric.crop(view)
+        features = self._egocentric.features(view, self._gains[i])
+        if self.observation_option == "flat":
+            return np.concatenate([crop.ravel(), features])
+        observation: dict[str, npt.NDArray[Any]] = {"observation": crop, "features": features}
+        if self._mask_in_observation:
+            observation["action_mask"] = self.coding.mask(view)
+        return observation
+
     def _infos(self, ready: set[int]) -> dict[str, AgentInfo]:
         mission = self._require_mission()
         infos = {}
@@ -359,6 +487,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             log = mission.drones[i].log
             info: AgentInfo = {
                 "ready": i in ready,
+                "action_mask": self.coding.space_mask(self._view(i, i in ready)),
+                "decisions": self._decisions[i],
                 "time": mission.time,
                 "scans": log.scans,
                 "flights": log.flights,

@@ -354,6 +354,14 @@ class Fusion:
         state = self._origins.get(origin)
         return state is not None and seq in state.batches
 
+    def positions(self) -> dict[int, Cell]:
+        """Per other origin heard of, the cell of its newest batch held: where this drone last knew it to be."""
+        return {
+            origin: state.batches[max(state.batches)].position
+            for origin, state in sorted(self._origins.items())
+            if state.batches
+        }
+
     def batches_of(self, origin: int) -> int:
         """How many of ``origin``'s batches this drone holds."""
         state = self._origins.get(origin)

@@ -264,12 +264,21 @@ class IntermittentInfotaxis(_Intermittent):
         return cands
 
     def _scoring_map(self, obs: Observation) -> ProbabilityMap:
-        if not obs.intents:
-            return obs.threat_map
-        belief = BeliefMap(self.params, obs.threat_map.p)
-        for cell, scans in obs.intents:
-            belief.apply_expected_scans(cell, scans)
-        return belief
+        return scoring_map(self.params, obs.threat_map, obs.intents)
+
+
+def scoring_map(
+    params: SearchParams, threat_map: ProbabilityMap, intents: tuple[tuple[Cell, int], ...] = ()
+) -> ProbabilityMap:
+    """The map candidates are scored on (eq. 4): ``threat_map`` as it will be once the other drones have
+    made the scans they announced (``intents``: ``(cell, scans)``), none detecting; ``threat_map`` itself
+    without intents."""
+    if not intents:
+        return threat_map
+    belief = BeliefMap(params, threat_map.p)
+    for cell, scans in intents:
+        belief.apply_expected_scans(cell, scans)
+    return belief
 
 
 class RandomIntermittent(_Intermittent):

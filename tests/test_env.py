@@ -108,7 +108,7 @@ def test_bad_arguments_raise_value_error():
         ThreatSearchEnv(n_drones=2, intents=True)
     env = ThreatSearchEnv(params=SMALL)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="off the"):
+    with pytest.raises(ValueError, match="outside the action space"):
         env.step({"drone_0": np.array([1, 40, 3])})
 
 
