@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -78,3 +79,21 @@ def test_diagnose_fusion_example_writes_its_tables(tmp_path: Path) -> None:
     assert report.count("| (50, 50) |") == 2 and report.count("| (35, 60) |") == 2
     assert "ten slowest fused missions" in report
     assert (tmp_path / "ft" / "targets.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("script", ["train_ppo.py", "train_ppo_team.py"])
+def test_ppo_examples_smoke_train_and_evaluate(tmp_path: Path, script: str) -> None:
+    """A few hundred PPO steps, then the held-out evaluation beside both baselines on the same missions."""
+    out = _run(script, "--timesteps", "400", "--eval-seeds", "3", "--envs", "2", "--out", "out", "--json", cwd=tmp_path)
+    report = json.loads(out)
+    assert report["timesteps"] == 400 and report["eval_seeds"][1] - report["eval_seeds"][0] == 3
+    for name in ("learned", "intermittent", "random"):
+        assert report[name]["runs"] == 3 and 0.0 <= report[name]["success_rate"] <= 1.0
+        assert 0.0 < report[name]["mean_search_time"] <= report["params"]["t_max"]
+    assert (
+        report["intermittent"]["learned_minus_baseline_ci95"][0]
+        <= report["intermittent"]["learned_minus_baseline_search_time"]
+    )
+    assert (tmp_path / "out" / "learning_curve.png").stat().st_size > 10_000
+    assert (tmp_path / "out" / "policy.zip").is_file()
+    assert json.loads((tmp_path / "out" / "evaluation.json").read_text()) == report
