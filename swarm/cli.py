@@ -350,7 +350,8 @@ def run_command(args: argparse.Namespace) -> int:
     else:
         outcome = "declared" if result.declared else "timed out"
         cell = f" cell {result.declared_cell} ({'correct' if result.correct else 'wrong'})" if result.declared else ""
-        print(f"{outcome} at t = {result.search_time:.1f}{cell}; target {result.target}")
+        moved = "" if result.target_track is None else f" (moving: there at t = {result.search_time:.1f})"
+        print(f"{outcome} at t = {result.search_time:.1f}{cell}; target {result.target}{moved}")
         print(
             f"scans {row['scans']}, flights {row['flights']}, surface moves {row['surface_moves']}; "
             f"time scanning {row['time_scanning']:.1f}, flying {row['time_flying']:.1f}, "

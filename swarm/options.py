@@ -3,7 +3,8 @@
 parameter reaches every process.
 
 Every field of :class:`~swarm.params.SearchParams` is an option (``--a 4``, ``--pfa-model literal``,
-``--t-max 3000``) whose help text is the field's docstring, plus ``--preset``; the policy is ``--policy``
+``--t-max 3000``, ``--target-D 0.05``) whose help text is the field's docstring, plus ``--preset`` and the
+drifts as pairs (``--target-drift VX,VY``, ``--filter-drift VX,VY``); the policy is ``--policy``
 with ``--policy-arg KEY=VALUE`` for its keyword arguments.
 """
 
@@ -142,6 +143,24 @@ def cell(text: str) -> tuple[int, int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: give a cell as X,Y (e.g. 35,60)") from None
     return x, y
+
+
+def velocity(text: str) -> tuple[float, float]:
+    """``VX,VY`` as two finite numbers (a drift, cells per unit of time)."""
+    try:
+        vx, vy = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a drift as VX,VY (e.g. 0.01,-0.02)") from None
+    if not (math.isfinite(vx) and math.isfinite(vy)):
+        raise argparse.ArgumentTypeError(f"{text!r}: both components must be finite numbers")
+    return vx, vy
+
+
+DRIFT_OPTIONS: Final = {
+    "target_drift": ("target_drift_x", "target_drift_y"),
+    "filter_drift": ("filter_drift_x", "filter_drift_y"),
+}
+"""``--target-drift VX,VY`` and ``--filter-drift VX,VY``: the two fields of a drift in one option."""
 
 
 def check_cell(option: str, value: tuple[int, int] | None, params: SearchParams) -> None:
@@ -376,7 +395,8 @@ def estimate_memory(
     ``policy``, plus ``runs`` result rows in the parent and ``process_bytes`` per process but the first.
 
     A map holds a ``(b + 2 pad)²`` padded array and about eight ``b²`` float64 arrays (log-odds, prior,
-    own evidence, entropies and the temporaries of a whole-map update), ``pad`` the gain window's reach;
+    own evidence, entropies and the temporaries of a whole-map update; three more with a moving filter, for
+    its prediction), ``pad`` the gain window's reach;
     the expected gain of ``k`` candidates (``A`` plus a team's or ``global_candidates``) holds six
     ``k x π (gain_window a / R0)²`` arrays; each window's kernel about eight ``(2 r + 1)²`` arrays.
     """
@@ -389,7 +409,7 @@ def estimate_memory(
         "--sensing-radius-factor": p.sensing_radius / p.R0,
     }
     pad = math.floor(reach["--gain-window"])
-    one_map = _FLOAT * ((b + 2.0 * pad) ** 2 + 8.0 * b * b)
+    one_map = _FLOAT * ((b + 2.0 * pad) ** 2 + (11.0 if p.filter_moves else 8.0) * b * b)
     gain_cells = _disc_cells(reach["--gain-window"])
     candidates = 9.0 if policy == "infotaxis" else (float(p.A) if policy == "intermittent" else 1.0)
     extra = kwargs.get("global_candidates", 0)
@@ -507,7 +527,7 @@ def option_name(name: str) -> str:
 
 
 def add_param_options(parser: argparse.ArgumentParser) -> None:
-    """Add one option per :class:`SearchParams` field, plus ``--preset``."""
+    """Add one option per :class:`SearchParams` field, plus ``--preset``, ``--target-drift`` and ``--filter-drift``."""
     group = parser.add_argument_group("model parameters (defaults: the paper's)")
     group.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="named parameter set")
     docs = _field_docs()
@@ -526,6 +546,15 @@ def add_param_options(parser: argparse.ArgumentParser) -> None:
             metavar=None if choices else f.name.upper(),
             help=f"{docs.get(f.name, '')} (default: {f.default})",
         )
+    for whose, axes in DRIFT_OPTIONS.items():
+        group.add_argument(
+            option_name(whose),
+            dest=f"param_{whose}",
+            type=velocity,
+            default=None,
+            metavar="VX,VY",
+            help=f"both drifts at once: {option_name(axes[0])} VX {option_name(axes[1])} VY",
+        )
 
 
 def params_from_args(args: argparse.Namespace) -> SearchParams:
@@ -535,6 +564,14 @@ def params_from_args(args: argparse.Namespace) -> SearchParams:
         for f in fields(SearchParams)
         if getattr(args, f"param_{f.name}") is not None
     }
+    for whose, axes in DRIFT_OPTIONS.items():
+        pair = getattr(args, f"param_{whose}", None)
+        if pair is None:
+            continue
+        both = [option_name(name) for name in axes if name in changes]
+        if both:
+            raise ValueError(f"{option_name(whose)}: give it or {' and '.join(both)}, not both")
+        changes.update(zip(axes, pair))
     try:
         return preset(args.preset, **changes)
     except ValueError as error:

@@ -21,6 +21,17 @@ PFA_MODELS: tuple[str, ...] = ("disc", "literal", "disc_tail", "disc_scaled")
 PHASE_LENGTHS: tuple[str, ...] = ("fixed", "exponential", "flux")
 L0_RULES: tuple[str, ...] = ("mean", "last_flight")
 
+MOTION_FIELDS: tuple[str, ...] = (
+    "target_D",
+    "target_drift_x",
+    "target_drift_y",
+    "filter_D",
+    "filter_drift_x",
+    "filter_drift_y",
+)
+"""The fields of a moving target and of the filter's motion model: in :meth:`SearchParams.to_dict` and the
+fingerprint only when they differ from their default."""
+
 ParamValue: TypeAlias = int | float | str
 """The value of a :class:`SearchParams` field (``b`` and ``A`` are ints, the choices strings)."""
 
@@ -79,6 +90,20 @@ class SearchParams:
     information-gain flux is at least a relocation's (``flux``: no ``p*``, see swarm/flux.py)."""
     L0_rule: L0Rule = "mean"
     """``L0`` used for ``n``: the mean flight ``γa`` (``mean``) or the last flight's length."""
+    target_D: float = 0.0
+    """Diffusion coefficient of the true target's random walk, in cells²/a.u. of time: each axis of its
+    position gains variance ``2 D Δt`` over ``Δt`` (0: no random motion)."""
+    target_drift_x: float = 0.0
+    """Drift (a current) of the true target along x, in cells/a.u. of time."""
+    target_drift_y: float = 0.0
+    """Drift (a current) of the true target along y, in cells/a.u. of time."""
+    filter_D: float = 0.0
+    """The filter's model of the target's diffusion coefficient, in cells²/a.u. of time (0 with no
+    drift: a static filter, the paper's); it may differ from ``target_D`` to study a mismatch."""
+    filter_drift_x: float = 0.0
+    """The filter's model of the target's drift along x, in cells/a.u. of time."""
+    filter_drift_y: float = 0.0
+    """The filter's model of the target's drift along y, in cells/a.u. of time."""
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str, allowed: str) -> None:
@@ -128,6 +153,10 @@ class SearchParams:
         need(self.pfa_model in PFA_MODELS, "pfa_model", f"one of {', '.join(PFA_MODELS)}")
         need(self.phase_length in PHASE_LENGTHS, "phase_length", f"one of {', '.join(PHASE_LENGTHS)}")
         need(self.L0_rule in L0_RULES, "L0_rule", f"one of {', '.join(L0_RULES)}")
+        need(real("target_D") >= 0, "target_D", ">= 0")
+        need(real("filter_D") >= 0, "filter_D", ">= 0")
+        for name in ("target_drift_x", "target_drift_y", "filter_drift_x", "filter_drift_y"):
+            real(name)
 
     @property
     def C(self) -> int:
@@ -206,19 +235,41 @@ class SearchParams:
             return 0.0
         return self.pfa_literal
 
+    @property
+    def target_moves(self) -> bool:
+        """The true target moves: ``target_D > 0`` or a drift."""
+        return self.target_D > 0 or self.target_drift_x != 0 or self.target_drift_y != 0
+
+    @property
+    def filter_moves(self) -> bool:
+        """The filter predicts motion between its updates: ``filter_D > 0`` or a drift."""
+        return self.filter_D > 0 or self.filter_drift_x != 0 or self.filter_drift_y != 0
+
     def with_(self, **changes: Any) -> SearchParams:
         """A copy with some fields changed (validated again: a value of the wrong type raises ValueError)."""
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, ParamValue]:
-        """The fields as a plain dict (JSON-serialisable)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """The fields as a plain dict (JSON-serialisable); ``SearchParams(**d)`` rebuilds them.
+
+        The fields of :data:`MOTION_FIELDS` appear only when they differ from their default (0), so that
+        the dict of a mission with a static target and filter, and its :meth:`fingerprint`, are what they
+        were before those fields existed.
+        """
+        return {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name not in MOTION_FIELDS or getattr(self, f.name) != f.default
+        }
 
     def fingerprint(self) -> int:
         """A 32-bit digest of every field: two drones whose maps could disagree on the same scans differ.
 
         Receivers compare it to their own before they apply another drone's scans (the wire carries it),
-        since a scan's evidence is computed from the parameters, not sent.
+        since a scan's evidence is computed from the parameters, not sent. It is the SHA-256 of
+        :meth:`to_dict` as compact JSON with sorted keys: the fields of :data:`MOTION_FIELDS` enter the
+        digest only when they differ from their default, so every mission without motion keeps the
+        fingerprint it had before they were added (recordings and the wire depend on it).
         """
         text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")

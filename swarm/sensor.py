@@ -139,7 +139,7 @@ class SensorStreams:
 
 
 class Sensor:
-    """Samples scan reports from the true target location (static, single target)."""
+    """Samples scan reports from the true target location (a single target, static or moving)."""
 
     def __init__(self, params: SearchParams) -> None:
         self.params = params
@@ -149,13 +149,19 @@ class Sensor:
         return disc_offsets(self.params.sensing_radius / self.params.R0)
 
     def sample(
-        self, rng: np.random.Generator | SensorStreams, position: Cell, target: Cell | None, n_scans: int
+        self,
+        rng: np.random.Generator | SensorStreams,
+        position: Cell,
+        target: Cell | IntArray | None,
+        n_scans: int,
     ) -> ScanReport:
         """Reports of ``n_scans`` consecutive scans from ``position``.
 
         ``rng`` is a drone's :class:`SensorStreams` (a single ``Generator`` serves all four
-        streams, at the price of batch invariance). ``target=None`` samples a sea without a
-        target (false alarms only).
+        streams, at the price of batch invariance). ``target`` is the target's cell, or an
+        ``(n_scans, 2)`` array of its cell at each scan (a moving target: the scans draw the same
+        numbers as one scan at a time would); ``target=None`` samples a sea without a target (false
+        alarms only).
         """
         streams = rng if isinstance(rng, SensorStreams) else SensorStreams(rng, rng, rng, rng, block=1)
         p = self.params
@@ -164,13 +170,23 @@ class Sensor:
         scan = np.repeat(np.arange(n_scans), n_false)
         cells = self._disc[streams.disc_cells(len(self._disc), scan.size)] + (x, y) if scan.size else NO_CELLS
         if target is not None:
-            dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
-            r = math.hypot(dx, dy)
-            true_scan = np.flatnonzero(streams.uniforms(n_scans) < math.exp(-r / p.a))
+            r: float | FloatArray
+            bearing: float | FloatArray
+            if isinstance(target, np.ndarray):
+                dxs, dys = (target[:, 0] - x) * p.R0, (target[:, 1] - y) * p.R0
+                r, bearing = np.hypot(dxs, dys), np.arctan2(dys, dxs)
+                pd: float | FloatArray = np.exp(-r / p.a)
+            else:
+                dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
+                r, bearing = math.hypot(dx, dy), math.atan2(dy, dx)
+                pd = math.exp(-r / p.a)
+            true_scan = np.flatnonzero(streams.uniforms(n_scans) < pd)
             if true_scan.size:
+                if isinstance(r, np.ndarray) and isinstance(bearing, np.ndarray):
+                    r, bearing = r[true_scan], bearing[true_scan]
                 noise = streams.normals(2 * true_scan.size).reshape(-1, 2)
                 reported_range = r + p.sigma_r * noise[:, 0]
-                azimuth = math.atan2(dy, dx) + p.sigma_phi * noise[:, 1]
+                azimuth = bearing + p.sigma_phi * noise[:, 1]
                 true_cells = np.empty((true_scan.size, 2), dtype=np.int64)
                 true_cells[:, 0] = np.rint(x + reported_range * np.cos(azimuth) / p.R0)
                 true_cells[:, 1] = np.rint(y + reported_range * np.sin(azimuth) / p.R0)

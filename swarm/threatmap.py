@@ -5,6 +5,12 @@ The log-odds of cell ``m`` is ``ℓ_m = prior_m + own_m + others_m``: the prior 
 evidence of other drones a fusion layer adds through :meth:`ThreatMap.add_scans`. Only the
 window a scan can change is touched by an update; probabilities and per-cell entropies are kept
 up to date in that window so that the expected gain and the entropy never need a full pass.
+
+For a moving target the filter predicts (:meth:`ThreatMap.predict`): before an update, every cell's
+probability diffuses and drifts over the time elapsed since the last prediction ("a diffusion process
+applied to every cell in the threat map just before the update time", Ristic & Skvortsov, section II),
+with the filter's own ``filter_D`` and ``filter_drift_*``. A static filter (``filter_D = 0``, no drift)
+skips the prediction entirely.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +32,12 @@ _LN2 = math.log(2.0)
 _MAX_STALE = 64
 _NO_VALUES = np.zeros(0)
 _NO_VALUES.setflags(write=False)
+# A prediction keeps P within these so that its logit is finite (probability() never goes below 1e-304).
+_P_FLOOR = 1e-300
+_P_CEILING = 1.0 - 2.0**-53
+_DENSE_PER_SUBSTEP = 60
+"""A ``(b, b)`` matrix product along an axis costs about ``b / 60`` stencil sub-steps (5 passes over the
+grid each; measured at b = 40-200): beyond that many sub-steps the matrix is cheaper."""
 
 
 def logit(p: float) -> float:
@@ -151,15 +164,78 @@ class ThreatMap(ProbabilityMap):
         self.prior = prior.copy()
         self.prior.setflags(write=False)
         self.own = np.zeros((b, b))
-        """Sum of the log-likelihood ratios of this drone's own scans."""
+        """Sum of the log-likelihood ratios of this drone's own scans (what it can tell others). A
+        prediction (:meth:`predict`) moves :attr:`logodds` but not this record of evidence: with a moving
+        filter ``logodds = prior + own + others`` holds only until the first prediction."""
         self.logodds = self.prior.copy()
-        """``prior + own + others``, the map the drone acts on."""
+        """``prior + own + others``, the map the drone acts on (then predicted, with a moving filter)."""
+        self.time = 0.0
+        """The time the map describes: that of its last prediction (:meth:`predict_to`)."""
+        self._work: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._h = np.empty((b, b))
         whole = (slice(0, b), slice(0, b))
         probability(self.logodds, out=self.p)
         # Cell entropies are only needed when someone asks for H: regions changed since then
         # are refreshed on demand.
         self._stale: list[tuple[slice, slice]] = [whole]
+
+    def predict_to(self, time: float) -> None:
+        """Predict the map from :attr:`time` to ``time`` (:meth:`predict`), which becomes :attr:`time`.
+
+        A time not after :attr:`time` changes nothing; a static filter only moves :attr:`time`.
+        """
+        if time > self.time:
+            self.predict(time - self.time)
+            self.time = time
+
+    def predict(self, dt: float) -> None:
+        """The prediction step over ``dt``: ``P ← K_dt ∗ P``, the filter's motion model, then ``ℓ = logit P``.
+
+        ``K_dt`` is separable: along each axis, :func:`axis_motion` with ``filter_D`` and that axis's
+        drift, a lattice kernel of mean ``drift·dt`` and variance ``2·filter_D·dt`` (the Gaussian's, to
+        which its repeated applications converge), applied as a 3-point stencil per sub-step over the
+        whole grid, or as one ``(b, b)`` matrix product per axis when that costs less. A cell's new
+        probability is a weighted mean of the old ones (the departure point of a move off the grid is
+        reflected back onto it): no cell rises above the map's maximum, so a prediction alone never
+        declares, a uniform map stays uniform, and the sum of ``P`` is kept away from the edges (at the
+        edges too without drift). :attr:`own` is left as it is (see there). Nothing happens for a static
+        filter (``filter_D = 0``, no drift): its numbers are the paper's.
+        """
+        p = self.params
+        if dt <= 0 or not p.filter_moves:
+            return
+        b = p.b
+        if self._work is None:
+            self._work = (np.empty((b, b)), np.empty((b, b)), np.empty((b, b)))
+        moved = self._work[0]
+        np.copyto(moved, self.p)  # the stencils are faster on a contiguous grid (and need one along y)
+        for axis, drift in enumerate((p.filter_drift_x, p.filter_drift_y)):
+            if p.filter_D > 0 or drift != 0:
+                moved = self._move(axis_motion(b, p.filter_D, drift, dt), moved, axis)
+        # P stays in [min P, max P]: the clip only keeps logit finite where P rounded to 0 or 1
+        np.clip(moved, _P_FLOOR, _P_CEILING, out=self.p)
+        odds = self._work[2]
+        np.subtract(1.0, self.p, out=odds)
+        np.divide(self.p, odds, out=odds)
+        np.log(odds, out=self.logodds)
+        self._stale = [(slice(None), slice(None))]
+
+    def _move(self, motion: AxisMotion, source: FloatArray, axis: int) -> FloatArray:
+        """``motion`` applied along ``axis`` to ``source`` (a work array); returns the one holding the result."""
+        assert self._work is not None
+        first, second, spare = self._work
+        if motion.matrix is not None:
+            out = second if source is first else first
+            if axis == 0:
+                np.matmul(motion.matrix, source, out=out)
+            else:
+                np.matmul(source, motion.matrix.T, out=out)
+            return out
+        for _ in range(motion.substeps):
+            out = second if source is first else first
+            _stencil(source, out, spare, motion.weights, axis)
+            source = out
+        return source
 
     def entropy(self) -> float:
         """Mean binary entropy of the map in bits, eq. (5); ``H_0 = 1``."""
@@ -378,3 +454,79 @@ def _first_rising_crossing(window: FloatArray, miss: FloatArray, stop_logodds: f
         return np.iinfo(np.int64).max
     need = np.ceil((stop_logodds - window[rising]) / miss[rising])
     return int(max(need.min(), 1.0))
+
+
+@dataclass(frozen=True, eq=False)
+class AxisMotion:
+    """The filter's motion along one axis over one interval: ``substeps`` applications of a 3-point stencil.
+
+    After a sub-step, cell ``i`` holds ``forward·P[i-1] + stay·P[i] + back·P[i+1]``: ``forward``
+    and ``back`` are the chances of a move by +1 and -1 cell. A move's departure point off the grid
+    is reflected onto it (``P[-1] = P[0]``, ``P[b] = P[b-1]``).
+    """
+
+    weights: tuple[float, float, float]
+    """``(back, stay, forward)``, which sum to 1."""
+    substeps: int
+    matrix: FloatArray | None
+    """All the sub-steps as one ``(b, b)`` row-stochastic matrix (read-only), when applying it costs less
+    than the stencils; None otherwise."""
+
+
+@lru_cache(maxsize=64)
+def axis_motion(b: int, D: float, drift: float, dt: float) -> AxisMotion:
+    """The prediction along one axis of a ``b``-cell grid over ``dt``: mean ``drift·dt``, variance ``2·D·dt``.
+
+    The interval is cut into ``m`` sub-steps of mean ``μ`` and variance ``v``, each the 3-point
+    kernel ``forward, back = (v + μ² ± μ)/2``, ``stay = 1 - v - μ²``: the lattice kernel of exactly that
+    mean and variance, so that ``m`` of them have the mean ``drift·dt`` and variance ``2·D·dt`` of the
+    Gaussian of a random walk with drift (and tend to it, by the central limit theorem). ``m`` is the
+    least with ``v + μ² ≤ 1/2`` and ``|μ| ≤ 1/2``, so that ``stay ≥ 1/2``. Where the drift outruns the
+    diffusion (``|drift| > 2D`` over a sub-step), ``back`` would be negative: the variance is raised to
+    ``|μ|(1 - |μ|)``, the linear interpolation of a shift by a fraction of a cell, the least spread a
+    map of cells can move with (``|drift|·dt`` per axis rather than ``2·D·dt``).
+    """
+    variance, shift = 2.0 * D * dt, drift * dt
+    substeps = max(1, math.ceil(2.0 * max(variance + shift * shift, abs(shift))))
+    mu = shift / substeps
+    spread = max(variance / substeps, abs(mu) - mu * mu)
+    back, forward = (spread + mu * mu - mu) / 2.0, (spread + mu * mu + mu) / 2.0
+    weights = (back, 1.0 - back - forward, forward)
+    matrix = None
+    if substeps * _DENSE_PER_SUBSTEP > b:
+        cells = np.arange(b)
+        step = np.zeros((b, b))
+        np.add.at(step, (cells, np.maximum(cells - 1, 0)), forward)
+        np.add.at(step, (cells, cells), weights[1])
+        np.add.at(step, (cells, np.minimum(cells + 1, b - 1)), back)
+        matrix = np.linalg.matrix_power(step, substeps)
+        matrix.setflags(write=False)
+    return AxisMotion(weights, substeps, matrix)
+
+
+def _stencil(
+    source: FloatArray, out: FloatArray, spare: FloatArray, weights: tuple[float, float, float], axis: int
+) -> None:
+    """One sub-step of :class:`AxisMotion` along ``axis``: ``out`` from ``source`` (``spare``: scratch).
+
+    Each move is a whole-array operation: along x a shift of the rows; along y a shift of the flattened
+    grid (``source`` and ``out`` C-contiguous) by one cell, which carries a row's last cell onto the next
+    row's first: that entry of the shifted copy is replaced by the reflected departure (the row's own edge
+    cell).
+    """
+    back, stay, forward = weights
+    if axis:
+        source, out, spare = source.reshape(-1), out.reshape(-1), spare.reshape(-1)
+    np.multiply(source, stay, out=out)
+    np.multiply(source[:-1], forward, out=spare[:-1])
+    if axis:
+        b = round(math.sqrt(source.size))
+        np.multiply(source[b::b], forward, out=spare[b - 1 : -1 : b])
+    out[1:] += spare[:-1]
+    np.multiply(source[1:], back, out=spare[1:])
+    if axis:
+        np.multiply(source[b - 1 : -1 : b], back, out=spare[b::b])
+    out[:-1] += spare[1:]
+    # the first and last cells (rows along x), whose reflected departures no shift brings
+    out[:1] += forward * source[:1]
+    out[-1:] += back * source[-1:]

@@ -1,4 +1,4 @@
-"""Event-driven simulation of N drones searching for one static target.
+"""Event-driven simulation of N drones searching for one target, static or moving.
 
 Each drone performs macro-actions with durations (a scan ``τ0``, a flight ``L/V0``, a surface
 move ``d/v0``) on one shared clock; events are processed in order of completion. A drone
@@ -9,13 +9,21 @@ earliest declaration, or is truncated at ``t_max``.
 policies, or by the PettingZoo environment with actions); :class:`World` runs a policy per
 drone to the end of the mission.
 
+A moving target (``target_D > 0`` or a drift, :class:`TargetWalk`) is advanced to the time of each
+scan before the sensor sees it, and a declaration is judged against its cell at the declaration's
+time. A moving filter (``filter_D > 0`` or a drift) predicts each drone's map just before each scan is
+integrated and at the end of each flight or surface move, before the policy decides
+(:meth:`ThreatMap.predict_to <swarm.threatmap.ThreatMap.predict_to>`).
+
 Randomness: ``seed`` feeds a ``numpy.random.SeedSequence`` whose children drive the scenario
-(target and start cells), and each drone's sensor and policy; a seed reproduces a run bit for
+(target and start cells), and each drone's sensor and policy; the target's walk draws from a child of
+the scenario's seed (:func:`walk_seed`), which no other stream uses. A seed reproduces a run bit for
 bit, in one process or across processes.
 """
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import itertools
 import math
@@ -28,10 +36,10 @@ import numpy as np
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.actions import scans_that_fit as scans_that_fit  # re-exported: the agents use them from here
 from swarm.actions import travel_time as travel_time
-from swarm.arrays import IntArray
+from swarm.arrays import FloatArray, IntArray
 from swarm.params import SearchParams
 from swarm.policies import Policy, PolicyKwargs, make_policy
-from swarm.sensor import Cell, Sensor, SensorStreams
+from swarm.sensor import Cell, ScanReport, Sensor, SensorStreams
 from swarm.threatmap import ThreatMap
 
 PAPER_TARGET: Cell = (35, 60)
@@ -48,6 +56,94 @@ def mission_seeds(
     """
     scenario, *streams = np.random.SeedSequence(int(seed)).spawn(1 + n_drones)
     return scenario, [(sensor, policy) for sensor, policy in (stream.spawn(2) for stream in streams)]
+
+
+def walk_seed(seed: int) -> np.random.SeedSequence:
+    """The seed of the target's walk: the first child of the scenario's seed (:func:`mission_seeds`).
+
+    The scenario draws its cells from its own generator, which a child leaves as it is, and the child
+    is the same whatever the number of drones: a static mission draws exactly what it did before.
+    """
+    scenario = np.random.SeedSequence(int(seed)).spawn(1)[0]
+    child: np.random.SeedSequence = scenario.spawn(1)[0]
+    return child
+
+
+TrackPoint = tuple[float, float, float]
+"""``(time, x, y)``: where a moving target was, in continuous cell coordinates (cell ``(i, j)`` is
+the square of side 1 centred on ``(i, j)``)."""
+
+
+class TargetWalk:
+    """The true target's motion: a random walk with drift, reflected at the grid's edges.
+
+    Between two sampled times ``Δt`` apart, each axis moves by ``drift·Δt + sqrt(2·D·Δt)·N(0, 1)`` (the
+    exact law of a Brownian motion with drift over ``Δt``); a position beyond the grid is then reflected
+    back onto it, mirror-like at the outer edges of the edge cells, so that it stays in
+    ``[-0.5, b - 0.5]`` on each axis. The walk is advanced lazily, only to the times asked for (the
+    scans), from its own generator, two normals (x, y) per step: the numbers drawn do not depend on how
+    the scans are batched.
+    """
+
+    _BLOCK = 256
+    """Normals drawn at a time (numpy draws ``size=k`` as ``k`` successive single draws)."""
+
+    def __init__(self, params: SearchParams, start: Cell, rng: np.random.Generator) -> None:
+        self.params = params
+        self.rng = rng
+        self.track: list[TrackPoint] = [(0.0, float(start[0]), float(start[1]))]
+        """Every sampled ``(time, x, y)``, in time order, from the start."""
+        self.cell: Cell = start
+        """The cell of the latest sample."""
+        self._normals: list[float] = []
+
+    @property
+    def time(self) -> float:
+        """The time of the latest sample."""
+        return self.track[-1][0]
+
+    def advance(self, times: FloatArray) -> IntArray:
+        """Move on to each of ``times`` (ascending, not before :attr:`time`); the cells there, ``(k, 2)``.
+
+        A few steps per call (a scan, a phase's scans): plain Python beats numpy calls on values this few.
+        """
+        p = self.params
+        now, x, y = self.track[-1]
+        cells = np.empty((len(times), 2), dtype=np.int64)
+        for k, time in enumerate(times.tolist()):
+            dt = time - now
+            if len(self._normals) < 2:
+                self._normals = self.rng.standard_normal(self._BLOCK).tolist()[::-1]
+            scale = math.sqrt(2.0 * p.target_D * dt)
+            x = _reflect(x + p.target_drift_x * dt + scale * self._normals.pop(), p.b)
+            y = _reflect(y + p.target_drift_y * dt + scale * self._normals.pop(), p.b)
+            now = time
+            self.track.append((time, x, y))
+            cells[k] = _cell_of(x, p.b), _cell_of(y, p.b)
+        self.cell = (int(cells[-1, 0]), int(cells[-1, 1]))
+        return cells
+
+    def cell_at(self, time: float) -> Cell:
+        """The target's cell at ``time``: advanced to it if it is later than :attr:`time`, else that of the
+        latest sample not after it (what the sensor last saw)."""
+        if time > self.time:
+            self.advance(np.array([time]))
+            return self.cell
+        _, x, y = self.track[bisect.bisect_right(self.track, time, key=lambda point: point[0]) - 1]
+        return _cell_of(x, self.params.b), _cell_of(y, self.params.b)
+
+
+def _reflect(x: float, b: int) -> float:
+    """``x`` folded into ``[-0.5, b - 0.5]`` by mirrors at both ends (as many times as needed)."""
+    if -0.5 <= x <= b - 0.5:
+        return x
+    folded = (x + 0.5) % (2.0 * b)
+    return (2.0 * b - folded if folded > b else folded) - 0.5
+
+
+def _cell_of(x: float, b: int) -> int:
+    """The cell whose square holds coordinate ``x`` (the edges' outer boundaries belong to the edge cells)."""
+    return min(max(math.floor(x + 0.5), 0), b - 1)
 
 
 def verdict(declared: Cell, target: Cell) -> tuple[bool, bool]:
@@ -89,6 +185,7 @@ class SearchResult:
 
     seed: int
     target: Cell
+    """The target's cell; a moving target's at the declaration, or at its latest sample when there was none."""
     search_time: float
     """Time of the declaration, or ``t_max`` if there was none."""
     declared: bool
@@ -96,12 +193,14 @@ class SearchResult:
     declared_cell: Cell | None
     declared_by: int | None
     correct: bool
-    """The declared cell is the target's cell."""
+    """The declared cell is the target's cell (at the declaration's time)."""
     within_one: bool
     """The declared cell is the target's cell or one of its 8 neighbours."""
     drones: tuple[DroneLog, ...]
     maps: tuple[ThreatMap, ...] | None = None
     """The drones' final maps, when the world was asked to keep them."""
+    target_track: tuple[TrackPoint, ...] | None = None
+    """A moving target's ``(time, x, y)`` samples from the start (:class:`TargetWalk`); None when static."""
 
     @property
     def timed_out(self) -> bool:
@@ -165,6 +264,8 @@ class Mission:
     a ``Scan(count)`` is one event (a single drone: scans of a phase then integrate in one
     window update); otherwise each scan is an event of its own, so that drones interleave
     exactly and no drone's work runs past the declaration. Both draw the same random numbers.
+    A moving filter integrates the scans of a batch one at a time, each after the prediction of its
+    map to that scan's time.
     """
 
     def __init__(
@@ -192,7 +293,13 @@ class Mission:
         self.sensor = Sensor(params)
         scenario, streams = mission_seeds(self.seed, n_drones)
         scenario_rng = np.random.default_rng(scenario)
-        self.target = _cell(params, "target", target) if target is not None else _random_cell(scenario_rng, params)
+        self._target = _cell(params, "target", target) if target is not None else _random_cell(scenario_rng, params)
+        self.walk = (
+            TargetWalk(params, self._target, np.random.default_rng(walk_seed(self.seed)))
+            if params.target_moves
+            else None
+        )
+        """The target's walk when it moves (``target_D > 0`` or a drift), else None."""
         if starts is None:
             starts = [_random_cell(scenario_rng, params) for _ in range(n_drones)]
         self.drones: list[DroneState] = []
@@ -211,11 +318,21 @@ class Mission:
             self.drones.append(drone)
         self.time = 0.0
         self.declaration: tuple[float, int, Cell] | None = None
+        self._declared_target = self._target
         self._stop_logodds = params.stop_logodds
         self._events: list[_Event] = []
         self._order = itertools.count()
         self._scan_listeners: list[ScanListener] = []
         self._point_listeners: list[Callable[[int, float], None]] = []
+
+    @property
+    def target(self) -> Cell:
+        """The target's cell: a moving target's at its latest sample (the latest scan's time)."""
+        return self._target if self.walk is None else self.walk.cell
+
+    def target_at(self, time: float) -> Cell:
+        """The target's cell at ``time`` (:meth:`TargetWalk.cell_at` for a moving target)."""
+        return self._target if self.walk is None else self.walk.cell_at(time)
 
     @property
     def over(self) -> bool:
@@ -311,6 +428,7 @@ class Mission:
         self.time = end
         length = self.params.R0 * math.dist(drone.position, action.cell)
         drone.position = action.cell
+        drone.threat_map.predict_to(end)
         if isinstance(action, Fly):
             drone.log.flights += 1
             drone.log.time_flying += end - start
@@ -338,8 +456,14 @@ class Mission:
                 point(i, start + count * p.tau0)
             if self.declaration is not declared:  # what the drone received made it declare: no scan
                 return
-        report = self.sensor.sample(drone.sensor_streams, drone.position, self.target, count)
-        done, stopped = drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
+        moving = self.walk is not None or p.filter_moves
+        times = np.asarray(start + p.tau0 * np.arange(1, count + 1), dtype=np.float64) if moving else None
+        target = self._target if self.walk is None or times is None else self.walk.advance(times)
+        report = self.sensor.sample(drone.sensor_streams, drone.position, target, count)
+        if p.filter_moves and times is not None:
+            done, stopped = _integrate_predicted(drone, report, times, self._stop_logodds)
+        else:
+            done, stopped = drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
         now = start + done * p.tau0
         self.time = max(self.time, now)
         drone.log.scans += done
@@ -366,6 +490,7 @@ class Mission:
     def _declare(self, i: int, now: float) -> None:
         if self.declaration is None or now < self.declaration[0]:
             self.declaration = (now, i, self.drones[i].threat_map.argmax())
+            self._declared_target = self.target_at(now)
         for drone in self.drones:
             drone.busy = False
 
@@ -373,6 +498,7 @@ class Mission:
         """The outcome so far (final once :attr:`over`)."""
         maps = tuple(d.threat_map for d in self.drones) if keep_maps else None
         logs = tuple(d.log for d in self.drones)
+        track = None if self.walk is None else tuple(self.walk.track)
         if self.declaration is None:
             return SearchResult(
                 seed=self.seed,
@@ -385,12 +511,13 @@ class Mission:
                 within_one=False,
                 drones=logs,
                 maps=maps,
+                target_track=track,
             )
         now, i, cell = self.declaration
-        correct, within_one = verdict(cell, self.target)
+        correct, within_one = verdict(cell, self._declared_target)
         return SearchResult(
             seed=self.seed,
-            target=self.target,
+            target=self._declared_target,
             search_time=now,
             declared=True,
             declared_cell=cell,
@@ -399,11 +526,13 @@ class Mission:
             within_one=within_one,
             drones=logs,
             maps=maps,
+            target_track=track,
         )
 
 
 class World:
-    """A sea with one static target and ``n_drones`` independent searchers, each run by a policy.
+    """A sea with one target (static, or moving: see :class:`Mission`) and ``n_drones`` independent
+    searchers, each run by a policy.
 
     ``policy`` names a policy of :data:`swarm.policies.POLICIES`, built per drone with
     ``policy_kwargs`` from the drone's own policy stream. ``target=None`` draws the target cell
@@ -445,6 +574,22 @@ class World:
                 mission.submit(i, self.policies[i].act(drone.observation(mission.time)))
             ready = mission.advance()
         return mission.result(self.keep_maps)
+
+
+def _integrate_predicted(
+    drone: DroneState, report: ScanReport, times: FloatArray, stop_logodds: float
+) -> tuple[int, bool]:
+    """:meth:`ThreatMap.integrate` of a moving filter: each scan of ``report`` (ending at ``times``) alone,
+    after the prediction of the map to its time. Returns ``(scans integrated, stopped)``."""
+    tm = drone.threat_map
+    bounds = np.searchsorted(report.scan, np.arange(times.size + 1)).tolist()
+    for k, time in enumerate(times.tolist()):
+        tm.predict_to(time)
+        lo, hi = bounds[k], bounds[k + 1]
+        scan = ScanReport(scan=report.scan[lo:hi] - k, cells=report.cells[lo:hi])
+        if tm.integrate(drone.position, 1, scan, stop_logodds)[1]:
+            return k + 1, True
+    return times.size, False
 
 
 def _random_cell(rng: np.random.Generator, params: SearchParams) -> Cell:

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from swarm.params import PFA_MODELS, SearchParams, preset
+from swarm.params import MOTION_FIELDS, PFA_MODELS, SearchParams, preset
 
 
 def test_derived_values_at_defaults():
@@ -93,6 +93,9 @@ def test_every_pfa_model_is_covered():
         ({"L0_rule": "median"}, "L0_rule"),
         ({"clamp": 0.0}, "clamp"),
         ({"gain_window": 0.0}, "gain_window"),
+        ({"target_D": -1.0}, "target_D"),
+        ({"filter_D": -0.5}, "filter_D"),
+        ({"filter_drift_x": math.inf}, "filter_drift_x"),
     ],
 )
 def test_validation_names_the_field(changes, field):
@@ -128,8 +131,16 @@ def test_with_copies_and_validates_again():
 def test_to_dict_round_trips_through_json():
     p = SearchParams(a=4.0, pfa_model="literal", b=60)
     d = p.to_dict()
-    assert set(d) == {f.name for f in dataclasses.fields(SearchParams)}
+    # the motion fields only when set: a static mission's dict (and fingerprint) predates them
+    assert set(d) == {f.name for f in dataclasses.fields(SearchParams)} - set(MOTION_FIELDS)
     assert SearchParams(**json.loads(json.dumps(d))) == p
+    moving = p.with_(target_D=0.05, filter_drift_y=-0.01)
+    d = moving.to_dict()
+    assert set(d) == {f.name for f in dataclasses.fields(SearchParams)} - set(MOTION_FIELDS) | {
+        "target_D",
+        "filter_drift_y",
+    }
+    assert SearchParams(**json.loads(json.dumps(d))) == moving
 
 
 def test_presets():
