@@ -397,3 +397,23 @@ def test_every_motion_field_has_an_option_and_help():
         if f.name in MOTION_FIELDS:
             assert "--" + f.name.replace("_", "-") in text
     assert "--target-drift VX,VY" in text and "--filter-drift VX,VY" in text
+
+
+@pytest.mark.parametrize("n_drones", [1, 3])
+def test_pettingzoo_api_with_a_moving_target_and_a_predicting_filter(n_drones):
+    from pettingzoo.test import parallel_api_test
+
+    from comms.bus import CommModel
+    from envs import ThreatSearchEnv
+
+    params = SearchParams(b=30, a=2.0, t_max=300.0, target_D=0.2, filter_D=0.2, target_drift_x=0.05)
+    env = ThreatSearchEnv(
+        n_drones, params, comm=CommModel() if n_drones > 1 else None, observation="egocentric", actions="candidates"
+    )
+    parallel_api_test(env, num_cycles=300)
+    env.reset(seed=3)
+    start = env.state()[0].copy()
+    while env.agents:
+        env.step({a: 1 for a in env.agents})
+    assert env.mission.walk is not None and len(env.mission.walk.track) > 10
+    assert env.state()[0].sum() == 1.0 and not np.array_equal(env.state()[0], start)  # the target moved
