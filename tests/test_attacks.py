@@ -770,7 +770,7 @@ def test_an_agent_stopped_for_12_s_neither_stalls_nor_breaks_the_mission(
         observer.watch(f"swarm/{team.mission}/drone/2/report", lambda sample: reports.append(time.monotonic()))
         with team:
             began = time.monotonic()
-            # one report is enough to show it searches; a loaded machine can take 20 s to start five processes
+            # one report is enough to show it searches (a clean-clone CI run once saw fewer than three in 20 s)
             if not observer.until(lambda: len(reports) >= 1, 40.0):
                 raise RuntimeError("drone 2 never reported: it did not search")
             victim = team.agents[2].process
