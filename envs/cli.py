@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Final
 
 from comms.bus import LINKS, CommModel, with_link
-from envs.experiments import MODES, SwarmScenario, scaling, swarm_monte_carlo
+from envs.experiments import MODES, SwarmScenario, scaling
 from swarm.cli import (
     add_executor_options,
     add_monte_carlo_options,
@@ -25,6 +25,7 @@ from swarm.cli import (
     target,
     worker_processes,
 )
+from swarm.montecarlo import monte_carlo
 from swarm.options import (
     COUNT,
     SEED,
@@ -143,7 +144,7 @@ def swarm_mc_command(args: argparse.Namespace) -> int:
     )
     label = False if args.no_progress else f"{args.mode} N={args.drones}"
     with open_executor(args) as executor:
-        result = swarm_monte_carlo(
+        result = monte_carlo(
             scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=label, executor=executor
         )
     return report_monte_carlo(result, args)

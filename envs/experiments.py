@@ -150,23 +150,6 @@ class ScalingRow(_ScalingPoint, total=False):
     over_independent_ci95: list[float]
 
 
-def swarm_monte_carlo(
-    scenario: SwarmScenario,
-    runs: int,
-    base_seed: int = 0,
-    workers: int | None = None,
-    progress: bool | str = False,
-    *,
-    executor: str | Executor = "pool",
-    address: str | None = None,
-) -> MonteCarloResult:
-    """Monte Carlo of a swarm scenario (see :func:`swarm.montecarlo.monte_carlo`, also for ``executor``,
-    ``pool`` or ``ray``, and ``address``)."""
-    return monte_carlo(
-        scenario, runs, base_seed=base_seed, workers=workers, progress=progress, executor=executor, address=address
-    )
-
-
 def scaling(
     out: str | Path,
     runs: int = 300,
@@ -227,7 +210,7 @@ def _scaling(
                     params=params, n_drones=n, mode=mode, target=target, link=link, policy_kwargs=policy_kwargs
                 )
                 label = f"{mode} N={n}" if progress else False
-                result = swarm_monte_carlo(scenario, runs, base_seed, workers, label, executor=executor)
+                result = monte_carlo(scenario, runs, base_seed, workers, label, executor=executor)
                 if n == 1:
                     one = result
             summary = result.summary()

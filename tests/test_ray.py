@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 
-from envs.experiments import SwarmScenario, scaling, swarm_monte_carlo
+from envs.experiments import SwarmScenario, scaling
 from swarm.commands import main
 from swarm.montecarlo import (
     MAX_CHUNK_RUNS,
@@ -325,8 +325,8 @@ def test_at_most_workers_tasks_at_once_gives_the_same_rows(ray_session: Any) -> 
 @pytest.mark.slow
 def test_swarm_monte_carlo_on_ray_equals_the_pool_row_for_row(ray_session: Any) -> None:
     scenario = SwarmScenario(params=SMALL, n_drones=2, mode="limited")  # lossy links: more of the streams
-    pool = swarm_monte_carlo(scenario, 12, base_seed=3, workers=2)
-    on_ray = swarm_monte_carlo(scenario, 12, base_seed=3, executor="ray")
+    pool = monte_carlo(scenario, 12, base_seed=3, workers=2)
+    on_ray = monte_carlo(scenario, 12, base_seed=3, executor="ray")
     assert on_ray.rows == pool.rows
     assert on_ray.rows[0]["messages_sent"] > 0
     assert outcome(on_ray.summary()) == outcome(pool.summary())
