@@ -163,13 +163,6 @@ def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
     _add_link_option(parser)
     parser.add_argument("--target", type=target, default=None, help="target X,Y or 'random' (default: random)")
     parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
-    parser.add_argument(
-        "--workers",
-        type=COUNT,
-        default=None,
-        help="worker processes (default: all cores); with --executor ray, Ray tasks at once (default: every "
-        "CPU of the cluster)",
-    )
     add_executor_options(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument(

@@ -71,13 +71,6 @@ def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
 def add_monte_carlo_options(parser: argparse.ArgumentParser, runs: int) -> None:
     parser.add_argument("--runs", type=COUNT, default=runs, help=f"number of runs (default: {runs})")
     parser.add_argument("--seed", type=SEED, default=0, help="base seed: run i uses seed + i (default: 0)")
-    parser.add_argument(
-        "--workers",
-        type=COUNT,
-        default=None,
-        help="worker processes (default: all cores); with --executor ray, Ray tasks at once (default: every "
-        "CPU of the cluster)",
-    )
     add_executor_options(parser)
     parser.add_argument("--out", metavar="DIR", help="write DIR/runs.csv and DIR/summary.json")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -96,8 +89,16 @@ def ray_address(text: str) -> str:
 
 
 def add_executor_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
-    """``--executor {pool,ray}`` and ``--address ADDR``, read by :func:`check_executor_options` and passed to
-    :func:`swarm.montecarlo.monte_carlo` (or :func:`~swarm.montecarlo.executor_session` for a study)."""
+    """``--workers N``, ``--executor {pool,ray}`` and ``--address ADDR``, read by :func:`check_executor_options`
+    and passed to :func:`swarm.montecarlo.monte_carlo` (or :func:`~swarm.montecarlo.executor_session` for a
+    study)."""
+    parser.add_argument(
+        "--workers",
+        type=COUNT,
+        default=None,
+        help="worker processes (default: all cores); with --executor ray, Ray tasks at once (default: every "
+        "CPU of the cluster)",
+    )
     parser.add_argument(
         "--executor",
         choices=("pool", "ray"),
@@ -280,7 +281,6 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> None:
         help="runs per point of the phase-length study: the p* sweep and the flux rule at a = 3 and 4 (default: 300)",
     )
     parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
-    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
     add_executor_options(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
