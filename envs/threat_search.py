@@ -107,6 +107,7 @@ checked, so that a link with a rate carries their real size. `observation`, `act
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Mapping, Sequence
 from typing import Any, TypeAlias
@@ -273,6 +274,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         self._candidates: list[tuple[Cell, IntArray] | None] = [None] * self.n_drones
         self._candidate_rngs = [np.random.default_rng(d.policy_seed) for d in self.mission.drones]
         self._gains = [np.zeros(0)] * self.n_drones
+        self._views: dict[int, DroneView] = {}
         self._declared = False
         self.peers: list[DronePeer] = []
         """The drones' :class:`~comms.peer.DronePeer` (with a comm model): maps, fusion, decoders, intents."""
@@ -298,7 +300,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         ready = set(self.mission.ready())
         if self.render_mode == "human":
             self.last_frame = self._frame()
-        return self._observations(ready), self._infos(ready)
+        self._decide_views(ready)
+        return self._observations(), self._infos(ready)
 
     def policy_seed(self, agent: str) -> np.random.SeedSequence:
         """The seed a scripted policy of ``agent`` should use: the one :class:`swarm.World` uses."""
@@ -359,7 +362,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                 rewards[agent] = (start_time - mission.time) / self.params.t_max + float(found)
             if i in ready or mission.declaration is not None or mission.over:
                 self._last_mode[i] = _mode_code(drone.last_action)
-        observations = self._observations(ready)
+        self._decide_views(ready)
+        observations = self._observations()
         infos = self._infos(ready)
         truncated = not declared and (mission.over or self.num_cycles >= self.max_cycles)
         terminations = dict.fromkeys(self.agents, declared)
@@ -410,7 +414,33 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             return Scan(1)
         if isinstance(action, (Scan, Fly, SurfaceMove)):
             return action
-        return self.coding.decode(self.possible_agents[i], action, self._view(i, ready=True))
+        return self.coding.decode(self.possible_agents[i], action, self._views[i])
+
+    def _decide_views(self, ready: set[int]) -> None:
+        """Each live drone's :class:`DroneView` for this step, which its observation, mask and next action
+        read. At a ready drone's decision point its candidates are drawn (on its first decision in a cell)
+        and its gains computed, the candidates then listed best first."""
+        mission = self._require_mission()
+        self._views = {}
+        for agent in self.agents:
+            i = self.agent_index[agent]
+            if i in ready and isinstance(self.coding, CandidateActions):
+                position = mission.drones[i].position
+                held = self._candidates[i]
+                if held is None or held[0] != position:
+                    self._candidates[i] = (position, self.coding.draw(self._candidate_rngs[i], position))
+            view = self._view(i, i in ready)
+            if i in ready and (self.observation_option != "dict" or view.candidates is not None):
+                gains = self._egocentric.gains(view, intents_map=self.intents)
+                if view.candidates is not None:
+                    # best first: action 3 is then the paper's greedy choice, wherever the draw put it
+                    order = np.argsort(-gains[1:], kind="stable")
+                    best_first = view.candidates[order]
+                    self._candidates[i] = (view.position, best_first)
+                    view = dataclasses.replace(view, candidates=best_first)
+                    gains = np.concatenate([gains[:1], gains[1:][order]])
+                self._gains[i] = gains
+            self._views[i] = view
 
     def _view(self, i: int, ready: bool) -> DroneView:
         mission = self._require_mission()
@@ -433,28 +463,10 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             candidates=None if held is None else held[1],
         )
 
-    def _observations(self, ready: set[int]) -> dict[str, AgentObservation]:
+    def _observations(self) -> dict[str, AgentObservation]:
         mission = self._require_mission()
-        if isinstance(self.coding, CandidateActions):
-            for i in ready:
-                position = mission.drones[i].position
-                held = self._candidates[i]
-                if held is None or held[0] != position:
-                    self._candidates[i] = (position, self.coding.draw(self._candidate_rngs[i], position))
-        if self.observation_option != "dict" or isinstance(self.coding, CandidateActions):
-            for i in ready:
-                self._gains[i] = self._egocentric.gains(self._view(i, True), intents_map=self.intents)
-                held = self._candidates[i]
-                if held is not None:
-                    # best first: action 3 is then the paper's greedy choice, wherever the draw put it
-                    order = np.argsort(-self._gains[i][1:], kind="stable")
-                    self._candidates[i] = (held[0], held[1][order])
-                    self._gains[i] = np.concatenate([self._gains[i][:1], self._gains[i][1:][order]])
         if self.observation_option != "dict":
-            return {
-                agent: self._learner_observation(self.agent_index[agent], self.agent_index[agent] in ready)
-                for agent in self.agents
-            }
+            return {agent: self._learner_observation(self.agent_index[agent]) for agent in self.agents}
         t = np.array([min(mission.time, self.params.t_max)], np.float32)
         out: dict[str, AgentObservation] = {}
         for agent in self.agents:
@@ -468,8 +480,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             }
         return out
 
-    def _learner_observation(self, i: int, ready: bool) -> AgentObservation:
-        view = self._view(i, ready)
+    def _learner_observation(self, i: int) -> AgentObservation:
+        view = self._views[i]
         crop = self._egocentric.crop(view)
         features = self._egocentric.features(view, self._gains[i])
         if self.observation_option == "flat":
@@ -487,7 +499,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             log = mission.drones[i].log
             info: AgentInfo = {
                 "ready": i in ready,
-                "action_mask": self.coding.space_mask(self._view(i, i in ready)),
+                "action_mask": self.coding.space_mask(self._views[i]),
                 "decisions": self._decisions[i],
                 "time": mission.time,
                 "scans": log.scans,
