@@ -65,8 +65,8 @@ _RANK: Final = {Kind.PHASE: 0, Kind.LOG: 0, Kind.INTENT: 1}
 
 
 def intent_scans(params: SearchParams) -> int:
-    """The scans a drone announces with an intent: one diffusion phase, ``round(n)`` (at least one)."""
-    return max(1, round(params.n))
+    """The scans a drone announces with an intent: one diffusion phase (:attr:`SearchParams.phase_scans`)."""
+    return params.phase_scans
 
 
 class DronePeer:

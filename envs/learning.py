@@ -92,14 +92,6 @@ def reference_gain(params: SearchParams) -> float:
     return float(expected_gain(ThreatMap(params), [(centre, centre)])[0])
 
 
-def phase_scans(params: SearchParams) -> int:
-    """The paper's diffusion phase, ``round(n)`` scans at ``L0 = γa`` (at least one; with ``n`` infinite, the
-    scans that fit in ``t_max``)."""
-    if not math.isfinite(params.n):
-        return max(1, math.ceil(params.t_max / params.tau0))
-    return max(1, round(params.n))
-
-
 def integer_action(agent: str, value: Any, shape: tuple[int, ...], space: spaces.Space[Any]) -> IntArray:
     """``value`` as an int64 array of ``shape`` in ``space``, or ValueError naming ``agent``.
 
@@ -229,7 +221,7 @@ class CandidateActions:
     def __init__(self, params: SearchParams) -> None:
         self.params = params
         self.count = params.A
-        self.phase = phase_scans(params)
+        self.phase = params.phase_scans
         self.space = spaces.Discrete(3 + self.count)
         self.mask_size = 3 + self.count
 
@@ -289,7 +281,7 @@ class Egocentric:
         self.feature_high = np.array([high for _, _, high in bounds], np.float32)
         self.candidates = candidates
         self.gain_unit = reference_gain(params)
-        self.phase = phase_scans(params)
+        self.phase = params.phase_scans
         self.diagonal = math.hypot(params.b - 1, params.b - 1) or 1.0
 
     def crop_space(self) -> spaces.Box:

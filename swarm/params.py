@@ -191,6 +191,13 @@ class SearchParams:
         return self.n_for(self.L0)
 
     @property
+    def phase_scans(self) -> int:
+        """The scans of one fixed diffusion phase at ``L0 = γa``: ``round(n)``, at least one and at most the
+        scans that fit in ``t_max`` (all of those when ``n`` is infinite)."""
+        most = max(1, math.ceil(self.t_max / self.tau0))
+        return min(max(round(self.n), 1), most) if math.isfinite(self.n) else most
+
+    @property
     def tau_d(self) -> float:
         """Mean diffusion phase duration ``τ_d = n τ0``."""
         return self.n * self.tau0
