@@ -456,14 +456,7 @@ class Mission:
                 point(i, start + count * p.tau0)
             if self.declaration is not declared:  # what the drone received made it declare: no scan
                 return
-        moving = self.walk is not None or p.filter_moves
-        times = np.asarray(start + p.tau0 * np.arange(1, count + 1), dtype=np.float64) if moving else None
-        target = self._target if self.walk is None or times is None else self.walk.advance(times)
-        report = self.sensor.sample(drone.sensor_streams, drone.position, target, count)
-        if p.filter_moves and times is not None:
-            done, stopped = _integrate_predicted(drone, report, times, self._stop_logodds)
-        else:
-            done, stopped = drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
+        report, done, stopped = self._sense(drone, start, count)
         now = start + done * p.tau0
         self.time = max(self.time, now)
         drone.log.scans += done
@@ -486,6 +479,22 @@ class Mission:
         drone.busy = False
         if left or count < batch:
             drone.stopped = True
+
+    def _sense(self, drone: DroneState, start: float, count: int) -> tuple[ScanReport, int, bool]:
+        """``count`` scans of ``drone`` from ``start``, sampled and integrated: ``(report, scans integrated,
+        stopped at the declaration)``. A moving target is advanced to each scan's time; with a moving filter
+        each scan is integrated after the prediction to its time. The paper's static search integrates the
+        batch in one window update."""
+        p = self.params
+        if self.walk is None and not p.filter_moves:
+            report = self.sensor.sample(drone.sensor_streams, drone.position, self._target, count)
+            return report, *drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
+        times = start + p.tau0 * np.arange(1, count + 1, dtype=np.float64)
+        target = self._target if self.walk is None else self.walk.advance(times)
+        report = self.sensor.sample(drone.sensor_streams, drone.position, target, count)
+        if p.filter_moves:
+            return report, *_integrate_predicted(drone, report, times, self._stop_logodds)
+        return report, *drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
 
     def _declare(self, i: int, now: float) -> None:
         if self.declaration is None or now < self.declaration[0]:
