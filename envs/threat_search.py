@@ -349,7 +349,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                     self._deliver(delivery, now)
         self.num_cycles += 1
         declared = mission.declaration is not None
-        found = mission.declaration is not None and mission.declaration[2] == mission.target_at(mission.declaration[0])
+        found = declared and mission.result().correct  # the mission's own verdict (a moving target's cell then)
         rewards = {}
         for agent in self.agents:
             i = self.agent_index[agent]
