@@ -19,7 +19,7 @@ import json
 import sys
 from collections.abc import Callable
 from contextlib import AbstractContextManager
-from typing import TYPE_CHECKING, Any, Final
+from typing import TYPE_CHECKING, Any, Final, TypeAlias
 
 from swarm.commands import Command
 from swarm.commands import build_parser as build_parser  # the dispatcher's, re-exported: swarm.cli:main
@@ -46,15 +46,44 @@ if TYPE_CHECKING:
     from swarm.montecarlo import Executor, MonteCarloResult
 
 
-def target(text: str) -> tuple[int, int] | None:
-    """``--target``'s converter: ``X,Y`` or ``random`` (None)."""
+Targets: TypeAlias = tuple[int, int] | tuple[tuple[int, int], ...] | None
+"""``--target``'s value: one cell, several (``--targets K``), or None (drawn)."""
+
+
+def target(text: str) -> Targets:
+    """``--target``'s converter: ``X,Y``, several cells ``X,Y;X,Y;...`` (``--targets K``), or ``random`` (None)."""
     if text == "random":
         return None
     try:
-        x, y = (int(v) for v in text.split(","))
+        cells = tuple((int(x), int(y)) for x, y in (part.split(",") for part in text.split(";")))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"target={text!r}: give X,Y (e.g. 35,60) or 'random'") from None
-    return x, y
+        raise argparse.ArgumentTypeError(
+            f"target={text!r}: give X,Y (e.g. 35,60), cells X,Y;X,Y;... or 'random'"
+        ) from None
+    return cells[0] if len(cells) == 1 else cells
+
+
+def scenario_target(args: argparse.Namespace, params: SearchParams) -> Targets:
+    """The target cells of a command's missions: ``--target``, except that the paper's cell, the default,
+    gives way to drawn cells when there are several targets (``--targets K``)."""
+    if params.targets > 1 and args.target is PAPER_TARGET:
+        return None
+    value: Targets = args.target
+    return value
+
+
+def check_targets(value: Targets, params: SearchParams) -> None:
+    """ValueError naming ``--target`` unless ``value`` is None or ``--targets`` distinct cells of the grid."""
+    if value is None:
+        return
+    cells = [value] if isinstance(value[0], int) else list(value)
+    for cell in cells:
+        check_cell("--target", cell, params)
+    if len(cells) != params.targets or len(set(cells)) != len(cells):
+        raise ValueError(
+            f"--target: {len(cells)} cells, {len(set(cells))} distinct: give --targets={params.targets} distinct "
+            "cells X,Y;X,Y;... or random"
+        )
 
 
 def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
@@ -215,7 +244,7 @@ def check_search(
     check_memory(estimate)
     check_policy(policy, params, kwargs, getattr(args, "policy_arg", ()))
     try:
-        check_cell("--target", args.target, params)
+        check_targets(scenario_target(args, params), params)
     except ValueError as error:
         hint = " (the paper's, the default: give --target X,Y or random)" if args.target == PAPER_TARGET else ""
         raise ValueError(f"{error}{hint}") from None
@@ -335,7 +364,7 @@ def run_command(args: argparse.Namespace) -> int:
         n_drones=args.drones,
         policy=args.policy,
         policy_kwargs=policy_kwargs_from_args(args),
-        target=args.target,
+        target=scenario_target(args, params),
         keep_maps=bool(args.plot),
     )
     result = world.run()
@@ -374,12 +403,13 @@ def check_mc(args: argparse.Namespace) -> None:
 def mc_command(args: argparse.Namespace) -> int:
     from swarm.montecarlo import Scenario, monte_carlo
 
+    params = params_from_args(args)
     scenario = Scenario(
-        params=params_from_args(args),
+        params=params,
         policy=args.policy,
         policy_kwargs=policy_kwargs_from_args(args),
         n_drones=args.drones,
-        target=args.target,
+        target=scenario_target(args, params),
     )
     with open_executor(args) as executor:
         result = monte_carlo(

@@ -74,8 +74,8 @@ class Scenario:
     policy: str = "intermittent"
     policy_kwargs: PolicyKwargs = field(default_factory=dict)
     n_drones: int = 1
-    target: Cell | None = None
-    """Fixed target cell, or ``None`` for a uniformly random one per run."""
+    target: Cell | tuple[Cell, ...] | None = None
+    """Fixed target cell (``params.targets`` cells with several), or ``None`` for uniformly random ones per run."""
 
     def run(self, seed: int) -> Row:
         """One mission with ``seed``; its flat result row."""
@@ -95,8 +95,13 @@ class Scenario:
             "policy": self.policy,
             "policy_kwargs": self.policy_kwargs,
             "n_drones": self.n_drones,
-            "target": list(self.target) if self.target else "random",
+            "target": _listed(self.target) if self.target else "random",
         }
+
+
+def _listed(cells: Cell | tuple[Cell, ...]) -> list[Any]:
+    """A target cell, or several, as JSON lists."""
+    return [list(cell) for cell in cells] if isinstance(cells[0], tuple) else list(cells)
 
 
 def _run_chunk(args: tuple[RunSpec, list[int]]) -> list[Row]:
@@ -730,12 +735,47 @@ class MonteCarloResult:
             "mean_scans": float(np.mean([r["scans"] for r in self.rows])),
             "mean_flights": float(np.mean([r["flights"] for r in self.rows])),
             "mean_surface_moves": float(np.mean([r["surface_moves"] for r in self.rows])),
+            **self._targets_summary(),
             "wall_seconds": self.wall_seconds,
             "workers": self.workers,
             "runs_per_second": n / self.wall_seconds if self.wall_seconds > 0 else math.inf,
             "executor": self.executor,
             **({"startup_seconds": self.startup_seconds, "ray": self.execution} if self.executor == "ray" else {}),
             "params": self.scenario.params.to_dict(),
+        }
+
+    def _targets_summary(self) -> JSONObject:
+        """With several targets: the time to the ``k``-th target found (over the runs that found ``k``, with
+        the rate of those runs), targets found and false declarations per run. Nothing with one target (its
+        summary is the paper's)."""
+        if not self.rows or "targets" not in self.rows[0]:
+            return {}
+        n = len(self.rows)
+        k_targets = int(self.rows[0]["targets"])
+        per_target = []
+        for k in range(1, k_targets + 1):
+            times = np.array([r[f"time_to_{k}"] for r in self.rows if r["found"] >= k], dtype=np.float64)
+            ci = mean_ci(times)
+            per_target.append(
+                {
+                    "k": k,
+                    "found_rate": times.size / n,
+                    "found_ci95": list(wilson(times.size, n)),
+                    "mean_time": ci.mean,
+                    "mean_time_ci95": [ci.low, ci.high],
+                    "median_time": float(np.median(times)) if times.size else math.nan,
+                }
+            )
+        found = mean_ci(np.array([r["found"] for r in self.rows], dtype=np.float64))
+        false = mean_ci(np.array([r["false_declarations"] for r in self.rows], dtype=np.float64))
+        return {
+            "targets": k_targets,
+            "time_to_kth_target": per_target,
+            "mean_found": found.mean,
+            "mean_found_ci95": [found.low, found.high],
+            "false_declarations": int(sum(r["false_declarations"] for r in self.rows)),
+            "false_declarations_per_run": false.mean,
+            "false_declarations_per_run_ci95": [false.low, false.high],
         }
 
     def write(self, out: str | Path) -> Path:

@@ -29,8 +29,11 @@ MOTION_FIELDS: tuple[str, ...] = (
     "filter_drift_x",
     "filter_drift_y",
 )
-"""The fields of a moving target and of the filter's motion model: in :meth:`SearchParams.to_dict` and the
-fingerprint only when they differ from their default."""
+"""The fields of a moving target and of the filter's motion model."""
+
+SCENARIO_FIELDS: tuple[str, ...] = (*MOTION_FIELDS, "targets")
+"""The fields added after the paper's model (motion, several targets): in :meth:`SearchParams.to_dict` and the
+fingerprint only when they differ from their default, so that the paper's missions keep theirs."""
 
 ParamValue: TypeAlias = int | float | str
 """The value of a :class:`SearchParams` field (``b`` and ``A`` are ints, the choices strings)."""
@@ -104,6 +107,9 @@ class SearchParams:
     """The filter's model of the target's drift along x, in cells/a.u. of time."""
     filter_drift_y: float = 0.0
     """The filter's model of the target's drift along y, in cells/a.u. of time."""
+    targets: int = 1
+    """Number of targets ``K`` in the sea: the search ends at the ``K``-th declaration (each judged by the
+    world, the declared cell then cleared in every drone's map), or at ``t_max``."""
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str, allowed: str) -> None:
@@ -121,12 +127,13 @@ class SearchParams:
             object.__setattr__(self, name, float(value))
             return float(value)
 
-        for name in ("b", "A"):
+        for name in ("b", "A", "targets"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"{name}={value!r} is not an integer")
         need(self.b >= 2, "b", "an integer >= 2")
         need(self.A >= 1, "A", "an integer >= 1")
+        need(1 <= self.targets <= self.b * self.b, "targets", f"an integer in [1, b*b = {self.b * self.b}]")
         need(real("R0") > 0, "R0", "> 0")
         need(real("a") > 0, "a", "> 0")
         need(
@@ -259,14 +266,14 @@ class SearchParams:
     def to_dict(self) -> dict[str, ParamValue]:
         """The fields as a plain dict (JSON-serialisable); ``SearchParams(**d)`` rebuilds them.
 
-        The fields of :data:`MOTION_FIELDS` appear only when they differ from their default (0), so that
-        the dict of a mission with a static target and filter, and its :meth:`fingerprint`, are what they
-        were before those fields existed.
+        The fields of :data:`SCENARIO_FIELDS` appear only when they differ from their default, so that
+        the dict of a mission with one static target and a static filter, and its :meth:`fingerprint`, are
+        what they were before those fields existed.
         """
         return {
             f.name: getattr(self, f.name)
             for f in fields(self)
-            if f.name not in MOTION_FIELDS or getattr(self, f.name) != f.default
+            if f.name not in SCENARIO_FIELDS or getattr(self, f.name) != f.default
         }
 
     def fingerprint(self) -> int:
@@ -274,8 +281,8 @@ class SearchParams:
 
         Receivers compare it to their own before they apply another drone's scans (the wire carries it),
         since a scan's evidence is computed from the parameters, not sent. It is the SHA-256 of
-        :meth:`to_dict` as compact JSON with sorted keys: the fields of :data:`MOTION_FIELDS` enter the
-        digest only when they differ from their default, so every mission without motion keeps the
+        :meth:`to_dict` as compact JSON with sorted keys: the fields of :data:`SCENARIO_FIELDS` enter the
+        digest only when they differ from their default, so every mission of the paper's model keeps the
         fingerprint it had before they were added (recordings and the wire depend on it).
         """
         text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))

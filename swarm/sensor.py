@@ -11,7 +11,7 @@ its own ``Pfa``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Generic, TypeVar
@@ -139,7 +139,7 @@ class SensorStreams:
 
 
 class Sensor:
-    """Samples scan reports from the true target location (a single target, static or moving)."""
+    """Samples scan reports from the true targets' locations (one or several, static or moving)."""
 
     def __init__(self, params: SearchParams) -> None:
         self.params = params
@@ -163,13 +163,29 @@ class Sensor:
         numbers as one scan at a time would); ``target=None`` samples a sea without a target (false
         alarms only).
         """
+        return self.sample_targets(rng, position, [] if target is None else [target], n_scans)
+
+    def sample_targets(
+        self,
+        rng: np.random.Generator | SensorStreams,
+        position: Cell,
+        targets: Sequence[Cell | IntArray],
+        n_scans: int,
+    ) -> ScanReport:
+        """Reports of ``n_scans`` consecutive scans from ``position`` in a sea with ``targets`` (each a cell or
+        an ``(n_scans, 2)`` array, as in :meth:`sample`).
+
+        Each target is detected independently, with its own ``Pd(r)`` (eq. 1) and noise, in the order given:
+        one target draws exactly what :meth:`sample` draws for it. Two detections of one scan in one cell are
+        one report.
+        """
         streams = rng if isinstance(rng, SensorStreams) else SensorStreams(rng, rng, rng, rng, block=1)
         p = self.params
         x, y = position
         n_false = streams.false_alarm_counts(p.lam, n_scans)
         scan = np.repeat(np.arange(n_scans), n_false)
         cells = self._disc[streams.disc_cells(len(self._disc), scan.size)] + (x, y) if scan.size else NO_CELLS
-        if target is not None:
+        for target in targets:
             r: float | FloatArray
             bearing: float | FloatArray
             if isinstance(target, np.ndarray):

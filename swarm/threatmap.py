@@ -264,6 +264,20 @@ class ThreatMap(ProbabilityMap):
         else:
             self._stale = [(slice(None), slice(None))]
 
+    def clear(self, cell: Cell, logodds: float) -> None:
+        """Set ``cell``'s log-odds to ``logodds``: a declared cell once the world has marked it (several
+        targets: :class:`~swarm.world.Mission`), which the drone's scans no longer need to confirm.
+
+        Only :attr:`logodds` changes (not :attr:`own`: this is no scan's evidence).
+        """
+        region = (slice(cell[0], cell[0] + 1), slice(cell[1], cell[1] + 1))
+        self.logodds[region] = logodds
+        probability(self.logodds[region], out=self.p[region])
+        if len(self._stale) < _MAX_STALE:
+            self._stale.append(region)
+        else:
+            self._stale = [(slice(None), slice(None))]
+
     def add_scans(self, evidence: ScanEvidence, own: bool = False) -> None:
         """Add the evidence of scans made elsewhere (:func:`scan_evidence`), e.g. another drone's."""
         self.add_evidence(evidence.region, evidence.window, own)

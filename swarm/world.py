@@ -1,9 +1,17 @@
-"""Event-driven simulation of N drones searching for one target, static or moving.
+"""Event-driven simulation of N drones searching for one target or several, static or moving.
 
 Each drone performs macro-actions with durations (a scan ``τ0``, a flight ``L/V0``, a surface
 move ``d/v0``) on one shared clock; events are processed in order of completion. A drone
-declares the target when a cell of its map reaches ``P >= 1 - ε``; the mission ends at the
-earliest declaration, or is truncated at ``t_max``.
+declares a target when a cell of its map reaches ``P >= 1 - ε``; with one target (the paper's case)
+the mission ends at the earliest declaration, or is truncated at ``t_max``.
+
+With ``K = targets > 1`` targets the mission ends at the ``K``-th declaration (or at ``t_max``). The world
+judges each declaration at its time: the declared cell holds a target not yet found (that target is then
+found: it is marked, and no sensor reports it any more) or it is a false declaration. Either way every
+drone hears of it at once and clears the cell in its map (log-odds ``-logit(1 - ε)``); a drone whose map
+crosses the threshold again at a declared cell clears it again rather than declaring it twice (the
+evidence still in flight there is the found target's). A declaration does not interrupt the action under
+way.
 
 :class:`Mission` is the clock and the physics, driven from outside (by :class:`World` with
 policies, or by the PettingZoo environment with actions); :class:`World` runs a policy per
@@ -24,10 +32,11 @@ bit, in one process or across processes.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import heapq
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,14 +67,15 @@ def mission_seeds(
     return scenario, [(sensor, policy) for sensor, policy in (stream.spawn(2) for stream in streams)]
 
 
-def walk_seed(seed: int) -> np.random.SeedSequence:
-    """The seed of the target's walk: the first child of the scenario's seed (:func:`mission_seeds`).
+def walk_seed(seed: int, target: int = 0) -> np.random.SeedSequence:
+    """The seed of target ``target``'s walk: child ``target`` of the scenario's seed (:func:`mission_seeds`).
 
-    The scenario draws its cells from its own generator, which a child leaves as it is, and the child
-    is the same whatever the number of drones: a static mission draws exactly what it did before.
+    The scenario draws its cells from its own generator, which children leave as it is, and a child is
+    the same whatever the number of drones or of targets: a static mission draws exactly what it did
+    before, and target 0 walks as the single target of a mission with the same seed would.
     """
     scenario = np.random.SeedSequence(int(seed)).spawn(1)[0]
-    child: np.random.SeedSequence = scenario.spawn(1)[0]
+    child: np.random.SeedSequence = scenario.spawn(target + 1)[target]
     return child
 
 
@@ -152,6 +162,31 @@ def verdict(declared: Cell, target: Cell) -> tuple[bool, bool]:
     return miss == 0, miss <= 1
 
 
+@dataclass(frozen=True)
+class Declaration:
+    """One declaration of a mission, as the world judged it."""
+
+    time: float
+    drone: int
+    cell: Cell
+    target: int | None
+    """The index of the target found in :attr:`cell` (one not found before), or None: a false declaration."""
+    within_one: bool
+    """:attr:`cell` is a target's cell not found before, or one of its 8 neighbours."""
+
+
+def judge(declared: Cell, targets: dict[int, Cell]) -> tuple[int | None, bool]:
+    """``(target found, within_one)`` of a declaration of ``declared`` among the targets not yet found
+    (``{index: cell}``): the first of them in that cell, or None; and whether one is within one cell."""
+    found, near = None, False
+    for k, cell in targets.items():
+        correct, within_one = verdict(declared, cell)
+        if correct and found is None:
+            found = k
+        near = near or within_one
+    return found, near
+
+
 ScanListener = Callable[[int, float, int, IntArray], None]
 """``listener(drone, time, scans, detections)``: ``scans`` scans of ``drone`` ending at ``time`` were
 integrated in its map, detecting at ``detections`` (``(k, 2)`` cells, one row per detection)."""
@@ -185,26 +220,48 @@ class SearchResult:
 
     seed: int
     target: Cell
-    """The target's cell; a moving target's at the declaration, or at its latest sample when there was none."""
+    """The target's cell; a moving target's at the declaration, or at its latest sample when there was none
+    (several targets: target 0's)."""
     search_time: float
-    """Time of the declaration, or ``t_max`` if there was none."""
+    """Time of the (``K``-th) declaration, or ``t_max`` if there was none."""
     declared: bool
-    """A drone declared a cell before ``t_max`` (the paper's success)."""
+    """The drones declared a cell (``K`` cells) before ``t_max`` (the paper's success)."""
     declared_cell: Cell | None
+    """The cell of the (``K``-th) declaration."""
     declared_by: int | None
     correct: bool
-    """The declared cell is the target's cell (at the declaration's time)."""
+    """The declared cell is the target's cell (at the declaration's time); with several targets, each of the
+    ``K`` declarations found a target."""
     within_one: bool
-    """The declared cell is the target's cell or one of its 8 neighbours."""
+    """The declared cell is the target's cell or one of its 8 neighbours (every declaration, with several)."""
     drones: tuple[DroneLog, ...]
     maps: tuple[ThreatMap, ...] | None = None
     """The drones' final maps, when the world was asked to keep them."""
     target_track: tuple[TrackPoint, ...] | None = None
-    """A moving target's ``(time, x, y)`` samples from the start (:class:`TargetWalk`); None when static."""
+    """A moving target's ``(time, x, y)`` samples from the start (:class:`TargetWalk`); None when static
+    (several targets: target 0's, and all of them in :attr:`target_tracks`)."""
+    declarations: tuple[Declaration, ...] = ()
+    """Every declaration, in the order made."""
+    targets: tuple[Cell, ...] = ()
+    """Each target's cell: where it was found, or its latest one when it was not."""
+    found_times: tuple[float | None, ...] = ()
+    """When each target was found (by a correct declaration), or None."""
+    target_tracks: tuple[tuple[TrackPoint, ...], ...] | None = None
+    """Each moving target's track; None when the targets are static."""
 
     @property
     def timed_out(self) -> bool:
         return not self.declared
+
+    @property
+    def found(self) -> int:
+        """How many targets were found."""
+        return sum(time is not None for time in self.found_times)
+
+    @property
+    def false_declarations(self) -> int:
+        """Declarations of a cell without a target not yet found."""
+        return sum(d.target is None for d in self.declarations)
 
     def row(self) -> dict[str, float]:
         """One flat record (for CSV): outcome and totals over the drones (counts and flags as ints)."""
@@ -213,6 +270,16 @@ class SearchResult:
             key: sum(getattr(d, key) for d in self.drones)
             for key in ("scans", "flights", "surface_moves", "time_scanning", "time_flying", "time_surface")
         }
+        several = {}
+        if len(self.found_times) > 1:
+            times = sorted(time for time in self.found_times if time is not None)
+            several = {
+                "targets": len(self.found_times),
+                "found": self.found,
+                "false_declarations": self.false_declarations,
+                # the time to the k-th target found (NaN when fewer were)
+                **{f"time_to_{k + 1}": times[k] if k < len(times) else math.nan for k in range(len(self.found_times))},
+            }
         return {
             "seed": self.seed,
             "search_time": self.search_time,
@@ -226,6 +293,7 @@ class SearchResult:
             "start_x": self.drones[0].start[0],
             "start_y": self.drones[0].start[1],
             **total,
+            **several,
         }
 
 
@@ -274,7 +342,7 @@ class Mission:
         *,
         seed: int = 0,
         n_drones: int = 1,
-        target: Cell | None = None,
+        target: Cell | Sequence[Cell] | None = None,
         starts: list[Cell] | None = None,
         record: bool = True,
         batch_scans: bool | None = None,
@@ -293,13 +361,19 @@ class Mission:
         self.sensor = Sensor(params)
         scenario, streams = mission_seeds(self.seed, n_drones)
         scenario_rng = np.random.default_rng(scenario)
-        self._target = _cell(params, "target", target) if target is not None else _random_cell(scenario_rng, params)
-        self.walk = (
-            TargetWalk(params, self._target, np.random.default_rng(walk_seed(self.seed)))
+        self._targets = _target_cells(params, target) if target is not None else _random_targets(scenario_rng, params)
+        self._target = self._targets[0]
+        self.walks = (
+            [
+                TargetWalk(params, cell, np.random.default_rng(walk_seed(self.seed, k)))
+                for k, cell in enumerate(self._targets)
+            ]
             if params.target_moves
             else None
         )
-        """The target's walk when it moves (``target_D > 0`` or a drift), else None."""
+        """Each target's walk when the targets move (``target_D > 0`` or a drift), else None."""
+        self.walk = None if self.walks is None else self.walks[0]
+        """Target 0's walk (the only one with one target), or None."""
         if starts is None:
             starts = [_random_cell(scenario_rng, params) for _ in range(n_drones)]
         self.drones: list[DroneState] = []
@@ -318,7 +392,13 @@ class Mission:
             self.drones.append(drone)
         self.time = 0.0
         self.declaration: tuple[float, int, Cell] | None = None
+        """``(time, drone, cell)`` of the declaration that ended the mission (the ``K``-th), or None."""
+        self.declarations: list[Declaration] = []
+        """Every declaration, in the order made (:class:`Declaration`)."""
+        self.found: list[tuple[float, int] | None] = [None] * len(self._targets)
+        """``(time, drone)`` at which each target was found, or None."""
         self._declared_target = self._target
+        self._declared_cells: set[Cell] = set()
         self._stop_logodds = params.stop_logodds
         self._events: list[_Event] = []
         self._order = itertools.count()
@@ -327,12 +407,22 @@ class Mission:
 
     @property
     def target(self) -> Cell:
-        """The target's cell: a moving target's at its latest sample (the latest scan's time)."""
+        """The target's cell: a moving target's at its latest sample (the latest scan's time); target 0's
+        when there are several (:attr:`targets`)."""
         return self._target if self.walk is None else self.walk.cell
 
+    @property
+    def targets(self) -> list[Cell]:
+        """Every target's cell, found or not (a moving one's at its latest sample)."""
+        return list(self._targets) if self.walks is None else [walk.cell for walk in self.walks]
+
     def target_at(self, time: float) -> Cell:
-        """The target's cell at ``time`` (:meth:`TargetWalk.cell_at` for a moving target)."""
+        """The target's cell at ``time`` (:meth:`TargetWalk.cell_at` for a moving target); target 0's."""
         return self._target if self.walk is None else self.walk.cell_at(time)
+
+    def targets_at(self, time: float) -> list[Cell]:
+        """Every target's cell at ``time``."""
+        return list(self._targets) if self.walks is None else [walk.cell_at(time) for walk in self.walks]
 
     @property
     def over(self) -> bool:
@@ -456,7 +546,14 @@ class Mission:
                 point(i, start + count * p.tau0)
             if self.declaration is not declared:  # what the drone received made it declare: no scan
                 return
-        report, done, stopped = self._sense(drone, start, count)
+        report, times = self._sample(drone, start, count)
+        done, stopped = self._integrate(drone, report, count, times, 0)
+        while stopped and self.declaration is None:
+            self._declare(i, start + done * p.tau0)
+            if self.declaration is None and done < count:  # the phase goes on after a declaration of one of K
+                done, stopped = self._integrate(drone, report, count, times, done)
+            else:
+                stopped = False
         now = start + done * p.tau0
         self.time = max(self.time, now)
         drone.log.scans += done
@@ -468,8 +565,7 @@ class Mission:
             detections = report.cells[report.scan < done]
             for listener in self._scan_listeners:
                 listener(i, now, done, detections)
-        if stopped:
-            self._declare(i, now)
+        if self.declaration is not None:
             return
         if left and count == batch:
             step = min(left, batch)
@@ -480,52 +576,96 @@ class Mission:
         if left or count < batch:
             drone.stopped = True
 
-    def _sense(self, drone: DroneState, start: float, count: int) -> tuple[ScanReport, int, bool]:
-        """``count`` scans of ``drone`` from ``start``, sampled and integrated: ``(report, scans integrated,
-        stopped at the declaration)``. A moving target is advanced to each scan's time; with a moving filter
-        each scan is integrated after the prediction to its time. The paper's static search integrates the
-        batch in one window update."""
+    def _sample(self, drone: DroneState, start: float, count: int) -> tuple[ScanReport, FloatArray | None]:
+        """``count`` scans of ``drone`` from ``start``: their report, and their times when a target or the
+        filter moves (None otherwise). Moving targets are advanced to each scan's time; found targets are
+        no longer seen."""
         p = self.params
-        if self.walk is None and not p.filter_moves:
-            report = self.sensor.sample(drone.sensor_streams, drone.position, self._target, count)
-            return report, *drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
+        live = [k for k, found in enumerate(self.found) if found is None]
+        if self.walks is None and not p.filter_moves:
+            seen: list[Cell | IntArray] = [self._targets[k] for k in live]
+            return self.sensor.sample_targets(drone.sensor_streams, drone.position, seen, count), None
         times = start + p.tau0 * np.arange(1, count + 1, dtype=np.float64)
-        target = self._target if self.walk is None else self.walk.advance(times)
-        report = self.sensor.sample(drone.sensor_streams, drone.position, target, count)
-        if p.filter_moves:
-            return report, *_integrate_predicted(drone, report, times, self._stop_logodds)
-        return report, *drone.threat_map.integrate(drone.position, count, report, self._stop_logodds)
+        seen = [self._targets[k] for k in live] if self.walks is None else [self.walks[k].advance(times) for k in live]
+        return self.sensor.sample_targets(drone.sensor_streams, drone.position, seen, count), times
+
+    def _integrate(
+        self, drone: DroneState, report: ScanReport, count: int, times: FloatArray | None, first: int
+    ) -> tuple[int, bool]:
+        """Integrate scans ``first .. count - 1`` of ``report`` (ending at ``times``, when known): ``(scans
+        integrated from the first, stopped at a declaration)``. A static filter integrates them in one window
+        update; a moving filter one at a time, each after the prediction of the map to its time."""
+        if times is None or not self.params.filter_moves:
+            rest = report if first == 0 else _scans_from(report, first)
+            done, stopped = drone.threat_map.integrate(drone.position, count - first, rest, self._stop_logodds)
+            return first + done, stopped
+        return _integrate_predicted(drone, report, times, first, self._stop_logodds)
 
     def _declare(self, i: int, now: float) -> None:
-        if self.declaration is None or now < self.declaration[0]:
-            self.declaration = (now, i, self.drones[i].threat_map.argmax())
+        """Drone ``i`` declares its map's most likely cell at ``now`` (it reached ``1 - ε``)."""
+        tm = self.drones[i].threat_map
+        cell = tm.argmax()
+        if self.declaration is not None:
+            if len(self._targets) == 1 and now < self.declaration[0]:  # an earlier declaration ends it first
+                self.declaration = (now, i, cell)
+                self._declared_target = self.target_at(now)
+                self.declarations[-1] = Declaration(now, i, cell, *judge(cell, {0: self._declared_target}))
+                self.found[0] = (now, i) if self.declarations[-1].target is not None else None
+            return
+        if cell in self._declared_cells:  # the found target's evidence, still in flight: not a new target
+            tm.clear(cell, -self._stop_logodds)
+            if tm.logodds.max() >= self._stop_logodds:
+                self._declare(i, now)
+            return
+        unfound = {k: cell for k, cell in enumerate(self.targets_at(now)) if self.found[k] is None}
+        found, within_one = judge(cell, unfound)
+        self.declarations.append(Declaration(now, i, cell, found, within_one))
+        if found is not None:
+            self.found[found] = (now, i)
+        if len(self.declarations) == len(self._targets):
+            self.declaration = (now, i, cell)
             self._declared_target = self.target_at(now)
+            for drone in self.drones:
+                drone.busy = False
+            return
+        self._declared_cells.add(cell)
         for drone in self.drones:
-            drone.busy = False
+            drone.threat_map.clear(cell, -self._stop_logodds)
+        if tm.logodds.max() >= self._stop_logodds:
+            self._declare(i, now)
 
     def result(self, keep_maps: bool = False) -> SearchResult:
         """The outcome so far (final once :attr:`over`)."""
         maps = tuple(d.threat_map for d in self.drones) if keep_maps else None
         logs = tuple(d.log for d in self.drones)
         track = None if self.walk is None else tuple(self.walk.track)
+        found_cells = {d.target: d.cell for d in self.declarations if d.target is not None}
+        outcome = SearchResult(
+            seed=self.seed,
+            target=self.target,
+            search_time=self.params.t_max,
+            declared=False,
+            declared_cell=None,
+            declared_by=None,
+            correct=False,
+            within_one=False,
+            drones=logs,
+            maps=maps,
+            target_track=track,
+            declarations=tuple(self.declarations),
+            targets=tuple(found_cells.get(k, cell) for k, cell in enumerate(self.targets)),
+            found_times=tuple(None if found is None else found[0] for found in self.found),
+            target_tracks=None if self.walks is None else tuple(tuple(walk.track) for walk in self.walks),
+        )
         if self.declaration is None:
-            return SearchResult(
-                seed=self.seed,
-                target=self.target,
-                search_time=self.params.t_max,
-                declared=False,
-                declared_cell=None,
-                declared_by=None,
-                correct=False,
-                within_one=False,
-                drones=logs,
-                maps=maps,
-                target_track=track,
-            )
+            return outcome
         now, i, cell = self.declaration
         correct, within_one = verdict(cell, self._declared_target)
-        return SearchResult(
-            seed=self.seed,
+        if len(self._targets) > 1:
+            correct = all(d.target is not None for d in self.declarations)
+            within_one = all(d.within_one for d in self.declarations)
+        return dataclasses.replace(
+            outcome,
             target=self._declared_target,
             search_time=now,
             declared=True,
@@ -533,20 +673,17 @@ class Mission:
             declared_by=i,
             correct=correct,
             within_one=within_one,
-            drones=logs,
-            maps=maps,
-            target_track=track,
         )
 
 
 class World:
-    """A sea with one target (static, or moving: see :class:`Mission`) and ``n_drones`` independent
-    searchers, each run by a policy.
+    """A sea with one target or ``targets`` (static, or moving: see :class:`Mission`) and ``n_drones``
+    independent searchers, each run by a policy.
 
     ``policy`` names a policy of :data:`swarm.policies.POLICIES`, built per drone with
-    ``policy_kwargs`` from the drone's own policy stream. ``target=None`` draws the target cell
-    uniformly; ``starts=None`` draws each drone's start cell uniformly. ``record`` keeps paths
-    and entropy traces; ``keep_maps`` returns the final maps in the result.
+    ``policy_kwargs`` from the drone's own policy stream. ``target`` is one cell, or ``targets`` distinct
+    cells; None draws them uniformly. ``starts=None`` draws each drone's start cell uniformly. ``record``
+    keeps paths and entropy traces; ``keep_maps`` returns the final maps in the result.
     """
 
     def __init__(
@@ -557,7 +694,7 @@ class World:
         n_drones: int = 1,
         policy: str = "intermittent",
         policy_kwargs: PolicyKwargs | None = None,
-        target: Cell | None = None,
+        target: Cell | Sequence[Cell] | None = None,
         starts: list[Cell] | None = None,
         record: bool = True,
         keep_maps: bool = False,
@@ -585,14 +722,21 @@ class World:
         return mission.result(self.keep_maps)
 
 
+def _scans_from(report: ScanReport, first: int) -> ScanReport:
+    """The scans of ``report`` from scan ``first`` on, numbered from 0."""
+    later = report.scan >= first
+    return ScanReport(scan=report.scan[later] - first, cells=report.cells[later])
+
+
 def _integrate_predicted(
-    drone: DroneState, report: ScanReport, times: FloatArray, stop_logodds: float
+    drone: DroneState, report: ScanReport, times: FloatArray, first: int, stop_logodds: float
 ) -> tuple[int, bool]:
-    """:meth:`ThreatMap.integrate` of a moving filter: each scan of ``report`` (ending at ``times``) alone,
-    after the prediction of the map to its time. Returns ``(scans integrated, stopped)``."""
+    """:meth:`ThreatMap.integrate` of a moving filter: each scan of ``report`` from ``first`` on (ending at
+    ``times``) alone, after the prediction of the map to its time. Returns ``(scans integrated from the
+    first, stopped)``."""
     tm = drone.threat_map
     bounds = np.searchsorted(report.scan, np.arange(times.size + 1)).tolist()
-    for k, time in enumerate(times.tolist()):
+    for k, time in enumerate(times.tolist()[first:], start=first):
         tm.predict_to(time)
         lo, hi = bounds[k], bounds[k + 1]
         scan = ScanReport(scan=report.scan[lo:hi] - k, cells=report.cells[lo:hi])
@@ -604,6 +748,28 @@ def _integrate_predicted(
 def _random_cell(rng: np.random.Generator, params: SearchParams) -> Cell:
     x, y = rng.integers(0, params.b, size=2)
     return int(x), int(y)
+
+
+def _random_targets(rng: np.random.Generator, params: SearchParams) -> list[Cell]:
+    """``targets`` distinct cells drawn uniformly (the first as the single target's: the same draws)."""
+    cells = [_random_cell(rng, params)]
+    while len(cells) < params.targets:
+        cell = _random_cell(rng, params)
+        if cell not in cells:
+            cells.append(cell)
+    return cells
+
+
+def _target_cells(params: SearchParams, target: Cell | Sequence[Cell]) -> list[Cell]:
+    """The fixed target cells a user gave: one cell, or ``targets`` distinct cells; ValueError otherwise."""
+    try:
+        single = np.ndim(target) == 1
+    except (TypeError, ValueError):
+        raise ValueError(f"target={target!r} is not a cell nor a list of cells") from None
+    cells = [_cell(params, "target", target)] if single else [_cell(params, "target", c) for c in target]  # type: ignore[arg-type]
+    if len(cells) != params.targets or len(set(cells)) != len(cells):
+        raise ValueError(f"target={target!r} gives {len(cells)} cells: give targets={params.targets} distinct cells")
+    return cells
 
 
 def _cell(params: SearchParams, name: str, cell: Cell) -> Cell:

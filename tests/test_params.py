@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from swarm.params import MOTION_FIELDS, PFA_MODELS, SearchParams, preset
+from swarm.params import PFA_MODELS, SCENARIO_FIELDS, SearchParams, preset
 
 
 def test_derived_values_at_defaults():
@@ -131,16 +131,18 @@ def test_with_copies_and_validates_again():
 def test_to_dict_round_trips_through_json():
     p = SearchParams(a=4.0, pfa_model="literal", b=60)
     d = p.to_dict()
-    # the motion fields only when set: a static mission's dict (and fingerprint) predates them
-    assert set(d) == {f.name for f in dataclasses.fields(SearchParams)} - set(MOTION_FIELDS)
+    # the motion and target-count fields only when set: the paper's mission's dict (and fingerprint) predates them
+    assert set(d) == {f.name for f in dataclasses.fields(SearchParams)} - set(SCENARIO_FIELDS)
     assert SearchParams(**json.loads(json.dumps(d))) == p
-    moving = p.with_(target_D=0.05, filter_drift_y=-0.01)
+    moving = p.with_(target_D=0.05, filter_drift_y=-0.01, targets=3)
     d = moving.to_dict()
-    assert set(d) == {f.name for f in dataclasses.fields(SearchParams)} - set(MOTION_FIELDS) | {
+    assert set(d) == {f.name for f in dataclasses.fields(SearchParams)} - set(SCENARIO_FIELDS) | {
         "target_D",
         "filter_drift_y",
+        "targets",
     }
     assert SearchParams(**json.loads(json.dumps(d))) == moving
+    assert moving.fingerprint() != p.with_(target_D=0.05, filter_drift_y=-0.01).fingerprint()
 
 
 def test_presets():
