@@ -1,9 +1,10 @@
 """The environment's commands of ``swarm-search``: ``swarm-mc`` and ``scaling`` (N drones through the
-PettingZoo environment, over the simulated links of :mod:`comms.bus`).
+PettingZoo environment, over the simulated links of :mod:`comms.bus`), and ``study`` (a moving target and
+several targets, :mod:`envs.study`).
 
-Contributed to the dispatcher (:mod:`swarm.commands`) by the entry points ``swarm-mc = "envs.cli:SWARM_MC"``
-and ``scaling = "envs.cli:SCALING"``. Their options, checks and errors are the model commands' (see
-:mod:`swarm.cli`), plus the mode and the links.
+Contributed to the dispatcher (:mod:`swarm.commands`) by the entry points ``swarm-mc = "envs.cli:SWARM_MC"``,
+``scaling = "envs.cli:SCALING"`` and ``study = "envs.cli:STUDY"``. Their options, checks and errors are the
+model commands' (see :mod:`swarm.cli`), plus the mode and the links.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Final
 
 from comms.bus import LINKS, CommModel, with_link
 from envs.experiments import MODES, SwarmScenario, scaling
+from envs.study import D_VALUES, EXPERIMENTS, FILTERS, TARGET_COUNTS, TEAM, StudySettings, moving_study, targets_study
 from swarm.cli import (
     add_executor_options,
     add_monte_carlo_options,
@@ -219,6 +221,82 @@ def scaling_command(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- study -------------------------------------------------------------------------------------------
+
+
+def add_study_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--experiments", nargs="+", choices=EXPERIMENTS, default=list(EXPERIMENTS), help="(default: both)"
+    )
+    parser.add_argument("--out", default="study", help="output folder (default: study)")
+    parser.add_argument("--runs", type=COUNT, default=200, help="runs per point (default: 200)")
+    parser.add_argument(
+        "--D",
+        dest="d_values",
+        type=real(0.0),
+        nargs="+",
+        default=list(D_VALUES),
+        help=f"the target's D values of the moving study (default: {' '.join(f'{d:g}' for d in D_VALUES)})",
+    )
+    parser.add_argument(
+        "--filters", nargs="+", choices=tuple(FILTERS), default=list(FILTERS), help="the moving study's filters"
+    )
+    parser.add_argument(
+        "--counts",
+        type=integer(1),
+        nargs="+",
+        default=list(TARGET_COUNTS),
+        help=f"numbers of targets K (default: {' '.join(map(str, TARGET_COUNTS))})",
+    )
+    parser.add_argument(
+        "--team", type=integer(2, MAX_TEAM), default=TEAM, help=f"the fused team's drones (default: {TEAM})"
+    )
+    parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
+    add_executor_options(parser)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_param_options(parser)
+
+
+def check_study(args: argparse.Namespace) -> None:
+    """``study``'s checks before any work: every point's parameters, the team's memory; ValueError naming the
+    option."""
+    params = params_from_args(args)
+    for d in args.d_values:
+        for factor in FILTERS.values():
+            params.with_(target_D=d, filter_D=factor * d)
+    for k in args.counts:
+        if k > params.C:
+            raise ValueError(f"--counts: {k} targets do not fit in {params.C} cells")
+    check_search(
+        args,
+        drones=args.team,
+        maps=ENVIRONMENT_MAPS,
+        processes=worker_processes(args, args.runs),
+        runs=args.runs,
+        team=True,
+    )
+    check_executor_options(args)
+
+
+def study_command(args: argparse.Namespace) -> int:
+    settings = StudySettings(
+        runs=args.runs,
+        params=params_from_args(args),
+        base_seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    out = Path(args.out)
+    with open_executor(args) as executor:
+        if "moving" in args.experiments:
+            moving_study(out, settings, tuple(args.d_values), tuple(args.filters), executor=executor)
+            print((out / "moving.md").read_text())
+        if "targets" in args.experiments:
+            targets_study(out, settings, tuple(args.counts), (1, args.team), executor=executor)
+            print((out / "targets.md").read_text())
+    return 0
+
+
 SWARM_MC: Final = checked_command(
     "swarm-mc",
     "Monte Carlo of N drones through the PettingZoo environment",
@@ -234,4 +312,12 @@ SCALING: Final = checked_command(
     check_scaling,
     scaling_command,
     order=50,
+)
+STUDY: Final = checked_command(
+    "study",
+    "a moving target against the filter's motion model, and several targets for one drone and a team",
+    add_study_arguments,
+    check_study,
+    study_command,
+    order=55,
 )

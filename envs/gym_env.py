@@ -15,11 +15,13 @@ from swarm.world import SearchResult
 
 
 class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
-    """One drone searching for one target; the one-agent case of :class:`ThreatSearchEnv`.
+    """One drone searching for one target or several; the one-agent case of :class:`ThreatSearchEnv`.
 
     ## Description
     The drone keeps a Bayesian threat map of a ``b x b`` sea (Ristic & Skvortsov) and scans,
-    flies (blind, fast) or moves on the surface (blind, slow) until it declares the target.
+    flies (blind, fast) or moves on the surface (blind, slow) until it declares the target (each of the
+    ``targets = K``; a declared cell is then cleared in its map). Targets may move (``target_D``, the drifts
+    of ``params``); the filter predicts the motion with ``filter_D``.
 
     ## Action Space
     ``MultiDiscrete([3, b, b])``: ``(mode, x, y)``; mode 0 scans where the drone is, 1 flies to
@@ -39,23 +41,25 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     | last_mode | ``Discrete(4)``                | 0 before any action, else 1 + last mode  |
 
     ``observation="egocentric"`` (a ``Dict`` of a ``C x H x W`` crop, features and the action mask) and
-    ``observation="flat"`` (one float32 ``Box``) are described in :mod:`envs.learning`.
+    ``observation="flat"`` (one float32 ``Box``) are described in :mod:`envs.learning`. The spaces are the
+    same with several or moving targets.
 
     ## Rewards
     The entropy reduction of the map over the step (eq. 5, bits per cell); with ``reward="time"``,
-    ``-Δt / t_max`` a step and ``+1`` for the target's cell declared.
+    ``-Δt / t_max`` a step and ``+1 / K`` for each target found (its cell declared): the return is
+    ``found / K - T / t_max``.
 
     ## Starting State
     Target and start cells uniform over the grid (or the given ``target``), from the seed.
 
     ## Episode End
-    Terminated when the drone declares (``max P >= 1 - ε``); truncated at ``t_max`` (simulated)
-    or by ``max_episode_steps`` of the registration.
+    Terminated when the drone declares (``max P >= 1 - ε``), the ``K``-th time with ``K`` targets;
+    truncated at ``t_max`` (simulated) or by ``max_episode_steps`` of the registration.
 
     ## Arguments
     ``gymnasium.make("swarm/ThreatSearch-v0", params=None, target=None, render_mode=None,
-    observation="dict", actions="absolute", reward="entropy", view_radius=15, flight_lengths=None)``:
-    the arguments of :class:`ThreatSearchEnv` for one drone.
+    observation="dict", actions="absolute", reward="entropy", view_radius=15, flight_lengths=None,
+    targets=None, target_D=None, filter_D=None)``: the arguments of :class:`ThreatSearchEnv` for one drone.
 
     ## Version History
     * v0: initial release (swarm-search 0.1.0).
@@ -67,13 +71,17 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     def __init__(
         self,
         params: SearchParams | None = None,
-        target: Cell | None = None,
+        target: Cell | Sequence[Cell] | None = None,
         render_mode: str | None = None,
         observation: str = "dict",
         actions: str = "absolute",
         reward: str = "entropy",
         view_radius: int = 15,
         flight_lengths: Sequence[float] | None = None,
+        *,
+        targets: int | None = None,
+        target_D: float | None = None,
+        filter_D: float | None = None,
     ) -> None:
         self._env = ThreatSearchEnv(
             n_drones=1,
@@ -85,6 +93,9 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
             reward=reward,
             view_radius=view_radius,
             flight_lengths=flight_lengths,
+            targets=targets,
+            target_D=target_D,
+            filter_D=filter_D,
         )
         self._agent = self._env.possible_agents[0]
         self.observation_space = self._env.observation_space(self._agent)

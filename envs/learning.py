@@ -11,8 +11,9 @@ entropy reward) are the paper's view of a drone. A learner does better with:
   directions over one of a few lengths) or the **candidate choice** (:class:`CandidateActions`: scan, go to
   the most likely cell, or fly to one of the ``A`` random jumps the paper's strategy scores, whose expected
   gains and flight times are in the features);
-- the **time** reward: ``-Δt / t_max`` a step and ``+1`` when the mission ends with the target's cell
-  declared, so that an episode's return is ``1[correct] - T / t_max``, the paper's two measures in one.
+- the **time** reward: ``-Δt / t_max`` a step and ``+1 / K`` for each of the ``K`` targets found (its cell
+  declared), so that an episode's return is ``found / K - T / t_max`` (``1[correct] - T / t_max`` with one
+  target), the paper's two measures in one.
 
 Index 0 of the relative and candidate actions is a scan for a ready drone and the no-op of a busy one (the
 only action its mask allows: a busy drone's action is ignored, and is not counted as a decision).
@@ -46,11 +47,11 @@ REWARDS: Final = ("entropy", "time")
 
 CHANNELS: Final = ("belief", "own_belief", "teammates", "intents", "on_grid")
 """Channels of the egocentric crop, centred on the drone (row ``x``, column ``y`` as in the map):
-``belief`` the drone's map ``P`` (with a comm model: fused with what it heard), ``own_belief`` the map of its
-own scans alone, ``teammates`` 1 where the drone last knew another drone to be (the cell of the newest
-evidence it holds of it; nothing without a comm model), ``intents`` 1 at the other drones' announced
-destinations (with ``intents=True``), ``on_grid`` 1 on the sea, 0 beyond its edge (where the other channels
-are 0)."""
+``belief`` the drone's map ``P`` (with a comm model: fused with what it heard; with several targets, a
+declared cell cleared), ``own_belief`` the map of its own scans alone (a declared cell keeps their
+evidence), ``teammates`` 1 where the drone last knew another drone to be (the cell of the newest evidence it
+holds of it; nothing without a comm model), ``intents`` 1 at the other drones' announced destinations (with
+``intents=True``), ``on_grid`` 1 on the sea, 0 beyond its edge (where the other channels are 0)."""
 
 FEATURES: Final = (
     ("time", 0.0, 1.0),

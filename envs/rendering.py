@@ -23,7 +23,7 @@ _DRONE_COLOURS = [(31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189)
 def render_rgb(mission: Mission, drone: int = 0, pixels: int = 480, comm_radius: float | None = None) -> Frame:
     """``(H, W, 3)`` uint8: drone ``drone``'s map (white = no target, black = target), every
     drone with its sensing circle, the links between drones within ``comm_radius`` (None: no
-    links), and the target (red)."""
+    links), and each target (a red cross; green once found)."""
     from PIL import Image, ImageDraw
 
     params = mission.params
@@ -50,30 +50,43 @@ def render_rgb(mission: Mission, drone: int = 0, pixels: int = 480, comm_radius:
         draw.ellipse([cx - radius, cy - radius, cx + radius, cy + radius], outline=(0, 190, 190), width=1)
         dot = max(2.0, 1.2 * scale)
         draw.ellipse([cx - dot, cy - dot, cx + dot, cy + dot], fill=colour, outline=(0, 0, 0) if i == drone else colour)
-    tx, ty = centre(mission.target)
     arm = max(3.0, 1.5 * scale)
-    draw.line([(tx - arm, ty - arm), (tx + arm, ty + arm)], fill=(220, 20, 20), width=2)
-    draw.line([(tx - arm, ty + arm), (tx + arm, ty - arm)], fill=(220, 20, 20), width=2)
+    for cell, found in zip(mission.targets, mission.found):
+        tx, ty = centre(cell)
+        colour = (220, 20, 20) if found is None else (20, 160, 60)
+        draw.line([(tx - arm, ty - arm), (tx + arm, ty + arm)], fill=colour, width=2)
+        draw.line([(tx - arm, ty + arm), (tx + arm, ty - arm)], fill=colour, width=2)
     return np.asarray(image, dtype=np.uint8)
 
 
 def render_ansi(mission: Mission, drone: int = 0, width: int = 50) -> str:
-    """A text view: one line per drone, then drone ``drone``'s map on a coarse character grid."""
+    """A text view: one line per drone, then drone ``drone``'s map on a coarse character grid (``T`` a target,
+    ``t`` one found)."""
     b = mission.params.b
-    lines = [f"t = {mission.time:.1f}  target {mission.target}  declared {mission.declaration is not None}"]
+    targets = mission.targets
+    found = sum(time is not None for time in mission.found)
+    where = f"target {targets[0]}" if len(targets) == 1 else f"targets {targets}  found {found}"
+    lines = [f"t = {mission.time:.1f}  {where}  declared {mission.declaration is not None}"]
     for i, d in enumerate(mission.drones):
         lines.append(f"drone_{i} at {d.position}  max P {d.threat_map.max_probability():.3f}  scans {d.log.scans}")
     step = max(1, math.ceil(b / width))
     shades = " .:-=+*#%@"
     p = mission.drones[drone].threat_map.p
-    cells = {d.position: str(i % 10) for i, d in enumerate(mission.drones)}
+    drones = {d.position: str(i % 10) for i, d in enumerate(mission.drones)}
+    # a target still sought shows over one found in the same block (or cell: moving targets may share one)
+    marks = {cell: "T" for cell, time in zip(targets, mission.found) if time is None}
+    for cell in targets:
+        marks.setdefault(cell, "t")
     for y in range(b - 1, -1, -step):
         row = []
         for x in range(0, b, step):
             block = p[x : x + step, max(y - step + 1, 0) : y + 1]
-            mark = next((c for cell, c in cells.items() if x <= cell[0] < x + step and y - step < cell[1] <= y), None)
-            if mark is None and x <= mission.target[0] < x + step and y - step < mission.target[1] <= y:
-                mark = "T"
+            mark = _mark(drones, x, y, step) or _mark(marks, x, y, step)
             row.append(mark or shades[min(int(block.max() * len(shades)), len(shades) - 1)])
         lines.append("".join(row))
     return "\n".join(lines)
+
+
+def _mark(marks: dict[tuple[int, int], str], x: int, y: int, step: int) -> str | None:
+    """The first of ``marks`` in the block of ``step x step`` cells from column ``x`` down from row ``y``."""
+    return next((c for (cx, cy), c in marks.items() if x <= cx < x + step and y - step < cy <= y), None)

@@ -14,10 +14,12 @@
 | Observation Shape  | `Dict(belief (b, b), position (2,), time (1,), last_mode)`|
 | Observation Values | belief in [0, 1] (float32), position in [0, b)            |
 | State Shape        | `(2, b, b)`                                               |
-| State Values       | channel 0: the target cell (1); channel 1: drones per cell|
+| State Values       | channel 0: targets still sought (1); 1: drones per cell   |
 
-Drones search a `b x b` sea for one static target (Ristic & Skvortsov, *Intermittent
-Information-Driven Search for Underwater Targets*). Each drone keeps its **own** Bayesian threat
+Drones search a `b x b` sea for one target or several (`targets = K`), static or moving (Ristic &
+Skvortsov, *Intermittent Information-Driven Search for Underwater Targets*; the motion is a random walk
+with drift, `target_D` and the drifts of `swarm.SearchParams`, which the filter may predict with its own
+`filter_D`). Each drone keeps its **own** Bayesian threat
 map and is a `comms.peer.DronePeer`, the object a drone process drives over Zenoh; with a comm
 model it broadcasts its scans (one PHASE message when it leaves a cell, and its whole LOG every
 `keyframe_every` messages, through the same codec as the Zenoh transport) and fuses what it hears
@@ -27,7 +29,8 @@ Time is event-driven: an action takes simulated time (a scan `τ0`, a flight `L/
 ballistic speed, a surface move `d/v0`). `step` starts the actions of the drones that are
 ready, advances the clock to the next completion, and returns observations for every live
 drone; `infos[agent]["ready"]` says which drones need a new action. Actions of busy drones
-are ignored. One drone therefore follows the paper's clock exactly.
+are ignored. One drone therefore follows the paper's clock exactly. `infos[agent]["found"]` counts the
+targets found so far and `infos[agent]["false_declarations"]` the declarations of a cell without one.
 
 ### Action space
 
@@ -69,16 +72,25 @@ offset, the expected gain here; with `actions="candidates"` each candidate's gai
 time). `observation="flat"`: the crop and the features in one float32 `Box` (for MLP policies and
 SuperSuit's wrappers), the mask in `infos`.
 
+With several targets the spaces are the same. When a declaration finds one target of `K` (or is false)
+and the search goes on, every drone's map is cleared at the declared cell at once (`P = ε` there, the
+declaration shared as an event): `belief`, and the crop's `belief` channel, show the cell cleared, while
+`own_belief` keeps the drone's own scans' evidence there (the clearing is no scan). Moving targets leave
+the spaces as they are too; a predicting filter (`filter_D > 0`) spreads the maps as time passes.
+
 ### Rewards
 
-Each drone's own entropy reduction (eq. 5, bits per cell) over the step: the paper's reward.
-`reward="time"`: `-Δt / t_max` for the step's simulated time, and `+1` to every drone when the
-target's cell is declared, so that an episode's return is `1[correct] - T / t_max`.
+Each drone's own entropy reduction (eq. 5, bits per cell) over the step: the paper's reward (a
+declared cell cleared in a drone's map counts in its reduction of that step).
+`reward="time"`: `-Δt / t_max` for the step's simulated time, and `+1 / K` to every drone for each
+target found in the step (its cell declared), so that an episode's return is `found / K - T / t_max`
+(`1[correct] - T / t_max` with one target), at most 1.
 
 ### Episode end
 
-Terminated for all drones when one of them declares (`max P >= 1 - ε` in its map); truncated
-at `t_max` of simulated time or after `max_cycles` steps.
+Terminated for all drones at the end of the mission: when one of them declares (`max P >= 1 - ε` in
+its map), the `K`-th declaration with `K` targets; truncated at `t_max` of simulated time or after
+`max_cycles` steps.
 
 ### Arguments
 
@@ -86,19 +98,24 @@ at `t_max` of simulated time or after `max_cycles` steps.
 ThreatSearchEnv(n_drones=1, params=None, comm=None, intents=False, target=None,
                 max_cycles=100_000, render_mode=None, render_drone=0, key=None,
                 observation="dict", actions="absolute", reward="entropy", view_radius=15,
-                flight_lengths=None)
+                flight_lengths=None, *, targets=None, target_D=None, filter_D=None)
 ```
 
 `n_drones`: number of drones. `params`: `swarm.SearchParams` (the paper's by default).
 `comm`: `comms.CommModel` (radius, loss, latency, relay, keyframe cadence), or `None` for
 drones that never communicate. `intents`: drones also broadcast the destination they chose,
 and a scripted policy scores its candidates against the others' announced scans (needs
-`comm`). `target`: fixed target cell, or `None` for a uniformly random one per episode.
+`comm`). `target`: fixed target cell (`K` distinct cells with `K` targets), or `None` for uniformly
+random ones per episode.
 `max_cycles`: step limit. `render_mode`: `"rgb_array"`, `"ansi"` or `"human"` (no window:
 the latest frame is kept in `last_frame`). `render_drone`: whose map the frames show. `key`: the
 mission's key: messages are tagged (16 bytes each, as a keyed mission of processes sends them) and
 checked, so that a link with a rate carries their real size. `observation`, `actions`, `reward`,
 `view_radius`, `flight_lengths`: the learner's options above (the defaults are the spaces of v0).
+`targets`, `target_D`, `filter_D`: the number of targets `K`, the true targets' diffusion coefficient and
+the filter's model of it (cells²/a.u.), each `None` to keep the value of `params` or a value replacing it
+(`targets` an integer in `[1, b²]`, the others `>= 0`; a ValueError names the argument otherwise).
+`target_D` moves the truth only: set `filter_D` too for drones that predict the motion.
 
 ### Version History
 
@@ -142,12 +159,13 @@ of Gymnasium's ``spaces.Dict``, whose type fixes this one); with ``observation="
 ``observation``, ``features``, ``action_mask``; with ``observation="flat"`` one float32 array."""
 
 AgentInfo: TypeAlias = dict[str, Any]
-"""One drone's info: ``ready``, ``time`` and its counters, with a comm model its message counters, with
-intents the others' announced destinations (PettingZoo's API types infos as ``dict[str, Any]``)."""
+"""One drone's info: ``ready``, ``time``, its counters and the mission's (``found``: the targets found so far,
+``false_declarations``), with a comm model its message counters, with intents the others' announced
+destinations (PettingZoo's API types infos as ``dict[str, Any]``)."""
 
 
 class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
-    """PettingZoo ``ParallelEnv`` of ``n_drones`` drones searching for one target (see the module)."""
+    """PettingZoo ``ParallelEnv`` of ``n_drones`` drones searching for one target or several (see the module)."""
 
     # ParallelEnv declares metadata an instance attribute: a ClassVar here would not override it
     metadata: dict[str, Any] = {  # noqa: RUF012
@@ -163,7 +181,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         params: SearchParams | None = None,
         comm: CommModel | None = None,
         intents: bool = False,
-        target: Cell | None = None,
+        target: Cell | Sequence[Cell] | None = None,
         max_cycles: int = 100_000,
         render_mode: str | None = None,
         render_drone: int = 0,
@@ -173,7 +191,16 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         reward: str = "entropy",
         view_radius: int = 15,
         flight_lengths: Sequence[float] | None = None,
+        *,
+        targets: int | None = None,
+        target_D: float | None = None,
+        filter_D: float | None = None,
     ) -> None:
+        # SearchParams validates each value given and names it, in its range, in the ValueError
+        overrides = {"targets": targets, "target_D": target_D, "filter_D": filter_D}
+        changes = {name: value for name, value in overrides.items() if value is not None}
+        base = params or SearchParams()
+        self.params = base.with_(**changes) if changes else base
         for name, value, allowed in (
             ("observation", observation, OBSERVATIONS),
             ("actions", actions, ACTIONS),
@@ -193,7 +220,6 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             raise ValueError("intents=True needs a comm model: drones announce their destinations over it")
         if not 0 <= render_drone < n_drones:
             raise ValueError(f"render_drone={render_drone!r} is out of range: it must be in [0, {n_drones - 1}]")
-        self.params = params or SearchParams()
         self.comm = comm
         self.key = key
         self.intents = intents
@@ -276,6 +302,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         self._gains = [np.zeros(0)] * self.n_drones
         self._views: dict[int, DroneView] = {}
         self._declared = False
+        self._found = 0
         self.peers: list[DronePeer] = []
         """The drones' :class:`~comms.peer.DronePeer` (with a comm model): maps, fusion, decoders, intents."""
         if self.comm is not None:
@@ -349,7 +376,10 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                     self._deliver(delivery, now)
         self.num_cycles += 1
         declared = mission.declaration is not None
-        found = declared and mission.result().correct  # the mission's own verdict (a moving target's cell then)
+        # the mission's own verdicts (against a moving target's cell at the declaration's time); 1/K a target
+        # keeps the return at most 1, and is the 1 of one target
+        found_before, self._found = self._found, sum(found is not None for found in mission.found)
+        bonus = (self._found - found_before) / len(mission.found)
         rewards = {}
         for agent in self.agents:
             i = self.agent_index[agent]
@@ -359,7 +389,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                 rewards[agent] = self._entropy[i] - h
                 self._entropy[i] = h
             else:
-                rewards[agent] = (start_time - mission.time) / self.params.t_max + float(found)
+                rewards[agent] = (start_time - mission.time) / self.params.t_max + bonus
             if i in ready or mission.declaration is not None or mission.over:
                 self._last_mode[i] = _mode_code(drone.last_action)
         self._decide_views(ready)
@@ -379,9 +409,19 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         return self._require_mission().result()
 
     def state(self) -> npt.NDArray[np.float32]:
+        """The global state ``(2, b, b)``: channel 0 is 1 at the cell of each target still sought (a moving
+        one's latest), channel 1 the number of drones in each cell.
+
+        A target found by a declaration after which the search goes on leaves channel 0; the declaration
+        that ends the mission changes nothing, so that the final state shows where the targets were (with
+        one target, channel 0 marks it throughout).
+        """
         mission = self._require_mission()
         layout = np.zeros(self.state_space.shape, np.float32)
-        layout[0][mission.target] = 1.0
+        final = mission.declarations[-1].target if mission.declaration is not None else None
+        for k, cell in enumerate(mission.targets):
+            if mission.found[k] is None or k == final:
+                layout[0][cell] = 1.0
         for drone in mission.drones:
             layout[1][drone.position] += 1.0
         return layout
@@ -493,6 +533,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
 
     def _infos(self, ready: set[int]) -> dict[str, AgentInfo]:
         mission = self._require_mission()
+        false_declarations = sum(d.target is None for d in mission.declarations)
         infos = {}
         for agent in self.agents:
             i = self.agent_index[agent]
@@ -505,6 +546,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                 "scans": log.scans,
                 "flights": log.flights,
                 "surface_moves": log.surface_moves,
+                "found": self._found,
+                "false_declarations": false_declarations,
             }
             if self.comm is not None:
                 link = self.bus.counters[i]

@@ -66,9 +66,9 @@ def target(text: str) -> Targets:
 def scenario_target(args: argparse.Namespace, params: SearchParams) -> Targets:
     """The target cells of a command's missions: ``--target``, except that the paper's cell, the default,
     gives way to drawn cells when there are several targets (``--targets K``)."""
-    if params.targets > 1 and args.target is PAPER_TARGET:
+    value: Targets = getattr(args, "target", None)
+    if params.targets > 1 and value is PAPER_TARGET:
         return None
-    value: Targets = args.target
     return value
 
 

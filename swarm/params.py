@@ -28,6 +28,7 @@ MOTION_FIELDS: tuple[str, ...] = (
     "filter_D",
     "filter_drift_x",
     "filter_drift_y",
+    "filter_step",
 )
 """The fields of a moving target and of the filter's motion model."""
 
@@ -107,6 +108,11 @@ class SearchParams:
     """The filter's model of the target's drift along x, in cells/a.u. of time."""
     filter_drift_y: float = 0.0
     """The filter's model of the target's drift along y, in cells/a.u. of time."""
+    filter_step: float = 0.0
+    """Time step of a moving filter's predictions, in a.u. of time: the map is predicted in whole steps, a scan
+    ending less than a step after the last prediction is integrated without one. 0 (the default): the longest
+    interval one 3-point sub-step of the kernel predicts (:attr:`prediction_step`); ``tau0`` or less: a
+    prediction before every scan."""
     targets: int = 1
     """Number of targets ``K`` in the sea: the search ends at the ``K``-th declaration (each judged by the
     world, the declared cell then cleared in every drone's map), or at ``t_max``."""
@@ -162,6 +168,7 @@ class SearchParams:
         need(self.L0_rule in L0_RULES, "L0_rule", f"one of {', '.join(L0_RULES)}")
         need(real("target_D") >= 0, "target_D", ">= 0")
         need(real("filter_D") >= 0, "filter_D", ">= 0")
+        need(real("filter_step") >= 0, "filter_step", ">= 0")
         for name in ("target_drift_x", "target_drift_y", "filter_drift_x", "filter_drift_y"):
             real(name)
 
@@ -258,6 +265,24 @@ class SearchParams:
     def filter_moves(self) -> bool:
         """The filter predicts motion between its updates: ``filter_D > 0`` or a drift."""
         return self.filter_D > 0 or self.filter_drift_x != 0 or self.filter_drift_y != 0
+
+    @property
+    def prediction_step(self) -> float:
+        """The moving filter's time step: ``filter_step``, or when it is 0 the longest ``Δt`` with
+        ``2·filter_D·Δt + (v·Δt)² ≤ 1/2`` and ``|v|·Δt ≤ 1/2`` for the drift ``v`` of both axes: one 3-point
+        sub-step of :func:`~swarm.threatmap.axis_motion` (its cost is one pass per axis), ``1/(4·filter_D)``
+        without drift. Infinite for a static filter."""
+        if self.filter_step > 0:
+            return self.filter_step
+        if not self.filter_moves:
+            return math.inf
+        step, d = math.inf, self.filter_D
+        for v in (abs(self.filter_drift_x), abs(self.filter_drift_y)):
+            if d == 0 and v == 0:  # this axis does not move
+                continue
+            # the positive root of v²Δt² + 2DΔt - 1/2, in the form that stays exact as v → 0
+            step = min(step, 0.5 / (d + math.sqrt(d * d + 0.5 * v * v)), 0.5 / v if v else math.inf)
+        return step
 
     def with_(self, **changes: Any) -> SearchParams:
         """A copy with some fields changed (validated again: a value of the wrong type raises ValueError)."""

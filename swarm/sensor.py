@@ -173,11 +173,23 @@ class Sensor:
         n_scans: int,
     ) -> ScanReport:
         """Reports of ``n_scans`` consecutive scans from ``position`` in a sea with ``targets`` (each a cell or
-        an ``(n_scans, 2)`` array, as in :meth:`sample`).
+        an ``(n_scans, 2)`` array, as in :meth:`sample`): :meth:`draw`'s report."""
+        return self.draw(rng, position, targets, n_scans).report()
 
-        Each target is detected independently, with its own ``Pd(r)`` (eq. 1) and noise, in the order given:
-        one target draws exactly what :meth:`sample` draws for it. Two detections of one scan in one cell are
-        one report.
+    def draw(
+        self,
+        rng: np.random.Generator | SensorStreams,
+        position: Cell,
+        targets: Sequence[Cell | IntArray],
+        n_scans: int,
+    ) -> Draws:
+        """What ``n_scans`` scans from ``position`` detect, by source: false alarms and each target's
+        detections (:class:`Draws`; its :meth:`~Draws.report` is what the drone receives).
+
+        Each target is detected independently with its own ``Pd(r)`` (eq. 1) and noise. The uniforms and
+        normals are drawn scan by scan, target by target within a scan, so that a batch draws what its
+        scans one at a time would, whatever the number of targets; one target draws what :meth:`sample`
+        always drew.
         """
         streams = rng if isinstance(rng, SensorStreams) else SensorStreams(rng, rng, rng, rng, block=1)
         p = self.params
@@ -185,38 +197,68 @@ class Sensor:
         n_false = streams.false_alarm_counts(p.lam, n_scans)
         scan = np.repeat(np.arange(n_scans), n_false)
         cells = self._disc[streams.disc_cells(len(self._disc), scan.size)] + (x, y) if scan.size else NO_CELLS
-        for target in targets:
-            r: float | FloatArray
-            bearing: float | FloatArray
+        if not targets:
+            return Draws(scan, cells, _NO_INTS, _NO_INTS, NO_CELLS, p.b)
+        r = np.empty((n_scans, len(targets)))
+        bearing = np.empty((n_scans, len(targets)))
+        for k, target in enumerate(targets):
             if isinstance(target, np.ndarray):
                 dxs, dys = (target[:, 0] - x) * p.R0, (target[:, 1] - y) * p.R0
-                r, bearing = np.hypot(dxs, dys), np.arctan2(dys, dxs)
-                pd: float | FloatArray = np.exp(-r / p.a)
+                r[:, k], bearing[:, k] = np.hypot(dxs, dys), np.arctan2(dys, dxs)
             else:
                 dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
-                r, bearing = math.hypot(dx, dy), math.atan2(dy, dx)
-                pd = math.exp(-r / p.a)
-            true_scan = np.flatnonzero(streams.uniforms(n_scans) < pd)
-            if true_scan.size:
-                if isinstance(r, np.ndarray) and isinstance(bearing, np.ndarray):
-                    r, bearing = r[true_scan], bearing[true_scan]
-                noise = streams.normals(2 * true_scan.size).reshape(-1, 2)
-                reported_range = r + p.sigma_r * noise[:, 0]
-                azimuth = bearing + p.sigma_phi * noise[:, 1]
-                true_cells = np.empty((true_scan.size, 2), dtype=np.int64)
-                true_cells[:, 0] = np.rint(x + reported_range * np.cos(azimuth) / p.R0)
-                true_cells[:, 1] = np.rint(y + reported_range * np.sin(azimuth) / p.R0)
-                scan = np.concatenate([scan, true_scan])
-                cells = np.concatenate([cells, true_cells])
+                r[:, k], bearing[:, k] = math.hypot(dx, dy), math.atan2(dy, dx)
+        # scan-major: row s holds scan s's uniforms, one per target
+        true_scan, source = np.nonzero(streams.uniforms(r.size).reshape(r.shape) < np.exp(-r / p.a))
+        if not true_scan.size:
+            return Draws(scan, cells, _NO_INTS, _NO_INTS, NO_CELLS, p.b)
+        noise = streams.normals(2 * true_scan.size).reshape(-1, 2)
+        reported_range = r[true_scan, source] + p.sigma_r * noise[:, 0]
+        azimuth = bearing[true_scan, source] + p.sigma_phi * noise[:, 1]
+        true_cells = np.empty((true_scan.size, 2), dtype=np.int64)
+        true_cells[:, 0] = np.rint(x + reported_range * np.cos(azimuth) / p.R0)
+        true_cells[:, 1] = np.rint(y + reported_range * np.sin(azimuth) / p.R0)
+        return Draws(scan, cells, true_scan, source, true_cells, p.b)
+
+
+@dataclass(frozen=True)
+class Draws:
+    """The detections of a batch of scans by source, before they become a :class:`ScanReport`: false alarms
+    (scan, cell) and true detections (scan, target, cell), each in scan order."""
+
+    false_scan: IntArray
+    false_cells: IntArray
+    true_scan: IntArray
+    source: IntArray
+    """The index (in the sensor's ``targets``) of the target each true detection is of."""
+    true_cells: IntArray
+    b: int
+    """The grid's size: reports off the grid are dropped."""
+
+    def report(self, hidden_from: Sequence[int] | None = None) -> ScanReport:
+        """The report: off-grid cells dropped, a cell at most once per scan. ``hidden_from[k]`` is the first
+        scan at which target ``k`` is no longer reported (a target found during the batch); None: all are."""
+        scan, cells = self.false_scan, self.false_cells
+        true_scan, true_cells = self.true_scan, self.true_cells
+        if hidden_from is not None and true_scan.size:
+            shown = true_scan < np.asarray(hidden_from, dtype=np.int64)[self.source]
+            true_scan, true_cells = true_scan[shown], true_cells[shown]
+        if true_scan.size:
+            scan = np.concatenate([scan, true_scan])
+            cells = np.concatenate([cells, true_cells])
         if scan.size == 0:
             return ScanReport(scan=scan, cells=NO_CELLS)
-        on_grid = np.all((cells >= 0) & (cells < p.b), axis=1)
+        on_grid = np.all((cells >= 0) & (cells < self.b), axis=1)
         scan, cells = scan[on_grid], cells[on_grid]
         if scan.size > 1:
-            key = (scan * p.b + cells[:, 0]) * p.b + cells[:, 1]
+            key = (scan * self.b + cells[:, 0]) * self.b + cells[:, 1]
             _, first = np.unique(key, return_index=True)
             scan, cells = scan[first], cells[first]
         return ScanReport(scan=scan, cells=cells)
+
+
+_NO_INTS = np.zeros(0, dtype=np.int64)
+_NO_INTS.setflags(write=False)
 
 
 NO_CELLS = np.zeros((0, 2), dtype=np.int64)

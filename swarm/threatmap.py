@@ -180,13 +180,29 @@ class ThreatMap(ProbabilityMap):
         self._stale: list[tuple[slice, slice]] = [whole]
 
     def predict_to(self, time: float) -> None:
-        """Predict the map from :attr:`time` to ``time`` (:meth:`predict`), which becomes :attr:`time`.
+        """Predict the map from :attr:`time` towards ``time`` (:meth:`predict`) in whole steps of the filter's
+        :attr:`~swarm.params.SearchParams.prediction_step`; :attr:`time` moves on by as much.
 
-        A time not after :attr:`time` changes nothing; a static filter only moves :attr:`time`.
+        A time not after :attr:`time` changes nothing; a static filter only moves :attr:`time`. Whole steps
+        keep the intervals predicted few and alike (their kernels are cached), and the map at most one step
+        behind.
         """
-        if time > self.time:
-            self.predict(time - self.time)
-            self.time = time
+        elapsed = self._predictable(time)
+        if elapsed > 0:
+            self.predict(elapsed)
+            self.time += elapsed
+
+    def prediction_due(self, time: float) -> bool:
+        """:meth:`predict_to` ``time`` would predict (a moving filter at least a step after :attr:`time`)."""
+        return self.params.filter_moves and self._predictable(time) > 0
+
+    def _predictable(self, time: float) -> float:
+        elapsed = time - self.time
+        if elapsed <= 0 or not self.params.filter_moves:
+            return elapsed
+        step = self.params.prediction_step
+        # a step's worth of float error in the scans' times (k * tau0) must not cost a whole step
+        return math.floor(elapsed / step + 1e-9) * step
 
     def predict(self, dt: float) -> None:
         """The prediction step over ``dt``: ``P ← K_dt ∗ P``, the filter's motion model, then ``ℓ = logit P``.

@@ -48,7 +48,7 @@ from swarm.actions import travel_time as travel_time
 from swarm.arrays import FloatArray, IntArray
 from swarm.params import SearchParams
 from swarm.policies import Policy, PolicyKwargs, make_policy
-from swarm.sensor import Cell, ScanReport, Sensor, SensorStreams
+from swarm.sensor import Cell, Draws, ScanReport, Sensor, SensorStreams
 from swarm.threatmap import ThreatMap
 
 PAPER_TARGET: Cell = (35, 60)
@@ -546,11 +546,16 @@ class Mission:
                 point(i, start + count * p.tau0)
             if self.declaration is not declared:  # what the drone received made it declare: no scan
                 return
-        report, times = self._sample(drone, start, count)
+        draws, times = self._sample(drone, start, count)
+        hidden = [0 if found else count for found in self.found]
+        report = draws.report(hidden)
         done, stopped = self._integrate(drone, report, count, times, 0)
         while stopped and self.declaration is None:
             self._declare(i, start + done * p.tau0)
             if self.declaration is None and done < count:  # the phase goes on after a declaration of one of K
+                # the targets found by now are not seen by the scans left
+                hidden = [min(hide, done) if found else hide for hide, found in zip(hidden, self.found, strict=True)]
+                report = draws.report(hidden)
                 done, stopped = self._integrate(drone, report, count, times, done)
             else:
                 stopped = False
@@ -576,18 +581,18 @@ class Mission:
         if left or count < batch:
             drone.stopped = True
 
-    def _sample(self, drone: DroneState, start: float, count: int) -> tuple[ScanReport, FloatArray | None]:
-        """``count`` scans of ``drone`` from ``start``: their report, and their times when a target or the
-        filter moves (None otherwise). Moving targets are advanced to each scan's time; found targets are
-        no longer seen."""
+    def _sample(self, drone: DroneState, start: float, count: int) -> tuple[Draws, FloatArray | None]:
+        """``count`` scans of ``drone`` from ``start``: what they detect (of every target, found or not, so
+        that the draws do not depend on when targets are found), and their times when a target or the
+        filter moves (None otherwise). Moving targets are advanced to each scan's time."""
         p = self.params
-        live = [k for k, found in enumerate(self.found) if found is None]
+        targets: list[Cell] | list[IntArray] = self._targets
         if self.walks is None and not p.filter_moves:
-            seen: list[Cell | IntArray] = [self._targets[k] for k in live]
-            return self.sensor.sample_targets(drone.sensor_streams, drone.position, seen, count), None
+            return self.sensor.draw(drone.sensor_streams, drone.position, targets, count), None
         times = start + p.tau0 * np.arange(1, count + 1, dtype=np.float64)
-        seen = [self._targets[k] for k in live] if self.walks is None else [self.walks[k].advance(times) for k in live]
-        return self.sensor.sample_targets(drone.sensor_streams, drone.position, seen, count), times
+        if self.walks is not None:
+            targets = [walk.advance(times) for walk in self.walks]
+        return self.sensor.draw(drone.sensor_streams, drone.position, targets, count), times
 
     def _integrate(
         self, drone: DroneState, report: ScanReport, count: int, times: FloatArray | None, first: int
@@ -731,18 +736,26 @@ def _scans_from(report: ScanReport, first: int) -> ScanReport:
 def _integrate_predicted(
     drone: DroneState, report: ScanReport, times: FloatArray, first: int, stop_logodds: float
 ) -> tuple[int, bool]:
-    """:meth:`ThreatMap.integrate` of a moving filter: each scan of ``report`` from ``first`` on (ending at
-    ``times``) alone, after the prediction of the map to its time. Returns ``(scans integrated from the
-    first, stopped)``."""
+    """:meth:`ThreatMap.integrate` of a moving filter: the scans of ``report`` from ``first`` on (ending at
+    ``times``), each after the prediction of the map to its time once ``filter_step`` has passed since the last
+    one (:meth:`ThreatMap.predict_to`); the scans between two predictions in one update. Returns ``(scans
+    integrated from the first, stopped)``."""
     tm = drone.threat_map
+    ends = times.tolist()
     bounds = np.searchsorted(report.scan, np.arange(times.size + 1)).tolist()
-    for k, time in enumerate(times.tolist()[first:], start=first):
-        tm.predict_to(time)
-        lo, hi = bounds[k], bounds[k + 1]
-        scan = ScanReport(scan=report.scan[lo:hi] - k, cells=report.cells[lo:hi])
-        if tm.integrate(drone.position, 1, scan, stop_logodds)[1]:
-            return k + 1, True
-    return times.size, False
+    k = first
+    while k < len(ends):
+        tm.predict_to(ends[k])
+        stop = k + 1
+        while stop < len(ends) and not tm.prediction_due(ends[stop]):
+            stop += 1
+        lo, hi = bounds[k], bounds[stop]
+        scans = ScanReport(scan=report.scan[lo:hi] - k, cells=report.cells[lo:hi])
+        done, stopped = tm.integrate(drone.position, stop - k, scans, stop_logodds)
+        if stopped:
+            return k + done, True
+        k = stop
+    return len(ends), False
 
 
 def _random_cell(rng: np.random.Generator, params: SearchParams) -> Cell:

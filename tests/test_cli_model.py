@@ -32,7 +32,20 @@ SUMMARY_KEYS = {
     "runs_per_second",
     "params",
 }
-COMMANDS = ["reproduce", "run", "mc", "swarm-mc", "scaling", "world", "agent", "launch", "monitor", "replay", "router"]
+COMMANDS = [
+    "reproduce",
+    "run",
+    "mc",
+    "swarm-mc",
+    "scaling",
+    "study",
+    "world",
+    "agent",
+    "launch",
+    "monitor",
+    "replay",
+    "router",
+]
 """Every command, in the order of ``swarm-search --help``."""
 
 

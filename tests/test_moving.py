@@ -244,7 +244,7 @@ def test_prediction_conserves_spreads_and_shifts_a_blob(D, vx, vy, dt):
 
 def test_predictions_compose_in_mean_and_variance():
     b, floor = 61, 1e-12
-    params = SearchParams(b=b, filter_D=0.05, filter_drift_x=0.02)
+    params = SearchParams(b=b, filter_D=0.05, filter_drift_x=0.02, filter_step=1.0)
     tm = _map_of(params, _blob(b, (30, 30), floor=floor))
     for k in range(1, 11):
         tm.predict_to(float(k))
@@ -367,14 +367,36 @@ def test_batched_and_single_scans_agree_for_a_moving_filter():
     assert rows[0]["search_time"] == pytest.approx(rows[1]["search_time"], rel=1e-12)
 
 
-def test_the_map_is_predicted_over_a_flight():
-    params = MOVING.with_(filter_D=0.05)
+def test_the_map_is_predicted_over_a_flight_in_whole_steps():
+    params = MOVING.with_(filter_D=0.05, filter_step=0.5)
     mission = Mission(params, seed=1, starts=[(5, 5)])
     mission.submit(0, Fly((30, 30)))
     mission.advance()
     tm = mission.drones[0].threat_map
-    assert tm.time == mission.time > 0
+    assert mission.time == pytest.approx(25 * math.sqrt(2) / params.V0)
+    assert tm.time == 1.5  # three steps of 0.5 of the flight's 1.77
     assert np.allclose(tm.p, 0.5)  # nothing seen yet: the uniform map stays uniform
+
+
+def test_the_default_step_is_one_stencil_sub_step_and_the_map_follows_in_whole_steps():
+    params = SearchParams(b=40, filter_D=0.05)
+    assert params.prediction_step == 5.0 == 1 / (4 * 0.05)
+    assert axis_motion(40, 0.05, 0.0, params.prediction_step).substeps == 1
+    assert axis_motion(40, 0.05, 0.0, 1.001 * params.prediction_step).substeps == 2
+    drifting = params.with_(filter_drift_x=0.1, filter_drift_y=-0.02)
+    step = drifting.prediction_step
+    assert 2 * 0.05 * step + (0.1 * step) ** 2 == pytest.approx(0.5)
+    assert [axis_motion(40, 0.05, v, step).substeps for v in (0.1, -0.02)] == [1, 1]
+    assert SearchParams(filter_drift_y=0.25).prediction_step == 2.0  # a drift alone: half a cell a step
+    assert SearchParams().prediction_step == math.inf
+    tm = ThreatMap(params)
+    for time, expected, due in ((4.9, 0.0, False), (5.0, 5.0, True), (12.0, 10.0, True), (14.99, 10.0, False)):
+        assert tm.prediction_due(time) is due
+        tm.predict_to(time)
+        assert tm.time == expected
+    # a step's worth of rounding in a phase's scan times (k * tau0) does not lose a step
+    tm.predict_to(10.0 + 5 * (1.0 - 1e-12))
+    assert tm.time == 15.0
 
 
 @pytest.mark.slow
