@@ -18,7 +18,7 @@ from swarm.params import PRESETS, SearchParams, preset
 from swarm.policies import POLICIES, Policy, make_policy
 from swarm.sensor import ScanReport, Sensor
 from swarm.threatmap import ThreatMap
-from swarm.world import PAPER_TARGET, Mission, SearchResult, World, simulate
+from swarm.world import PAPER_TARGET, Declaration, Mission, SearchResult, World, simulate
 
 __version__ = "0.1.0"
 
@@ -27,6 +27,7 @@ __all__ = [
     "POLICIES",
     "PRESETS",
     "Action",
+    "Declaration",
     "EvidenceUpdate",
     "Fly",
     "Fusion",

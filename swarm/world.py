@@ -547,14 +547,16 @@ class Mission:
             if self.declaration is not declared:  # what the drone received made it declare: no scan
                 return
         draws, times = self._sample(drone, start, count)
-        hidden = [0 if found else count for found in self.found]
+        # None while no target is found: the paper's one-target scans take the shortest path
+        hidden = None if all(found is None for found in self.found) else [0 if f else count for f in self.found]
         report = draws.report(hidden)
         done, stopped = self._integrate(drone, report, count, times, 0)
         while stopped and self.declaration is None:
             self._declare(i, start + done * p.tau0)
             if self.declaration is None and done < count:  # the phase goes on after a declaration of one of K
                 # the targets found by now are not seen by the scans left
-                hidden = [min(hide, done) if found else hide for hide, found in zip(hidden, self.found, strict=True)]
+                shown = hidden or [count] * len(self.found)
+                hidden = [min(hide, done) if found else hide for hide, found in zip(shown, self.found, strict=True)]
                 report = draws.report(hidden)
                 done, stopped = self._integrate(drone, report, count, times, done)
             else:
