@@ -275,19 +275,27 @@ def _plot_moving(rows: list[JSONObject], path: Path) -> None:
 def _plot_targets(rows: list[JSONObject], path: Path) -> None:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(11, 4.2), layout="constrained")
-    ax_t, ax_s = fig.subplots(1, 2)
+    fig = Figure(figsize=(14, 4.2), layout="constrained")
+    ax_t, ax_k, ax_s = fig.subplots(1, 3)
+    most = max(r["targets"] for r in rows)
     for n in dict.fromkeys(r["n_drones"] for r in rows):
         mine = [r for r in rows if r["n_drones"] == n]
         k = np.array([r["targets"] for r in mine], dtype=np.float64)
         label = "1 drone" if n == 1 else f"{n} fused drones"
         _errorbar(ax_t, k, mine, "mean_search_time", label=label)
         _errorbar(ax_s, k, mine, "all_found_rate", 100.0, label=label)
+        (widest,) = [r for r in mine if r["targets"] == most]
+        each = widest["time_to_kth_target"]
+        _errorbar(ax_k, np.array([t["k"] for t in each], dtype=np.float64), each, "mean_time", label=label)
     ax_t.set_ylabel("time to all K targets (95% CI)")
+    ax_k.set_ylabel(f"time to the k-th of K = {most} targets (95% CI)")
     ax_s.set_ylabel("all K found % (Wilson 95%)")
-    for ax in (ax_t, ax_s):
-        ax.set_xlabel("targets K")
-        ax.set_xticks(sorted({r["targets"] for r in rows}))
+    ax_s.set_ylim(0, 101)
+    for ax, label in ((ax_t, "targets K"), (ax_k, "k"), (ax_s, "targets K")):
+        ax.set_xlabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    ax_t.set_xticks(sorted({r["targets"] for r in rows}))
+    ax_s.set_xticks(sorted({r["targets"] for r in rows}))
+    ax_k.set_xticks(range(1, most + 1))
     fig.savefig(path, dpi=110)
