@@ -106,9 +106,21 @@ def integer_action(agent: str, value: Any, shape: tuple[int, ...], space: spaces
     if array.dtype.kind == "f" and not (np.all(np.isfinite(array)) and np.all(array == np.rint(array))):
         raise ValueError(f"action of {agent}: {value!r} is not an integer action of {space}")
     integers = array.astype(np.int64).reshape(shape)
-    if not space.contains(integers if shape else np.int64(integers)):
+    if not _inside(integers, space):
         raise ValueError(f"action of {agent}: {value!r} is outside the action space {space}")
     return integers
+
+
+def _inside(integers: IntArray, space: spaces.Space[Any]) -> bool:
+    """``space.contains`` for integer arrays of the right shape: Gymnasium's checks the type and shape again
+    on every step, a tenth of a scan's time in the env."""
+    if isinstance(space, spaces.Discrete):
+        return bool(int(space.start) <= int(integers) < int(space.start + space.n))
+    if isinstance(space, spaces.MultiDiscrete):
+        low = space.start.reshape(-1).tolist()
+        values = integers.reshape(-1).tolist()
+        return all(lo <= v < lo + n for v, lo, n in zip(values, low, space.nvec.reshape(-1).tolist(), strict=True))
+    return bool(space.contains(integers))
 
 
 @dataclass(frozen=True)
@@ -154,8 +166,14 @@ class AbsoluteActions:
         return mask
 
     def space_mask(self, view: DroneView) -> tuple[npt.NDArray[np.int8], ...]:
-        """The mask as ``MultiDiscrete.sample(mask=...)`` takes it: one array per dimension."""
-        return tuple(np.split(self.mask(view), [3, 3 + self.b]))
+        """The mask as ``MultiDiscrete.sample(mask=...)`` takes it: one array per dimension (:meth:`mask`'s
+        three parts, built as such: ``np.split`` took most of an info's time)."""
+        if view.ready:
+            return np.ones(3, np.int8), np.ones(self.b, np.int8), np.ones(self.b, np.int8)
+        parts = np.zeros(3, np.int8), np.zeros(self.b, np.int8), np.zeros(self.b, np.int8)
+        for part in parts:
+            part[0] = 1
+        return parts
 
 
 class RelativeActions:
