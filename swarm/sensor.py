@@ -199,22 +199,32 @@ class Sensor:
         cells = self._disc[streams.disc_cells(len(self._disc), scan.size)] + (x, y) if scan.size else NO_CELLS
         if not targets:
             return Draws(scan, cells, _NO_INTS, _NO_INTS, NO_CELLS, p.b)
-        r = np.empty((n_scans, len(targets)))
-        bearing = np.empty((n_scans, len(targets)))
-        for k, target in enumerate(targets):
-            if isinstance(target, np.ndarray):
-                dxs, dys = (target[:, 0] - x) * p.R0, (target[:, 1] - y) * p.R0
-                r[:, k], bearing[:, k] = np.hypot(dxs, dys), np.arctan2(dys, dxs)
-            else:
-                dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
-                r[:, k], bearing[:, k] = math.hypot(dx, dy), math.atan2(dy, dx)
-        # scan-major: row s holds scan s's uniforms, one per target
-        true_scan, source = np.nonzero(streams.uniforms(r.size).reshape(r.shape) < np.exp(-r / p.a))
+        r_seen: float | FloatArray
+        bearing_seen: float | FloatArray
+        if len(targets) == 1 and not isinstance(targets[0], np.ndarray):
+            # the paper's one static target: scalars, and its Pd by math.exp as it always was
+            dx, dy = (targets[0][0] - x) * p.R0, (targets[0][1] - y) * p.R0
+            r_seen, bearing_seen = math.hypot(dx, dy), math.atan2(dy, dx)
+            true_scan = np.flatnonzero(streams.uniforms(n_scans) < math.exp(-r_seen / p.a))
+            source = np.zeros(true_scan.size, dtype=np.int64)
+        else:
+            r = np.empty((n_scans, len(targets)))
+            bearing = np.empty((n_scans, len(targets)))
+            for k, target in enumerate(targets):
+                if isinstance(target, np.ndarray):
+                    dxs, dys = (target[:, 0] - x) * p.R0, (target[:, 1] - y) * p.R0
+                    r[:, k], bearing[:, k] = np.hypot(dxs, dys), np.arctan2(dys, dxs)
+                else:
+                    dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
+                    r[:, k], bearing[:, k] = math.hypot(dx, dy), math.atan2(dy, dx)
+            # scan-major: row s holds scan s's uniforms, one per target
+            true_scan, source = np.nonzero(streams.uniforms(r.size).reshape(r.shape) < np.exp(-r / p.a))
+            r_seen, bearing_seen = r[true_scan, source], bearing[true_scan, source]
         if not true_scan.size:
             return Draws(scan, cells, _NO_INTS, _NO_INTS, NO_CELLS, p.b)
         noise = streams.normals(2 * true_scan.size).reshape(-1, 2)
-        reported_range = r[true_scan, source] + p.sigma_r * noise[:, 0]
-        azimuth = bearing[true_scan, source] + p.sigma_phi * noise[:, 1]
+        reported_range = r_seen + p.sigma_r * noise[:, 0]
+        azimuth = bearing_seen + p.sigma_phi * noise[:, 1]
         true_cells = np.empty((true_scan.size, 2), dtype=np.int64)
         true_cells[:, 0] = np.rint(x + reported_range * np.cos(azimuth) / p.R0)
         true_cells[:, 1] = np.rint(y + reported_range * np.sin(azimuth) / p.R0)
