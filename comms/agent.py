@@ -8,7 +8,14 @@ the world link, for the world's queries and the control messages (:mod:`comms.pr
 
 At each of its event points (the end of a scan, the end of a move) the drone takes in what the others sent
 before it (:meth:`DronePeer.take_in <comms.peer.DronePeer.take_in>`); in lockstep it first waits for the
-messages the world counted in its grant.
+messages the world counted in its grant. A moving filter predicts the map to the drone's clock there, before
+a scan is integrated and at the end of a move, as :class:`~swarm.world.Mission` does.
+
+With several targets (``--targets K``) a declaration does not end the drone's search: it clears the cell in
+its own map and goes on; so does a notice from the world of another drone's declaration
+(:class:`~comms.protocol.Notice`). A drone never declares a cell it knows declared (it clears it again, as
+:class:`~swarm.world.Mission`'s drones do), and stops once it knows of ``K`` declared cells, or at the
+world's status.
 """
 
 from __future__ import annotations
@@ -35,7 +42,18 @@ from comms.intake import Intake, Refused
 from comms.message import Kind, Message, Phase
 from comms.options import add_agent_arguments, exit_on_sigterm, mission_from_args, parse_command
 from comms.peer import DronePeer, Outgoing
-from comms.protocol import control_key, report_from_json, run_key, seal, team_of, unseal_from, world_key
+from comms.protocol import (
+    NOTICE,
+    Notice,
+    control_key,
+    read_notice,
+    report_from_json,
+    run_key,
+    seal,
+    team_of,
+    unseal_from,
+    world_key,
+)
 from comms.zenoh_bus import (
     CONTROL_CONGESTION,
     ZenohBus,
@@ -59,6 +77,11 @@ JOIN_TIMEOUT: Final = 15.0
 STATUS_QUEUE: Final = 16
 """Authentic statuses kept until the drone looks (the world puts its status a few times); forged ones are
 dropped as they arrive and take no room."""
+REPLAY: Final = "replay"
+"""The reason a notice of a number heard before is refused."""
+NOTICE_QUEUE: Final = 64
+"""Authentic notices of judged declarations kept until the drone looks (one per declaration of the mission;
+forged ones are dropped as they arrive and take no room)."""
 STATUS_SETTLE: Final = 1.0
 """Wall seconds an agent still waits for the world's status once the world's token has gone."""
 HEARTBEAT: Final = 1.0
@@ -127,9 +150,20 @@ class Agent:
         self.policy = make_policy(args.policy, params, rng, **kwargs)
         self.query_seq = first
         self.published = 0
-        self.declaration: dict[str, Any] | None = None
-        """This drone's declaration (cell and time), once it made one."""
         """Evidence and intent messages this drone has published (the world counts them for lockstep)."""
+        self.declarations: list[dict[str, Any]] = []
+        """This drone's declarations (cell and time), in the order made."""
+        self.declared_cells: set[Cell] = set()
+        """The cells this drone knows declared (its own declarations and the world's notices): each is cleared
+        in its map when it learns of it, and never declared again."""
+        self.notices: Intake[zenoh.Sample, Notice] = Intake(self._check_notice, NOTICE_QUEUE)
+        """The world's notices of judged declarations, checked as they arrive (a replay is refused there)."""
+        self._numbers_heard: set[int] = set()
+        """The numbers (:attr:`Notice.number`) of the notices let in, on the link's callback thread alone."""
+        self.notices_taken: list[int] = []
+        """The numbers of the notices taken, in the order taken."""
+        self.recleared = 0
+        """Times this drone's map crossed the threshold at a cell it knew declared, which it cleared again."""
         self.stats = AgentStats(self.id)
         self.position: Cell = (0, 0)
         self.last_action: Action | None = None
@@ -168,6 +202,7 @@ class Agent:
             # the world link: a session of its own, since ZenohBus keeps its session to itself
             self.link = stack.enter_context(zenoh.open(link_conf))
             stack.enter_context(self.link.declare_subscriber(world_key(self.mission, "status"), self.statuses))
+            stack.enter_context(self.link.declare_subscriber(world_key(self.mission, NOTICE), self.notices))
             self.world_alive = stack.enter_context(
                 self.link.liveliness().declare_subscriber(
                     world_key(self.mission, "alive"), zenoh.handlers.RingChannel(16), history=True
@@ -214,6 +249,21 @@ class Agent:
             self._take_back()
         if self.late or self.resumed:
             self._catch_up()
+        return self._await_team() if self.args.lockstep else True
+
+    def _await_team(self) -> bool:
+        """Lockstep: wait until every other drone's liveliness token is seen (at most :data:`JOIN_TIMEOUT`), so
+        that none of this drone's messages goes out before the others' subscriptions have reached its
+        session (each declares its token after them). A message lost so would stall the mission: the others
+        wait for every message the world counted. False if the mission ended first."""
+        others = set(range(self.args.drones)) - {self.id}
+        deadline = time.monotonic() + JOIN_TIMEOUT
+        while not others <= self.bus.peers():
+            if self._receive():
+                return False
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"lockstep: drones {sorted(others - self.bus.peers())} never appeared")
+            time.sleep(POLL)
         return True
 
     def _take_back(self) -> None:
@@ -342,6 +392,9 @@ class Agent:
             # until the run's key is known, what the peers send waits in the bus (a peer may start first)
             for _channel, _sender, data in self.bus.drain():
                 self.peer.hear(data)
+        # the notices before the status: the world puts each notice before its status
+        for notice in self.notices.drain():
+            self._take_notice(notice)
         for status in self.statuses.drain():
             self.stats.status = status
         while (sample := self.world_alive.try_recv()) is not None:
@@ -375,22 +428,62 @@ class Agent:
             raise Refused("unauthentic")
         return 0, status
 
-    def _point(self, need: Any = None) -> None:
+    def _check_notice(self, sample: zenoh.Sample) -> tuple[int, Notice]:
+        """On the link's callback thread: the world's notice if authentic under the run's key, a declaration of
+        this mission's grid and team, and of a number not heard before (nothing is one before that key is
+        known). A replay (an authentic notice put again) is refused here, so that replays take no room."""
+        if self._keyless():
+            raise Refused("before_start")
+        notice = read_notice(sample.payload.to_bytes(), self.key, self.mission, self.params.b, self.args.drones)
+        if notice is None:
+            raise Refused("unauthentic")
+        if notice.number in self._numbers_heard:
+            raise Refused(REPLAY)
+        self._numbers_heard.add(notice.number)
+        return 0, notice
+
+    def _take_notice(self, notice: Notice) -> None:
+        """The world judged a declaration: its cell is cleared, unless this drone knew it declared already."""
+        self.notices_taken.append(notice.number)
+        self._learn_declared(notice.cell)
+
+    def _learn_declared(self, cell: Cell) -> None:
+        """``cell`` is declared: cleared in the map, as :class:`~swarm.world.Mission` clears it in every
+        drone's, and never declared again (the drone stops once it knows of ``K`` declared cells)."""
+        if cell in self.declared_cells:
+            return
+        self.declared_cells.add(cell)
+        if not self._finished():
+            self.threat_map.clear(cell, -self.peer.stop_logodds)
+
+    def _finished(self) -> bool:
+        """Whether this drone knows of as many declared cells as the mission has targets: the mission ends at
+        the declaration of the last of them."""
+        return len(self.declared_cells) >= self.params.targets
+
+    def _point(self, grant: dict[str, Any] | None = None) -> None:
         """One of this drone's event points (the end of a scan or of a move), at its clock: take in what
         the others sent before it, as :class:`~comms.peer.DronePeer` and the simulator do.
 
-        ``need`` (lockstep: the world's grant) is, per other drone, how many messages it had published when
-        the grant was made: they are waited for, so that every message made before this point is held.
+        In lockstep, the world's ``grant`` (its reply) gives ``need``: per other drone, how many messages it
+        had published when the grant was made; and with several targets ``notices``: how many notices it had
+        put. They are waited for, so that every message made before this point is held and every
+        declaration made before it cleared.
         """
         self._receive()
-        if need:
-            wanted = {int(drone): int(count) for drone, count in need.items()}
-            deadline = time.monotonic() + QUERY_TIMEOUT
-            while any(self.peer.heard.get(drone, 0) < count for drone, count in wanted.items()):
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"lockstep: the messages the world counted ({wanted}) did not all arrive")
-                time.sleep(POLL)
-                self._receive()
+        need = {} if grant is None else grant.get("need") or {}
+        wanted = {int(drone): int(count) for drone, count in need.items()}
+        notices = 0 if grant is None else int(grant.get("notices", 0))
+        deadline = time.monotonic() + QUERY_TIMEOUT
+        while len(self.notices_taken) < notices or any(
+            self.peer.heard.get(drone, 0) < count for drone, count in wanted.items()
+        ):
+            if time.monotonic() > deadline:
+                raise TimeoutError(
+                    f"lockstep: the messages ({wanted}) and notices ({notices}) the world counted did not all arrive"
+                )
+            time.sleep(POLL)
+            self._receive()
         changed, relays = self.peer.take_in(self.stats.clock)
         self._send(relays)
         if changed:
@@ -413,7 +506,7 @@ class Agent:
 
     def _search(self) -> None:
         p = self.params
-        while not self._receive() and not self.stats.declared:
+        while not self._receive() and not self._finished():
             obs = Observation(
                 position=self.position,
                 time=self.stats.clock,
@@ -438,6 +531,7 @@ class Agent:
             self._advance(duration)
             self.position = action.cell
             self.last_action = action
+            self.threat_map.predict_to(self.stats.clock)
             grant = None
             if self.args.lockstep:
                 grant = self._query("sync", {"time": self.stats.clock, "published": self.published})
@@ -445,7 +539,7 @@ class Agent:
                     if self._world_ended(timeout=2.0):
                         return
                     raise TimeoutError("the world did not answer a sync query")
-            self._point(None if grant is None else grant.get("need"))
+            self._point(grant)
             self._publish_pose(Phase.FLY if isinstance(action, Fly) else Phase.MOVE)
 
     def _scan(self, action: Scan) -> bool:
@@ -463,16 +557,17 @@ class Agent:
                 raise TimeoutError("the world did not answer a scan query")
             report = report_from_json(reply)
             self._advance(p.tau0)
-            self._point(reply.get("need"))
-            if self.stats.declared:  # on what it received: the scan is not made
+            self._point(reply)
+            if self._finished():  # on what it received: the scan is not made
                 return True
+            self.threat_map.predict_to(self.stats.clock)
             done, stopped = self.threat_map.integrate(self.position, 1, report, self.peer.stop_logodds)
             self.stats.scans += 1
             self._send(self.peer.scanned(self.stats.clock, self.position, done, report.cells[report.scan < done]))
             if stopped:
                 self._maybe_declare()
             # between scans, take in what the others sent: they may declare, or their evidence may
-            if self._receive() or self.stats.declared:
+            if self._receive() or self._finished():
                 return True
         self.last_action = action
         return True
@@ -505,17 +600,28 @@ class Agent:
         self.stats.clock += duration
 
     def _maybe_declare(self) -> None:
-        if self.stats.declared or not self.peer.should_declare():
-            return
-        x, y = self.threat_map.argmax()
-        self.stats.declared = True
-        self.declaration = {"x": x, "y": y, "time": self.stats.clock}
-        self._send(self.peer.declaring(self.stats.clock))
-        self.link.put(
-            control_key(self.mission, self.id, "declare"),
-            seal({"kind": "declare", **self._signature(), **self.declaration}, self.key),
-            congestion_control=CONTROL_CONGESTION,
-        )
+        """Declare the map's most likely cell while the map has reached ``1 - ε`` (a cell declared before is
+        cleared again instead: the evidence of its target, still coming in) and the mission may go on."""
+        while not self._finished() and self.peer.should_declare():
+            cell = self.threat_map.argmax()
+            if cell in self.declared_cells:
+                self.threat_map.clear(cell, -self.peer.stop_logodds)
+                self.recleared += 1
+                continue
+            x, y = cell
+            self.stats.declared = True
+            declaration = {"x": x, "y": y, "time": self.stats.clock}
+            self.declarations.append(declaration)
+            self._learn_declared(cell)
+            if self._finished():
+                # the scans behind the mission's last declaration go out with it, as the simulator's do; after
+                # another, the search goes on and they go out as they would have
+                self._send(self.peer.declaring(self.stats.clock))
+            self.link.put(
+                control_key(self.mission, self.id, "declare"),
+                seal({"kind": "declare", **self._signature(), **declaration}, self.key),
+                congestion_control=CONTROL_CONGESTION,
+            )
 
     def counters(self) -> dict[str, int]:
         decoder = self.peer.decoder
@@ -533,9 +639,11 @@ class Agent:
     def _report(self, done: bool) -> None:
         body = {"kind": "report", **self._signature(), "time": self.stats.clock, "done": done}
         body["published"] = self.published
-        if done and self.declaration is not None:
-            # the declaration again: the world may see this report first, and must not take "done" without it
-            body["declared"] = self.declaration
+        if done and self.declarations:
+            # the declarations again: the world may see this report first, and must not take "done" without them
+            body["declared"] = self.declarations[-1]
+            if len(self.declarations) > 1:
+                body["declarations"] = self.declarations
         body.update(self.counters())
         self.link.put(
             control_key(self.mission, self.id, "report"), seal(body, self.key), congestion_control=CONTROL_CONGESTION
@@ -601,6 +709,12 @@ def agent_command(args: argparse.Namespace) -> int:
             line: dict[str, Any] = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
             line.update(published=agent.published)
             line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
+            if agent.params.targets > 1:
+                line.update(declarations=agent.declarations, declared_cells=sorted(agent.declared_cells))
+                refused = agent.notices.rejected
+                replayed = refused.pop(REPLAY, 0)
+                line.update(notices=agent.notices_taken, notices_replayed=replayed)
+                line.update(notices_rejected=sum(refused.values()), recleared=agent.recleared)
             line.update(peers_gone=sorted(agent.peers_gone))
             status_rejected = sum(agent.statuses.rejected.values())
             line.update(status_rejected=status_rejected, replies_rejected=agent.replies_rejected)

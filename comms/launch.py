@@ -179,7 +179,7 @@ def _shared_flags(args: argparse.Namespace) -> list[str]:
     if args.lockstep:
         flags.append("--lockstep")
     if args.target is not None:
-        flags += ["--target", f"{args.target[0]},{args.target[1]}"]
+        flags += ["--target", ";".join(f"{x},{y}" for x, y in args.target)]
     return flags
 
 
@@ -570,6 +570,15 @@ def format_report(report: dict[str, Any]) -> str:
         cells = [drone.get(k, "-") for k in ("clock", "scans", "sent", "received", "accepted", "rejected")]
         clock = f"{cells[0]:9.2f}" if isinstance(cells[0], float) else f"{cells[0]:>9}"
         lines.append(f"{i:>5} {clock} " + " ".join(f"{v:>{w}}" for v, w in zip(cells[1:], (6, 6, 9, 9, 9))))
+    for k, target in enumerate(report.get("targets") or ()):
+        found = (
+            "not found"
+            if target["found_time"] is None
+            else f"found at {target['found_time']:.1f} by {target['found_by']}"
+        )
+        lines.append(f"target {k}: {target['cell']} {found}")
+    if "false_declarations" in report:
+        lines.append(f"false declarations: {report['false_declarations']}")
     if report.get("killed"):
         killed = report["killed"]
         lines.append(f"killed: drone {killed['drone']} at {killed['after']:.2f} s (running: {killed['running']})")

@@ -27,6 +27,7 @@ from swarm.options import (
     CommandParser,
     add_param_options,
     add_policy_options,
+    cell,
     check_cell,
     check_input_file,
     check_memory,
@@ -46,12 +47,23 @@ MAX_TEAM: Final = 1000
 """Most drones of a mission of processes."""
 
 
-def _cell_arg(text: str) -> Cell:
-    try:
-        x, y = (int(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: give a cell as X,Y (e.g. 35,60)") from None
-    return x, y
+def _target_cells(text: str) -> tuple[Cell, ...]:
+    """``--target``'s converter: ``X,Y``, or ``--targets`` cells ``X,Y;X,Y;...``."""
+    return tuple(cell(part) for part in text.split(";"))
+
+
+def check_targets(cells: Sequence[Cell] | None, params: SearchParams) -> None:
+    """ValueError naming ``--target`` unless ``cells`` is None (drawn) or ``--targets`` distinct cells of the
+    grid."""
+    if cells is None:
+        return
+    for target in cells:
+        check_cell("--target", target, params)
+    if len(cells) != params.targets or len(set(cells)) != len(cells):
+        raise ValueError(
+            f"--target: {len(cells)} cells, {len(set(cells))} distinct: give --targets={params.targets} distinct "
+            "cells X,Y;X,Y;..."
+        )
 
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
@@ -61,7 +73,12 @@ def add_mission_arguments(parser: argparse.ArgumentParser) -> None:
         "--drones", type=integer(1, MAX_TEAM), default=2, help="number of drones in the team (default: 2)"
     )
     parser.add_argument("--seed", type=SEED, default=0, help="mission seed (default: 0)")
-    parser.add_argument("--target", type=_cell_arg, default=None, help="target cell X,Y (default: drawn)")
+    parser.add_argument(
+        "--target",
+        type=_target_cells,
+        default=None,
+        help="target cell X,Y, or --targets cells X,Y;X,Y;... (default: drawn)",
+    )
     add_policy_options(parser)
     add_param_options(parser)
     parser.add_argument(
@@ -245,7 +262,7 @@ def mission_from_args(args: argparse.Namespace) -> tuple[SearchParams, bytes | N
     if not hasattr(args, "kill_drone"):
         # launch leaves the target to its world, which refuses it before anything starts (2): the tests
         # use an off-grid target as a world that dies at once (tests/test_processes.py)
-        check_cell("--target", args.target, params)
+        check_targets(args.target, params)
     key = key_from_args(args)
     late = getattr(args, "late_drone", None)
     if late is not None and not 0 <= late < args.drones:

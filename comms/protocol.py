@@ -8,6 +8,7 @@ Keys (every one in ``docs/wire.md``):
 | ``swarm/<M>/world/scan/<id>``        | queryable: the report of ``n`` scans of drone ``id``'s sensor |
 | ``swarm/<M>/world/sync/<id>``        | queryable (lockstep): drone ``id`` may go past ``time``       |
 | ``swarm/<M>/world/status``           | the outcome (put once, when the mission is over)              |
+| ``swarm/<M>/world/declared``         | a declaration the world judged, not the last (several targets) |
 | ``swarm/<M>/world/alive``            | liveliness token: present while the world runs                |
 | ``swarm/<M>/drone/<id>/declare``     | a drone's declaration (cell, time)                            |
 | ``swarm/<M>/drone/<id>/report``      | a drone's clock and counters (with each pose; ``done`` at end) |
@@ -26,6 +27,10 @@ which must grow (the world drops a replayed query) and which the reply repeats (
 that answers another request): nobody without the key can feed a drone false sensor reports. A drone's
 start query carries its ``team`` (:func:`team_of`: parameters, policy, lockstep): the world refuses a
 drone whose team is not the mission's.
+
+With several targets the world tells the team of each declaration it has judged while the mission goes on
+(:class:`Notice`, sealed under the run's key): each drone clears that cell, and takes each notice's number
+once, so that a replayed notice changes nothing.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ import numpy as np
 from comms.peer import Channel
 from swarm.options import policy_kwargs_from_args
 from swarm.params import SearchParams
-from swarm.sensor import ScanReport
+from swarm.sensor import Cell, ScanReport
 
 CHANNELS: Final[tuple[Channel, ...]] = get_args(Channel)
 KEYFRAME: Final = "keyframe"
@@ -276,6 +281,46 @@ def team_difference(mine: dict[str, Any], theirs: Any) -> str | None:
             if ours.get(name) != others.get(name)
         ]
     return "; ".join(differ) or None
+
+
+NOTICE: Final = "declared"
+"""The ``kind`` of the world's notice of a judged declaration, and the last chunk of its key."""
+
+
+class Notice(NamedTuple):
+    """A declaration the world has judged while the mission goes on (several targets): every drone clears
+    :attr:`cell` in its map and never declares it again."""
+
+    number: int
+    """Its number among the mission's declarations, from 0: a drone takes each number once."""
+    by: int
+    """The drone that declared it."""
+    cell: Cell
+    time: float
+    """The declaration's mission time."""
+
+    def sealed(self, mission: int, key: bytes | None) -> bytes:
+        """The notice as the world puts it on ``swarm/<mission>/world/declared``, sealed under ``key`` (the run's)."""
+        x, y = self.cell
+        body = {"kind": NOTICE, "mission": mission, "number": self.number, "by": self.by, "x": x, "y": y}
+        return seal({**body, "time": self.time}, key)
+
+
+def read_notice(data: bytes, key: bytes | None, mission: int, b: int, drones: int) -> Notice | None:
+    """The :class:`Notice` :meth:`Notice.sealed` made for ``mission`` under ``key``, or None: bytes that do not
+    check, or a notice whose numbers are not a declaration of this ``b x b`` grid and team of ``drones``."""
+    obj = unseal_from(data, key, mission, None, NOTICE)
+    if obj is None:
+        return None
+    fields: list[Any] = [obj.get(name) for name in ("number", "by", "x", "y")]
+    highest = (math.inf, drones - 1, b - 1, b - 1)
+    if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= hi for v, hi in zip(fields, highest)):
+        return None
+    when = obj.get("time")
+    if isinstance(when, bool) or not isinstance(when, (int, float)) or not math.isfinite(when) or when < 0:
+        return None
+    number, by, x, y = fields
+    return Notice(number, by, (x, y), float(when))
 
 
 def report_json(report: ScanReport) -> dict[str, Any]:

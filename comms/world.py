@@ -1,8 +1,15 @@
-"""``world``: the sea, the target and every drone's sensor of a mission over Zenoh, and its judge.
+"""``world``: the sea, the targets and every drone's sensor of a mission over Zenoh, and its judge.
 
-The world builds the scenario with :class:`swarm.world.Mission`'s seed layout (target, starts, each drone's
-sensor streams), answers the drones' start, scan and sync queries (:mod:`comms.protocol`), judges the
-earliest declaration and publishes the outcome.
+The world builds the scenario with :class:`swarm.world.Mission`'s seed layout (targets, starts, each drone's
+sensor streams, each moving target's walk), answers the drones' start, scan and sync queries
+(:mod:`comms.protocol`), judges the declarations and publishes the outcome.
+
+As in :class:`~swarm.world.Mission`, a scan reports every target not found yet, a moving one where its walk
+is at the scan's time on the scanning drone's clock; the mission ends at the ``K``-th declaration
+(``--targets K``), each judged at its time against the targets not found yet. A declaration of a cell
+declared before (a drone that had not heard of it yet) is not judged again. While the mission goes on, the
+world tells the team of each declaration it judged (:class:`~comms.protocol.Notice`), and each drone
+clears that cell in its map.
 
 Each drone's clock is its own: a scan takes ``tau0``, a flight or a surface move its length over the
 speed, and ``--time-scale`` seconds of wall time pass per unit of simulated time (0: as fast as possible).
@@ -15,10 +22,11 @@ The world knows each drone's clock from its queries and reports.
   drone has published everything it will send before that step's end, and tells it how many messages
   each has published (``need``): conservative synchronisation. A mission of processes is then the
   simulator's, bit for bit (search time, declared cell, number of messages; ``benchmarks/bench_launch.py
-  --lockstep``).
+  --lockstep``), static or moving targets, one or several (each drone waits, before its first point past
+  a declaration, for the world's notice of it: :meth:`WorldService.step`).
 
-It judges the earliest declaration once every live drone's clock has passed it (or after a grace period):
-a drone cannot win on wall time.
+It judges the declarations in time order, each once every live drone's clock has passed it (or after a
+grace period): a drone cannot win on wall time.
 """
 
 from __future__ import annotations
@@ -35,12 +43,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
+import numpy as np
 import zenoh
 
 from comms.auth import admitted
 from comms.intake import Intake, Refused
 from comms.options import add_world_arguments, exit_on_sigterm, mission_from_args, parse_command
 from comms.protocol import (
+    NOTICE,
+    Notice,
     alive_key,
     control_key,
     other_mission,
@@ -55,9 +66,10 @@ from comms.protocol import (
     world_key,
 )
 from comms.zenoh_bus import CONTROL_CONGESTION, config_from_args
+from swarm.arrays import FloatArray, IntArray
 from swarm.params import SearchParams
 from swarm.sensor import Cell
-from swarm.world import Mission, verdict
+from swarm.world import Declaration, Mission, TargetWalk, judge
 
 QUERY_QUEUE: Final = 64
 """Authentic queries of one kind a drone may have waiting (it has one at a time; more are replays the world
@@ -69,8 +81,10 @@ STATUS_COPIES: Final = 5
 SILENCE: Final = 10.0
 """Wall seconds without a message the key authenticates after which a drone is treated as gone."""
 JUDGE_GRACE: Final = 10.0
-"""Wall seconds the world waits at most, after the first declaration, for slower drones' clocks to pass it
+"""Wall seconds the world waits at most, after a declaration arrived, for slower drones' clocks to pass it
 (a live drone's clock does pass it, with its next scan query: the wait only guards against a stuck drone)."""
+TRACK_POINTS: Final = 1000
+"""Most points of a moving target's track in the world's printed outcome (a long track is thinned)."""
 
 
 @dataclass
@@ -94,7 +108,7 @@ class WorldService:
         params: SearchParams,
         seed: int,
         n_drones: int,
-        target: Cell | None,
+        target: Cell | Sequence[Cell] | None,
         max_lead: float = math.inf,
         late: Sequence[int] = (),
         team: dict[str, Any] | None = None,
@@ -133,6 +147,19 @@ class WorldService:
         self.mission = Mission(params, seed=seed, n_drones=n_drones, target=target, record=False)
         self.drones = [_DroneView() for _ in range(n_drones)]
         self.declarations: list[tuple[float, int, Cell]] = []
+        """Every declaration received, ``(time, drone, cell)``, once each, in the order received."""
+        self.judged: list[Declaration] = []
+        """The mission's declarations, as judged (:func:`swarm.world.judge`), in the order judged."""
+        self.found: list[tuple[float, int] | None] = [None] * params.targets
+        """``(time, drone)`` at which each target was found, or None."""
+        self.repeated = 0
+        """Declarations of a cell declared before: not judged again (their drone had not heard of it yet)."""
+        self.notices: list[Notice] = []
+        """Judged declarations the team has not been told of yet (:func:`run_world` puts them, then empties
+        this)."""
+        self._settled: set[tuple[float, int, Cell]] = set()
+        """Received declarations judged or found repeated."""
+        self._declared_cells: set[Cell] = set()
         self.rejected = 0
         """Control messages and queries dropped (bad tag, bad payload, unknown drone)."""
         self.foreign = 0
@@ -248,20 +275,33 @@ class WorldService:
         others = [i for i in self.awaited(live, seen) if i != drone and not self.drones[i].done]
         return min((pending.get(i, self.drones[i].clock) for i in others), default=math.inf)
 
+    def pending(self) -> list[tuple[float, int, Cell]]:
+        """The declarations received and not judged yet, earliest first (at one time, by drone, and one drone's
+        in the order it made them: it declares its next cell at once if its map is still at ``1 - ε``)."""
+        order = {declaration: k for k, declaration in enumerate(self.declarations)}
+        waiting = [declaration for declaration in self.declarations if declaration not in self._settled]
+        return sorted(waiting, key=lambda declaration: (declaration[0], declaration[1], order[declaration]))
+
     def declared_by(self) -> float:
-        """The time of the earliest declaration (inf before any): in lockstep no step ends after it, as no
-        event of the simulator's does."""
-        return min(self.declarations)[0] if self.declarations else math.inf
+        """The time of the earliest declaration not judged yet (inf: none): in lockstep no step ends after it
+        before it is judged, as no event of the simulator's does."""
+        pending = self.pending()
+        return pending[0][0] if pending else math.inf
 
     def step(self, drone: int, what: str, request: dict[str, Any]) -> dict[str, Any]:
         """The reply to a granted scan or sync request; in lockstep with ``need``: per other drone, how many
-        messages it had published (the drone waits to have heard them all before its step's end)."""
+        messages it had published (the drone waits to have heard them all before its step's end), and with
+        several targets ``notices``: how many notices the world has put (every one before the grant)."""
         answer = self.scan(drone, request) if what == "scan" else {}
         if what == "sync":
             view = self.drones[drone]
             view.clock = max(view.clock, float(request["time"]))
         if self.lockstep:
             answer["need"] = {str(i): view.published for i, view in enumerate(self.drones) if i != drone}
+            if self.params.targets > 1:
+                # no step ends past a declaration not judged yet, so the drone clears each declared cell
+                # before its first point after the declaration, as the simulator's drones do
+                answer["notices"] = len(self.judged)
         return answer
 
     def horizon(self, live: set[int], seen: set[int]) -> float:
@@ -276,10 +316,24 @@ class WorldService:
         """The report of the scans ``request`` (checked by :meth:`check_scan`) asks of ``drone``'s sensor."""
         position = (int(request["x"]), int(request["y"]))
         n = int(request["n"])
+        start = float(request["time"])
         view = self.drones[drone]
-        view.clock = max(view.clock, float(request["time"]) + n * self.params.tau0)
+        view.clock = max(view.clock, start + n * self.params.tau0)
         state = self.mission.drones[drone]
-        return report_json(self.mission.sensor.sample(state.sensor_streams, position, self.mission.target, n))
+        draws = self.mission.sensor.draw(state.sensor_streams, position, self._targets_at_scans(start, n), n)
+        # as the simulator's: every target is drawn (the numbers do not depend on when targets are found),
+        # the found ones are not reported
+        found = [at is not None for at in self.found]
+        return report_json(draws.report([0 if f else n for f in found] if any(found) else None))
+
+    def _targets_at_scans(self, start: float, n: int) -> list[Cell] | list[IntArray]:
+        """Every target's cell in ``n`` scans from ``start`` (the drone's clock): a moving one's at each scan's
+        end."""
+        walks = self.mission.walks
+        if walks is None:
+            return self.mission.targets
+        times = start + self.params.tau0 * np.arange(1, n + 1, dtype=np.float64)
+        return [_walk_cells(walk, times) for walk in walks]
 
     def declare(self, drone: int, obj: dict[str, Any]) -> None:
         """Take ``drone``'s declaration ``{x, y, time}`` (ValueError if it is not one of this grid); once."""
@@ -300,6 +354,9 @@ class WorldService:
             raise ValueError(f"a report's time {when!r} is not a time")
         if isinstance(obj.get("declared"), dict):
             self.declare(drone, obj["declared"])
+        declarations = obj.get("declarations")
+        for declared in declarations if isinstance(declarations, list) else ():
+            self.declare(drone, declared)
         view.clock = max(view.clock, float(when))
         view.done = view.done or obj.get("done") is True
         published = obj.get("published", 0)
@@ -313,9 +370,18 @@ class WorldService:
         }
 
     def outcome(
-        self, live: set[int], seen: set[int], force: bool, pending: dict[int, float] | None = None
+        self,
+        live: set[int],
+        seen: set[int],
+        force: bool,
+        pending: dict[int, float] | None = None,
+        overdue: bool = False,
     ) -> dict[str, Any] | None:
         """The status once the mission is decided, else None; ``force`` decides with what is known.
+
+        The declarations are judged in time order (:meth:`_judge`), each once every drone awaited has passed
+        its time; ``overdue`` (the grace period is over) judges the earliest one at once. The mission is
+        decided at the ``K``-th declaration judged, or once no drone is awaited any more (``t_max``).
 
         ``pending`` gives the end of each drone's step held by the world (lockstep): such a drone can
         declare no earlier than that.
@@ -325,22 +391,71 @@ class WorldService:
         at once) can change nothing any more and is not waited for, and neither is one whose messages the
         key rejects. The status reports the gone drones (``gone`` per drone).
         """
-        p = self.params
         waiting = [i for i in self.awaited(live, seen) if not self.drones[i].done]
-        if self.declarations:
-            first = min(self.declarations)
-            ahead = pending or {}
-            if not force and any(max(self.drones[i].clock, ahead.get(i, -math.inf)) < first[0] for i in waiting):
+        ahead = pending or {}
+        for declaration in self.pending():
+            passed = all(max(self.drones[i].clock, ahead.get(i, -math.inf)) >= declaration[0] for i in waiting)
+            if not (force or overdue or passed):
                 return None
-            now, by, cell = first
-            correct, within_one = verdict(cell, self.mission.target)
-            found = {"found": True, "correct": correct, "within_one": within_one, "declared_by": by}
-            return self._status(live, seen, search_time=now, declared_cell=list(cell), **found)
+            overdue = False  # the grace is the earliest declaration's: the next ones wait for the clocks again
+            self._judge(declaration)
+            if len(self.judged) == self.params.targets:
+                last = self.judged[-1]
+                return self._status(
+                    live,
+                    seen,
+                    search_time=last.time,
+                    declared_cell=list(last.cell),
+                    found=True,
+                    correct=all(d.target is not None for d in self.judged),
+                    within_one=all(d.within_one for d in self.judged),
+                    declared_by=last.drone,
+                    target=self.mission.target_at(last.time),
+                )
         if waiting and not force:
             return None
         return self._status(
-            live, seen, found=False, correct=False, within_one=False, declared_by=None, search_time=p.t_max
+            live,
+            seen,
+            found=False,
+            correct=False,
+            within_one=False,
+            declared_by=None,
+            search_time=self.params.t_max,
+            target=self.mission.target,
         )
+
+    def _judge(self, declaration: tuple[float, int, Cell]) -> None:
+        """Judge the received ``declaration`` as :class:`~swarm.world.Mission` does, at its time against the
+        targets not found yet, unless its cell was declared before; the team is told of it (:attr:`notices`)
+        unless it is the ``K``-th."""
+        self._settled.add(declaration)
+        now, by, cell = declaration
+        if cell in self._declared_cells:
+            self.repeated += 1
+            return
+        unfound = {k: at for k, at in enumerate(self.mission.targets_at(now)) if self.found[k] is None}
+        found, within_one = judge(cell, unfound)
+        self.judged.append(Declaration(now, by, cell, found, within_one))
+        if found is not None:
+            self.found[found] = (now, by)
+        self._declared_cells.add(cell)
+        if len(self.judged) < self.params.targets:
+            self.notices.append(Notice(len(self.judged) - 1, by, cell, now))
+
+    def tracks(self) -> list[list[list[float]]] | None:
+        """Each moving target's track, ``[time, x, y]`` points from the start (thinned to about
+        :data:`TRACK_POINTS`, the latest kept), or None when the targets are static."""
+        if self.mission.walks is None:
+            return None
+        out = []
+        for walk in self.mission.walks:
+            track = walk.track
+            kept = track[:: max(1, math.ceil(len(track) / TRACK_POINTS))]
+            if kept[-1] is not track[-1]:
+                kept.append(track[-1])
+            out.append([list(point) for point in kept])
+        return out
 
     def awaited(self, live: set[int] | None = None, seen: set[int] | None = None) -> list[int]:
         """The drones the mission waits for: those heard within :attr:`silence` (or with a query held),
@@ -379,13 +494,14 @@ class WorldService:
                 self.started = self._clock()
         return self.started is not None
 
-    def _status(self, live: set[int], seen: set[int], **fields: Any) -> dict[str, Any]:
+    def _status(self, live: set[int], seen: set[int], target: Cell, **fields: Any) -> dict[str, Any]:
         # ``gone``: the drone's token was up and went before the mission was decided (its process died or
         # was cut off); ``alive``: its token is up now
         return {
             **fields,
             "declared_cell": fields.get("declared_cell"),
-            "target": list(self.mission.target),
+            "target": list(target),
+            **self._targets_status(),
             "drones": [
                 dict(
                     view.report,
@@ -403,6 +519,29 @@ class WorldService:
             "rejected": self.rejected,
             "foreign": self.foreign,
             "team": self.team,
+        }
+
+    def _targets_status(self) -> dict[str, Any]:
+        """With several targets, the status's account of each (``targets``) and of every declaration."""
+        if self.params.targets == 1:
+            return {}
+        found_cells = {d.target: d.cell for d in self.judged if d.target is not None}
+        cells = self.mission.targets
+        return {
+            "targets": [
+                {
+                    "cell": list(found_cells.get(k, cells[k])),
+                    "found_time": None if found is None else found[0],
+                    "found_by": None if found is None else found[1],
+                }
+                for k, found in enumerate(self.found)
+            ],
+            "declarations": [
+                {"time": d.time, "drone": d.drone, "cell": list(d.cell), "target": d.target, "within_one": d.within_one}
+                for d in self.judged
+            ],
+            "false_declarations": sum(d.target is None for d in self.judged),
+            "repeated_declarations": self.repeated,
         }
 
 
@@ -435,6 +574,10 @@ def world_command(args: argparse.Namespace) -> int:
         return 2
     with admitted(key, args.mission, conf):  # nobody without the key opens a session with the world
         status = run_world(service, conf, args.mission, key)
+    tracks = service.tracks()
+    if tracks is not None:
+        # printed only: a long track would make the status too big to put
+        status["target_tracks"] = tracks
     print(json.dumps(status), flush=True)
     return 0
 
@@ -485,6 +628,7 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         live: set[int] = set()
         seen: set[int] = set()
         judge_by: float | None = None
+        forced = False  # a declaration was judged before every drone's clock had passed it (the grace was over)
         status: dict[str, Any] | None = None
         # scan and sync queries not granted yet, by drone, oldest first: (start, end, what, request, query)
         held: list[collections.deque[tuple[float, float, str, dict[str, Any], zenoh.Query]]] = [
@@ -575,12 +719,22 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
                 if token_of is not None:
                     (live.add if sample.kind == zenoh.SampleKind.PUT else live.discard)(token_of)
                     seen.add(token_of)
-            if service.declarations and judge_by is None:
+            if judge_by is None and service.pending():
                 judge_by = time.monotonic() + JUDGE_GRACE
             # every drone that joined has gone: nobody is left to declare
             gone = bool(seen) and not live
-            force = gone or (judge_by is not None and time.monotonic() > judge_by)
-            status = service.outcome(live, seen, force, {i: queue[0][1] for i, queue in enumerate(held) if queue})
+            overdue = judge_by is not None and time.monotonic() > judge_by
+            forced = forced or overdue
+            judged = len(service.judged)
+            steps_held = {i: queue[0][1] for i, queue in enumerate(held) if queue}
+            status = service.outcome(live, seen, gone, steps_held, overdue)
+            if len(service.judged) > judged:
+                judge_by = None  # the grace of the next declaration runs from now
+            for notice in service.notices:
+                busy = True
+                sealed_notice = notice.sealed(mission, service.run_key)
+                session.put(world_key(mission, NOTICE), sealed_notice, congestion_control=CONTROL_CONGESTION)
+            service.notices.clear()
             if not busy:
                 time.sleep(0.0005)
         for queue in held:
@@ -591,7 +745,7 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
             with query:
                 pass
         arrivals = sum(sum(intake.rejected.values()) + intake.overflowed for intake in intakes)
-        status.update(forced=force, mission=mission, kind="status", rejected=status["rejected"] + arrivals)
+        status.update(forced=forced or gone, mission=mission, kind="status", rejected=status["rejected"] + arrivals)
         # put a few times: a flood of forged statuses on the key cannot push every copy out of a drone's queue
         sealed = seal(status, service.run_key)
         for _ in range(STATUS_COPIES):
@@ -600,6 +754,15 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
         # the put is asynchronous: give it time to leave before the session closes
         time.sleep(0.2)
     return status
+
+
+def _walk_cells(walk: TargetWalk, times: FloatArray) -> IntArray:
+    """``walk``'s cells at ``times`` (ascending), ``(len(times), 2)``: it is advanced to those not before its
+    latest sample; one before it (a drone whose clock is behind the one that scanned last: the world serves
+    the scans as they come, not in time order) sees the latest sample not after it."""
+    later = int(np.searchsorted(times, walk.time))
+    cells = np.array([walk.cell_at(t) for t in times[:later].tolist()], dtype=np.int64).reshape(-1, 2)
+    return np.concatenate([cells, walk.advance(times[later:])]) if later < times.size else cells
 
 
 def _is_challenge(value: Any) -> bool:

@@ -121,6 +121,18 @@ CASES: list[Case] = [
     case("scaling-modes-unknown", "scaling --modes fusion nope", "--modes"),
     case("scaling-runs-0", "scaling --runs 0", "--runs"),
     case("scaling-out-a-file", "scaling --out {d}/plain.txt", "--out"),
+    # study
+    case("study-d-negative", "study --D 0 -0.1", "--D"),
+    case("study-counts-0", "study --counts 1 0", "--counts"),
+    case("study-team-1", "study --team 1", "--team"),
+    case("study-filter-unknown", "study --filters static psychic", "--filters"),
+    case("study-experiment-unknown", "study --experiments weather", "--experiments"),
+    case("study-out-a-file", "study --runs 2 --out {d}/plain.txt", "--out"),
+    case("study-counts-too-many", "study --b 3 --a 1 --counts 10", "--counts"),
+    # several targets
+    case("mc-targets-0", "mc --targets 0", "--targets"),
+    case("mc-targets-repeated-cells", "mc --targets 2 --target 3,4;3,4", "--target"),
+    case("mc-filter-step-negative", "mc --filter-step -1", "--filter-step"),
     # world
     case("world-no-key", "world", "--key-file"),
     case("world-key-file-missing", "world --key-file {d}/missing.key", "--key-file"),

@@ -506,7 +506,7 @@ def test_every_documented_key_is_the_implementations() -> None:
     made = {drone_key(7, 2, channel) for channel in (*CHANNELS, KEYFRAME)}
     made |= {control_key(7, 2, what) for what in CONTROLS} | {alive_key(7, 2)}
     made |= {world_key(7, what, 2) for what in ("start", "scan", "sync")}
-    made |= {world_key(7, "status"), world_key(7, "alive"), world_key(7, "run")}
+    made |= {world_key(7, "status"), world_key(7, "alive"), world_key(7, "run"), world_key(7, "declared")}
     assert {key.replace("<M>", "7").replace("<id>", "2") for key in keys} == made
     for key in made:
         if "/world/" not in key:
