@@ -154,6 +154,41 @@ def _drawable_cell(value: Any, b: int) -> Cell | None:
         return None
 
 
+def _drawable_track(value: Any, b: int) -> tuple[list[float], list[float]] | None:
+    """A status's target track ``[[t, x, y], ...]`` as its x and y, or None if it is not one of the ``b x b``
+    grid (a damaged status's track is not drawn)."""
+    if not isinstance(value, list) or not value:
+        return None
+    xs, ys = [], []
+    for point in value:
+        if not isinstance(point, list) or len(point) != 3:
+            return None
+        try:
+            x, y = _finite(point[1], "x"), _finite(point[2], "y")
+        except ValueError:
+            return None
+        if not (-0.5 <= x <= b - 0.5 and -0.5 <= y <= b - 0.5):
+            return None
+        xs.append(x)
+        ys.append(y)
+    return xs, ys
+
+
+def _status_targets(status: dict[str, Any], b: int) -> list[tuple[Cell, bool]]:
+    """The drawable targets of a status, each with whether it was found: every one of ``targets`` with
+    several, else the one ``target``."""
+    several = status.get("targets")
+    if not isinstance(several, list):
+        target = _drawable_cell(status.get("target"), b)
+        return [] if target is None else [(target, bool(status.get("correct")))]
+    out = []
+    for entry in several:
+        cell = _drawable_cell(entry.get("cell"), b) if isinstance(entry, dict) else None
+        if cell is not None:
+            out.append((cell, entry.get("found_time") is not None))
+    return out
+
+
 def cell_of(value: Any, b: int) -> Cell:
     """``(x, y)`` of a recording's cell ``value``, or ValueError (TypeError) if it is not one of the grid."""
     x, y = (operator.index(v) for v in value)  # a damaged recording's 5.5 or "5" is not a cell
@@ -294,6 +329,11 @@ def format_outcome(status: dict[str, Any]) -> str:
     when = status.get("search_time")
     with contextlib.suppress(ValueError):  # a damaged recording's time may be no number
         when = f"{_finite(when, 'search_time'):.1f}"
+    targets = status.get("targets")
+    if isinstance(targets, list):
+        found = sum(1 for t in targets if isinstance(t, dict) and t.get("found_time") is not None)
+        share = f"all {len(targets)}" if found == len(targets) else f"{found} of {len(targets)}"
+        return f"outcome: {share} targets found by t = {when}; {status.get('false_declarations')} false declaration(s)"
     if not status.get("found"):
         return f"outcome: not found by t = {when}; target {status.get('target')}"
     verdict = "correct" if status.get("correct") else ("within one cell" if status.get("within_one") else "wrong")
@@ -336,15 +376,39 @@ class MapDrawing:
             here.set_data([cells[-1][0]] if cells else [], [cells[-1][1]] if cells else [])
             goal.set_data(*(([state.intent[0][0]], [state.intent[0][1]]) if state.intent else ([], [])))
         if view.status is not None and not self.marks:
-            target = _drawable_cell(view.status.get("target"), view.b)
-            declared = _drawable_cell(view.status.get("declared_cell"), view.b)
-            if target is not None:
-                self.marks += self.ax.plot(*target, "*", color="tab:red", ms=14, mec="white", label="target")
-            if declared is not None:
-                self.marks += self.ax.plot(*declared, "s", mfc="none", mec="tab:orange", ms=12, mew=2, label="declared")
+            self._draw_outcome(view.status, view.b)
             self._legend()
         cell, p = view.max_probability()
         self.ax.set_title(f"t = {view.mission_time():.1f}   max P {p:.3f} at {cell}", fontsize=9)
+
+    def _draw_outcome(self, status: dict[str, Any], b: int) -> None:
+        """The targets (their tracks when they moved; found ones green with several) and the declared cells."""
+        labels: set[str] = set()
+
+        def once(label: str) -> str | None:  # one legend entry per kind
+            if label in labels:
+                return None
+            labels.add(label)
+            return label
+
+        tracks = status.get("target_tracks")
+        for track in tracks if isinstance(tracks, list) else []:
+            drawn = _drawable_track(track, b)
+            if drawn is not None:
+                self.marks += self.ax.plot(*drawn, "--", color="tab:red", lw=1.0, alpha=0.8, label=once("target track"))
+        several = isinstance(status.get("targets"), list)
+        for target, found in _status_targets(status, b):
+            color, label = ("tab:green", "target found") if several and found else ("tab:red", "target")
+            self.marks += self.ax.plot(*target, "*", color=color, ms=14, mec="white", label=once(label))
+        declarations = status.get("declarations")
+        if isinstance(declarations, list):
+            declared = [_drawable_cell(d.get("cell"), b) for d in declarations if isinstance(d, dict)]
+        else:
+            declared = [_drawable_cell(status.get("declared_cell"), b)]
+        for cell in declared:
+            if cell is not None:
+                style = {"mfc": "none", "mec": "tab:orange", "ms": 12, "mew": 2}
+                self.marks += self.ax.plot(*cell, "s", **style, label=once("declared"))
 
 
 @dataclass(frozen=True)

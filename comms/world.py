@@ -84,7 +84,8 @@ JUDGE_GRACE: Final = 10.0
 """Wall seconds the world waits at most, after a declaration arrived, for slower drones' clocks to pass it
 (a live drone's clock does pass it, with its next scan query: the wait only guards against a stuck drone)."""
 TRACK_POINTS: Final = 1000
-"""Most points of a moving target's track in the world's printed outcome (a long track is thinned)."""
+"""Most points of the moving targets' tracks, all together, in the outcome (longer tracks are thinned): about
+40 kB of the sealed status, far below :data:`~comms.protocol.MAX_SEALED`."""
 
 
 @dataclass
@@ -445,13 +446,14 @@ class WorldService:
 
     def tracks(self) -> list[list[list[float]]] | None:
         """Each moving target's track, ``[time, x, y]`` points from the start (thinned to about
-        :data:`TRACK_POINTS`, the latest kept), or None when the targets are static."""
+        :data:`TRACK_POINTS` over all the targets, the latest kept), or None when the targets are static."""
         if self.mission.walks is None:
             return None
         out = []
+        points = max(2, TRACK_POINTS // len(self.mission.walks))
         for walk in self.mission.walks:
             track = walk.track
-            kept = track[:: max(1, math.ceil(len(track) / TRACK_POINTS))]
+            kept = track[:: max(1, math.ceil(len(track) / points))]
             if kept[-1] is not track[-1]:
                 kept.append(track[-1])
             out.append([list(point) for point in kept])
@@ -502,6 +504,7 @@ class WorldService:
             "declared_cell": fields.get("declared_cell"),
             "target": list(target),
             **self._targets_status(),
+            **({} if (tracks := self.tracks()) is None else {"target_tracks": tracks}),
             "drones": [
                 dict(
                     view.report,
@@ -574,10 +577,6 @@ def world_command(args: argparse.Namespace) -> int:
         return 2
     with admitted(key, args.mission, conf):  # nobody without the key opens a session with the world
         status = run_world(service, conf, args.mission, key)
-    tracks = service.tracks()
-    if tracks is not None:
-        # printed only: a long track would make the status too big to put
-        status["target_tracks"] = tracks
     print(json.dumps(status), flush=True)
     return 0
 
