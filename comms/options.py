@@ -28,10 +28,10 @@ from swarm.options import (
     add_param_options,
     add_policy_options,
     cell,
-    check_cell,
     check_input_file,
     check_memory,
     check_policy,
+    check_targets,
     estimate_memory,
     integer,
     params_from_args,
@@ -50,20 +50,6 @@ MAX_TEAM: Final = 1000
 def _target_cells(text: str) -> tuple[Cell, ...]:
     """``--target``'s converter: ``X,Y``, or ``--targets`` cells ``X,Y;X,Y;...``."""
     return tuple(cell(part) for part in text.split(";"))
-
-
-def check_targets(cells: Sequence[Cell] | None, params: SearchParams) -> None:
-    """ValueError naming ``--target`` unless ``cells`` is None (drawn) or ``--targets`` distinct cells of the
-    grid."""
-    if cells is None:
-        return
-    for target in cells:
-        check_cell("--target", target, params)
-    if len(cells) != params.targets or len(set(cells)) != len(cells):
-        raise ValueError(
-            f"--target: {len(cells)} cells, {len(set(cells))} distinct: give --targets={params.targets} distinct "
-            "cells X,Y;X,Y;..."
-        )
 
 
 def add_mission_arguments(parser: argparse.ArgumentParser) -> None:

@@ -29,11 +29,11 @@ from swarm.options import (
     SEED,
     add_param_options,
     add_policy_options,
-    check_cell,
     check_memory,
     check_output_dir,
     check_plot_file,
     check_policy,
+    check_targets,
     estimate_memory,
     one_line,
     params_from_args,
@@ -70,20 +70,6 @@ def scenario_target(args: argparse.Namespace, params: SearchParams) -> Targets:
     if params.targets > 1 and value is PAPER_TARGET:
         return None
     return value
-
-
-def check_targets(value: Targets, params: SearchParams) -> None:
-    """ValueError naming ``--target`` unless ``value`` is None or ``--targets`` distinct cells of the grid."""
-    if value is None:
-        return
-    cells = [value] if isinstance(value[0], int) else list(value)
-    for cell in cells:
-        check_cell("--target", cell, params)
-    if len(cells) != params.targets or len(set(cells)) != len(cells):
-        raise ValueError(
-            f"--target: {len(cells)} cells, {len(set(cells))} distinct: give --targets={params.targets} distinct "
-            "cells X,Y;X,Y;... or random"
-        )
 
 
 def _add_scenario_options(parser: argparse.ArgumentParser) -> None:

@@ -163,6 +163,21 @@ DRIFT_OPTIONS: Final = {
 """``--target-drift VX,VY`` and ``--filter-drift VX,VY``: the two fields of a drift in one option."""
 
 
+def check_targets(value: tuple[int, int] | Sequence[tuple[int, int]] | None, params: SearchParams) -> None:
+    """ValueError naming ``--target`` unless ``value`` is None (drawn), one cell with one target, or
+    ``--targets`` distinct cells of the grid."""
+    if value is None:
+        return
+    cells = [value] if isinstance(value[0], int) else list(value)
+    for cell in cells:
+        check_cell("--target", cell, params)  # type: ignore[arg-type]
+    if len(cells) != params.targets or len(set(cells)) != len(cells):
+        raise ValueError(
+            f"--target: {len(cells)} cells, {len(set(cells))} distinct: give --targets={params.targets} distinct "
+            "cells X,Y;X,Y;..."
+        )
+
+
 def check_cell(option: str, value: tuple[int, int] | None, params: SearchParams) -> None:
     """ValueError naming ``option`` unless ``value`` (None: drawn) is a cell of the ``b x b`` grid."""
     if value is None:
