@@ -30,7 +30,8 @@ from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.world import Mission
 
-pytestmark = pytest.mark.zenoh
+# whole missions as processes: the slow tier, as the other process tests
+pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
 """Every test here starts processes that open real Zenoh sessions on 127.0.0.1."""
 
 ROOT = Path(__file__).resolve().parent.parent
