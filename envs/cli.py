@@ -118,18 +118,24 @@ def swarm_comm(args: argparse.Namespace) -> CommModel | None:
     return CommModel(**{**base.__dict__, **overrides})
 
 
-def check_swarm_mc(args: argparse.Namespace) -> None:
-    """``swarm-mc``'s checks before any work (the mode and the links first); ValueError naming the option."""
-    swarm_comm(args)
+def _check_team_search(args: argparse.Namespace, drones: int, rows: int) -> None:
+    """The checks every command that runs teams through the environment makes: :func:`swarm.cli.check_search`
+    for ``drones`` drones with ``rows`` rows held, and the executor's options."""
     check_search(
         args,
-        drones=args.drones,
+        drones=drones,
         maps=ENVIRONMENT_MAPS,
         processes=worker_processes(args, args.runs),
-        runs=args.runs,
+        runs=rows,
         team=True,
     )
     check_executor_options(args)
+
+
+def check_swarm_mc(args: argparse.Namespace) -> None:
+    """``swarm-mc``'s checks before any work (the mode and the links first); ValueError naming the option."""
+    swarm_comm(args)
+    _check_team_search(args, args.drones, args.runs)
 
 
 def swarm_mc_command(args: argparse.Namespace) -> int:
@@ -190,15 +196,8 @@ def _scaling_modes(args: argparse.Namespace) -> tuple[str, ...]:
 def check_scaling(args: argparse.Namespace) -> None:
     """``scaling``'s checks before any work (the modes first); ValueError naming the option."""
     modes = _scaling_modes(args)
-    check_search(
-        args,
-        drones=max(args.drones),
-        maps=ENVIRONMENT_MAPS,
-        processes=worker_processes(args, args.runs),
-        runs=args.runs * len(args.drones) * len(modes),  # every point's rows are held
-        team=True,
-    )
-    check_executor_options(args)
+    # every point's rows are held
+    _check_team_search(args, max(args.drones), args.runs * len(args.drones) * len(modes))
 
 
 def scaling_command(args: argparse.Namespace) -> int:
@@ -258,24 +257,13 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_study(args: argparse.Namespace) -> None:
-    """``study``'s checks before any work: every point's parameters, the team's memory; ValueError naming the
-    option."""
+    """``study``'s checks before any work (``--D`` is checked by its converter): the numbers of targets, the
+    team's memory; ValueError naming the option."""
     params = params_from_args(args)
-    for d in args.d_values:
-        for factor in FILTERS.values():
-            params.with_(target_D=d, filter_D=factor * d)
     for k in args.counts:
         if k > params.C:
             raise ValueError(f"--counts: {k} targets do not fit in {params.C} cells")
-    check_search(
-        args,
-        drones=args.team,
-        maps=ENVIRONMENT_MAPS,
-        processes=worker_processes(args, args.runs),
-        runs=args.runs,
-        team=True,
-    )
-    check_executor_options(args)
+    _check_team_search(args, args.team, args.runs)
 
 
 def study_command(args: argparse.Namespace) -> int:

@@ -163,18 +163,7 @@ class Sensor:
         numbers as one scan at a time would); ``target=None`` samples a sea without a target (false
         alarms only).
         """
-        return self.sample_targets(rng, position, [] if target is None else [target], n_scans)
-
-    def sample_targets(
-        self,
-        rng: np.random.Generator | SensorStreams,
-        position: Cell,
-        targets: Sequence[Cell | IntArray],
-        n_scans: int,
-    ) -> ScanReport:
-        """Reports of ``n_scans`` consecutive scans from ``position`` in a sea with ``targets`` (each a cell or
-        an ``(n_scans, 2)`` array, as in :meth:`sample`): :meth:`draw`'s report."""
-        return self.draw(rng, position, targets, n_scans).report()
+        return self.draw(rng, position, [] if target is None else [target], n_scans).report()
 
     def draw(
         self,
@@ -183,8 +172,9 @@ class Sensor:
         targets: Sequence[Cell | IntArray],
         n_scans: int,
     ) -> Draws:
-        """What ``n_scans`` scans from ``position`` detect, by source: false alarms and each target's
-        detections (:class:`Draws`; its :meth:`~Draws.report` is what the drone receives).
+        """What ``n_scans`` scans from ``position`` in a sea with ``targets`` (each a cell or an ``(n_scans, 2)``
+        array, as in :meth:`sample`) detect, by source: false alarms and each target's detections
+        (:class:`Draws`; its :meth:`~Draws.report` is what the drone receives).
 
         Each target is detected independently with its own ``Pd(r)`` (eq. 1) and noise. The uniforms and
         normals are drawn scan by scan, target by target within a scan, so that a batch draws what its

@@ -32,10 +32,10 @@ def test_one_target_draws_what_the_single_target_sensor_draws():
     sensor = Sensor(SearchParams())
     for n in (1, 7, 30):
         single = sensor.sample(_streams(), (40, 40), (42, 45), n)
-        listed = sensor.sample_targets(_streams(), (40, 40), [(42, 45)], n)
+        listed = sensor.draw(_streams(), (40, 40), [(42, 45)], n).report()
         assert np.array_equal(single.scan, listed.scan) and np.array_equal(single.cells, listed.cells)
     empty = sensor.sample(_streams(), (40, 40), None, 30)
-    none = sensor.sample_targets(_streams(), (40, 40), [], 30)
+    none = sensor.draw(_streams(), (40, 40), [], 30).report()
     assert np.array_equal(empty.cells, none.cells)
 
 
@@ -43,7 +43,7 @@ def test_each_target_is_detected_independently_at_its_own_range():
     # no false alarms, no noise: every report is a target's own cell
     params = SearchParams(lam=0.0, sigma_r=0.0, sigma_phi=0.0)
     near, far = (50, 51), (50, 56)
-    report = Sensor(params).sample_targets(_streams(3), (50, 50), [near, far], 2000)
+    report = Sensor(params).draw(_streams(3), (50, 50), [near, far], 2000).report()
     cells = {tuple(c) for c in report.cells.tolist()}
     assert cells == {near, far}
     rate = {
