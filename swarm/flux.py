@@ -57,6 +57,7 @@ import numpy as np
 
 from swarm.actions import Fly, scans_that_fit, travel_time
 from swarm.arrays import FloatArray
+from swarm.gain import gain_resolution
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import ProbabilityMap
@@ -126,17 +127,6 @@ class _Curve:
         # Σ h(q) - P h(Pd) - (1-P) h(Pfa) in nats, as swarm.gain.expected_gain (mutual information)
         neg = float(q @ np.log(q) + not_q @ np.log(not_q) + p @ self._h_slope) + self._h_pfa_sum
         return neg / self._scale
-
-
-def gain_resolution(threat_map: ProbabilityMap) -> float:
-    """The rounding of eq. (4) (bits per cell): below it a scan's gain is indistinguishable from none.
-
-    Eq. (4) sums ``K`` cell terms of at most a few nats each (the gain window's offsets) in double
-    precision; ``8 K ε / C`` bounds the error of that sum with room to spare. A scan that cannot deliver
-    more than this is no reason to stay (a sea with nothing left to learn would otherwise hold the drone).
-    """
-    offsets = threat_map.model.gain_flat_offsets.size
-    return 8.0 * offsets * float(np.finfo(np.float64).eps) / threat_map.params.C
 
 
 def best_phase(threat_map: ProbabilityMap, cell: Cell, travel: float, tau0: float, max_scans: int) -> tuple[int, float]:

@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from swarm.arrays import FloatArray, IntArray
+from swarm.kernels import compiled
 from swarm.threatmap import ProbabilityMap
 
 _LN2 = math.log(2.0)
@@ -54,18 +55,57 @@ def expected_gain(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> FloatArra
     pad = threat_map.pad
     padded = threat_map.padded_probabilities
     centres = (cells[:, 0] + pad) * padded.shape[1] + (cells[:, 1] + pad)
-    index, p, q, not_q, log = _workspace(len(cells), model.gain_flat_offsets.size)
+    if compiled is not None:
+        runs = model.gain_runs
+        neg_gain = np.empty(len(cells))
+        compiled.gain_sums(
+            padded.ravel(), centres, runs.start, runs.lane, runs.length, runs.pfa, runs.slope, runs.h_slope, neg_gain
+        )
+    else:
+        neg_gain = _window_sums(threat_map, centres)
+    neg_gain += model.gain_h_pfa_sum
+    return neg_gain / (-_LN2 * threat_map.params.C)
+
+
+def gain_resolution(threat_map: ProbabilityMap) -> float:
+    """The rounding of eq. (4) (bits per cell): below it a scan's gain is indistinguishable from none.
+
+    Eq. (4) sums ``K`` cell terms of at most a few nats each (the gain window's offsets) in double
+    precision; ``8 K ε / C`` bounds the error of that sum with room to spare. A scan that cannot deliver
+    more than this is no reason to stay (a sea with nothing left to learn would otherwise hold the drone).
+    """
+    offsets = threat_map.model.gain_flat_offsets.size
+    return 8.0 * offsets * float(np.finfo(np.float64).eps) / threat_map.params.C
+
+
+def best_candidate(gains: npt.ArrayLike, resolution: float) -> int:
+    """The index of the highest gain, where gains within ``resolution`` (:func:`gain_resolution`) of it
+    are a tie that the first candidate wins.
+
+    Ties are real: two candidates whose windows mirror each other on an untouched map have the same gain,
+    and which of them a sum's rounding favours depends on the order it adds the cells in (NumPy's and the
+    compiled kernel's differ). Taking the first of the tied keeps the choice the same in every
+    implementation, as ``argmax`` does for exact ties.
+    """
+    values = np.asarray(gains, dtype=np.float64)
+    return int(np.argmax(values >= values.max() - resolution))
+
+
+def _window_sums(threat_map: ProbabilityMap, centres: IntArray) -> FloatArray:
+    """``Σ q ln q + (1-q) ln(1-q) + P (h(Pd) - h(Pfa))`` over each centre's gain window, in NumPy (the
+    specification of ``swarm/_kernels.c``'s ``gain_sums``)."""
+    model = threat_map.model
+    index, p, q, not_q, log = _workspace(len(centres), model.gain_flat_offsets.size)
     np.add(centres[:, None], model.gain_flat_offsets[None, :], out=index)
-    np.take(padded.ravel(), index, out=p)
+    np.take(threat_map.padded_probabilities.ravel(), index, out=p)
     np.multiply(p, model.gain_pd_minus_pfa, out=q)
     q += model.gain_pfa
     np.subtract(1.0, q, out=not_q)
     # log(1-q) rather than log1p(-q): 3x faster, and its absolute error (1e-16) is what counts
     # in a sum of per-cell entropies.
     np.log(q, out=log)
-    neg_gain: FloatArray = np.vecdot(q, log)  # a generalised ufunc: numpy's stubs leave its result untyped
+    sums: FloatArray = np.vecdot(q, log)  # a generalised ufunc: numpy's stubs leave its result untyped
     np.log(not_q, out=log)
-    neg_gain += np.vecdot(not_q, log)
-    neg_gain += np.vecdot(p, model.gain_h_pd_minus_pfa)
-    neg_gain += model.gain_h_pfa_sum
-    return neg_gain / (-_LN2 * threat_map.params.C)
+    sums += np.vecdot(not_q, log)
+    sums += np.vecdot(p, model.gain_h_pd_minus_pfa)
+    return sums

@@ -16,7 +16,7 @@ import numpy as np
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.arrays import FloatArray, IntArray
 from swarm.flux import flux_decision
-from swarm.gain import expected_gain
+from swarm.gain import best_candidate, expected_gain, gain_resolution
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import BeliefMap, ProbabilityMap
@@ -141,7 +141,7 @@ class _Intermittent(abc.ABC):
         options = self._held[1]
         belief = self._scoring_map(obs)
         gains = expected_gain(belief, np.concatenate([np.asarray(obs.position, dtype=np.int64)[None, :], options]))
-        best = options[int(np.argmax(gains[1:]))]
+        best = options[best_candidate(gains[1:], gain_resolution(belief))]
         destination = (int(best[0]), int(best[1]))
         decision = flux_decision(belief, obs.position, destination, obs.time, self.params, stay_gain=float(gains[0]))
         if decision.stay:
@@ -252,8 +252,8 @@ class IntermittentInfotaxis(_Intermittent):
 
     def _relocate(self, obs: Observation) -> Action:
         cands = self._options(obs)
-        gains = expected_gain(self._scoring_map(obs), cands)
-        best = cands[int(np.argmax(gains))]
+        scoring = self._scoring_map(obs)
+        best = cands[best_candidate(expected_gain(scoring, cands), gain_resolution(scoring))]
         return Fly((int(best[0]), int(best[1])))
 
     def _options(self, obs: Observation) -> IntArray:
@@ -408,7 +408,7 @@ class Infotaxis:
             return Scan(1)
         cands = self._steps + np.asarray(obs.position)
         cands = cands[np.all((cands >= 0) & (cands < self.params.b), axis=1)]
-        best = cands[int(np.argmax(expected_gain(obs.threat_map, cands)))]
+        best = cands[best_candidate(expected_gain(obs.threat_map, cands), gain_resolution(obs.threat_map))]
         cell = (int(best[0]), int(best[1]))
         return Scan(1) if cell == obs.position else SurfaceMove(cell)
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.arrays import BoolArray, FloatArray
+from swarm.gain import best_candidate
 from swarm.params import SearchParams
 from swarm.policies import exponential_lengths, jump_candidates
 from swarm.sensor import Cell, Sensor, SensorStreams
@@ -99,7 +100,8 @@ def reference_run(params: SearchParams, seed: int, target: Cell) -> ReferenceRes
             continue
         cands = jump_candidates(policy_rng, params, position, exponential_lengths(params), params.A)
         gains = [literal_gain(params, p, (int(c[0]), int(c[1]))) for c in cands]
-        best = cands[int(np.argmax(gains))]
+        # a tie within the rounding of a sum over the b² cells goes to the first candidate, as in the policy
+        best = cands[best_candidate(gains, 8.0 * params.b**2 * float(np.finfo(np.float64).eps) / params.C)]
         now += params.R0 * math.dist(position, best) / params.V0
         if now > params.t_max:
             return ReferenceResult(params.t_max, False, None, scans, flights)

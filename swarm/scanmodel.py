@@ -46,6 +46,40 @@ def log_likelihood_ratios(params: SearchParams, offsets: IntArray) -> tuple[Floa
 
 
 @dataclass(frozen=True, eq=False)
+class GainRuns:
+    """The gain window as runs of consecutive cells of the padded map, for the compiled kernel.
+
+    Run ``r`` starts at flat offset ``start[r]`` from the candidate and holds ``length[r]`` cells; its
+    coefficients start at ``lane[r]`` in :attr:`pfa`, :attr:`slope` and :attr:`h_slope`, padded to a
+    multiple of four lanes with ``(1, 0, 0)``, which add exactly nothing to eq. (4)'s sum.
+    """
+
+    start: IntArray
+    lane: IntArray
+    length: IntArray
+    pfa: FloatArray
+    slope: FloatArray
+    h_slope: FloatArray
+
+
+def gain_runs(flat_offsets: IntArray, pfa: FloatArray, slope: FloatArray, h_slope: FloatArray) -> GainRuns:
+    """Split ``flat_offsets`` (ascending) into runs of consecutive cells and pad each run's coefficients."""
+    breaks = np.flatnonzero(np.diff(flat_offsets) != 1) + 1
+    first = np.concatenate([[0], breaks])
+    length = np.diff(np.concatenate([first, [flat_offsets.size]]))
+    padded_length = -(-length // 4) * 4
+    lane = np.concatenate([[0], np.cumsum(padded_length)[:-1]])
+    # where each window cell's coefficients go among the padded lanes
+    slot = np.repeat(lane - first, length) + np.arange(flat_offsets.size)
+    packed = []
+    for values, pad in ((pfa, 1.0), (slope, 0.0), (h_slope, 0.0)):
+        out = np.full(int(padded_length.sum()), pad)
+        out[slot] = values
+        packed.append(out)
+    return GainRuns(flat_offsets[first], lane, length, *packed)
+
+
+@dataclass(frozen=True, eq=False)
 class ScanModel:
     """Precomputed kernels of one scan for a parameter set; build with :func:`scan_model`."""
 
@@ -70,6 +104,8 @@ class ScanModel:
     """``h(Pd) - h(Pfa)`` in nats at each gain offset."""
     gain_h_pfa_sum: float
     """``Σ h(Pfa)`` over the gain offsets, in nats."""
+    gain_runs: GainRuns
+    """The gain offsets and coefficients as the compiled kernel reads them."""
 
     def detection_llr(self, offsets: IntArray) -> FloatArray:
         """What a detection at each of ``offsets`` adds beyond the window's miss term."""
@@ -106,6 +142,7 @@ def scan_model(params: SearchParams) -> ScanModel:
     g_pd, g_pfa = filter_probabilities(params, g_offsets)
     h_pd, h_pfa = binary_entropy_nats(g_pd), binary_entropy_nats(g_pfa)
     stride = params.b + 2 * g_reach
+    flat = g_offsets[:, 0] * stride + g_offsets[:, 1]
     model = ScanModel(
         params=params,
         update_reach=w,
@@ -113,14 +150,15 @@ def scan_model(params: SearchParams) -> ScanModel:
         hit_kernel=hit - miss,
         gain_reach=g_reach,
         gain_offsets=g_offsets,
-        gain_flat_offsets=g_offsets[:, 0] * stride + g_offsets[:, 1],
+        gain_flat_offsets=flat,
         gain_pfa=g_pfa,
         gain_pd_minus_pfa=g_pd - g_pfa,
         gain_h_pd_minus_pfa=h_pd - h_pfa,
         gain_h_pfa_sum=float(h_pfa.sum()),
+        gain_runs=gain_runs(flat, g_pfa, g_pd - g_pfa, h_pd - h_pfa),
     )
     # every map of these parameters shares the (cached) model: its kernels are read-only
-    for value in vars(model).values():
+    for value in [*vars(model).values(), *vars(model.gain_runs).values()]:
         if isinstance(value, np.ndarray):
             value.setflags(write=False)
     return model

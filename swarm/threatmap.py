@@ -24,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from swarm.arrays import FloatArray, IntArray
+from swarm.kernels import compiled
 from swarm.params import SearchParams
 from swarm.scanmodel import ScanModel, scan_model
 from swarm.sensor import NO_CELLS, Cell, ScanReport
@@ -50,8 +51,12 @@ def probability(logodds: FloatArray, out: FloatArray | None = None) -> FloatArra
 
     ``-ℓ`` is capped at 700 so that ``exp`` cannot overflow (``P`` is then below 1e-304
     anyway); ``exp`` of large positive arguments, unlike ``exp(ℓ)`` of large negative ones,
-    never lands in numpy's slow denormal path.
+    never lands in numpy's slow denormal path. A 2D ``out`` is written by the compiled kernel when there
+    is one (:mod:`swarm.kernels`).
     """
+    if out is not None and compiled is not None and out.ndim == 2:
+        compiled.logistic(logodds, out)
+        return out
     e = np.negative(logodds)
     np.minimum(e, 700.0, out=e)
     np.exp(e, out=e)

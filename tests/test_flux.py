@@ -10,8 +10,8 @@ import pytest
 from comms.bus import CommModel
 from envs import ThreatSearchEnv, rollout
 from swarm.actions import Fly, Observation, Scan, travel_time
-from swarm.flux import best_phase, flux_decision, gain_resolution, phase_gains
-from swarm.gain import expected_gain
+from swarm.flux import best_phase, flux_decision, phase_gains
+from swarm.gain import expected_gain, gain_resolution
 from swarm.params import PHASE_LENGTHS, SearchParams
 from swarm.policies import exponential_lengths, jump_candidates, make_policy
 from swarm.reference import literal_gain, literal_update

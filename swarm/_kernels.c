@@ -1,0 +1,288 @@
+/* The compiled hot paths of swarm-search: eq. (4)'s sum over the gain window, and the logistic of a window.
+ *
+ * Why C: the expected gain needs two logarithms per cell, and NumPy's float64 log is the C library's
+ * scalar one (about 9 ns a call on the 2-core machines this project is measured on; NumPy vectorises it
+ * only with AVX-512). Here log and exp are written as branch-free polynomials over four lanes, which the
+ * compiler maps to AVX2 (or to SSE2 pairs), so a cell costs about a nanosecond.
+ *
+ * Exactness: log is the fdlibm/musl algorithm (error below 1 ulp), exp the fdlibm one; -ffp-contract=off
+ * keeps every clone (AVX2 or baseline) rounding alike, and the sums run in a fixed order, so a result does
+ * not depend on the machine's vector unit. The NumPy path in swarm/gain.py is the specification; the
+ * tests compare the two on random maps.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+#include <string.h>
+
+typedef double v4d __attribute__((vector_size(32)));
+typedef uint64_t v4u __attribute__((vector_size(32)));
+typedef int64_t v4i __attribute__((vector_size(32)));
+
+#define SPLAT(x) ((v4d){(x), (x), (x), (x)})
+#define USPLAT(x) ((v4u){(x), (x), (x), (x)})
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define CLONES
+#endif
+
+/* log(x) for positive x: lanes with x = 0 give a finite value near -709, which a zero weight cancels. */
+static inline __attribute__((always_inline)) v4d log4(v4d x) {
+    const double ln2_hi = 6.93147180369123816490e-01, ln2_lo = 1.90821492927058770002e-10;
+    const double lg1 = 6.666666666666735130e-01, lg2 = 3.999999999940941908e-01;
+    const double lg3 = 2.857142874366239149e-01, lg4 = 2.222219843214978396e-01;
+    const double lg5 = 1.818357216161805012e-01, lg6 = 1.531383769920937332e-01;
+    const double lg7 = 1.479819860511658591e-01;
+    v4u bits = (v4u)x;
+    /* reduce x to 2^k (1 + f) with 1 + f in [sqrt(2)/2, sqrt(2)) */
+    v4u hx = (bits >> 32) + USPLAT(0x3ff00000 - 0x3fe6a09e);
+    /* k + 1023 as a double, exactly: 2^52 + n has n in its low mantissa bits */
+    v4d dk = (v4d)((hx >> 20) | USPLAT(0x4330000000000000ULL)) - SPLAT(4503599627370496.0 + 1023.0);
+    hx = (hx & USPLAT(0x000fffff)) + USPLAT(0x3fe6a09e);
+    v4d m = (v4d)((hx << 32) | (bits & USPLAT(0xffffffffULL)));
+    v4d f = m - SPLAT(1.0);
+    v4d hfsq = SPLAT(0.5) * f * f;
+    v4d s = f / (SPLAT(2.0) + f);
+    v4d z = s * s;
+    v4d w = z * z;
+    v4d t1 = w * (SPLAT(lg2) + w * (SPLAT(lg4) + w * SPLAT(lg6)));
+    v4d t2 = z * (SPLAT(lg1) + w * (SPLAT(lg3) + w * (SPLAT(lg5) + w * SPLAT(lg7))));
+    v4d r = t2 + t1;
+    return s * (hfsq + r) + dk * SPLAT(ln2_lo) - hfsq + f + dk * SPLAT(ln2_hi);
+}
+
+/* exp(x) for x in [-745, 709.7]; below -708 it returns 0, which 1/(1 + exp) cannot tell from a subnormal. */
+static inline __attribute__((always_inline)) v4d exp4(v4d x) {
+    const double ln2_hi = 6.93147180369123816490e-01, ln2_lo = 1.90821492927058770002e-10;
+    const double inv_ln2 = 1.44269504088896338700e+00;
+    const double p1 = 1.66666666666666019037e-01, p2 = -2.77777777770155933842e-03;
+    const double p3 = 6.61375632143793436117e-05, p4 = -1.65339022054652515390e-06;
+    const double p5 = 4.13813679705723846039e-08;
+    v4i tiny = (v4i)(x < SPLAT(-708.0));
+    x = (v4d)((v4i)x & ~tiny);
+    /* k = round(x / ln2) by the 1.5 * 2^52 shifter (round half to even; either neighbour is exact enough) */
+    v4d shifter = SPLAT(6755399441055744.0);
+    v4d kd = (x * SPLAT(inv_ln2) + shifter) - shifter;
+    v4d hi = x - kd * SPLAT(ln2_hi);
+    v4d lo = kd * SPLAT(ln2_lo);
+    v4d r = hi - lo;
+    v4d t = r * r;
+    v4d c = r - t * (SPLAT(p1) + t * (SPLAT(p2) + t * (SPLAT(p3) + t * (SPLAT(p4) + t * SPLAT(p5)))));
+    v4d y = SPLAT(1.0) - ((lo - (r * c) / (SPLAT(2.0) - c)) - hi);
+    /* y * 2^k, in two factors so that k = 1024 (x near 709.78) cannot overflow the exponent field */
+    v4i k = (v4i)((v4u)(kd + shifter) & USPLAT(0xfffffffffffffULL)) - (v4i){0x8000000000000LL, 0x8000000000000LL,
+                                                                              0x8000000000000LL, 0x8000000000000LL};
+    v4i half = k >> 1;
+    v4d scale_a = (v4d)((v4u)(half + (v4i){1023, 1023, 1023, 1023}) << 52);
+    v4d scale_b = (v4d)((v4u)(k - half + (v4i){1023, 1023, 1023, 1023}) << 52);
+    y = y * scale_a * scale_b;
+    return (v4d)((v4i)y & ~tiny);
+}
+
+static inline __attribute__((always_inline)) v4d load4(const double *p) {
+    v4d v;
+    memcpy(&v, p, sizeof v);
+    return v;
+}
+
+static inline __attribute__((always_inline)) void store4(double *p, v4d v) { memcpy(p, &v, sizeof v); }
+
+/* Σ over the window of q ln q + (1-q) ln(1-q) + P (h(Pd) - h(Pfa)), q = Pfa + P (Pd - Pfa), per centre.
+ *
+ * The window is a list of runs of consecutive cells; run r starts at flat offset run_start[r] from the
+ * centre, holds run_length[r] cells, and its coefficients start at run_lane[r] in pfa, slope and h_slope,
+ * padded to a multiple of four lanes with (Pfa, slope, h_slope) = (1, 0, 0): such a lane, whose P is read
+ * as 0, adds exactly 0 (1 ln 1 + 0 ln 0 with ln 0 finite here). */
+CLONES static void gain_sums(const double *padded, const int64_t *centres, Py_ssize_t n_centres,
+                             const int64_t *run_start, const int64_t *run_lane, const int64_t *run_length,
+                             Py_ssize_t n_runs, const double *pfa, const double *slope, const double *h_slope,
+                             double *out) {
+    for (Py_ssize_t c = 0; c < n_centres; c++) {
+        v4d acc = SPLAT(0.0);
+        for (Py_ssize_t r = 0; r < n_runs; r++) {
+            const double *cells = padded + centres[c] + run_start[r];
+            const int64_t lane = run_lane[r], length = run_length[r];
+            for (int64_t i = 0; i < length; i += 4) {
+                v4d p;
+                if (i + 4 <= length) {
+                    p = load4(cells + i);
+                } else {
+                    double tail[4] = {0.0, 0.0, 0.0, 0.0};
+                    memcpy(tail, cells + i, (size_t)(length - i) * sizeof(double));
+                    p = load4(tail);
+                }
+                v4d q = load4(pfa + lane + i) + p * load4(slope + lane + i);
+                v4d not_q = SPLAT(1.0) - q;
+                acc += q * log4(q) + not_q * log4(not_q) + p * load4(h_slope + lane + i);
+            }
+        }
+        out[c] = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    }
+}
+
+static inline __attribute__((always_inline)) v4d logistic4(v4d logodds) {
+    v4d e = -logodds;
+    v4i below = (v4i)(e < SPLAT(700.0));
+    e = (v4d)(((v4i)e & below) | ((v4i)SPLAT(700.0) & ~below));
+    return SPLAT(1.0) / (SPLAT(1.0) + exp4(e));
+}
+
+/* dst[i, j] = 1 / (1 + exp(min(-src[i, j], 700))): eq. (2)-(3)'s probabilities from log-odds, row by row. */
+CLONES static void logistic_rows(const double *src, Py_ssize_t src_stride, double *dst, Py_ssize_t dst_stride,
+                                 Py_ssize_t rows, Py_ssize_t columns) {
+    for (Py_ssize_t i = 0; i < rows; i++) {
+        const double *s = src + i * src_stride;
+        double *d = dst + i * dst_stride;
+        Py_ssize_t j = 0;
+        for (; j + 4 <= columns; j += 4) {
+            store4(d + j, logistic4(load4(s + j)));
+        }
+        if (j < columns) {
+            double buffer[4] = {0.0, 0.0, 0.0, 0.0};
+            memcpy(buffer, s + j, (size_t)(columns - j) * sizeof(double));
+            store4(buffer, logistic4(load4(buffer)));
+            memcpy(d + j, buffer, (size_t)(columns - j) * sizeof(double));
+        }
+    }
+}
+
+/* ---- Python bindings: buffers are checked for type, shape and bounds before any work. ---- */
+
+typedef struct {
+    Py_buffer view;
+    int held;
+} Buffer;
+
+static int get_buffer(PyObject *obj, Buffer *b, const char *name, char kind, int writable, int ndim) {
+    int flags = PyBUF_FORMAT | PyBUF_STRIDES | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &b->view, flags) < 0) {
+        return -1;
+    }
+    b->held = 1;
+    const char *format = b->view.format ? b->view.format : "B";
+    if (*format == '<' || *format == '=' || *format == '@') {
+        format++;
+    }
+    int ok_kind = kind == 'd' ? strcmp(format, "d") == 0
+                              : (strcmp(format, "q") == 0 || strcmp(format, "l") == 0) && b->view.itemsize == 8;
+    if (!ok_kind || b->view.ndim != ndim || b->view.strides[ndim - 1] != 8) {
+        PyErr_Format(PyExc_ValueError, "%s must be a %dD %s array with contiguous rows", name, ndim,
+                     kind == 'd' ? "float64" : "int64");
+        return -1;
+    }
+    if (ndim == 2 && (b->view.strides[0] % 8 != 0 || b->view.strides[0] < 0)) {
+        PyErr_Format(PyExc_ValueError, "%s must have positive row strides", name);
+        return -1;
+    }
+    return 0;
+}
+
+static void release(Buffer *buffers, int n) {
+    for (int i = 0; i < n; i++) {
+        if (buffers[i].held) {
+            PyBuffer_Release(&buffers[i].view);
+        }
+    }
+}
+
+static Py_ssize_t length_of(const Buffer *b) { return b->view.shape[0]; }
+
+PyDoc_STRVAR(gain_sums_doc,
+             "gain_sums(padded, centres, run_start, run_lane, run_length, pfa, slope, h_slope, out)\n\n"
+             "Sum over the gain window of q ln q + (1-q) ln(1-q) + P (h(Pd) - h(Pfa)) for each centre (a flat "
+             "index into the C-contiguous padded map), written to out; see swarm.scanmodel.GainRuns.");
+
+static PyObject *py_gain_sums(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    static const char *names[] = {"padded", "centres", "run_start", "run_lane", "run_length",
+                                  "pfa",    "slope",   "h_slope",   "out"};
+    static const char kinds[] = {'d', 'q', 'q', 'q', 'q', 'd', 'd', 'd', 'd'};
+    if (nargs != 9) {
+        PyErr_Format(PyExc_TypeError, "gain_sums takes 9 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buffer b[9] = {{{0}, 0}};
+    PyObject *result = NULL;
+    for (int i = 0; i < 9; i++) {
+        if (get_buffer(args[i], &b[i], names[i], kinds[i], i == 8, 1) < 0) {
+            goto done;
+        }
+    }
+    Py_ssize_t size = length_of(&b[0]), n_centres = length_of(&b[1]), n_runs = length_of(&b[2]);
+    Py_ssize_t lanes = length_of(&b[5]);
+    if (length_of(&b[3]) != n_runs || length_of(&b[4]) != n_runs || length_of(&b[6]) != lanes ||
+        length_of(&b[7]) != lanes || length_of(&b[8]) != n_centres) {
+        PyErr_SetString(PyExc_ValueError, "gain_sums: run arrays, coefficient arrays or out disagree in length");
+        goto done;
+    }
+    const int64_t *start = b[2].view.buf, *lane = b[3].view.buf, *length = b[4].view.buf;
+    int64_t lo = INT64_MAX, hi = INT64_MIN;
+    for (Py_ssize_t r = 0; r < n_runs; r++) {
+        if (length[r] < 0 || lane[r] < 0 || lane[r] + ((length[r] + 3) / 4) * 4 > lanes) {
+            PyErr_SetString(PyExc_ValueError, "gain_sums: a run's lanes fall outside the coefficient arrays");
+            goto done;
+        }
+        if (length[r] > 0) {
+            lo = start[r] < lo ? start[r] : lo;
+            hi = start[r] + length[r] > hi ? start[r] + length[r] : hi;
+        }
+    }
+    const int64_t *centres = b[1].view.buf;
+    for (Py_ssize_t c = 0; c < n_centres && lo <= hi; c++) {
+        if (centres[c] + lo < 0 || centres[c] + hi > size) {
+            PyErr_SetString(PyExc_ValueError, "gain_sums: a centre's window falls outside the padded map");
+            goto done;
+        }
+    }
+    gain_sums(b[0].view.buf, centres, n_centres, start, lane, length, n_runs, b[5].view.buf, b[6].view.buf,
+              b[7].view.buf, b[8].view.buf);
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release(b, 9);
+    return result;
+}
+
+PyDoc_STRVAR(logistic_doc,
+             "logistic(logodds, out)\n\n"
+             "out = 1 / (1 + exp(min(-logodds, 700))) for two 2D float64 arrays of one shape with contiguous "
+             "rows (views into larger maps allowed); swarm.threatmap.probability is the specification.");
+
+static PyObject *py_logistic(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "logistic takes 2 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buffer b[2] = {{{0}, 0}, {{0}, 0}};
+    PyObject *result = NULL;
+    if (get_buffer(args[0], &b[0], "logodds", 'd', 0, 2) < 0 || get_buffer(args[1], &b[1], "out", 'd', 1, 2) < 0) {
+        goto done;
+    }
+    if (b[0].view.shape[0] != b[1].view.shape[0] || b[0].view.shape[1] != b[1].view.shape[1]) {
+        PyErr_SetString(PyExc_ValueError, "logistic: logodds and out differ in shape");
+        goto done;
+    }
+    logistic_rows(b[0].view.buf, b[0].view.strides[0] / 8, b[1].view.buf, b[1].view.strides[0] / 8,
+                  b[0].view.shape[0], b[0].view.shape[1]);
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release(b, 2);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"gain_sums", (PyCFunction)(void (*)(void))py_gain_sums, METH_FASTCALL, gain_sums_doc},
+    {"logistic", (PyCFunction)(void (*)(void))py_logistic, METH_FASTCALL, logistic_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "swarm._kernels", "The compiled hot paths of swarm-search (see swarm/_kernels.c).",
+    -1, methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }

@@ -1,0 +1,176 @@
+"""The compiled kernels (swarm/_kernels.c) against their NumPy specification, and the tie rule that makes
+the choice of a candidate independent of either."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+import swarm.gain
+import swarm.threatmap
+from swarm import kernels
+from swarm.gain import _window_sums, best_candidate, expected_gain, gain_resolution
+from swarm.params import SearchParams
+from swarm.scanmodel import scan_model
+from swarm.threatmap import BeliefMap, ThreatMap, probability
+from swarm.world import PAPER_TARGET, World
+
+compiled = kernels.compiled
+needs_kernels = pytest.mark.skipif(compiled is None, reason="swarm._kernels is not built here")
+
+
+def _numpy_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(swarm.gain, "compiled", None)
+    monkeypatch.setattr(swarm.threatmap, "compiled", None)
+
+
+def test_the_kernels_are_built_where_there_is_a_c_compiler():
+    if kernels.compiled is None and (shutil.which("cc") or shutil.which("gcc")):
+        assert os.environ.get("SWARM_SEARCH_KERNELS", "").lower() == "numpy", "pip built no swarm._kernels"
+
+
+def _random_map(params: SearchParams, seed: int) -> ThreatMap:
+    tm = ThreatMap(params)
+    rng = np.random.default_rng(seed)
+    # every regime at once: cleared cells (P ~ 1e-40), the prior, suspects near 1, and P exactly 0 and 1
+    tm.logodds[:] = rng.choice([-90.0, 0.0, 25.0], size=tm.logodds.shape) + rng.normal(0.0, 4.0, tm.logodds.shape)
+    probability(tm.logodds, out=tm.p)
+    tm.p[0, :5] = 0.0
+    tm.p[-1, -5:] = 1.0
+    return tm
+
+
+@needs_kernels
+@pytest.mark.parametrize(
+    "params",
+    [SearchParams(), SearchParams(a=4.0), SearchParams(b=37, a=2.0, gain_window=5.0), SearchParams(b=16, a=1.0)],
+    ids=["paper", "a4", "b37", "b16"],
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_kernel_sums_what_numpy_sums(params, seed):
+    tm = _random_map(params, seed)
+    b = params.b
+    rng = np.random.default_rng(seed + 10)
+    cells = np.concatenate([rng.integers(0, b, size=(40, 2)), [[0, 0], [0, b - 1], [b - 1, 0], [b - 1, b - 1]]])
+    centres = (cells[:, 0] + tm.pad) * tm.padded_probabilities.shape[1] + (cells[:, 1] + tm.pad)
+    expected = _window_sums(tm, centres)
+    got = np.empty(len(cells))
+    runs = tm.model.gain_runs
+    compiled.gain_sums(
+        tm.padded_probabilities.ravel(), centres, runs.start, runs.lane, runs.length, runs.pfa, runs.slope,
+        runs.h_slope, got,
+    )  # fmt: skip
+    # the two add ~K terms of up to ~1 nat in different orders: agreement to a few ulp of the sum's scale
+    scale = tm.model.gain_flat_offsets.size
+    assert np.max(np.abs(got - expected)) < 64 * scale * np.finfo(np.float64).eps
+    assert np.all(np.isfinite(got))
+
+
+def test_the_gain_runs_cover_the_window_once():
+    model = scan_model(SearchParams())
+    runs = model.gain_runs
+    cells = np.concatenate([np.arange(s, s + n) for s, n in zip(runs.start, runs.length)])
+    assert np.array_equal(cells, model.gain_flat_offsets)
+    lanes = np.concatenate([np.arange(lane, lane + n) for lane, n in zip(runs.lane, runs.length)])
+    assert np.array_equal(runs.pfa[lanes], model.gain_pfa)
+    assert np.array_equal(runs.slope[lanes], model.gain_pd_minus_pfa)
+    padding = np.setdiff1d(np.arange(runs.pfa.size), lanes)
+    # (Pfa, slope, h_slope) = (1, 0, 0): 1 ln 1 + 0 ln 0 + 0 P adds exactly nothing
+    assert np.all(runs.pfa[padding] == 1.0) and not runs.slope[padding].any() and not runs.h_slope[padding].any()
+    assert np.all(runs.lane % 4 == 0)
+
+
+@needs_kernels
+def test_the_kernel_logistic_is_numpys_to_a_few_ulp_on_views():
+    rng = np.random.default_rng(3)
+    logodds = np.concatenate([rng.uniform(-800, 800, 3000), rng.normal(0, 5, 3000), [0.0, 700.0, -700.0, 1e-300]])
+    grid = np.resize(logodds, (97, 103))
+    window = grid[5:90, 7:100]  # a view with a row stride: how the map's windows reach it
+    out_base = np.full((120, 120), -1.0)
+    out = out_base[10:95, 3:96]
+    compiled.logistic(window, out)
+    expected = 1.0 / (1.0 + np.exp(np.minimum(-window, 700.0)))
+    assert np.all(np.abs(out - expected) <= 4 * np.spacing(expected))
+    untouched = out_base.copy()
+    untouched[10:95, 3:96] = -1.0
+    assert np.all(untouched == -1.0), "the kernel wrote outside the view"
+    assert np.all((out >= 0.0) & (out <= 1.0))
+
+
+@needs_kernels
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (
+            lambda: compiled.logistic(np.zeros((3, 3), dtype=np.float32), np.zeros((3, 3))),
+            "logodds must be a 2D float64",
+        ),
+        (lambda: compiled.logistic(np.zeros((3, 3)), np.zeros((3, 4))), "differ in shape"),
+        (lambda: compiled.logistic(np.zeros(3), np.zeros(3)), "logodds must be a 2D"),
+        (lambda: compiled.logistic(np.zeros((3, 6))[:, ::2], np.zeros((3, 3))), "contiguous rows"),
+        (lambda: compiled.logistic(np.zeros((3, 3))), "takes 2 arguments"),
+    ],
+)
+def test_the_kernel_refuses_bad_arrays(call, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        call()
+
+
+@needs_kernels
+def test_the_kernel_refuses_a_window_beyond_the_map_and_a_read_only_out():
+    tm = ThreatMap(SearchParams())
+    runs = tm.model.gain_runs
+    padded = tm.padded_probabilities.ravel()
+
+    def call(centres, out):
+        compiled.gain_sums(padded, centres, runs.start, runs.lane, runs.length, runs.pfa, runs.slope, runs.h_slope, out)
+
+    with pytest.raises(ValueError, match="outside the padded map"):
+        call(np.array([padded.size - 1]), np.empty(1))
+    with pytest.raises(ValueError, match="disagree in length"):
+        call(np.array([0, 1]), np.empty(1))
+    read_only = np.empty(1)
+    read_only.setflags(write=False)
+    with pytest.raises((ValueError, BufferError, TypeError)):
+        call(np.array([padded.size // 2]), read_only)
+
+
+def test_mirrored_candidates_tie_and_the_first_wins_in_every_implementation(monkeypatch):
+    params = SearchParams()
+    p = np.random.default_rng(0).uniform(0.0, 1.0, (params.b, params.b))
+    belief = BeliefMap(params, (p + p[:, ::-1]) / 2)  # mirrored about the column 49.5, as the windows of:
+    cells = np.array([[70, 30], [70, 69]])
+    resolution = gain_resolution(belief)
+    raw = []
+    for numpy_path in (False, True):
+        if numpy_path:
+            _numpy_only(monkeypatch)
+        for order in (cells, cells[::-1]):
+            gains = expected_gain(belief, order)
+            raw.append(int(np.argmax(gains)))
+            assert best_candidate(gains, resolution) == 0
+    # the sums' rounding alone decides plain argmax, and not alike in the two implementations
+    assert len(set(raw)) == 2
+
+
+def test_best_candidate_takes_a_real_difference_and_ignores_rounding():
+    assert best_candidate([1.0, 2.0, 3.0], 1e-12) == 2
+    assert best_candidate([3.0, 3.0 + 1e-15, 2.0], 1e-12) == 0
+    assert best_candidate([3.0, 3.0 + 1e-9, 2.0], 1e-12) == 1
+
+
+@pytest.mark.parametrize("seed", [452, 0, 1, 2, 3])
+def test_the_kernels_give_numpys_missions(seed, monkeypatch):
+    """Seed 452 is the mission whose first jump is a mirrored tie (test above): before the tie rule the
+    two implementations sent it to different cells."""
+    fast = World(SearchParams(), seed=seed, target=PAPER_TARGET, record=False).run()
+    _numpy_only(monkeypatch)
+    slow = World(SearchParams(), seed=seed, target=PAPER_TARGET, record=False).run()
+    assert fast.search_time == slow.search_time
+    assert fast.declared_cell == slow.declared_cell
+    assert fast.row()["scans"] == slow.row()["scans"]
+    assert math.isfinite(fast.search_time)
