@@ -148,6 +148,35 @@ CLONES static void logistic_rows(const double *src, Py_ssize_t src_stride, doubl
     }
 }
 
+/* Binary entropy in bits of cells of known P: (-ln(1 - min(P, 1-P)) + |l| min(P, 1-P)) / ln 2, the form of
+ * swarm.threatmap.entropy_from; 1 exactly at the prior (l = 0, P = 1/2). */
+static inline __attribute__((always_inline)) v4d entropy4(v4d logodds, v4d p) {
+    v4d other = SPLAT(1.0) - p;
+    v4i lower = (v4i)(p < other);
+    v4d small = (v4d)(((v4i)p & lower) | ((v4i)other & ~lower));
+    v4d magnitude = (v4d)((v4u)logodds & USPLAT(0x7fffffffffffffffULL));
+    return (magnitude * small - log4(SPLAT(1.0) - small)) / SPLAT(0.6931471805599453);
+}
+
+CLONES static void entropy_rows(const double *logodds, Py_ssize_t l_stride, const double *p, Py_ssize_t p_stride,
+                                double *dst, Py_ssize_t dst_stride, Py_ssize_t rows, Py_ssize_t columns) {
+    for (Py_ssize_t i = 0; i < rows; i++) {
+        const double *l = logodds + i * l_stride, *q = p + i * p_stride;
+        double *d = dst + i * dst_stride;
+        Py_ssize_t j = 0;
+        for (; j + 4 <= columns; j += 4) {
+            store4(d + j, entropy4(load4(l + j), load4(q + j)));
+        }
+        if (j < columns) {
+            double lb[4] = {0.0, 0.0, 0.0, 0.0}, pb[4] = {0.5, 0.5, 0.5, 0.5}, out[4];
+            memcpy(lb, l + j, (size_t)(columns - j) * sizeof(double));
+            memcpy(pb, q + j, (size_t)(columns - j) * sizeof(double));
+            store4(out, entropy4(load4(lb), load4(pb)));
+            memcpy(d + j, out, (size_t)(columns - j) * sizeof(double));
+        }
+    }
+}
+
 /* ---- Python bindings: buffers are checked for type, shape and bounds before any work. ---- */
 
 typedef struct {
@@ -274,9 +303,44 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(entropy_doc,
+             "entropy_bits(logodds, p, out)\n\n"
+             "out = the binary entropy in bits of cells with log-odds logodds and probabilities p (three 2D float64 "
+             "arrays of one shape with contiguous rows); swarm.threatmap.entropy_from is the specification.");
+
+static PyObject *py_entropy_bits(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    static const char *names[] = {"logodds", "p", "out"};
+    if (nargs != 3) {
+        PyErr_Format(PyExc_TypeError, "entropy_bits takes 3 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buffer b[3] = {{{0}, 0}, {{0}, 0}, {{0}, 0}};
+    PyObject *result = NULL;
+    for (int i = 0; i < 3; i++) {
+        if (get_buffer(args[i], &b[i], names[i], 'd', i == 2, 2) < 0) {
+            goto done;
+        }
+    }
+    for (int i = 1; i < 3; i++) {
+        if (b[i].view.shape[0] != b[0].view.shape[0] || b[i].view.shape[1] != b[0].view.shape[1]) {
+            PyErr_SetString(PyExc_ValueError, "entropy_bits: logodds, p and out differ in shape");
+            goto done;
+        }
+    }
+    entropy_rows(b[0].view.buf, b[0].view.strides[0] / 8, b[1].view.buf, b[1].view.strides[0] / 8, b[2].view.buf,
+                 b[2].view.strides[0] / 8, b[0].view.shape[0], b[0].view.shape[1]);
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release(b, 3);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"gain_sums", (PyCFunction)(void (*)(void))py_gain_sums, METH_FASTCALL, gain_sums_doc},
     {"logistic", (PyCFunction)(void (*)(void))py_logistic, METH_FASTCALL, logistic_doc},
+    {"entropy_bits", (PyCFunction)(void (*)(void))py_entropy_bits, METH_FASTCALL, entropy_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -262,7 +262,10 @@ class ThreatMap(ProbabilityMap):
         """Mean binary entropy of the map in bits, eq. (5); ``H_0 = 1``."""
         for region in self._stale:
             # Bits per cell before summing: a fresh map then sums C exact ones, H_0 = 1 exactly.
-            self._h[region] = entropy_from(self.logodds[region], self.p[region]) / _LN2
+            if compiled is not None:
+                compiled.entropy_bits(self.logodds[region], self.p[region], self._h[region])
+            else:
+                self._h[region] = entropy_from(self.logodds[region], self.p[region]) / _LN2
         self._stale.clear()
         return float(self._h.sum()) / self.params.C
 

@@ -16,7 +16,7 @@ from swarm import kernels
 from swarm.gain import _window_sums, best_candidate, expected_gain, gain_resolution
 from swarm.params import SearchParams
 from swarm.scanmodel import scan_model
-from swarm.threatmap import BeliefMap, ThreatMap, probability
+from swarm.threatmap import BeliefMap, ThreatMap, entropy_from, probability
 from swarm.world import PAPER_TARGET, World
 
 compiled = kernels.compiled
@@ -102,6 +102,19 @@ def test_the_kernel_logistic_is_numpys_to_a_few_ulp_on_views():
 
 
 @needs_kernels
+def test_the_kernel_entropy_is_numpys_to_a_few_ulp_and_one_at_the_prior():
+    rng = np.random.default_rng(4)
+    logodds = np.resize(np.concatenate([rng.uniform(-800, 800, 3000), rng.normal(0, 5, 3000), [0.0]]), (90, 77))
+    p = probability(logodds)
+    out = np.empty((95, 80))[2:92, 1:78]
+    compiled.entropy_bits(logodds, p, out)
+    expected = entropy_from(logodds, p) / math.log(2.0)
+    assert np.all(np.abs(out - expected) <= 4 * np.spacing(np.maximum(expected, 1e-300)) + 1e-300)
+    fresh = ThreatMap(SearchParams())
+    assert fresh.entropy() == 1.0
+
+
+@needs_kernels
 @pytest.mark.parametrize(
     ("call", "message"),
     [
@@ -113,6 +126,8 @@ def test_the_kernel_logistic_is_numpys_to_a_few_ulp_on_views():
         (lambda: compiled.logistic(np.zeros(3), np.zeros(3)), "logodds must be a 2D"),
         (lambda: compiled.logistic(np.zeros((3, 6))[:, ::2], np.zeros((3, 3))), "contiguous rows"),
         (lambda: compiled.logistic(np.zeros((3, 3))), "takes 2 arguments"),
+        (lambda: compiled.entropy_bits(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((2, 3))), "differ in shape"),
+        (lambda: compiled.entropy_bits(np.zeros((3, 3)), np.zeros((3, 3), dtype=np.int64), np.zeros((3, 3))), "p must"),
     ],
 )
 def test_the_kernel_refuses_bad_arrays(call, message):
