@@ -13,6 +13,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <stdint.h>
+#include <math.h>
 #include <string.h>
 
 typedef double v4d __attribute__((vector_size(32)));
@@ -144,6 +145,49 @@ CLONES static void logistic_rows(const double *src, Py_ssize_t src_stride, doubl
             memcpy(buffer, s + j, (size_t)(columns - j) * sizeof(double));
             store4(buffer, logistic4(load4(buffer)));
             memcpy(d + j, buffer, (size_t)(columns - j) * sizeof(double));
+        }
+    }
+}
+
+/* The largest l + d over a window: whether a batch of scans could reach the declaration threshold. */
+static double window_max(const double *l, Py_ssize_t l_stride, const double *d, Py_ssize_t d_stride, Py_ssize_t rows,
+                         Py_ssize_t columns) {
+    double best = -HUGE_VAL;
+    for (Py_ssize_t i = 0; i < rows; i++) {
+        const double *a = l + i * l_stride, *b = d + i * d_stride;
+        for (Py_ssize_t j = 0; j < columns; j++) {
+            double v = a[j] + b[j];
+            best = (v > best || v != v) ? v : best; /* a NaN wins, as in NumPy's max */
+        }
+    }
+    return best;
+}
+
+/* l += d (and own += d when own is given), then P = logistic(l): one pass over the window of an update. */
+CLONES static void window_add(double *l, Py_ssize_t l_stride, double *own, Py_ssize_t own_stride, const double *d,
+                              Py_ssize_t d_stride, double *p, Py_ssize_t p_stride, Py_ssize_t rows,
+                              Py_ssize_t columns) {
+    for (Py_ssize_t i = 0; i < rows; i++) {
+        double *li = l + i * l_stride, *pi = p + i * p_stride;
+        const double *di = d + i * d_stride;
+        if (own) {
+            double *oi = own + i * own_stride;
+            for (Py_ssize_t j = 0; j < columns; j++) {
+                oi[j] += di[j];
+            }
+        }
+        for (Py_ssize_t j = 0; j < columns; j++) {
+            li[j] += di[j];
+        }
+        Py_ssize_t j = 0;
+        for (; j + 4 <= columns; j += 4) {
+            store4(pi + j, logistic4(load4(li + j)));
+        }
+        if (j < columns) {
+            double buffer[4] = {0.0, 0.0, 0.0, 0.0};
+            memcpy(buffer, li + j, (size_t)(columns - j) * sizeof(double));
+            store4(buffer, logistic4(load4(buffer)));
+            memcpy(pi + j, buffer, (size_t)(columns - j) * sizeof(double));
         }
     }
 }
@@ -337,10 +381,77 @@ done:
     return result;
 }
 
+static int same_shape(const Buffer *a, const Buffer *b) {
+    return a->view.shape[0] == b->view.shape[0] && a->view.shape[1] == b->view.shape[1];
+}
+
+PyDoc_STRVAR(window_max_doc, "window_max(logodds, delta) -> float\n\nmax(logodds + delta) over two 2D float64 "
+                             "arrays of one shape with contiguous rows (-inf when empty).");
+
+static PyObject *py_window_max(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 2) {
+        PyErr_Format(PyExc_TypeError, "window_max takes 2 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buffer b[2] = {{{0}, 0}, {{0}, 0}};
+    PyObject *result = NULL;
+    if (get_buffer(args[0], &b[0], "logodds", 'd', 0, 2) < 0 || get_buffer(args[1], &b[1], "delta", 'd', 0, 2) < 0) {
+        goto done;
+    }
+    if (!same_shape(&b[0], &b[1])) {
+        PyErr_SetString(PyExc_ValueError, "window_max: logodds and delta differ in shape");
+        goto done;
+    }
+    result = PyFloat_FromDouble(window_max(b[0].view.buf, b[0].view.strides[0] / 8, b[1].view.buf,
+                                           b[1].view.strides[0] / 8, b[0].view.shape[0], b[0].view.shape[1]));
+done:
+    release(b, 2);
+    return result;
+}
+
+PyDoc_STRVAR(window_add_doc,
+             "window_add(logodds, own, delta, p)\n\n"
+             "logodds += delta, own += delta (own may be None), p = logistic(logodds): 2D float64 arrays of one "
+             "shape with contiguous rows; the same arithmetic as NumPy's in-place adds and swarm.threatmap.probability.");
+
+static PyObject *py_window_add(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    static const char *names[] = {"logodds", "own", "delta", "p"};
+    if (nargs != 4) {
+        PyErr_Format(PyExc_TypeError, "window_add takes 4 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buffer b[4] = {{{0}, 0}, {{0}, 0}, {{0}, 0}, {{0}, 0}};
+    PyObject *result = NULL;
+    for (int i = 0; i < 4; i++) {
+        if (i == 1 && args[i] == Py_None) {
+            continue;
+        }
+        if (get_buffer(args[i], &b[i], names[i], 'd', i != 2, 2) < 0) {
+            goto done;
+        }
+        if (i > 0 && !same_shape(&b[0], &b[i])) {
+            PyErr_Format(PyExc_ValueError, "window_add: %s and logodds differ in shape", names[i]);
+            goto done;
+        }
+    }
+    window_add(b[0].view.buf, b[0].view.strides[0] / 8, b[1].held ? b[1].view.buf : NULL,
+               b[1].held ? b[1].view.strides[0] / 8 : 0, b[2].view.buf, b[2].view.strides[0] / 8, b[3].view.buf,
+               b[3].view.strides[0] / 8, b[0].view.shape[0], b[0].view.shape[1]);
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release(b, 4);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"gain_sums", (PyCFunction)(void (*)(void))py_gain_sums, METH_FASTCALL, gain_sums_doc},
     {"logistic", (PyCFunction)(void (*)(void))py_logistic, METH_FASTCALL, logistic_doc},
     {"entropy_bits", (PyCFunction)(void (*)(void))py_entropy_bits, METH_FASTCALL, entropy_doc},
+    {"window_max", (PyCFunction)(void (*)(void))py_window_max, METH_FASTCALL, window_max_doc},
+    {"window_add", (PyCFunction)(void (*)(void))py_window_add, METH_FASTCALL, window_add_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -112,6 +112,10 @@ class ScanModel:
         if not offsets.size:
             return _NO_VALUES
         w = self.update_reach
+        ix = offsets + w
+        # the common case: every detection in the window (false alarms always are: the sensing disc is smaller)
+        if ix.min() >= 0 and ix.max() <= 2 * w:
+            return self.hit_kernel[ix[:, 0], ix[:, 1]]
         inside = np.all(np.abs(offsets) <= w, axis=1)
         out = np.empty(len(offsets))
         ix = offsets[inside] + w

@@ -248,8 +248,9 @@ class Draws:
             cells = np.concatenate([cells, true_cells])
         if scan.size == 0:
             return ScanReport(scan=scan, cells=NO_CELLS)
-        on_grid = np.all((cells >= 0) & (cells < self.b), axis=1)
-        scan, cells = scan[on_grid], cells[on_grid]
+        if cells.min() < 0 or cells.max() >= self.b:
+            on_grid = np.all((cells >= 0) & (cells < self.b), axis=1)
+            scan, cells = scan[on_grid], cells[on_grid]
         if scan.size > 1:
             key = (scan * self.b + cells[:, 0]) * self.b + cells[:, 1]
             _, first = np.unique(key, return_index=True)

@@ -279,10 +279,14 @@ class ThreatMap(ProbabilityMap):
 
         ``own=True`` records them as this drone's own evidence as well.
         """
-        if own:
-            self.own[region] += delta
-        self.logodds[region] += delta
-        probability(self.logodds[region], out=self.p[region])
+        logodds = self.logodds[region]
+        if compiled is not None and _rows_of(delta, logodds.shape):
+            compiled.window_add(logodds, self.own[region] if own else None, delta, self.p[region])
+        else:
+            if own:
+                self.own[region] += delta
+            self.logodds[region] += delta
+            probability(self.logodds[region], out=self.p[region])
         if len(self._stale) < _MAX_STALE:
             self._stale.append(region)
         else:
@@ -325,7 +329,7 @@ class ThreatMap(ProbabilityMap):
         delta, far, far_extra = _add_detections(
             self.model, self.params.b, position, (x0, y0), n_scans * miss, report.cells, extra
         )
-        if (window + delta).max() < stop_logodds and not self._may_cross_at_detections(
+        if _max_sum(window, delta) < stop_logodds and not self._may_cross_at_detections(
             miss, (x0, y0), n_scans, report, extra, stop_logodds
         ):
             self.add_evidence(region, delta, own=True)
@@ -444,7 +448,13 @@ def _add_detections(
     and the detected cells beyond the window with their summed ``extra``."""
     if not cells.size:
         return delta, NO_CELLS, _NO_VALUES
-    near = np.all(np.abs(cells - position) <= model.update_reach, axis=1)
+    offsets = cells - position
+    reach = model.update_reach
+    if offsets.min() >= -reach and offsets.max() <= reach:  # all in the window, the common case
+        local = cells - corner
+        np.add.at(delta, (local[:, 0], local[:, 1]), extra)
+        return delta, NO_CELLS, _NO_VALUES
+    near = np.all(np.abs(offsets) <= reach, axis=1)
     local = cells[near] - corner
     # The same cell may be detected in several scans of a batch: accumulate, not assign.
     np.add.at(delta, (local[:, 0], local[:, 1]), extra[near])
@@ -455,6 +465,18 @@ def _add_detections(
     far_extra = np.zeros(keys.size)
     np.add.at(far_extra, row, extra[far])
     return delta, np.stack(np.divmod(keys, b), axis=1), far_extra
+
+
+def _rows_of(values: FloatArray, shape: tuple[int, ...]) -> bool:
+    """Whether ``values`` is a float64 array of ``shape`` with contiguous rows, as the kernels read windows."""
+    return values.shape == shape and values.dtype == np.float64 and values.ndim == 2 and values.strides[1] == 8
+
+
+def _max_sum(window: FloatArray, delta: FloatArray) -> float:
+    """``max(window + delta)``, without the temporary when the compiled kernel is there."""
+    if compiled is not None and _rows_of(delta, window.shape):
+        return compiled.window_max(window, delta)
+    return float((window + delta).max())
 
 
 def _update_window(model: ScanModel, b: int, position: Cell) -> tuple[tuple[slice, slice], FloatArray]:

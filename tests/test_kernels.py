@@ -102,6 +102,30 @@ def test_the_kernel_logistic_is_numpys_to_a_few_ulp_on_views():
 
 
 @needs_kernels
+@pytest.mark.parametrize("with_own", [True, False])
+def test_the_kernel_window_update_is_numpys_adds_and_logistic(with_own):
+    rng = np.random.default_rng(5)
+    logodds = rng.normal(0.0, 20.0, (70, 70))
+    own = rng.normal(0.0, 5.0, (70, 70))
+    p = np.zeros((80, 80))
+    delta = rng.normal(-2.0, 3.0, (61, 61))
+    region = (slice(4, 65), slice(9, 70))
+    expected_logodds, expected_own = logodds.copy(), own.copy()
+    expected_logodds[region] += delta
+    if with_own:
+        expected_own[region] += delta
+    compiled.window_add(logodds[region], own[region] if with_own else None, delta, p[5:66, 5:66])
+    assert np.array_equal(logodds, expected_logodds)  # the same IEEE adds, bit for bit
+    assert np.array_equal(own, expected_own)
+    expected_p = 1.0 / (1.0 + np.exp(np.minimum(-expected_logodds[region], 700.0)))
+    assert np.all(np.abs(p[5:66, 5:66] - expected_p) <= 4 * np.spacing(expected_p))
+    assert not p[:5].any() and not p[66:].any()
+    assert compiled.window_max(logodds[region], delta) == (logodds[region] + delta).max()
+    delta[3, 3] = np.nan
+    assert math.isnan(compiled.window_max(logodds[region], delta))
+
+
+@needs_kernels
 def test_the_kernel_entropy_is_numpys_to_a_few_ulp_and_one_at_the_prior():
     rng = np.random.default_rng(4)
     logodds = np.resize(np.concatenate([rng.uniform(-800, 800, 3000), rng.normal(0, 5, 3000), [0.0]]), (90, 77))
@@ -127,6 +151,9 @@ def test_the_kernel_entropy_is_numpys_to_a_few_ulp_and_one_at_the_prior():
         (lambda: compiled.logistic(np.zeros((3, 6))[:, ::2], np.zeros((3, 3))), "contiguous rows"),
         (lambda: compiled.logistic(np.zeros((3, 3))), "takes 2 arguments"),
         (lambda: compiled.entropy_bits(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((2, 3))), "differ in shape"),
+        (lambda: compiled.window_max(np.zeros((3, 3)), np.zeros((3, 2))), "differ in shape"),
+        (lambda: compiled.window_add(np.zeros((3, 3)), None, np.zeros((3, 3)), np.zeros((2, 3))), "p and logodds"),
+        (lambda: compiled.window_add(np.zeros((3, 3)), np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3))), "own must"),
         (lambda: compiled.entropy_bits(np.zeros((3, 3)), np.zeros((3, 3), dtype=np.int64), np.zeros((3, 3))), "p must"),
     ],
 )
@@ -178,14 +205,28 @@ def test_best_candidate_takes_a_real_difference_and_ignores_rounding():
     assert best_candidate([3.0, 3.0 + 1e-9, 2.0], 1e-12) == 1
 
 
-@pytest.mark.parametrize("seed", [452, 0, 1, 2, 3])
-def test_the_kernels_give_numpys_missions(seed, monkeypatch):
-    """Seed 452 is the mission whose first jump is a mirrored tie (test above): before the tie rule the
-    two implementations sent it to different cells."""
-    fast = World(SearchParams(), seed=seed, target=PAPER_TARGET, record=False).run()
+MISSIONS = {
+    "paper": (SearchParams(), 1, PAPER_TARGET),
+    "moving, predicting": (SearchParams(target_D=0.05, filter_D=0.05, b=60), 1, None),
+    "three targets, three drones": (SearchParams(targets=3, b=60), 3, None),
+}
+
+
+@pytest.mark.parametrize("mission", MISSIONS)
+@pytest.mark.parametrize("seed", [452, 0, 1])
+def test_the_kernels_give_numpys_missions(mission, seed, monkeypatch):
+    """Seed 452 of the paper's mission is the one whose first jump is a mirrored tie (test above): before
+    the tie rule the two implementations sent it to different cells."""
+    params, drones, target = MISSIONS[mission]
+
+    def run():
+        return World(params, seed=seed, n_drones=drones, target=target, record=True).run()
+
+    fast = run()
     _numpy_only(monkeypatch)
-    slow = World(SearchParams(), seed=seed, target=PAPER_TARGET, record=False).run()
+    slow = run()
     assert fast.search_time == slow.search_time
-    assert fast.declared_cell == slow.declared_cell
-    assert fast.row()["scans"] == slow.row()["scans"]
+    assert fast.declarations == slow.declarations
+    assert fast.row() == slow.row()
+    assert [log.path for log in fast.drones] == [log.path for log in slow.drones]
     assert math.isfinite(fast.search_time)
