@@ -8,6 +8,8 @@
    was the same). Measured twice: with whole sensing phases as one ``Scan(n)`` action (how a scripted
    policy drives the env) and with one ``(mode, x, y)`` scan action per scan (how an RL policy does).
 2. ``episodes_per_second`` of 4 and 8 drones with full fusion and intents (one process).
+3. ``env_steps_per_second`` of 1 drone and of 4 (full fusion and intents), driven scan by scan through the
+   action space as an RL trainer drives it (a step is one ``env.step`` call).
 """
 
 from __future__ import annotations
@@ -61,6 +63,16 @@ def main() -> None:
         for seed in range(max(args.seeds // 2, 2)):
             rollout(env, seed=seed, **team_policy_kwargs(params))
         swarm[f"episodes_per_second_{n}_drones"] = max(args.seeds // 2, 2) / (time.perf_counter() - start)
+    for n in (1, 4):
+        team = n > 1
+        env = ThreatSearchEnv(
+            n_drones=n, params=params, comm=CommModel() if team else None, intents=team, target=PAPER_TARGET
+        )
+        steps, start = 0, time.perf_counter()
+        for seed in range(max(args.seeds // 2, 2)):
+            rollout(env, seed=seed, whole_phases=False, **(team_policy_kwargs(params) if team else {}))
+            steps += env.num_cycles
+        swarm[f"env_steps_per_second_{n}_drone{'s' if team else ''}"] = steps / (time.perf_counter() - start)
 
     out = {
         "benchmark": "env",

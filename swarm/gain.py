@@ -87,8 +87,9 @@ def best_candidate(gains: npt.ArrayLike, resolution: float) -> int:
     compiled kernel's differ). Taking the first of the tied keeps the choice the same in every
     implementation, as ``argmax`` does for exact ties.
     """
-    values = np.asarray(gains, dtype=np.float64)
-    return int(np.argmax(values >= values.max() - resolution))
+    values = np.asarray(gains, dtype=np.float64).tolist()  # a few candidates: Python beats NumPy's calls
+    floor = max(values) - resolution
+    return next(i for i, value in enumerate(values) if value >= floor)
 
 
 def _window_sums(threat_map: ProbabilityMap, centres: IntArray) -> FloatArray:
