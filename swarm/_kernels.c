@@ -130,6 +130,45 @@ static inline __attribute__((always_inline)) v4d logistic4(v4d logodds) {
     return SPLAT(1.0) / (SPLAT(1.0) + exp4(e));
 }
 
+#define MAX_TANGENTS 8
+
+/* min over t of intercept[t] + Σ slopes[t, lane] P over the gain window, per centre: upper bounds of eq. (4)
+ * (see swarm.scanmodel.gain_runs), at a few multiply-adds a cell instead of two logarithms. */
+CLONES static void gain_bounds(const double *padded, const int64_t *centres, Py_ssize_t n_centres,
+                               const int64_t *run_start, const int64_t *run_lane, const int64_t *run_length,
+                               Py_ssize_t n_runs, const double *slopes, Py_ssize_t lanes, const double *intercepts,
+                               Py_ssize_t n_tangents, double *out) {
+    for (Py_ssize_t c = 0; c < n_centres; c++) {
+        v4d acc[MAX_TANGENTS];
+        for (Py_ssize_t t = 0; t < n_tangents; t++) {
+            acc[t] = SPLAT(0.0);
+        }
+        for (Py_ssize_t r = 0; r < n_runs; r++) {
+            const double *cells = padded + centres[c] + run_start[r];
+            const int64_t lane = run_lane[r], length = run_length[r];
+            for (int64_t i = 0; i < length; i += 4) {
+                v4d p;
+                if (i + 4 <= length) {
+                    p = load4(cells + i);
+                } else {
+                    double tail[4] = {0.0, 0.0, 0.0, 0.0};
+                    memcpy(tail, cells + i, (size_t)(length - i) * sizeof(double));
+                    p = load4(tail);
+                }
+                for (Py_ssize_t t = 0; t < n_tangents; t++) {
+                    acc[t] += p * load4(slopes + t * lanes + lane + i);
+                }
+            }
+        }
+        double best = HUGE_VAL;
+        for (Py_ssize_t t = 0; t < n_tangents; t++) {
+            double bound = intercepts[t] + ((acc[t][0] + acc[t][1]) + (acc[t][2] + acc[t][3]));
+            best = bound < best ? bound : best;
+        }
+        out[c] = best;
+    }
+}
+
 /* dst[i, j] = 1 / (1 + exp(min(-src[i, j], 700))): eq. (2)-(3)'s probabilities from log-odds, row by row. */
 CLONES static void logistic_rows(const double *src, Py_ssize_t src_stride, double *dst, Py_ssize_t dst_stride,
                                  Py_ssize_t rows, Py_ssize_t columns) {
@@ -262,6 +301,35 @@ static void release(Buffer *buffers, int n) {
 
 static Py_ssize_t length_of(const Buffer *b) { return b->view.shape[0]; }
 
+/* The checks both window sums share: run arrays against the coefficients, and every window inside the map. */
+static int check_windows(const Buffer *padded, const Buffer *centres, const Buffer *start, const Buffer *lane,
+                         const Buffer *length, Py_ssize_t lanes, const char *name) {
+    Py_ssize_t size = length_of(padded), n_centres = length_of(centres), n_runs = length_of(start);
+    if (length_of(lane) != n_runs || length_of(length) != n_runs) {
+        PyErr_Format(PyExc_ValueError, "%s: run_start, run_lane and run_length disagree in length", name);
+        return -1;
+    }
+    const int64_t *s = start->view.buf, *l = lane->view.buf, *n = length->view.buf, *c = centres->view.buf;
+    int64_t lo = INT64_MAX, hi = INT64_MIN;
+    for (Py_ssize_t r = 0; r < n_runs; r++) {
+        if (n[r] < 0 || l[r] < 0 || l[r] + ((n[r] + 3) / 4) * 4 > lanes) {
+            PyErr_Format(PyExc_ValueError, "%s: a run's lanes fall outside the coefficient arrays", name);
+            return -1;
+        }
+        if (n[r] > 0) {
+            lo = s[r] < lo ? s[r] : lo;
+            hi = s[r] + n[r] > hi ? s[r] + n[r] : hi;
+        }
+    }
+    for (Py_ssize_t i = 0; i < n_centres && lo <= hi; i++) {
+        if (c[i] + lo < 0 || c[i] + hi > size) {
+            PyErr_Format(PyExc_ValueError, "%s: a centre's window falls outside the padded map", name);
+            return -1;
+        }
+    }
+    return 0;
+}
+
 PyDoc_STRVAR(gain_sums_doc,
              "gain_sums(padded, centres, run_start, run_lane, run_length, pfa, slope, h_slope, out)\n\n"
              "Sum over the gain window of q ln q + (1-q) ln(1-q) + P (h(Pd) - h(Pfa)) for each centre (a flat "
@@ -283,38 +351,66 @@ static PyObject *py_gain_sums(PyObject *self, PyObject *const *args, Py_ssize_t 
             goto done;
         }
     }
-    Py_ssize_t size = length_of(&b[0]), n_centres = length_of(&b[1]), n_runs = length_of(&b[2]);
     Py_ssize_t lanes = length_of(&b[5]);
-    if (length_of(&b[3]) != n_runs || length_of(&b[4]) != n_runs || length_of(&b[6]) != lanes ||
-        length_of(&b[7]) != lanes || length_of(&b[8]) != n_centres) {
-        PyErr_SetString(PyExc_ValueError, "gain_sums: run arrays, coefficient arrays or out disagree in length");
+    if (length_of(&b[6]) != lanes || length_of(&b[7]) != lanes || length_of(&b[8]) != length_of(&b[1])) {
+        PyErr_SetString(PyExc_ValueError, "gain_sums: coefficient arrays or out disagree in length");
         goto done;
     }
-    const int64_t *start = b[2].view.buf, *lane = b[3].view.buf, *length = b[4].view.buf;
-    int64_t lo = INT64_MAX, hi = INT64_MIN;
-    for (Py_ssize_t r = 0; r < n_runs; r++) {
-        if (length[r] < 0 || lane[r] < 0 || lane[r] + ((length[r] + 3) / 4) * 4 > lanes) {
-            PyErr_SetString(PyExc_ValueError, "gain_sums: a run's lanes fall outside the coefficient arrays");
-            goto done;
-        }
-        if (length[r] > 0) {
-            lo = start[r] < lo ? start[r] : lo;
-            hi = start[r] + length[r] > hi ? start[r] + length[r] : hi;
-        }
+    if (check_windows(&b[0], &b[1], &b[2], &b[3], &b[4], lanes, "gain_sums") < 0) {
+        goto done;
     }
-    const int64_t *centres = b[1].view.buf;
-    for (Py_ssize_t c = 0; c < n_centres && lo <= hi; c++) {
-        if (centres[c] + lo < 0 || centres[c] + hi > size) {
-            PyErr_SetString(PyExc_ValueError, "gain_sums: a centre's window falls outside the padded map");
-            goto done;
-        }
-    }
-    gain_sums(b[0].view.buf, centres, n_centres, start, lane, length, n_runs, b[5].view.buf, b[6].view.buf,
-              b[7].view.buf, b[8].view.buf);
+    gain_sums(b[0].view.buf, b[1].view.buf, length_of(&b[1]), b[2].view.buf, b[3].view.buf, b[4].view.buf,
+              length_of(&b[2]), b[5].view.buf, b[6].view.buf, b[7].view.buf, b[8].view.buf);
     result = Py_None;
     Py_INCREF(result);
 done:
     release(b, 9);
+    return result;
+}
+
+PyDoc_STRVAR(gain_bounds_doc,
+             "gain_bounds(padded, centres, run_start, run_lane, run_length, slopes, intercepts, out)\n\n"
+             "min over t of intercepts[t] + sum of slopes[t] * P over each centre's gain window (slopes: 2D, one "
+             "row of lanes per tangent, at most 8), written to out; see swarm.scanmodel.gain_runs.");
+
+static PyObject *py_gain_bounds(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    static const char *names[] = {"padded", "centres", "run_start", "run_lane", "run_length",
+                                  "slopes", "intercepts", "out"};
+    static const char kinds[] = {'d', 'q', 'q', 'q', 'q', 'd', 'd', 'd'};
+    if (nargs != 8) {
+        PyErr_Format(PyExc_TypeError, "gain_bounds takes 8 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    Buffer b[8] = {{{0}, 0}};
+    PyObject *result = NULL;
+    for (int i = 0; i < 8; i++) {
+        if (get_buffer(args[i], &b[i], names[i], kinds[i], i == 7, i == 5 ? 2 : 1) < 0) {
+            goto done;
+        }
+    }
+    Py_ssize_t n_tangents = b[5].view.shape[0], lanes = b[5].view.shape[1];
+    if (b[5].view.strides[0] != lanes * 8) {
+        PyErr_SetString(PyExc_ValueError, "gain_bounds: slopes must be C-contiguous");
+        goto done;
+    }
+    if (n_tangents < 1 || n_tangents > MAX_TANGENTS || length_of(&b[6]) != n_tangents) {
+        PyErr_SetString(PyExc_ValueError, "gain_bounds: 1 to 8 tangents, as many intercepts as rows of slopes");
+        goto done;
+    }
+    if (length_of(&b[7]) != length_of(&b[1])) {
+        PyErr_SetString(PyExc_ValueError, "gain_bounds: out and centres disagree in length");
+        goto done;
+    }
+    if (check_windows(&b[0], &b[1], &b[2], &b[3], &b[4], lanes, "gain_bounds") < 0) {
+        goto done;
+    }
+    gain_bounds(b[0].view.buf, b[1].view.buf, length_of(&b[1]), b[2].view.buf, b[3].view.buf, b[4].view.buf,
+                length_of(&b[2]), b[5].view.buf, lanes, b[6].view.buf, n_tangents, b[7].view.buf);
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    release(b, 8);
     return result;
 }
 
@@ -448,6 +544,7 @@ done:
 
 static PyMethodDef methods[] = {
     {"gain_sums", (PyCFunction)(void (*)(void))py_gain_sums, METH_FASTCALL, gain_sums_doc},
+    {"gain_bounds", (PyCFunction)(void (*)(void))py_gain_bounds, METH_FASTCALL, gain_bounds_doc},
     {"logistic", (PyCFunction)(void (*)(void))py_logistic, METH_FASTCALL, logistic_doc},
     {"entropy_bits", (PyCFunction)(void (*)(void))py_entropy_bits, METH_FASTCALL, entropy_doc},
     {"window_max", (PyCFunction)(void (*)(void))py_window_max, METH_FASTCALL, window_max_doc},

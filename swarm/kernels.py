@@ -40,6 +40,20 @@ class Kernels(Protocol):
         """``out[c] = Σ q ln q + (1-q) ln(1-q) + P (h(Pd) - h(Pfa))`` over centre ``c``'s gain window
         (:class:`swarm.scanmodel.GainRuns`); ``swarm.gain._window_sums`` is the specification."""
 
+    def gain_bounds(
+        self,
+        padded: FloatArray,
+        centres: IntArray,
+        run_start: IntArray,
+        run_lane: IntArray,
+        run_length: IntArray,
+        slopes: FloatArray,
+        intercepts: FloatArray,
+        out: FloatArray,
+    ) -> None:
+        """``out[c] = min_t intercepts[t] + Σ slopes[t] P`` over centre ``c``'s gain window: upper bounds of
+        eq. (4) in nats (:func:`swarm.scanmodel.gain_runs`)."""
+
     def logistic(self, logodds: FloatArray, out: FloatArray) -> None:
         """``out = 1 / (1 + exp(min(-logodds, 700)))`` (:func:`swarm.threatmap.probability`)."""
 

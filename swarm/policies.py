@@ -16,7 +16,7 @@ import numpy as np
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.arrays import FloatArray, IntArray
 from swarm.flux import flux_decision
-from swarm.gain import best_candidate, expected_gain, gain_resolution
+from swarm.gain import best_candidate, best_gain_candidate, expected_gain, gain_resolution
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import BeliefMap, ProbabilityMap
@@ -252,8 +252,7 @@ class IntermittentInfotaxis(_Intermittent):
 
     def _relocate(self, obs: Observation) -> Action:
         cands = self._options(obs)
-        scoring = self._scoring_map(obs)
-        best = cands[best_candidate(expected_gain(scoring, cands), gain_resolution(scoring))]
+        best = cands[best_gain_candidate(self._scoring_map(obs), cands)]
         return Fly((int(best[0]), int(best[1])))
 
     def _options(self, obs: Observation) -> IntArray:
@@ -408,7 +407,7 @@ class Infotaxis:
             return Scan(1)
         cands = self._steps + np.asarray(obs.position)
         cands = cands[np.all((cands >= 0) & (cands < self.params.b), axis=1)]
-        best = cands[best_candidate(expected_gain(obs.threat_map, cands), gain_resolution(obs.threat_map))]
+        best = cands[best_gain_candidate(obs.threat_map, cands)]
         cell = (int(best[0]), int(best[1]))
         return Scan(1) if cell == obs.position else SurfaceMove(cell)
 

@@ -60,10 +60,28 @@ class GainRuns:
     pfa: FloatArray
     slope: FloatArray
     h_slope: FloatArray
+    tangent_slopes: FloatArray
+    """``(T, lanes)``: ``f'(P_t)`` at each cell for the tangent points :data:`TANGENT_POINTS` (0 in padding)."""
+    tangent_intercepts: FloatArray
+    """``(T,)``: ``Σ f(P_t) - P_t f'(P_t)`` over the window, in nats."""
+    bound_margin: float
+    """An upper bound, in nats, on the rounding of a tangent bound and of an exact sum together."""
+
+
+TANGENT_POINTS = (0.02, 0.15, 0.6)
+"""Where the upper bounds of eq. (4) touch each cell's gain (:func:`swarm.gain.best_gain_candidate`). Chosen
+by measurement: on 726 decisions of 20 missions these leave 3.3 of 16 candidates to compute on average,
+against 4.3 for (0.1, 0.9) and 16 for 0.5 alone (most cells are near 0 or near the prior's 1/2)."""
 
 
 def gain_runs(flat_offsets: IntArray, pfa: FloatArray, slope: FloatArray, h_slope: FloatArray) -> GainRuns:
-    """Split ``flat_offsets`` (ascending) into runs of consecutive cells and pad each run's coefficients."""
+    """Split ``flat_offsets`` (ascending) into runs of consecutive cells and pad each run's coefficients.
+
+    A cell's gain ``f(P) = h(Pfa + P (Pd - Pfa)) - h(Pfa) - P (h(Pd) - h(Pfa))`` (nats) is concave in ``P``
+    (the mutual information of a fixed channel in its input), so each of its tangents bounds it from above:
+    ``f(P) <= f(P_t) + f'(P_t) (P - P_t)`` with ``f'(P) = (Pd - Pfa) ln((1-q)/q) - (h(Pd) - h(Pfa))``. Summed
+    over the window, ``min_t (intercept_t + Σ slope_t P)`` bounds eq. (4) at the price of a dot product.
+    """
     breaks = np.flatnonzero(np.diff(flat_offsets) != 1) + 1
     first = np.concatenate([[0], breaks])
     length = np.diff(np.concatenate([first, [flat_offsets.size]]))
@@ -71,12 +89,32 @@ def gain_runs(flat_offsets: IntArray, pfa: FloatArray, slope: FloatArray, h_slop
     lane = np.concatenate([[0], np.cumsum(padded_length)[:-1]])
     # where each window cell's coefficients go among the padded lanes
     slot = np.repeat(lane - first, length) + np.arange(flat_offsets.size)
-    packed = []
-    for values, pad in ((pfa, 1.0), (slope, 0.0), (h_slope, 0.0)):
-        out = np.full(int(padded_length.sum()), pad)
+    lanes = int(padded_length.sum())
+
+    def pack(values: FloatArray, pad: float) -> FloatArray:
+        out = np.full(lanes, pad)
         out[slot] = values
-        packed.append(out)
-    return GainRuns(flat_offsets[first], lane, length, *packed)
+        return out
+
+    tangent_slopes = np.zeros((len(TANGENT_POINTS), lanes))
+    intercepts = np.empty(len(TANGENT_POINTS))
+    for t, p0 in enumerate(TANGENT_POINTS):
+        q0 = pfa + p0 * slope
+        value = binary_entropy_nats(q0) - binary_entropy_nats(pfa) - p0 * h_slope
+        derivative = slope * (np.log1p(-q0) - np.log(q0)) - h_slope
+        tangent_slopes[t] = pack(derivative, 0.0)
+        intercepts[t] = float((value - p0 * derivative).sum())
+    # A sum of K terms rounds by at most K ε Σ|terms|: the bound's terms are at most max|slope| each, the
+    # exact sum's at most 2 ln 2 + max|h_slope| (nats); twice the worst case of both, about 1e-8 nats here,
+    # against gains of ~10 nats.
+    k, eps = flat_offsets.size, float(np.finfo(np.float64).eps)
+    bound_terms = k * float(np.abs(tangent_slopes).max()) + float(np.abs(intercepts).max())
+    exact_terms = k * (2.0 * math.log(2.0) + float(np.abs(h_slope).max()))
+    margin = 2.0 * k * eps * (bound_terms + exact_terms)
+    return GainRuns(
+        flat_offsets[first], lane, length, pack(pfa, 1.0), pack(slope, 0.0), pack(h_slope, 0.0),
+        tangent_slopes, intercepts, margin,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)

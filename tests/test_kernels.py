@@ -13,9 +13,9 @@ import pytest
 import swarm.gain
 import swarm.threatmap
 from swarm import kernels
-from swarm.gain import _window_sums, best_candidate, expected_gain, gain_resolution
+from swarm.gain import _window_sums, best_candidate, best_gain_candidate, expected_gain, gain_resolution
 from swarm.params import SearchParams
-from swarm.scanmodel import scan_model
+from swarm.scanmodel import TANGENT_POINTS, scan_model
 from swarm.threatmap import BeliefMap, ThreatMap, entropy_from, probability
 from swarm.world import PAPER_TARGET, World
 
@@ -173,6 +173,23 @@ def test_the_kernel_refuses_a_window_beyond_the_map_and_a_read_only_out():
 
     with pytest.raises(ValueError, match="outside the padded map"):
         call(np.array([padded.size - 1]), np.empty(1))
+
+    middle = np.array([padded.size // 2])
+
+    def bounds(slopes, intercepts, out, centres=middle):
+        compiled.gain_bounds(padded, centres, runs.start, runs.lane, runs.length, slopes, intercepts, out)
+
+    slopes = runs.tangent_slopes
+    with pytest.raises(ValueError, match="1 to 8 tangents"):
+        bounds(np.zeros((9, slopes.shape[1])), np.zeros(9), np.empty(1))
+    with pytest.raises(ValueError, match="1 to 8 tangents"):
+        bounds(slopes, np.zeros(2), np.empty(1))
+    with pytest.raises(ValueError, match="C-contiguous"):
+        bounds(np.zeros((3, 2 * slopes.shape[1]))[:, : slopes.shape[1]], np.zeros(3), np.empty(1))
+    with pytest.raises(ValueError, match="outside the coefficient arrays"):
+        bounds(slopes[:, :-4].copy(), runs.tangent_intercepts, np.empty(1))
+    with pytest.raises(ValueError, match="outside the padded map"):
+        bounds(slopes, runs.tangent_intercepts, np.empty(1), np.array([-5]))
     with pytest.raises(ValueError, match="disagree in length"):
         call(np.array([0, 1]), np.empty(1))
     read_only = np.empty(1)
@@ -197,6 +214,67 @@ def test_mirrored_candidates_tie_and_the_first_wins_in_every_implementation(monk
             assert best_candidate(gains, resolution) == 0
     # the sums' rounding alone decides plain argmax, and not alike in the two implementations
     assert len(set(raw)) == 2
+
+
+@needs_kernels
+@pytest.mark.parametrize("seed", range(6))
+def test_the_tangent_bounds_bound_the_gain_from_above(seed):
+    params = SearchParams() if seed % 2 else SearchParams(a=4.0, b=70)
+    tm = _random_map(params, seed)
+    cells = np.random.default_rng(seed).integers(0, params.b, size=(64, 2))
+    runs = tm.model.gain_runs
+    padded = tm.padded_probabilities
+    centres = (cells[:, 0] + tm.pad) * padded.shape[1] + (cells[:, 1] + tm.pad)
+    bounds = np.empty(len(cells))
+    compiled.gain_bounds(
+        padded.ravel(), centres, runs.start, runs.lane, runs.length, runs.tangent_slopes, runs.tangent_intercepts,
+        bounds,
+    )  # fmt: skip
+    gains_nats = expected_gain(tm, cells) * math.log(2.0) * params.C
+    assert np.all(bounds >= gains_nats)
+    # tight where it touches: on a map at a tangent point, the window inside the grid, it is the gain
+    flat = BeliefMap(params, np.full((params.b, params.b), TANGENT_POINTS[1]))
+    middle = params.b // 2
+    centre = np.array([(middle + tm.pad) * padded.shape[1] + middle + tm.pad])
+    compiled.gain_bounds(
+        flat.padded_probabilities.ravel(), centre, runs.start, runs.lane, runs.length, runs.tangent_slopes,
+        runs.tangent_intercepts, bounds[:1],
+    )  # fmt: skip
+    exact = expected_gain(flat, [[middle, middle]])[0] * math.log(2.0) * params.C
+    assert bounds[0] == pytest.approx(exact, rel=1e-12)
+
+
+def _scanned_maps():
+    """Maps as missions leave them: the paper's mission stopped after 2, 8 and 20 phases."""
+    from swarm.actions import Scan
+
+    maps = []
+    for phases in (2, 8, 20):
+        world = World(SearchParams(), seed=phases, target=PAPER_TARGET, record=False)
+        mission = world.mission
+        for _ in range(phases):
+            mission.submit(0, Scan(12))
+            mission.advance()
+        maps.append(mission.drones[0].threat_map)
+    return maps
+
+
+@needs_kernels
+def test_the_bounded_search_chooses_what_the_full_computation_chooses():
+    rng = np.random.default_rng(7)
+    params = SearchParams()
+    symmetric = rng.uniform(0.0, 1.0, (params.b, params.b))
+    maps = [*_scanned_maps(), _random_map(params, 3), BeliefMap(params, (symmetric + symmetric[:, ::-1]) / 2)]
+    for tm in maps:
+        for _ in range(30):
+            cells = rng.integers(0, params.b, size=(16, 2))
+            full = best_candidate(expected_gain(tm, cells), gain_resolution(tm))
+            assert best_gain_candidate(tm, cells) == full
+    mirrored = np.array([[70, 30], [70, 69], [5, 5]])  # the tie of the test above, among others
+    for order in (mirrored, mirrored[::-1]):
+        assert best_gain_candidate(maps[-1], order) == best_candidate(
+            expected_gain(maps[-1], order), gain_resolution(maps[-1])
+        )
 
 
 def test_best_candidate_takes_a_real_difference_and_ignores_rounding():
