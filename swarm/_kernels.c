@@ -169,6 +169,59 @@ CLONES static void gain_bounds(const double *padded, const int64_t *centres, Py_
     }
 }
 
+/* The index of the best candidate as swarm.gain.best_candidate(expected_gain(...), resolution) finds it,
+ * computing eq. (4) only where a candidate's tangent bound leaves it a chance (swarm.gain.best_gain_candidate
+ * documents the rule; the gains are the same doubles as expected_gain's). Returns -1 if out of memory. */
+static Py_ssize_t best_gain(const double *padded, const int64_t *centres, Py_ssize_t n_centres,
+                            const int64_t *run_start, const int64_t *run_lane, const int64_t *run_length,
+                            Py_ssize_t n_runs, const double *pfa, const double *slope, const double *h_slope,
+                            const double *slopes, Py_ssize_t lanes, const double *intercepts, Py_ssize_t n_tangents,
+                            double h_pfa_sum, double scale, double resolution, double margin) {
+    double *bounds = PyMem_Malloc((size_t)n_centres * 2 * sizeof(double));
+    Py_ssize_t *order = PyMem_Malloc((size_t)n_centres * sizeof(Py_ssize_t));
+    if (!bounds || !order) {
+        PyMem_Free(bounds);
+        PyMem_Free(order);
+        return -1;
+    }
+    double *gains = bounds + n_centres;
+    gain_bounds(padded, centres, n_centres, run_start, run_lane, run_length, n_runs, slopes, lanes, intercepts,
+                n_tangents, bounds);
+    for (Py_ssize_t i = 0; i < n_centres; i++) {
+        bounds[i] /= -scale;
+        gains[i] = -HUGE_VAL;
+        /* insertion sort, descending by bound, stable: a few candidates */
+        Py_ssize_t j = i;
+        while (j > 0 && bounds[order[j - 1]] < bounds[i]) {
+            order[j] = order[j - 1];
+            j--;
+        }
+        order[j] = i;
+    }
+    double slack = resolution + margin / -scale, best = -HUGE_VAL;
+    for (Py_ssize_t k = 0; k < n_centres; k++) {
+        Py_ssize_t i = order[k];
+        if (bounds[i] < best - slack) {
+            break;
+        }
+        double sum;
+        gain_sums(padded, centres + i, 1, run_start, run_lane, run_length, n_runs, pfa, slope, h_slope, &sum);
+        sum += h_pfa_sum;
+        gains[i] = sum / scale;
+        best = gains[i] > best ? gains[i] : best;
+    }
+    Py_ssize_t chosen = 0;
+    for (Py_ssize_t i = 0; i < n_centres; i++) {
+        if (gains[i] >= best - resolution) {
+            chosen = i;
+            break;
+        }
+    }
+    PyMem_Free(bounds);
+    PyMem_Free(order);
+    return chosen;
+}
+
 /* dst[i, j] = 1 / (1 + exp(min(-src[i, j], 700))): eq. (2)-(3)'s probabilities from log-odds, row by row. */
 CLONES static void logistic_rows(const double *src, Py_ssize_t src_stride, double *dst, Py_ssize_t dst_stride,
                                  Py_ssize_t rows, Py_ssize_t columns) {
@@ -414,6 +467,64 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(best_gain_doc,
+             "best_gain(padded, centres, run_start, run_lane, run_length, pfa, slope, h_slope, slopes, intercepts, "
+             "h_pfa_sum, scale, resolution, margin) -> int\n\n"
+             "The index of the best centre by eq. (4), ties within resolution to the first, computing the gain only "
+             "where the tangent bound allows a win; see swarm.gain.best_gain_candidate.");
+
+static PyObject *py_best_gain(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    static const char *names[] = {"padded", "centres", "run_start", "run_lane", "run_length",
+                                  "pfa",    "slope",   "h_slope",   "slopes",   "intercepts"};
+    static const char kinds[] = {'d', 'q', 'q', 'q', 'q', 'd', 'd', 'd', 'd', 'd'};
+    if (nargs != 14) {
+        PyErr_Format(PyExc_TypeError, "best_gain takes 14 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    double numbers[4];
+    for (int i = 0; i < 4; i++) {
+        numbers[i] = PyFloat_AsDouble(args[10 + i]);
+        if (numbers[i] == -1.0 && PyErr_Occurred()) {
+            return NULL;
+        }
+    }
+    if (!(numbers[1] < 0.0) || !(numbers[2] >= 0.0) || !(numbers[3] >= 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "best_gain: scale must be < 0, resolution and margin >= 0");
+        return NULL;
+    }
+    Buffer b[10] = {{{0}, 0}};
+    PyObject *result = NULL;
+    for (int i = 0; i < 10; i++) {
+        if (get_buffer(args[i], &b[i], names[i], kinds[i], 0, i == 8 ? 2 : 1) < 0) {
+            goto done;
+        }
+    }
+    Py_ssize_t lanes = length_of(&b[5]), n_tangents = b[8].view.shape[0];
+    if (length_of(&b[6]) != lanes || length_of(&b[7]) != lanes || b[8].view.shape[1] != lanes ||
+        b[8].view.strides[0] != lanes * 8 || length_of(&b[9]) != n_tangents || n_tangents < 1 ||
+        n_tangents > MAX_TANGENTS) {
+        PyErr_SetString(PyExc_ValueError, "best_gain: coefficients, slopes (1 to 8 C-contiguous rows) or intercepts "
+                                          "disagree in length");
+        goto done;
+    }
+    if (length_of(&b[1]) < 1) {
+        PyErr_SetString(PyExc_ValueError, "best_gain: centres must not be empty");
+        goto done;
+    }
+    if (check_windows(&b[0], &b[1], &b[2], &b[3], &b[4], lanes, "best_gain") < 0) {
+        goto done;
+    }
+    Py_ssize_t chosen = best_gain(b[0].view.buf, b[1].view.buf, length_of(&b[1]), b[2].view.buf, b[3].view.buf,
+                                  b[4].view.buf, length_of(&b[2]), b[5].view.buf, b[6].view.buf, b[7].view.buf,
+                                  b[8].view.buf, lanes, b[9].view.buf, n_tangents, numbers[0], numbers[1], numbers[2],
+                                  numbers[3]);
+    result = chosen < 0 ? PyErr_NoMemory() : PyLong_FromSsize_t(chosen);
+done:
+    release(b, 10);
+    return result;
+}
+
 PyDoc_STRVAR(logistic_doc,
              "logistic(logodds, out)\n\n"
              "out = 1 / (1 + exp(min(-logodds, 700))) for two 2D float64 arrays of one shape with contiguous "
@@ -545,6 +656,7 @@ done:
 static PyMethodDef methods[] = {
     {"gain_sums", (PyCFunction)(void (*)(void))py_gain_sums, METH_FASTCALL, gain_sums_doc},
     {"gain_bounds", (PyCFunction)(void (*)(void))py_gain_bounds, METH_FASTCALL, gain_bounds_doc},
+    {"best_gain", (PyCFunction)(void (*)(void))py_best_gain, METH_FASTCALL, best_gain_doc},
     {"logistic", (PyCFunction)(void (*)(void))py_logistic, METH_FASTCALL, logistic_doc},
     {"entropy_bits", (PyCFunction)(void (*)(void))py_entropy_bits, METH_FASTCALL, entropy_doc},
     {"window_max", (PyCFunction)(void (*)(void))py_window_max, METH_FASTCALL, window_max_doc},

@@ -100,7 +100,8 @@ def best_gain_candidate(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> int
     dot product (:func:`swarm.scanmodel.gain_runs`). The candidates are computed in the order of their
     bounds until the next bound is below the best gain so far by more than the tie's resolution and the
     roundings' margin: no candidate left can then win or tie, and the choice is the full computation's, bit
-    for bit (tested). On the paper's missions 3.3 of 16 candidates are computed on average.
+    for bit (tested). On the paper's missions 3.3 of 16 candidates are computed on average. The compiled
+    kernel's ``best_gain`` runs this; without it every candidate is computed.
     """
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
     resolution = gain_resolution(threat_map)
@@ -110,29 +111,11 @@ def best_gain_candidate(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> int
     runs = model.gain_runs
     padded = threat_map.padded_probabilities
     centres = (cells[:, 0] + threat_map.pad) * padded.shape[1] + (cells[:, 1] + threat_map.pad)
-    flat = padded.ravel()
-    bounds = np.empty(len(cells))
-    compiled.gain_bounds(
-        flat, centres, runs.start, runs.lane, runs.length, runs.tangent_slopes, runs.tangent_intercepts, bounds
-    )
-    # bits per cell, as expected_gain gives them (the same operations: the same doubles)
-    scale = -_LN2 * threat_map.params.C
-    bounds /= -scale
-    slack = resolution + runs.bound_margin / -scale
-    one = np.empty(1)
-    gains: dict[int, float] = {}
-    best = -math.inf
-    for i in np.argsort(-bounds, kind="stable").tolist():
-        if bounds[i] < best - slack:
-            break
-        compiled.gain_sums(
-            flat, centres[i : i + 1], runs.start, runs.lane, runs.length, runs.pfa, runs.slope, runs.h_slope, one
-        )
-        gains[i] = (float(one[0]) + model.gain_h_pfa_sum) / scale
-        best = max(best, gains[i])
-    # best_candidate's rule over the candidates computed; every other one is below best - resolution
-    floor = best - resolution
-    return min(i for i, gain in gains.items() if gain >= floor)
+    return compiled.best_gain(
+        padded.ravel(), centres, runs.start, runs.lane, runs.length, runs.pfa, runs.slope, runs.h_slope,
+        runs.tangent_slopes, runs.tangent_intercepts, model.gain_h_pfa_sum, -_LN2 * threat_map.params.C,
+        resolution, runs.bound_margin,
+    )  # fmt: skip
 
 
 def _window_sums(threat_map: ProbabilityMap, centres: IntArray) -> FloatArray:

@@ -54,6 +54,25 @@ class Kernels(Protocol):
         """``out[c] = min_t intercepts[t] + Σ slopes[t] P`` over centre ``c``'s gain window: upper bounds of
         eq. (4) in nats (:func:`swarm.scanmodel.gain_runs`)."""
 
+    def best_gain(
+        self,
+        padded: FloatArray,
+        centres: IntArray,
+        run_start: IntArray,
+        run_lane: IntArray,
+        run_length: IntArray,
+        pfa: FloatArray,
+        slope: FloatArray,
+        h_slope: FloatArray,
+        slopes: FloatArray,
+        intercepts: FloatArray,
+        h_pfa_sum: float,
+        scale: float,
+        resolution: float,
+        margin: float,
+    ) -> int:
+        """The index :func:`swarm.gain.best_gain_candidate` returns, by its bounded search."""
+
     def logistic(self, logodds: FloatArray, out: FloatArray) -> None:
         """``out = 1 / (1 + exp(min(-logodds, 700)))`` (:func:`swarm.threatmap.probability`)."""
 

@@ -190,6 +190,22 @@ def test_the_kernel_refuses_a_window_beyond_the_map_and_a_read_only_out():
         bounds(slopes[:, :-4].copy(), runs.tangent_intercepts, np.empty(1))
     with pytest.raises(ValueError, match="outside the padded map"):
         bounds(slopes, runs.tangent_intercepts, np.empty(1), np.array([-5]))
+
+    def best(centres, scale=-1.0, resolution=0.0):
+        return compiled.best_gain(
+            padded, centres, runs.start, runs.lane, runs.length, runs.pfa, runs.slope, runs.h_slope, slopes,
+            runs.tangent_intercepts, 0.0, scale, resolution, 0.0,
+        )  # fmt: skip
+
+    with pytest.raises(ValueError, match="scale must be < 0"):
+        best(middle, scale=1.0)
+    with pytest.raises(ValueError, match="resolution and margin >= 0"):
+        best(middle, resolution=float("nan"))
+    with pytest.raises(ValueError, match="must not be empty"):
+        best(middle[:0])
+    with pytest.raises(ValueError, match="outside the padded map"):
+        best(np.array([padded.size // 2, padded.size]))
+    assert best(np.array([padded.size // 2, padded.size // 2])) == 0
     with pytest.raises(ValueError, match="disagree in length"):
         call(np.array([0, 1]), np.empty(1))
     read_only = np.empty(1)
