@@ -326,8 +326,10 @@ class ThreatMap(ProbabilityMap):
         x0, y0 = region[0].start, region[1].start
         window = self.logodds[region]
         extra = self.model.detection_llr(report.cells - position)
+        # one scan without detections adds the kernel itself (read-only: nothing is added into it)
+        base = miss if n_scans == 1 and report.empty else n_scans * miss
         delta, far, far_extra = _add_detections(
-            self.model, self.params.b, position, (x0, y0), n_scans * miss, report.cells, extra
+            self.model, self.params.b, position, (x0, y0), base, report.cells, extra
         )
         if _max_sum(window, delta) < stop_logodds and not self._may_cross_at_detections(
             miss, (x0, y0), n_scans, report, extra, stop_logodds
