@@ -1,9 +1,11 @@
-/* The compiled hot paths of swarm-search: eq. (4)'s sum over the gain window, and the logistic of a window.
+/* The compiled hot paths of swarm-search (docs/design.md §3.7): eq. (4)'s sum over the gain window, its
+ * tangent bounds and the bounded search for the best candidate, and a window's update, probabilities and
+ * entropies.
  *
  * Why C: the expected gain needs two logarithms per cell, and NumPy's float64 log is the C library's
  * scalar one (about 9 ns a call on the 2-core machines this project is measured on; NumPy vectorises it
  * only with AVX-512). Here log and exp are written as branch-free polynomials over four lanes, which the
- * compiler maps to AVX2 (or to SSE2 pairs), so a cell costs about a nanosecond.
+ * compiler maps to AVX2 (or to SSE2 pairs): a cell of eq. (4) costs about 5 ns instead of 27.
  *
  * Exactness: log is the fdlibm/musl algorithm (error below 1 ulp), exp the fdlibm one; -ffp-contract=off
  * keeps every clone (AVX2 or baseline) rounding alike, and the sums run in a fixed order, so a result does
@@ -365,8 +367,9 @@ static int check_windows(const Buffer *padded, const Buffer *centres, const Buff
     const int64_t *s = start->view.buf, *l = lane->view.buf, *n = length->view.buf, *c = centres->view.buf;
     int64_t lo = INT64_MAX, hi = INT64_MIN;
     for (Py_ssize_t r = 0; r < n_runs; r++) {
-        if (n[r] < 0 || l[r] < 0 || l[r] + ((n[r] + 3) / 4) * 4 > lanes) {
-            PyErr_Format(PyExc_ValueError, "%s: a run's lanes fall outside the coefficient arrays", name);
+        if (n[r] < 0 || l[r] < 0 || n[r] > lanes || l[r] > lanes || s[r] < -size || s[r] > size ||
+            l[r] + ((n[r] + 3) / 4) * 4 > lanes) {
+            PyErr_Format(PyExc_ValueError, "%s: a run falls outside the coefficient arrays or the map", name);
             return -1;
         }
         if (n[r] > 0) {
@@ -375,7 +378,8 @@ static int check_windows(const Buffer *padded, const Buffer *centres, const Buff
         }
     }
     for (Py_ssize_t i = 0; i < n_centres && lo <= hi; i++) {
-        if (c[i] + lo < 0 || c[i] + hi > size) {
+        /* c[i] first, so that c[i] + lo and c[i] + hi cannot overflow */
+        if (c[i] < 0 || c[i] > size || c[i] + lo < 0 || c[i] + hi > size) {
             PyErr_Format(PyExc_ValueError, "%s: a centre's window falls outside the padded map", name);
             return -1;
         }

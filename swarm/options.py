@@ -29,6 +29,7 @@ from typing import Any, Final, NoReturn, get_args
 
 import numpy as np
 
+from swarm.kernels import COMPILED
 from swarm.params import PRESETS, SearchParams, preset
 from swarm.policies import POLICIES, PolicyKwargs, make_policy
 
@@ -412,8 +413,10 @@ def estimate_memory(
     A map holds a ``(b + 2 pad)²`` padded array and about eight ``b²`` float64 arrays (log-odds, prior,
     own evidence, entropies and the temporaries of a whole-map update; three more with a moving filter, for
     its prediction), ``pad`` the gain window's reach;
-    the expected gain of ``k`` candidates (``A`` plus a team's or ``global_candidates``) holds six
-    ``k x π (gain_window a / R0)²`` arrays; each window's kernel about eight ``(2 r + 1)²`` arrays.
+    a decision among ``k`` candidates (``A`` plus a team's or ``global_candidates``) holds twelve float64
+    values a candidate while they are drawn (measured: ten), and their expected gain six
+    ``k x π (gain_window a / R0)²`` arrays more on the NumPy path (the compiled kernels of
+    :mod:`swarm.kernels` stream the window); each window's kernel about eight ``(2 r + 1)²`` arrays.
     """
     kwargs = dict(policy_kwargs or {})
     p = params
@@ -442,7 +445,7 @@ def estimate_memory(
             per_drone["--policy-arg spacing"] = 2.0 * 200.0 * lanes * lanes  # two passes of Python tuples
     # one workspace per process (policies share it), one kernel of each window
     per_process = {name: drones * value for name, value in per_drone.items()}
-    per_process["--A"] = 6.0 * _FLOAT * candidates * gain_cells
+    per_process["--A"] = _FLOAT * candidates * (12.0 + (0.0 if COMPILED else 6.0 * gain_cells))
     for option, radius in reach.items():
         per_process[option] = 8.0 * _FLOAT * (2.0 * math.floor(radius) + 1.0) ** 2
     parts = {name: processes * value for name, value in per_process.items()}

@@ -433,12 +433,19 @@ def test_the_estimate_of_a_map_bounds_what_a_threat_map_takes(b: int) -> None:
 def test_the_estimate_of_the_candidates_bounds_the_expected_gain() -> None:
     import numpy as np
 
-    from swarm.gain import expected_gain
+    from swarm.gain import best_gain_candidate
+    from swarm.policies import exponential_lengths, jump_candidates
 
     params = SearchParams(b=100, A=3000)
     threat_map = ThreatMap(params)
-    cells = np.stack([np.full(params.A, 50), np.full(params.A, 50)], axis=1)
-    measured = _peak(lambda: expected_gain(threat_map, cells))
+    rng = np.random.default_rng(0)
+
+    def decide() -> int:  # what a decision among A candidates does: draw them, choose by eq. (4)
+        return best_gain_candidate(
+            threat_map, jump_candidates(rng, params, (50, 50), exponential_lengths(params), params.A)
+        )
+
+    measured = _peak(decide)
     estimate = estimate_memory(params).parts["--A"]
     assert measured <= estimate <= 3 * measured
 
@@ -460,11 +467,11 @@ def test_check_memory_names_the_option_most_to_blame() -> None:
     check_memory(estimate_memory(paper, drones=10**9), available=2**62)
     cases = [
         (estimate_memory(SearchParams(b=20_000)), "--b=20000"),
-        (estimate_memory(SearchParams(A=10**7)), "--A=10000000"),
+        (estimate_memory(SearchParams(A=10**8)), "--A=100000000"),
         (estimate_memory(paper, drones=100_000), "--drones=100000"),
         (estimate_memory(paper, processes=10_000), "--workers=10000"),
         (estimate_memory(paper, runs=10**9), "--runs=1000000000"),
-        (estimate_memory(paper, policy_kwargs={"global_candidates": 10**7}), "global_candidates"),
+        (estimate_memory(paper, policy_kwargs={"global_candidates": 10**8}), "global_candidates"),
         (estimate_memory(SearchParams(gain_window=3000.0)), "--gain-window=3000"),
     ]
     for estimate, option in cases:

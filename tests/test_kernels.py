@@ -173,6 +173,14 @@ def test_the_kernel_refuses_a_window_beyond_the_map_and_a_read_only_out():
 
     with pytest.raises(ValueError, match="outside the padded map"):
         call(np.array([padded.size - 1]), np.empty(1))
+    for huge in (np.iinfo(np.int64).max - 5, np.iinfo(np.int64).min + 5):  # c + offset would overflow
+        with pytest.raises(ValueError, match="outside the padded map"):
+            call(np.array([huge]), np.empty(1))
+    with pytest.raises(ValueError, match="outside the coefficient arrays or the map"):
+        compiled.gain_sums(
+            padded, np.array([padded.size // 2]), runs.start + padded.size * 2, runs.lane, runs.length, runs.pfa,
+            runs.slope, runs.h_slope, np.empty(1),
+        )  # fmt: skip
 
     middle = np.array([padded.size // 2])
 
