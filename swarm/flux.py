@@ -58,11 +58,14 @@ import numpy as np
 from swarm.actions import Fly, scans_that_fit, travel_time
 from swarm.arrays import FloatArray
 from swarm.gain import gain_resolution
+from swarm.kernels import compiled
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import ProbabilityMap
 
 _LN2 = math.log(2.0)
+_ORIGIN = np.zeros(1, dtype=np.int64)
+_ORIGIN.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -113,6 +116,8 @@ class _Curve:
         self._h_slope = model.gain_h_pd_minus_pfa
         self._h_pfa_sum = model.gain_h_pfa_sum
         self._scale = -_LN2 * threat_map.params.C
+        self._runs = model.gain_runs
+        self._sum = np.empty(1)
         self._first = True
 
     def next_gain(self) -> float:
@@ -122,11 +127,19 @@ class _Curve:
             kept = self._miss_pd * p
             p = self._p = kept / (kept + self._miss_pfa * (1.0 - p))
         self._first = False
-        q = self._pfa + self._slope * p
-        not_q = 1.0 - q
-        # Σ h(q) - P h(Pd) - (1-P) h(Pfa) in nats, as swarm.gain.expected_gain (mutual information)
-        neg = float(q @ np.log(q) + not_q @ np.log(not_q) + p @ self._h_slope) + self._h_pfa_sum
-        return neg / self._scale
+        # Σ h(q) - P h(Pd) - (1-P) h(Pfa) in nats, as swarm.gain.expected_gain (mutual information); the
+        # window's copy is its own map, its cells the runs' cells one after another, from a centre at 0
+        if compiled is not None:
+            runs = self._runs
+            compiled.gain_sums(
+                p, _ORIGIN, runs.first, runs.lane, runs.length, runs.pfa, runs.slope, runs.h_slope, self._sum
+            )
+            neg = float(self._sum[0])
+        else:
+            q = self._pfa + self._slope * p
+            not_q = 1.0 - q
+            neg = float(q @ np.log(q) + not_q @ np.log(not_q) + p @ self._h_slope)
+        return (neg + self._h_pfa_sum) / self._scale
 
 
 def best_phase(threat_map: ProbabilityMap, cell: Cell, travel: float, tau0: float, max_scans: int) -> tuple[int, float]:

@@ -16,7 +16,7 @@ import numpy as np
 from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.arrays import FloatArray, IntArray
 from swarm.flux import flux_decision
-from swarm.gain import best_candidate, best_gain_candidate, expected_gain, gain_resolution
+from swarm.gain import best_gain_candidate, expected_gain
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import BeliefMap, ProbabilityMap
@@ -140,10 +140,10 @@ class _Intermittent(abc.ABC):
             self._held = (obs.position, self._options(obs))
         options = self._held[1]
         belief = self._scoring_map(obs)
-        gains = expected_gain(belief, np.concatenate([np.asarray(obs.position, dtype=np.int64)[None, :], options]))
-        best = options[best_candidate(gains[1:], gain_resolution(belief))]
+        best = options[best_gain_candidate(belief, options)]
         destination = (int(best[0]), int(best[1]))
-        decision = flux_decision(belief, obs.position, destination, obs.time, self.params, stay_gain=float(gains[0]))
+        stay_gain = float(expected_gain(belief, [obs.position])[0])
+        decision = flux_decision(belief, obs.position, destination, obs.time, self.params, stay_gain=stay_gain)
         if decision.stay:
             return Scan(1)
         self._held = None

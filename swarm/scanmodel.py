@@ -57,6 +57,8 @@ class GainRuns:
     start: IntArray
     lane: IntArray
     length: IntArray
+    first: IntArray
+    """Where run ``r``'s cells begin among the window's cells in offset order (for a window's own copy)."""
     pfa: FloatArray
     slope: FloatArray
     h_slope: FloatArray
@@ -112,7 +114,7 @@ def gain_runs(flat_offsets: IntArray, pfa: FloatArray, slope: FloatArray, h_slop
     exact_terms = k * (2.0 * math.log(2.0) + float(np.abs(h_slope).max()))
     margin = 2.0 * k * eps * (bound_terms + exact_terms)
     return GainRuns(
-        flat_offsets[first], lane, length, pack(pfa, 1.0), pack(slope, 0.0), pack(h_slope, 0.0),
+        flat_offsets[first], lane, length, first, pack(pfa, 1.0), pack(slope, 0.0), pack(h_slope, 0.0),
         tangent_slopes, intercepts, margin,
     )  # fmt: skip
 

@@ -301,6 +301,20 @@ def test_the_bounded_search_chooses_what_the_full_computation_chooses():
         )
 
 
+@needs_kernels
+@pytest.mark.parametrize("cell", [(40, 50), (0, 0), (99, 3)])
+def test_the_flux_curve_through_the_kernel_is_numpys(cell, monkeypatch):
+    import swarm.flux
+
+    tm = _random_map(SearchParams(), 9)
+    fast = swarm.flux.phase_gains(tm, cell, 25)
+    monkeypatch.setattr(swarm.flux, "compiled", None)
+    slow = swarm.flux.phase_gains(tm, cell, 25)
+    assert fast[0] == pytest.approx(float(expected_gain(tm, [cell])[0]), rel=1e-12)
+    assert np.allclose(fast, slow, rtol=1e-12, atol=0.0)
+    assert np.all(fast >= 0.0) and len(set(fast.tolist())) > 20  # 25 scans, each on the map the last left
+
+
 def test_best_candidate_takes_a_real_difference_and_ignores_rounding():
     assert best_candidate([1.0, 2.0, 3.0], 1e-12) == 2
     assert best_candidate([3.0, 3.0 + 1e-15, 2.0], 1e-12) == 0
