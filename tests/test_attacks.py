@@ -171,13 +171,10 @@ def baseline(key_file: Path) -> dict[str, Any]:
     return {**reports[0], "wall_seconds": sum(report["wall_seconds"] for report in reports) / len(reports)}
 
 
-@pytest.fixture(scope="module")
-def recording(key_file: Path, key: bytes, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """Mission A (:data:`SEED`) recorded whole by a password holder: every sample on ``swarm/<M>/**``, every
-    liveliness token, and the start and scan queries (its queryables on the world's keys take them and
-    finalize them without a reply, which costs the mission nothing: the world's reply is kept)."""
+def _record(key_file: Path, key: bytes, directory: Path) -> tuple[Launch, Attacker, dict[str, Any]]:
+    """One mission of :data:`SEED` recorded by a password holder (see :func:`recording`)."""
     run = Launch(key_file, mission_id(), SEED)
-    recorder = holder(run, key, tmp_path_factory.mktemp("recorder"), record=True)
+    recorder = holder(run, key, directory, record=True)
     with attacking(run, recorder):
         for i in range(DRONES):
             for what in ("start", "scan"):
@@ -187,13 +184,31 @@ def recording(key_file: Path, key: bytes, tmp_path_factory: pytest.TempPathFacto
         # the status is put last: wait for it to arrive
         assert recorder.until(lambda: any(key == status_key for key, _ in list(recorder.samples)), 5.0)
     assert_found(report)
-    keys = {key for key, _ in recorder.samples}
+    return run, recorder, report
+
+
+@pytest.fixture(scope="module")
+def recording(key_file: Path, key: bytes, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Mission A (:data:`SEED`) recorded whole by a password holder: every sample on ``swarm/<M>/**``, every
+    liveliness token, and the start and scan queries (its queryables on the world's keys take them and
+    finalize them without a reply, which costs the mission nothing: the world's reply is kept).
+
+    A recording is only useful whole. Its session reaches each process as that process starts listening; on a
+    loaded machine a short mission has once ended before the recorder reached one drone (none of its samples
+    recorded): the mission is then recorded again, at most twice more."""
+    for _ in range(3):
+        run, recorder, report = _record(key_file, key, tmp_path_factory.mktemp("recorder"))
+        keys = {key for key, _ in recorder.samples}
+        tokens = {token for token, _ in recorder.tokens}
+        reached = all(
+            f"swarm/{run.mission}/drone/{i}/report" in keys and f"swarm/{run.mission}/alive/{i}" in tokens
+            for i in range(DRONES)
+        )
+        if reached:
+            break
     # what it holds: the status, every drone's declarations or reports and evidence, their tokens, queries
     assert f"swarm/{run.mission}/world/status" in keys, sorted(keys)
-    for i in range(DRONES):
-        assert f"swarm/{run.mission}/drone/{i}/report" in keys and f"swarm/{run.mission}/alive/{i}" in {
-            token for token, _ in recorder.tokens
-        }
+    assert reached, f"three recordings each missed a drone: {sorted(keys)}"
     assert any(key.endswith("/evidence") for key in keys)
     # (a drone whose start query went out before the recorder reached its session is missing here)
     assert any("/start/" in key for key, _ in recorder.queries) and any("/scan/" in key for key, _ in recorder.queries)
