@@ -240,6 +240,9 @@ def test_the_replay_of_a_live_recording_is_the_live_view_bit_for_bit(mission: in
         agent = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": ROOT}
         started.append(subprocess.Popen([sys.executable, "-c", world, *shared, *net(ports[1], ports[0])], **quiet))
+        # Until the monitor has the run's key it rejects what is tagged under it (bad_tag, as it must): the
+        # agents start once it has, so that the recording holds the whole mission.
+        assert wait_until(lambda: bool(monitor.key), step=monitor.poll)
         for i in range(2):
             flags = ["--id", str(i), "--period", "0", *shared, *net(ports[2 + i], *ports[: 2 + i])]
             started.append(subprocess.Popen([sys.executable, "-c", agent, *flags], **quiet))
