@@ -92,6 +92,26 @@ static inline __attribute__((always_inline)) v4d load4(const double *p) {
 
 static inline __attribute__((always_inline)) void store4(double *p, v4d v) { memcpy(p, &v, sizeof v); }
 
+/* The n values at p (n <= 4) in the first lanes, fill in the others: a run's or a row's last lanes. */
+static inline __attribute__((always_inline)) v4d load_part(const double *p, int64_t n, double fill) {
+    if (n >= 4) {
+        return load4(p);
+    }
+    double lanes[4] = {fill, fill, fill, fill};
+    memcpy(lanes, p, (size_t)n * sizeof(double));
+    return load4(lanes);
+}
+
+static inline __attribute__((always_inline)) void store_part(double *p, v4d v, int64_t n) {
+    if (n >= 4) {
+        store4(p, v);
+        return;
+    }
+    double lanes[4];
+    store4(lanes, v);
+    memcpy(p, lanes, (size_t)n * sizeof(double));
+}
+
 /* Σ over the window of q ln q + (1-q) ln(1-q) + P (h(Pd) - h(Pfa)), q = Pfa + P (Pd - Pfa), per centre.
  *
  * The window is a list of runs of consecutive cells; run r starts at flat offset run_start[r] from the
@@ -108,14 +128,7 @@ CLONES static void gain_sums(const double *padded, const int64_t *centres, Py_ss
             const double *cells = padded + centres[c] + run_start[r];
             const int64_t lane = run_lane[r], length = run_length[r];
             for (int64_t i = 0; i < length; i += 4) {
-                v4d p;
-                if (i + 4 <= length) {
-                    p = load4(cells + i);
-                } else {
-                    double tail[4] = {0.0, 0.0, 0.0, 0.0};
-                    memcpy(tail, cells + i, (size_t)(length - i) * sizeof(double));
-                    p = load4(tail);
-                }
+                v4d p = load_part(cells + i, length - i, 0.0);
                 v4d q = load4(pfa + lane + i) + p * load4(slope + lane + i);
                 v4d not_q = SPLAT(1.0) - q;
                 acc += q * log4(q) + not_q * log4(not_q) + p * load4(h_slope + lane + i);
@@ -149,14 +162,7 @@ CLONES static void gain_bounds(const double *padded, const int64_t *centres, Py_
             const double *cells = padded + centres[c] + run_start[r];
             const int64_t lane = run_lane[r], length = run_length[r];
             for (int64_t i = 0; i < length; i += 4) {
-                v4d p;
-                if (i + 4 <= length) {
-                    p = load4(cells + i);
-                } else {
-                    double tail[4] = {0.0, 0.0, 0.0, 0.0};
-                    memcpy(tail, cells + i, (size_t)(length - i) * sizeof(double));
-                    p = load4(tail);
-                }
+                v4d p = load_part(cells + i, length - i, 0.0);
                 for (Py_ssize_t t = 0; t < n_tangents; t++) {
                     acc[t] += p * load4(slopes + t * lanes + lane + i);
                 }
@@ -225,21 +231,16 @@ static Py_ssize_t best_gain(const double *padded, const int64_t *centres, Py_ssi
 }
 
 /* dst[i, j] = 1 / (1 + exp(min(-src[i, j], 700))): eq. (2)-(3)'s probabilities from log-odds, row by row. */
+static inline __attribute__((always_inline)) void logistic_row(const double *s, double *d, Py_ssize_t columns) {
+    for (Py_ssize_t j = 0; j < columns; j += 4) {
+        store_part(d + j, logistic4(load_part(s + j, columns - j, 0.0)), columns - j);
+    }
+}
+
 CLONES static void logistic_rows(const double *src, Py_ssize_t src_stride, double *dst, Py_ssize_t dst_stride,
                                  Py_ssize_t rows, Py_ssize_t columns) {
     for (Py_ssize_t i = 0; i < rows; i++) {
-        const double *s = src + i * src_stride;
-        double *d = dst + i * dst_stride;
-        Py_ssize_t j = 0;
-        for (; j + 4 <= columns; j += 4) {
-            store4(d + j, logistic4(load4(s + j)));
-        }
-        if (j < columns) {
-            double buffer[4] = {0.0, 0.0, 0.0, 0.0};
-            memcpy(buffer, s + j, (size_t)(columns - j) * sizeof(double));
-            store4(buffer, logistic4(load4(buffer)));
-            memcpy(d + j, buffer, (size_t)(columns - j) * sizeof(double));
-        }
+        logistic_row(src + i * src_stride, dst + i * dst_stride, columns);
     }
 }
 
@@ -273,16 +274,7 @@ CLONES static void window_add(double *l, Py_ssize_t l_stride, double *own, Py_ss
         for (Py_ssize_t j = 0; j < columns; j++) {
             li[j] += di[j];
         }
-        Py_ssize_t j = 0;
-        for (; j + 4 <= columns; j += 4) {
-            store4(pi + j, logistic4(load4(li + j)));
-        }
-        if (j < columns) {
-            double buffer[4] = {0.0, 0.0, 0.0, 0.0};
-            memcpy(buffer, li + j, (size_t)(columns - j) * sizeof(double));
-            store4(buffer, logistic4(load4(buffer)));
-            memcpy(pi + j, buffer, (size_t)(columns - j) * sizeof(double));
-        }
+        logistic_row(li, pi, columns);
     }
 }
 
@@ -301,16 +293,9 @@ CLONES static void entropy_rows(const double *logodds, Py_ssize_t l_stride, cons
     for (Py_ssize_t i = 0; i < rows; i++) {
         const double *l = logodds + i * l_stride, *q = p + i * p_stride;
         double *d = dst + i * dst_stride;
-        Py_ssize_t j = 0;
-        for (; j + 4 <= columns; j += 4) {
-            store4(d + j, entropy4(load4(l + j), load4(q + j)));
-        }
-        if (j < columns) {
-            double lb[4] = {0.0, 0.0, 0.0, 0.0}, pb[4] = {0.5, 0.5, 0.5, 0.5}, out[4];
-            memcpy(lb, l + j, (size_t)(columns - j) * sizeof(double));
-            memcpy(pb, q + j, (size_t)(columns - j) * sizeof(double));
-            store4(out, entropy4(load4(lb), load4(pb)));
-            memcpy(d + j, out, (size_t)(columns - j) * sizeof(double));
+        for (Py_ssize_t j = 0; j < columns; j += 4) {
+            Py_ssize_t n = columns - j;
+            store_part(d + j, entropy4(load_part(l + j, n, 0.0), load_part(q + j, n, 0.5)), n);
         }
     }
 }
@@ -356,6 +341,54 @@ static void release(Buffer *buffers, int n) {
 
 static Py_ssize_t length_of(const Buffer *b) { return b->view.shape[0]; }
 
+/* What a binding takes: each array argument's name, kind ('d' float64, 'q' int64), dimensions, whether it is
+ * written, and whether it may be None. */
+typedef struct {
+    const char *name;
+    char kind;
+    int ndim;
+    int writable;
+    int optional;
+} ArraySpec;
+
+/* The argument count checked, then the buffers of the first n_arrays arguments taken; -1 with the error set.
+ * The caller releases what was taken, on every path. */
+static int take_arrays(const char *function, PyObject *const *args, Py_ssize_t nargs, Py_ssize_t expected,
+                       const ArraySpec *spec, int n_arrays, Buffer *b) {
+    if (nargs != expected) {
+        PyErr_Format(PyExc_TypeError, "%s takes %zd arguments (%zd given)", function, expected, nargs);
+        return -1;
+    }
+    for (int i = 0; i < n_arrays; i++) {
+        if (spec[i].optional && args[i] == Py_None) {
+            continue;
+        }
+        if (get_buffer(args[i], &b[i], spec[i].name, spec[i].kind, spec[i].writable, spec[i].ndim) < 0) {
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* Every 2D buffer held in b[1 .. n-1] has b[0]'s shape; -1 naming the first that has not. */
+static int same_shapes(const char *function, const ArraySpec *spec, const Buffer *b, int n) {
+    for (int i = 1; i < n; i++) {
+        if (b[i].held &&
+            (b[i].view.shape[0] != b[0].view.shape[0] || b[i].view.shape[1] != b[0].view.shape[1])) {
+            PyErr_Format(PyExc_ValueError, "%s: %s and %s differ in shape", function, spec[i].name, spec[0].name);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* A window's row stride in elements (get_buffer checked it is a whole number of float64). */
+static Py_ssize_t row_stride(const Buffer *b) { return b->view.strides[0] / 8; }
+
+/* The window argument spec shared by gain_sums, gain_bounds and best_gain: the map, centres and runs. */
+#define WINDOW_SPEC {"padded", 'd', 1, 0, 0}, {"centres", 'q', 1, 0, 0}, {"run_start", 'q', 1, 0, 0}, \
+    {"run_lane", 'q', 1, 0, 0}, {"run_length", 'q', 1, 0, 0}
+
 /* The checks both window sums share: run arrays against the coefficients, and every window inside the map. */
 static int check_windows(const Buffer *padded, const Buffer *centres, const Buffer *start, const Buffer *lane,
                          const Buffer *length, Py_ssize_t lanes, const char *name) {
@@ -394,19 +427,12 @@ PyDoc_STRVAR(gain_sums_doc,
 
 static PyObject *py_gain_sums(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    static const char *names[] = {"padded", "centres", "run_start", "run_lane", "run_length",
-                                  "pfa",    "slope",   "h_slope",   "out"};
-    static const char kinds[] = {'d', 'q', 'q', 'q', 'q', 'd', 'd', 'd', 'd'};
-    if (nargs != 9) {
-        PyErr_Format(PyExc_TypeError, "gain_sums takes 9 arguments (%zd given)", nargs);
-        return NULL;
-    }
+    static const ArraySpec spec[] = {WINDOW_SPEC, {"pfa", 'd', 1, 0, 0}, {"slope", 'd', 1, 0, 0},
+                                     {"h_slope", 'd', 1, 0, 0}, {"out", 'd', 1, 1, 0}};
     Buffer b[9] = {{{0}, 0}};
     PyObject *result = NULL;
-    for (int i = 0; i < 9; i++) {
-        if (get_buffer(args[i], &b[i], names[i], kinds[i], i == 8, 1) < 0) {
-            goto done;
-        }
+    if (take_arrays("gain_sums", args, nargs, 9, spec, 9, b) < 0) {
+        goto done;
     }
     Py_ssize_t lanes = length_of(&b[5]);
     if (length_of(&b[6]) != lanes || length_of(&b[7]) != lanes || length_of(&b[8]) != length_of(&b[1])) {
@@ -432,19 +458,12 @@ PyDoc_STRVAR(gain_bounds_doc,
 
 static PyObject *py_gain_bounds(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    static const char *names[] = {"padded", "centres", "run_start", "run_lane", "run_length",
-                                  "slopes", "intercepts", "out"};
-    static const char kinds[] = {'d', 'q', 'q', 'q', 'q', 'd', 'd', 'd'};
-    if (nargs != 8) {
-        PyErr_Format(PyExc_TypeError, "gain_bounds takes 8 arguments (%zd given)", nargs);
-        return NULL;
-    }
+    static const ArraySpec spec[] = {WINDOW_SPEC, {"slopes", 'd', 2, 0, 0}, {"intercepts", 'd', 1, 0, 0},
+                                     {"out", 'd', 1, 1, 0}};
     Buffer b[8] = {{{0}, 0}};
     PyObject *result = NULL;
-    for (int i = 0; i < 8; i++) {
-        if (get_buffer(args[i], &b[i], names[i], kinds[i], i == 7, i == 5 ? 2 : 1) < 0) {
-            goto done;
-        }
+    if (take_arrays("gain_bounds", args, nargs, 8, spec, 8, b) < 0) {
+        goto done;
     }
     Py_ssize_t n_tangents = b[5].view.shape[0], lanes = b[5].view.shape[1];
     if (b[5].view.strides[0] != lanes * 8) {
@@ -479,30 +498,24 @@ PyDoc_STRVAR(best_gain_doc,
 
 static PyObject *py_best_gain(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    static const char *names[] = {"padded", "centres", "run_start", "run_lane", "run_length",
-                                  "pfa",    "slope",   "h_slope",   "slopes",   "intercepts"};
-    static const char kinds[] = {'d', 'q', 'q', 'q', 'q', 'd', 'd', 'd', 'd', 'd'};
-    if (nargs != 14) {
-        PyErr_Format(PyExc_TypeError, "best_gain takes 14 arguments (%zd given)", nargs);
-        return NULL;
+    static const ArraySpec spec[] = {WINDOW_SPEC, {"pfa", 'd', 1, 0, 0}, {"slope", 'd', 1, 0, 0},
+                                     {"h_slope", 'd', 1, 0, 0}, {"slopes", 'd', 2, 0, 0},
+                                     {"intercepts", 'd', 1, 0, 0}};
+    Buffer b[10] = {{{0}, 0}};
+    PyObject *result = NULL;
+    if (take_arrays("best_gain", args, nargs, 14, spec, 10, b) < 0) {
+        goto done;
     }
     double numbers[4];
     for (int i = 0; i < 4; i++) {
         numbers[i] = PyFloat_AsDouble(args[10 + i]);
         if (numbers[i] == -1.0 && PyErr_Occurred()) {
-            return NULL;
+            goto done;
         }
     }
     if (!(numbers[1] < 0.0) || !(numbers[2] >= 0.0) || !(numbers[3] >= 0.0)) {
         PyErr_SetString(PyExc_ValueError, "best_gain: scale must be < 0, resolution and margin >= 0");
-        return NULL;
-    }
-    Buffer b[10] = {{{0}, 0}};
-    PyObject *result = NULL;
-    for (int i = 0; i < 10; i++) {
-        if (get_buffer(args[i], &b[i], names[i], kinds[i], 0, i == 8 ? 2 : 1) < 0) {
-            goto done;
-        }
+        goto done;
     }
     Py_ssize_t lanes = length_of(&b[5]), n_tangents = b[8].view.shape[0];
     if (length_of(&b[6]) != lanes || length_of(&b[7]) != lanes || b[8].view.shape[1] != lanes ||
@@ -536,21 +549,14 @@ PyDoc_STRVAR(logistic_doc,
 
 static PyObject *py_logistic(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 2) {
-        PyErr_Format(PyExc_TypeError, "logistic takes 2 arguments (%zd given)", nargs);
-        return NULL;
-    }
+    static const ArraySpec spec[] = {{"logodds", 'd', 2, 0, 0}, {"out", 'd', 2, 1, 0}};
     Buffer b[2] = {{{0}, 0}, {{0}, 0}};
     PyObject *result = NULL;
-    if (get_buffer(args[0], &b[0], "logodds", 'd', 0, 2) < 0 || get_buffer(args[1], &b[1], "out", 'd', 1, 2) < 0) {
+    if (take_arrays("logistic", args, nargs, 2, spec, 2, b) < 0 || same_shapes("logistic", spec, b, 2) < 0) {
         goto done;
     }
-    if (b[0].view.shape[0] != b[1].view.shape[0] || b[0].view.shape[1] != b[1].view.shape[1]) {
-        PyErr_SetString(PyExc_ValueError, "logistic: logodds and out differ in shape");
-        goto done;
-    }
-    logistic_rows(b[0].view.buf, b[0].view.strides[0] / 8, b[1].view.buf, b[1].view.strides[0] / 8,
-                  b[0].view.shape[0], b[0].view.shape[1]);
+    logistic_rows(b[0].view.buf, row_stride(&b[0]), b[1].view.buf, row_stride(&b[1]), b[0].view.shape[0],
+                  b[0].view.shape[1]);
     result = Py_None;
     Py_INCREF(result);
 done:
@@ -565,26 +571,14 @@ PyDoc_STRVAR(entropy_doc,
 
 static PyObject *py_entropy_bits(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    static const char *names[] = {"logodds", "p", "out"};
-    if (nargs != 3) {
-        PyErr_Format(PyExc_TypeError, "entropy_bits takes 3 arguments (%zd given)", nargs);
-        return NULL;
-    }
+    static const ArraySpec spec[] = {{"logodds", 'd', 2, 0, 0}, {"p", 'd', 2, 0, 0}, {"out", 'd', 2, 1, 0}};
     Buffer b[3] = {{{0}, 0}, {{0}, 0}, {{0}, 0}};
     PyObject *result = NULL;
-    for (int i = 0; i < 3; i++) {
-        if (get_buffer(args[i], &b[i], names[i], 'd', i == 2, 2) < 0) {
-            goto done;
-        }
+    if (take_arrays("entropy_bits", args, nargs, 3, spec, 3, b) < 0 || same_shapes("entropy_bits", spec, b, 3) < 0) {
+        goto done;
     }
-    for (int i = 1; i < 3; i++) {
-        if (b[i].view.shape[0] != b[0].view.shape[0] || b[i].view.shape[1] != b[0].view.shape[1]) {
-            PyErr_SetString(PyExc_ValueError, "entropy_bits: logodds, p and out differ in shape");
-            goto done;
-        }
-    }
-    entropy_rows(b[0].view.buf, b[0].view.strides[0] / 8, b[1].view.buf, b[1].view.strides[0] / 8, b[2].view.buf,
-                 b[2].view.strides[0] / 8, b[0].view.shape[0], b[0].view.shape[1]);
+    entropy_rows(b[0].view.buf, row_stride(&b[0]), b[1].view.buf, row_stride(&b[1]), b[2].view.buf,
+                 row_stride(&b[2]), b[0].view.shape[0], b[0].view.shape[1]);
     result = Py_None;
     Py_INCREF(result);
 done:
@@ -592,30 +586,19 @@ done:
     return result;
 }
 
-static int same_shape(const Buffer *a, const Buffer *b) {
-    return a->view.shape[0] == b->view.shape[0] && a->view.shape[1] == b->view.shape[1];
-}
-
 PyDoc_STRVAR(window_max_doc, "window_max(logodds, delta) -> float\n\nmax(logodds + delta) over two 2D float64 "
                              "arrays of one shape with contiguous rows (-inf when empty).");
 
 static PyObject *py_window_max(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 2) {
-        PyErr_Format(PyExc_TypeError, "window_max takes 2 arguments (%zd given)", nargs);
-        return NULL;
-    }
+    static const ArraySpec spec[] = {{"logodds", 'd', 2, 0, 0}, {"delta", 'd', 2, 0, 0}};
     Buffer b[2] = {{{0}, 0}, {{0}, 0}};
     PyObject *result = NULL;
-    if (get_buffer(args[0], &b[0], "logodds", 'd', 0, 2) < 0 || get_buffer(args[1], &b[1], "delta", 'd', 0, 2) < 0) {
+    if (take_arrays("window_max", args, nargs, 2, spec, 2, b) < 0 || same_shapes("window_max", spec, b, 2) < 0) {
         goto done;
     }
-    if (!same_shape(&b[0], &b[1])) {
-        PyErr_SetString(PyExc_ValueError, "window_max: logodds and delta differ in shape");
-        goto done;
-    }
-    result = PyFloat_FromDouble(window_max(b[0].view.buf, b[0].view.strides[0] / 8, b[1].view.buf,
-                                           b[1].view.strides[0] / 8, b[0].view.shape[0], b[0].view.shape[1]));
+    result = PyFloat_FromDouble(window_max(b[0].view.buf, row_stride(&b[0]), b[1].view.buf, row_stride(&b[1]),
+                                           b[0].view.shape[0], b[0].view.shape[1]));
 done:
     release(b, 2);
     return result;
@@ -628,28 +611,16 @@ PyDoc_STRVAR(window_add_doc,
 
 static PyObject *py_window_add(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    static const char *names[] = {"logodds", "own", "delta", "p"};
-    if (nargs != 4) {
-        PyErr_Format(PyExc_TypeError, "window_add takes 4 arguments (%zd given)", nargs);
-        return NULL;
-    }
+    static const ArraySpec spec[] = {
+        {"logodds", 'd', 2, 1, 0}, {"own", 'd', 2, 1, 1}, {"delta", 'd', 2, 0, 0}, {"p", 'd', 2, 1, 0}};
     Buffer b[4] = {{{0}, 0}, {{0}, 0}, {{0}, 0}, {{0}, 0}};
     PyObject *result = NULL;
-    for (int i = 0; i < 4; i++) {
-        if (i == 1 && args[i] == Py_None) {
-            continue;
-        }
-        if (get_buffer(args[i], &b[i], names[i], 'd', i != 2, 2) < 0) {
-            goto done;
-        }
-        if (i > 0 && !same_shape(&b[0], &b[i])) {
-            PyErr_Format(PyExc_ValueError, "window_add: %s and logodds differ in shape", names[i]);
-            goto done;
-        }
+    if (take_arrays("window_add", args, nargs, 4, spec, 4, b) < 0 || same_shapes("window_add", spec, b, 4) < 0) {
+        goto done;
     }
-    window_add(b[0].view.buf, b[0].view.strides[0] / 8, b[1].held ? b[1].view.buf : NULL,
-               b[1].held ? b[1].view.strides[0] / 8 : 0, b[2].view.buf, b[2].view.strides[0] / 8, b[3].view.buf,
-               b[3].view.strides[0] / 8, b[0].view.shape[0], b[0].view.shape[1]);
+    window_add(b[0].view.buf, row_stride(&b[0]), b[1].held ? b[1].view.buf : NULL, b[1].held ? row_stride(&b[1]) : 0,
+               b[2].view.buf, row_stride(&b[2]), b[3].view.buf, row_stride(&b[3]), b[0].view.shape[0],
+               b[0].view.shape[1]);
     result = Py_None;
     Py_INCREF(result);
 done:
