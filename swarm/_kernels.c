@@ -244,24 +244,50 @@ CLONES static void logistic_rows(const double *src, Py_ssize_t src_stride, doubl
     }
 }
 
-/* The largest l + d over a window: whether a batch of scans could reach the declaration threshold. */
-static double window_max(const double *l, Py_ssize_t l_stride, const double *d, Py_ssize_t d_stride, Py_ssize_t rows,
-                         Py_ssize_t columns) {
-    double best = -HUGE_VAL;
-    for (Py_ssize_t i = 0; i < rows; i++) {
-        const double *a = l + i * l_stride, *b = d + i * d_stride;
-        for (Py_ssize_t j = 0; j < columns; j++) {
-            double v = a[j] + b[j];
-            best = (v > best || v != v) ? v : best; /* a NaN wins, as in NumPy's max */
-        }
-    }
-    return best;
+/* The running maximum of four lanes, and whether a lane ever held a NaN: a max is exact in any order, so
+ * four lanes give NumPy's max, NaN included (NumPy's max is NaN if any value is). */
+typedef struct {
+    v4d best;
+    v4i nan;
+} Max4;
+
+static inline __attribute__((always_inline)) void max4_add(Max4 *m, v4d v) {
+    v4i above = (v4i)(v > m->best);
+    m->best = (v4d)(((v4i)v & above) | ((v4i)m->best & ~above));
+    m->nan |= (v4i)(v != v);
 }
 
-/* l += d (and own += d when own is given), then P = logistic(l): one pass over the window of an update. */
-CLONES static void window_add(double *l, Py_ssize_t l_stride, double *own, Py_ssize_t own_stride, const double *d,
-                              Py_ssize_t d_stride, double *p, Py_ssize_t p_stride, Py_ssize_t rows,
-                              Py_ssize_t columns) {
+static inline __attribute__((always_inline)) double max4_value(const Max4 *m) {
+    if (m->nan[0] | m->nan[1] | m->nan[2] | m->nan[3]) {
+        return NAN;
+    }
+    double a = m->best[0] > m->best[1] ? m->best[0] : m->best[1];
+    double b = m->best[2] > m->best[3] ? m->best[2] : m->best[3];
+    return a > b ? a : b;
+}
+
+#define MAX4_START {SPLAT(-HUGE_VAL), {0, 0, 0, 0}}
+
+/* The largest l + d over a window: whether a batch of scans could reach the declaration threshold. */
+CLONES static double window_max(const double *l, Py_ssize_t l_stride, const double *d, Py_ssize_t d_stride,
+                                Py_ssize_t rows, Py_ssize_t columns) {
+    Max4 m = MAX4_START;
+    for (Py_ssize_t i = 0; i < rows; i++) {
+        const double *a = l + i * l_stride, *b = d + i * d_stride;
+        for (Py_ssize_t j = 0; j < columns; j += 4) {
+            /* a row's last lanes: -inf + 0 leaves the maximum alone */
+            max4_add(&m, load_part(a + j, columns - j, -HUGE_VAL) + load_part(b + j, columns - j, 0.0));
+        }
+    }
+    return max4_value(&m);
+}
+
+/* l += d (and own += d when own is given), then P = logistic(l): one pass over the window of an update.
+ * Returns the largest l after it (a single scan's threshold check, done in the same pass). */
+CLONES static double window_add(double *l, Py_ssize_t l_stride, double *own, Py_ssize_t own_stride, const double *d,
+                                Py_ssize_t d_stride, double *p, Py_ssize_t p_stride, Py_ssize_t rows,
+                                Py_ssize_t columns) {
+    Max4 m = MAX4_START;
     for (Py_ssize_t i = 0; i < rows; i++) {
         double *li = l + i * l_stride, *pi = p + i * p_stride;
         const double *di = d + i * d_stride;
@@ -274,8 +300,12 @@ CLONES static void window_add(double *l, Py_ssize_t l_stride, double *own, Py_ss
         for (Py_ssize_t j = 0; j < columns; j++) {
             li[j] += di[j];
         }
+        for (Py_ssize_t j = 0; j < columns; j += 4) {
+            max4_add(&m, load_part(li + j, columns - j, -HUGE_VAL));
+        }
         logistic_row(li, pi, columns);
     }
+    return max4_value(&m);
 }
 
 /* Binary entropy in bits of cells of known P: (-ln(1 - min(P, 1-P)) + |l| min(P, 1-P)) / ln 2, the form of
@@ -605,9 +635,10 @@ done:
 }
 
 PyDoc_STRVAR(window_add_doc,
-             "window_add(logodds, own, delta, p)\n\n"
+             "window_add(logodds, own, delta, p) -> float\n\n"
              "logodds += delta, own += delta (own may be None), p = logistic(logodds): 2D float64 arrays of one "
-             "shape with contiguous rows; the same arithmetic as NumPy's in-place adds and swarm.threatmap.probability.");
+             "shape with contiguous rows; the same arithmetic as NumPy's in-place adds and swarm.threatmap.probability. "
+             "Returns max(logodds) after the update (NaN if any is NaN).");
 
 static PyObject *py_window_add(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
@@ -618,11 +649,9 @@ static PyObject *py_window_add(PyObject *self, PyObject *const *args, Py_ssize_t
     if (take_arrays("window_add", args, nargs, 4, spec, 4, b) < 0 || same_shapes("window_add", spec, b, 4) < 0) {
         goto done;
     }
-    window_add(b[0].view.buf, row_stride(&b[0]), b[1].held ? b[1].view.buf : NULL, b[1].held ? row_stride(&b[1]) : 0,
-               b[2].view.buf, row_stride(&b[2]), b[3].view.buf, row_stride(&b[3]), b[0].view.shape[0],
-               b[0].view.shape[1]);
-    result = Py_None;
-    Py_INCREF(result);
+    result = PyFloat_FromDouble(window_add(b[0].view.buf, row_stride(&b[0]), b[1].held ? b[1].view.buf : NULL,
+                                           b[1].held ? row_stride(&b[1]) : 0, b[2].view.buf, row_stride(&b[2]),
+                                           b[3].view.buf, row_stride(&b[3]), b[0].view.shape[0], b[0].view.shape[1]));
 done:
     release(b, 4);
     return result;

@@ -79,8 +79,9 @@ class Kernels(Protocol):
     def window_max(self, logodds: FloatArray, delta: FloatArray) -> float:
         """``max(logodds + delta)``."""
 
-    def window_add(self, logodds: FloatArray, own: FloatArray | None, delta: FloatArray, p: FloatArray) -> None:
-        """``logodds += delta``, ``own += delta`` (unless None), ``p = logistic(logodds)``."""
+    def window_add(self, logodds: FloatArray, own: FloatArray | None, delta: FloatArray, p: FloatArray) -> float:
+        """``logodds += delta``, ``own += delta`` (unless None), ``p = logistic(logodds)``; returns
+        ``max(logodds)`` after the update."""
 
     def entropy_bits(self, logodds: FloatArray, p: FloatArray, out: FloatArray) -> None:
         """``out`` = binary entropy in bits of the cells (:func:`swarm.threatmap.entropy_from` / ln 2)."""

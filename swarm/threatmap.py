@@ -279,18 +279,24 @@ class ThreatMap(ProbabilityMap):
 
         ``own=True`` records them as this drone's own evidence as well.
         """
+        self._add_window(region, delta, own)
+
+    def _add_window(self, region: tuple[slice, slice], delta: FloatArray, own: bool) -> float:
+        """:meth:`add_evidence`; returns the region's largest log-odds after it."""
         logodds = self.logodds[region]
         if compiled is not None and _rows_of(delta, logodds.shape):
-            compiled.window_add(logodds, self.own[region] if own else None, delta, self.p[region])
+            top = compiled.window_add(logodds, self.own[region] if own else None, delta, self.p[region])
         else:
             if own:
                 self.own[region] += delta
-            self.logodds[region] += delta
-            probability(self.logodds[region], out=self.p[region])
+            logodds += delta
+            probability(logodds, out=self.p[region])
+            top = float(logodds.max())
         if len(self._stale) < _MAX_STALE:
             self._stale.append(region)
         else:
             self._stale = [(slice(None), slice(None))]
+        return top
 
     def clear(self, cell: Cell, logodds: float) -> None:
         """Set ``cell``'s log-odds to ``logodds``: a declared cell once the world has marked it (several
@@ -323,13 +329,13 @@ class ThreatMap(ProbabilityMap):
         the threshold within the batch, the whole batch is one window update.
         """
         region, miss = _update_window(self.model, self.params.b, position)
+        if n_scans == 1:
+            return 1, self._integrate_one(position, region, miss, report, stop_logodds)
         x0, y0 = region[0].start, region[1].start
         window = self.logodds[region]
         extra = self.model.detection_llr(report.cells - position)
-        # one scan without detections adds the kernel itself (read-only: nothing is added into it)
-        base = miss if n_scans == 1 and report.empty else n_scans * miss
         delta, far, far_extra = _add_detections(
-            self.model, self.params.b, position, (x0, y0), base, report.cells, extra
+            self.model, self.params.b, position, (x0, y0), n_scans * miss, report.cells, extra
         )
         if _max_sum(window, delta) < stop_logodds and not self._may_cross_at_detections(
             miss, (x0, y0), n_scans, report, extra, stop_logodds
@@ -360,6 +366,24 @@ class ThreatMap(ProbabilityMap):
             if reached:
                 return done, True
         return done, False
+
+    def _integrate_one(
+        self, position: Cell, region: tuple[slice, slice], miss: FloatArray, report: ScanReport, stop_logodds: float
+    ) -> bool:
+        """:meth:`integrate` of one scan: whether it stopped. A single scan is made whether or not it reaches
+        the threshold, so the check reads the map after the update, in the update's own pass."""
+        if report.empty:  # the miss kernel itself (read-only: nothing is added into it)
+            return self._add_window(region, miss, own=True) >= stop_logodds
+        extra = self.model.detection_llr(report.cells - position)
+        corner = (region[0].start, region[1].start)
+        delta, far, far_extra = _add_detections(
+            self.model, self.params.b, position, corner, miss.copy(), report.cells, extra
+        )
+        reached = self._add_window(region, delta, own=True) >= stop_logodds
+        if far.size:
+            self.add_cell_evidence(far, far_extra, own=True)
+            reached = reached or float(self.logodds[far[:, 0], far[:, 1]].max()) >= stop_logodds
+        return reached
 
     def _may_cross_at_detections(
         self, miss: FloatArray, corner: Cell, n_scans: int, report: ScanReport, extra: FloatArray, stop_logodds: float

@@ -114,7 +114,8 @@ def test_the_kernel_window_update_is_numpys_adds_and_logistic(with_own):
     expected_logodds[region] += delta
     if with_own:
         expected_own[region] += delta
-    compiled.window_add(logodds[region], own[region] if with_own else None, delta, p[5:66, 5:66])
+    top = compiled.window_add(logodds[region], own[region] if with_own else None, delta, p[5:66, 5:66])
+    assert top == expected_logodds[region].max()
     assert np.array_equal(logodds, expected_logodds)  # the same IEEE adds, bit for bit
     assert np.array_equal(own, expected_own)
     expected_p = 1.0 / (1.0 + np.exp(np.minimum(-expected_logodds[region], 700.0)))
@@ -123,6 +124,23 @@ def test_the_kernel_window_update_is_numpys_adds_and_logistic(with_own):
     assert compiled.window_max(logodds[region], delta) == (logodds[region] + delta).max()
     delta[3, 3] = np.nan
     assert math.isnan(compiled.window_max(logodds[region], delta))
+
+
+@needs_kernels
+@pytest.mark.parametrize("shape", [(1, 1), (1, 3), (2, 5), (7, 4), (3, 61)])
+def test_the_kernel_maxima_see_every_lane_of_odd_windows(shape):
+    """The last, partial lanes of a row count: the largest value and a NaN are found wherever they are."""
+    rng = np.random.default_rng(11)
+    for cell in [(0, 0), (shape[0] - 1, shape[1] - 1), (shape[0] // 2, shape[1] - 1)]:
+        logodds = rng.normal(-5.0, 1.0, shape)
+        delta = rng.normal(-1.0, 1.0, shape)
+        delta[cell] = 50.0
+        assert compiled.window_max(logodds, delta) == (logodds + delta).max()
+        p = np.zeros(shape)
+        assert compiled.window_add(logodds, None, delta, p) == logodds.max() == logodds[cell]
+        delta[cell] = np.nan
+        assert math.isnan(compiled.window_max(logodds, delta))
+        assert math.isnan(compiled.window_add(logodds, None, delta, p))
 
 
 @needs_kernels
