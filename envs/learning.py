@@ -151,9 +151,19 @@ class AbsoluteActions:
         self.b = b
         self.space = spaces.MultiDiscrete([3, b, b])
         self.mask_size = 3 + 2 * b
+        self._ready_parts = np.ones(3, np.int8), np.ones(b, np.int8), np.ones(b, np.int8)
+        self._busy_parts = np.zeros(3, np.int8), np.zeros(b, np.int8), np.zeros(b, np.int8)
+        for part in self._busy_parts:
+            part[0] = 1
 
     def decode(self, agent: str, value: Any, view: DroneView) -> Action:
-        mode, x, y = (int(v) for v in integer_action(agent, value, (3,), self.space))
+        if isinstance(value, np.ndarray) and value.dtype.kind in "iu" and value.shape == (3,):
+            # an integer action in the space, as a trainer hands it over every step: taken as it is
+            mode, x, y = value.tolist()
+            if not (0 <= mode < 3 and 0 <= x < self.b and 0 <= y < self.b):
+                mode, x, y = integer_action(agent, value, (3,), self.space).tolist()  # raises, naming the space
+        else:
+            mode, x, y = integer_action(agent, value, (3,), self.space).tolist()
         if mode == 0:
             return Scan(1)
         return Fly((x, y)) if mode == 1 else SurfaceMove((x, y))
@@ -168,12 +178,8 @@ class AbsoluteActions:
     def space_mask(self, view: DroneView) -> tuple[npt.NDArray[np.int8], ...]:
         """The mask as ``MultiDiscrete.sample(mask=...)`` takes it: one array per dimension (:meth:`mask`'s
         three parts, built as such: ``np.split`` took most of an info's time)."""
-        if view.ready:
-            return np.ones(3, np.int8), np.ones(self.b, np.int8), np.ones(self.b, np.int8)
-        parts = np.zeros(3, np.int8), np.zeros(self.b, np.int8), np.zeros(self.b, np.int8)
-        for part in parts:
-            part[0] = 1
-        return parts
+        mode, x, y = self._ready_parts if view.ready else self._busy_parts
+        return mode.copy(), x.copy(), y.copy()
 
 
 class RelativeActions:

@@ -346,8 +346,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         mission = self._require_mission()
         if not self.agents:
             raise RuntimeError("step() after the episode ended: call reset()")
-        unknown = sorted(set(actions) - set(self.possible_agents), key=str)
-        if unknown:
+        if not self.agent_index.keys() >= actions.keys():
+            unknown = sorted(set(actions) - set(self.possible_agents), key=str)
             raise ValueError(f"actions for unknown agents {unknown}: the agents are {self.possible_agents}")
         ready_now = mission.ready()
         decided = {i: self._to_action(i, actions.get(self.possible_agents[i])) for i in ready_now}

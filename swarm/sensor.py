@@ -185,7 +185,8 @@ class Sensor:
         p = self.params
         x, y = position
         n_false = streams.false_alarm_counts(p.lam, n_scans)
-        scan = np.repeat(np.arange(n_scans), n_false)
+        # one scan (how an RL trainer steps the env) skips repeat's and nonzero's work
+        scan = np.zeros(int(n_false[0]), np.int64) if n_scans == 1 else np.repeat(np.arange(n_scans), n_false)
         cells = self._disc[streams.disc_cells(len(self._disc), scan.size)] + (x, y) if scan.size else NO_CELLS
         if not targets:
             return Draws(scan, cells, _NO_INTS, _NO_INTS, NO_CELLS, p.b)
@@ -195,7 +196,11 @@ class Sensor:
             # the paper's one static target: scalars, and its Pd by math.exp as it always was
             dx, dy = (targets[0][0] - x) * p.R0, (targets[0][1] - y) * p.R0
             r_seen, bearing_seen = math.hypot(dx, dy), math.atan2(dy, dx)
-            true_scan = np.flatnonzero(streams.uniforms(n_scans) < math.exp(-r_seen / p.a))
+            pd = math.exp(-r_seen / p.a)
+            if n_scans == 1:
+                true_scan = _FIRST if float(streams.uniforms(1)[0]) < pd else _NO_INTS
+            else:
+                true_scan = np.flatnonzero(streams.uniforms(n_scans) < pd)
             source = np.zeros(true_scan.size, dtype=np.int64)
         else:
             r = np.empty((n_scans, len(targets)))
@@ -260,6 +265,9 @@ class Draws:
 
 _NO_INTS = np.zeros(0, dtype=np.int64)
 _NO_INTS.setflags(write=False)
+_FIRST = np.zeros(1, dtype=np.int64)
+"""A detection in scan 0 (read-only)."""
+_FIRST.setflags(write=False)
 
 
 NO_CELLS = np.zeros((0, 2), dtype=np.int64)
