@@ -7,6 +7,8 @@
    per round the ratio of the summed times, and the median over the rounds (and whether every mission
    was the same). Measured twice: with whole sensing phases as one ``Scan(n)`` action (how a scripted
    policy drives the env) and with one ``(mode, x, y)`` scan action per scan (how an RL policy does).
+   Beside them ``world_per_scan_over_world``: ``World(batch_scans=False)``, the model alone making one event
+   and one window update per scan, the part of the env's scan-by-scan cost that is the model's own.
 2. ``episodes_per_second`` of 4 and 8 drones with full fusion and intents (one process).
 3. ``env_steps_per_second`` of 1 drone and of 4 (full fusion and intents), driven scan by scan through the
    action space as an RL trainer drives it (a step is one ``env.step`` call).
@@ -35,15 +37,20 @@ def main() -> None:
 
     env = ThreatSearchEnv(params=params, target=PAPER_TARGET)
     ratios: dict[bool, list[float]] = {True: [], False: []}
-    ms: dict[str, list[float]] = {"env": [], "env_per_scan": [], "world": []}
+    ms: dict[str, list[float]] = {"env": [], "env_per_scan": [], "world": [], "world_per_scan": []}
+    model_ratios: list[float] = []
     same = 0
     for _ in range(args.rounds):
         t_env = {True: 0.0, False: 0.0}
-        t_world = 0.0
+        t_world = t_world_per_scan = 0.0
         for seed in range(args.seeds):
             start = time.perf_counter()
             direct = World(params, seed=seed, target=PAPER_TARGET, record=False).run()
             t_world += time.perf_counter() - start
+            start = time.perf_counter()
+            per_scan = World(params, seed=seed, target=PAPER_TARGET, record=False, batch_scans=False).run()
+            t_world_per_scan += time.perf_counter() - start
+            same += (per_scan.search_time, per_scan.declared_cell) == (direct.search_time, direct.declared_cell)
             for whole_phases in (True, False):
                 start = time.perf_counter()
                 through_env = rollout(env, seed=seed, whole_phases=whole_phases)
@@ -55,6 +62,8 @@ def main() -> None:
         ms["env"].append(1e3 * t_env[True] / args.seeds)
         ms["env_per_scan"].append(1e3 * t_env[False] / args.seeds)
         ms["world"].append(1e3 * t_world / args.seeds)
+        ms["world_per_scan"].append(1e3 * t_world_per_scan / args.seeds)
+        model_ratios.append(t_world_per_scan / t_world)
 
     swarm = {}
     for n in (4, 8):
@@ -82,7 +91,8 @@ def main() -> None:
         "env_over_world_rounds": ratios[True],
         "env_per_scan_over_world": statistics.median(ratios[False]),
         "env_per_scan_over_world_rounds": ratios[False],
-        "same_missions": f"{same}/{2 * args.rounds * args.seeds}",
+        "world_per_scan_over_world": statistics.median(model_ratios),
+        "same_missions": f"{same}/{3 * args.rounds * args.seeds}",
         **{f"{name}_ms_per_episode": statistics.median(values) for name, values in ms.items()},
         **swarm,
     }
@@ -93,7 +103,9 @@ def main() -> None:
         f"one drone, median of {args.rounds} rounds of {args.seeds} missions: "
         f"World {out['world_ms_per_episode']:.1f} ms per mission; "
         f"env with whole phases {out['env_ms_per_episode']:.1f} ms ({out['env_over_world']:.2f}x), "
-        f"scan by scan {out['env_per_scan_ms_per_episode']:.1f} ms ({out['env_per_scan_over_world']:.2f}x); "
+        f"scan by scan {out['env_per_scan_ms_per_episode']:.1f} ms ({out['env_per_scan_over_world']:.2f}x), of "
+        f"which the model's own one scan an event {out['world_per_scan_ms_per_episode']:.1f} ms "
+        f"({out['world_per_scan_over_world']:.2f}x); "
         f"same missions {out['same_missions']}"
     )
     for key, value in swarm.items():

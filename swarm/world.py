@@ -690,7 +690,9 @@ class World:
     ``policy`` names a policy of :data:`swarm.policies.POLICIES`, built per drone with
     ``policy_kwargs`` from the drone's own policy stream. ``target`` is one cell, or ``targets`` distinct
     cells; None draws them uniformly. ``starts=None`` draws each drone's start cell uniformly. ``record``
-    keeps paths and entropy traces; ``keep_maps`` returns the final maps in the result.
+    keeps paths and entropy traces; ``keep_maps`` returns the final maps in the result. ``batch_scans``
+    is :class:`Mission`'s (False: one event, one window update, per scan, as an env stepped scan by scan
+    makes them: the same mission, at that cost).
     """
 
     def __init__(
@@ -705,11 +707,20 @@ class World:
         starts: list[Cell] | None = None,
         record: bool = True,
         keep_maps: bool = False,
+        batch_scans: bool | None = None,
     ) -> None:
         self.params = params
         self.seed = int(seed)
         self.keep_maps = keep_maps
-        self.mission = Mission(params, seed=seed, n_drones=n_drones, target=target, starts=starts, record=record)
+        self.mission = Mission(
+            params,
+            seed=seed,
+            n_drones=n_drones,
+            target=target,
+            starts=starts,
+            record=record,
+            batch_scans=batch_scans,
+        )
         self.target = self.mission.target
         self.drones = self.mission.drones
         self.policies: list[Policy] = [

@@ -66,6 +66,21 @@ def test_simulate_is_world_run():
 # --- the paper's setting -----------------------------------------------------------------------
 
 
+@pytest.mark.parametrize(
+    "params",
+    [SearchParams(), SearchParams(targets=2), SearchParams(target_D=0.05, filter_D=0.05)],
+    ids=["paper", "two targets", "moving"],
+)
+def test_one_scan_an_event_is_the_batched_mission(params):
+    """``batch_scans=False`` (how an env stepped scan by scan makes scans) changes the cost, not the mission:
+    the single-scan update, its threshold check and the one-scan draw are the batch's."""
+    for seed in range(4):
+        batched = run(params, seed=seed, record=True)
+        one_by_one = run(params, seed=seed, record=True, batch_scans=False)
+        assert one_by_one.row() == batched.row()
+        assert one_by_one.declarations == batched.declarations
+
+
 def test_default_run_finds_the_paper_target():
     result = run(seed=0, target=PAPER_TARGET, keep_maps=True)
     assert result.declared and not result.timed_out
