@@ -17,7 +17,9 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
+import math
 import statistics
 import time
 
@@ -25,6 +27,9 @@ from comms.bus import CommModel
 from envs import ThreatSearchEnv, rollout
 from swarm import PAPER_TARGET, SearchParams, World
 from swarm.policies import team_policy_kwargs
+
+ONE_SCAN_EVENTS = "batch_scans" in inspect.signature(World).parameters
+"""Whether this ``World`` takes ``batch_scans`` (an earlier revision's, run by bench_revisions.py, may not)."""
 
 
 def main() -> None:
@@ -47,10 +52,11 @@ def main() -> None:
             start = time.perf_counter()
             direct = World(params, seed=seed, target=PAPER_TARGET, record=False).run()
             t_world += time.perf_counter() - start
-            start = time.perf_counter()
-            per_scan = World(params, seed=seed, target=PAPER_TARGET, record=False, batch_scans=False).run()
-            t_world_per_scan += time.perf_counter() - start
-            same += (per_scan.search_time, per_scan.declared_cell) == (direct.search_time, direct.declared_cell)
+            if ONE_SCAN_EVENTS:
+                start = time.perf_counter()
+                per_scan = World(params, seed=seed, target=PAPER_TARGET, record=False, batch_scans=False).run()
+                t_world_per_scan += time.perf_counter() - start
+                same += (per_scan.search_time, per_scan.declared_cell) == (direct.search_time, direct.declared_cell)
             for whole_phases in (True, False):
                 start = time.perf_counter()
                 through_env = rollout(env, seed=seed, whole_phases=whole_phases)
@@ -62,8 +68,9 @@ def main() -> None:
         ms["env"].append(1e3 * t_env[True] / args.seeds)
         ms["env_per_scan"].append(1e3 * t_env[False] / args.seeds)
         ms["world"].append(1e3 * t_world / args.seeds)
-        ms["world_per_scan"].append(1e3 * t_world_per_scan / args.seeds)
-        model_ratios.append(t_world_per_scan / t_world)
+        if ONE_SCAN_EVENTS:
+            ms["world_per_scan"].append(1e3 * t_world_per_scan / args.seeds)
+            model_ratios.append(t_world_per_scan / t_world)
 
     swarm = {}
     for n in (4, 8):
@@ -91,9 +98,9 @@ def main() -> None:
         "env_over_world_rounds": ratios[True],
         "env_per_scan_over_world": statistics.median(ratios[False]),
         "env_per_scan_over_world_rounds": ratios[False],
-        "world_per_scan_over_world": statistics.median(model_ratios),
-        "same_missions": f"{same}/{3 * args.rounds * args.seeds}",
-        **{f"{name}_ms_per_episode": statistics.median(values) for name, values in ms.items()},
+        "world_per_scan_over_world": statistics.median(model_ratios) if model_ratios else None,
+        "same_missions": f"{same}/{(3 if ONE_SCAN_EVENTS else 2) * args.rounds * args.seeds}",
+        **{f"{name}_ms_per_episode": statistics.median(values) for name, values in ms.items() if values},
         **swarm,
     }
     if args.json:
@@ -104,8 +111,8 @@ def main() -> None:
         f"World {out['world_ms_per_episode']:.1f} ms per mission; "
         f"env with whole phases {out['env_ms_per_episode']:.1f} ms ({out['env_over_world']:.2f}x), "
         f"scan by scan {out['env_per_scan_ms_per_episode']:.1f} ms ({out['env_per_scan_over_world']:.2f}x), of "
-        f"which the model's own one scan an event {out['world_per_scan_ms_per_episode']:.1f} ms "
-        f"({out['world_per_scan_over_world']:.2f}x); "
+        f"which the model's own one scan an event {out.get('world_per_scan_ms_per_episode', math.nan):.1f} ms "
+        f"({out['world_per_scan_over_world'] or math.nan:.2f}x); "
         f"same missions {out['same_missions']}"
     )
     for key, value in swarm.items():

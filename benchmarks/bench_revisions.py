@@ -7,8 +7,9 @@ this checkout runs as installed, with its compiled kernels if it has them (``swa
 runs, alternately in the two, ``swarm-search mc --runs N --json`` (2 workers at the defaults) and
 ``benchmarks/bench_env.py --json`` (this checkout's script, the env and ``World`` of each revision). It
 prints the medians over the rounds, their ratios, and whether both revisions gave the same Monte Carlo
-summary (the same missions). A base with compiled kernels of its own would run without them: it is not
-built.
+summary (the same missions). A base with compiled kernels of its own (``swarm/_kernels.c``) has them built
+in its worktree first (``setup.py build_ext --inplace``), so that both sides run as installed; the output
+says whether they were.
 """
 
 from __future__ import annotations
@@ -57,10 +58,21 @@ def main() -> None:
         if added.returncode != 0:
             parser.error(f"--base {args.base!r}: git worktree add failed: {added.stderr.strip()}")
         try:
+            base_kernels = _build_kernels(tree)
             measured = _rounds(args, str(tree), tmp)
         finally:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tree)], check=False)
-    _report(args, measured)
+    _report(args, measured, base_kernels)
+
+
+def _build_kernels(tree: Path) -> str:
+    """Build the base's compiled kernels in its worktree, if it has any: "built", "none" or "build failed"."""
+    if not (tree / "swarm" / "_kernels.c").exists():
+        return "none"
+    built = subprocess.run(
+        [sys.executable, "setup.py", "build_ext", "--inplace"], cwd=tree, capture_output=True, text=True
+    )
+    return "built" if built.returncode == 0 and any((tree / "swarm").glob("_kernels*.so")) else "build failed"
 
 
 def _rounds(args: argparse.Namespace, base_tree: str, cwd: str) -> dict[str, dict[str, list[float]]]:
@@ -81,8 +93,14 @@ def _rounds(args: argparse.Namespace, base_tree: str, cwd: str) -> dict[str, dic
     return measured
 
 
-def _report(args: argparse.Namespace, measured: dict[str, dict[str, list[float]]]) -> None:
-    out: dict[str, object] = {"benchmark": "revisions", "base": args.base, "rounds": args.rounds, "runs": args.runs}
+def _report(args: argparse.Namespace, measured: dict[str, dict[str, list[float]]], base_kernels: str) -> None:
+    out: dict[str, object] = {
+        "benchmark": "revisions",
+        "base": args.base,
+        "base_kernels": base_kernels,
+        "rounds": args.rounds,
+        "runs": args.runs,
+    }
     for key in measured["head"]:
         base, head = statistics.median(measured["base"][key]), statistics.median(measured["head"][key])
         # a ratio > 1 is this checkout's gain: more runs per second, or fewer milliseconds
@@ -92,7 +110,7 @@ def _report(args: argparse.Namespace, measured: dict[str, dict[str, list[float]]
     if args.json:
         print(json.dumps(out))
         return
-    print(f"{args.base} against this checkout, medians of {args.rounds} alternated rounds:")
+    print(f"{args.base} (compiled kernels: {base_kernels}) against this checkout, medians of {args.rounds} rounds:")
     for key, value in out.items():
         if isinstance(value, dict):
             print(f"  {key}: {value['base']:.2f} -> {value['head']:.2f} ({value['speedup']:.2f}x)")
