@@ -559,7 +559,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                     bytes_received=link.bytes_received,
                 )
             if self.intents:
-                info["intents"] = self.peers[i].announced()
+                info["intents"] = self._views[i].intents  # the peer's announced(), read for the view this step
             infos[agent] = info
         return infos
 

@@ -107,6 +107,8 @@ class _OriginState:
     """The sum of the origin's batches held, ``(b, b)``."""
     batches: dict[int, ScanBatch] = field(default_factory=dict)
     """The batches held, by seq."""
+    newest: int = -1
+    """The highest seq held (-1: none): read on every env step, where ``max(batches)`` grew with the mission."""
 
 
 @dataclass
@@ -258,6 +260,7 @@ class Fusion:
             if batch.seq in state.batches:
                 continue
             state.batches[batch.seq] = batch
+            state.newest = max(state.newest, batch.seq)
             evidence = self._evidence(batch)
             _add(state.values, evidence)
             self.threat_map.add_scans(evidence)
@@ -357,7 +360,7 @@ class Fusion:
     def positions(self) -> dict[int, Cell]:
         """Per other origin heard of, the cell of its newest batch held: where this drone last knew it to be."""
         return {
-            origin: state.batches[max(state.batches)].position
+            origin: state.batches[state.newest].position
             for origin, state in sorted(self._origins.items())
             if state.batches
         }
