@@ -32,9 +32,10 @@ MOTION_FIELDS: tuple[str, ...] = (
 )
 """The fields of a moving target and of the filter's motion model."""
 
-SCENARIO_FIELDS: tuple[str, ...] = (*MOTION_FIELDS, "targets")
-"""The fields added after the paper's model (motion, several targets): in :meth:`SearchParams.to_dict` and the
-fingerprint only when they differ from their default, so that the paper's missions keep theirs."""
+SCENARIO_FIELDS: tuple[str, ...] = (*MOTION_FIELDS, "targets", "hit_cap")
+"""The fields added after the paper's model (motion, several targets, the cap on a detection's evidence): in
+:meth:`SearchParams.to_dict` and the fingerprint only when they differ from their default, so that the paper's
+missions keep theirs."""
 
 ParamValue: TypeAlias = int | float | str
 """The value of a :class:`SearchParams` field (``b`` and ``A`` are ints, the choices strings)."""
@@ -84,6 +85,12 @@ class SearchParams:
     ``disc_scaled`` = ``3λ/N_disc`` inside, 0 outside."""
     clamp: float = 1e-12
     """The filter clamps ``Pd`` and ``Pfa`` into ``[clamp, 1 - clamp]`` so log-odds stay finite."""
+    hit_cap: float = 0.0
+    """Largest log-likelihood ratio a detection adds to its cell, in nats (0: no cap, the paper's filter). With
+    the true sensor's false-alarm rate (``pfa_model="literal"``) one detection adds up to 8.5 nats, more than
+    the declaration's ``logit(1 - eps)`` (6.9 at the defaults), so a single false alarm declares; with a cap
+    ``c`` a declaration from the prior needs at least ``ceil(logit(1 - eps) / c)`` detections of the cell
+    (preset ``calibrated``: 3.4, three)."""
     update_window: float = 10.0
     """Radius, in units of ``a``, of the disc of cells a scan updates."""
     gain_window: float = 8.0
@@ -161,6 +168,7 @@ class SearchParams:
         need(real("sigma_phi") >= 0, "sigma_phi", ">= 0")
         # below ~1.1e-16, 1 - clamp rounds to 1 and a log-likelihood of a clamped Pd or Pfa is infinite
         need(1e-15 <= real("clamp") < 0.5, "clamp", "in [1e-15, 0.5)")
+        need(real("hit_cap") >= 0, "hit_cap", ">= 0 (0: no cap)")
         need(real("update_window") > 0, "update_window", "> 0")
         need(real("gain_window") > 0, "gain_window", "> 0")
         need(self.pfa_model in PFA_MODELS, "pfa_model", f"one of {', '.join(PFA_MODELS)}")
@@ -317,8 +325,12 @@ class SearchParams:
 PRESETS: dict[str, dict[str, ParamValue]] = {
     "paper": {},
     "literal": {"pfa_model": "literal"},
+    "calibrated": {"pfa_model": "literal", "hit_cap": 3.4},
 }
-"""Named parameter sets: ``paper`` is the default filter, ``literal`` uses ``Pfa = λ/N_disc``."""
+"""Named parameter sets: ``paper`` is the default filter, ``literal`` uses ``Pfa = λ/N_disc``, ``calibrated``
+that ``Pfa`` with a detection's evidence capped at 3.4 nats, just below half the declaration threshold at the
+defaults (``logit(0.999) = 6.91``): a declaration needs three detections of the cell or more (README, "Why a
+fused team loses at the paper's target")."""
 
 
 def preset(name: str, **changes: Any) -> SearchParams:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from swarm.montecarlo import Executor, JSONObject, MonteCarloResult, Scenario, executor_session, monte_carlo
-from swarm.params import SearchParams
+from swarm.params import PRESETS, ParamValue, SearchParams
 from swarm.plots import plot_comparison, plot_histogram, plot_phase_length, plot_run, plot_sweep, plot_threat_maps
 from swarm.sensor import ScanReport
 from swarm.stats import fit_ig_mixture, paired_difference_ci
@@ -29,8 +29,13 @@ PAPER = {"single_run": 555.0, "mean_search_time": 526.4, "success_rate": 0.997, 
 
 A_VALUES = (2.0, 3.0, 4.0, 5.0, 6.0)
 
-OPEN_CHOICES: list[tuple[str, str, dict[str, str]]] = [
+OPEN_CHOICES: list[tuple[str, str, dict[str, ParamValue]]] = [
     ("filter Pfa", "λ/N_disc everywhere (`literal`)", {"pfa_model": "literal"}),
+    (
+        "filter Pfa",
+        "λ/N_disc, a detection's evidence capped at 3.4 nats (`--preset calibrated`)",
+        PRESETS["calibrated"],
+    ),
     ("filter Pfa", "λ inside the disc, λ/N_disc outside (`disc_tail`)", {"pfa_model": "disc_tail"}),
     ("filter Pfa", "3λ/N_disc inside, 0 outside (`disc_scaled`)", {"pfa_model": "disc_scaled"}),
     ("diffusion phase length", "geometric with mean n (`exponential`, eq. 6)", {"phase_length": "exponential"}),
@@ -263,7 +268,7 @@ def _report(
     main: JSONObject,
     sweep: dict[float, JSONObject],
     policies: dict[str, JSONObject],
-    alternatives: list[tuple[str, str, dict[str, str], JSONObject]],
+    alternatives: list[tuple[str, str, dict[str, ParamValue], JSONObject]],
     params: SearchParams,
 ) -> str:
     f1, f2, phases = results["figure1"], results["figure2"], results["phase_length"]

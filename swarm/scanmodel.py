@@ -39,10 +39,13 @@ def log_likelihood_ratios(params: SearchParams, offsets: IntArray) -> tuple[Floa
     """``(miss, hit)`` log-likelihood ratios of eqs. (2)-(3) at ``offsets``.
 
     ``miss = log((1-Pd)/(1-Pfa))`` is added to a cell without a detection, ``hit = log(Pd/Pfa)``
-    to a cell with one.
+    to a cell with one, at most :attr:`~swarm.params.SearchParams.hit_cap` when that is set.
     """
     pd, pfa = filter_probabilities(params, offsets)
-    return np.log1p(-pd) - np.log1p(-pfa), np.log(pd) - np.log(pfa)
+    hit = np.log(pd) - np.log(pfa)
+    if params.hit_cap > 0:
+        hit = np.minimum(hit, params.hit_cap)
+    return np.log1p(-pd) - np.log1p(-pfa), hit
 
 
 @dataclass(frozen=True, eq=False)

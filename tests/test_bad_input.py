@@ -77,6 +77,8 @@ CASES: list[Case] = [
     case("run-a-negative", "run --a -1", "--a"),
     case("run-t-max-inf", "run --t-max inf", "--t-max"),
     case("run-eps-out-of-range", "run --eps 0.7", "--eps"),
+    case("run-hit-cap-negative", "run --hit-cap -1", "--hit-cap"),
+    case("mc-hit-cap-inf", "mc --hit-cap inf", "--hit-cap"),
     case("run-pfa-model-unknown", "run --pfa-model nope", "--pfa-model"),
     case("run-b-not-an-integer", "run --b 50.5", "--b"),
     case("run-b-huge", f"run --b {HUGE}", "--b"),

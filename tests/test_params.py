@@ -151,3 +151,17 @@ def test_presets():
     assert lit.pfa_model == "literal" and lit.a == 4.0
     with pytest.raises(ValueError, match="preset"):
         preset("nope")
+    calibrated = preset("calibrated")
+    assert (calibrated.pfa_model, calibrated.hit_cap) == ("literal", 3.4)
+    # three capped detections are needed to declare from the prior at the defaults, two are not enough
+    assert 2 * calibrated.hit_cap < calibrated.stop_logodds < 3 * calibrated.hit_cap
+
+
+def test_the_detection_cap_is_validated_and_enters_the_fingerprint_only_when_set():
+    with pytest.raises(ValueError, match=r"hit_cap=-1.0 is out of range: hit_cap must be >= 0"):
+        SearchParams(hit_cap=-1.0)
+    with pytest.raises(ValueError, match="hit_cap"):
+        SearchParams(hit_cap=math.inf)
+    assert "hit_cap" not in SearchParams().to_dict()
+    assert SearchParams(hit_cap=3.4).to_dict()["hit_cap"] == 3.4
+    assert SearchParams(hit_cap=3.4).fingerprint() != SearchParams().fingerprint()

@@ -114,6 +114,33 @@ def test_log_likelihood_ratios_are_eqs_2_and_3():
     assert np.all(np.isfinite(miss)) and np.all(np.isfinite(hit))
 
 
+def test_the_detection_cap_bounds_a_detections_evidence_and_leaves_misses_alone():
+    offsets = np.array([[0, 0], [3, 4], [0, 9], [0, 12], [40, 0]])
+    free = SearchParams(pfa_model="literal")
+    capped = free.with_(hit_cap=3.4)
+    miss, hit = log_likelihood_ratios(free, offsets)
+    capped_miss, capped_hit = log_likelihood_ratios(capped, offsets)
+    np.testing.assert_array_equal(capped_miss, miss)
+    np.testing.assert_array_equal(capped_hit, np.minimum(hit, 3.4))
+    assert hit[0] > capped.stop_logodds > capped_hit[0] == 3.4  # uncapped, one detection at the drone declares
+    assert capped_hit[-1] == hit[-1] < 3.4  # weak far detections are what they were
+
+
+def test_with_the_cap_two_detections_do_not_declare_and_three_do():
+    """At the drone's own cell (Pd clamped to 1 - 1e-12, so no miss there is possible): a detection a scan."""
+    params = SearchParams(b=30, a=2.0, pfa_model="literal", hit_cap=3.4)
+    position = (15, 15)
+    tm = ThreatMap(params)
+    here = np.array([position])
+    for scans, stopped in ((1, False), (1, False), (1, True)):
+        report = ScanReport(scan=np.zeros(1, dtype=np.int64), cells=here)
+        assert tm.integrate(position, scans, report, params.stop_logodds) == (1, stopped)
+    assert tm.logodds[position] == pytest.approx(3 * 3.4, rel=1e-12)
+    uncapped = ThreatMap(params.with_(hit_cap=0.0))
+    first = ScanReport(scan=np.zeros(1, dtype=np.int64), cells=here)
+    assert uncapped.integrate(position, 1, first, params.stop_logodds) == (1, True)
+
+
 @pytest.mark.parametrize("pfa_model", ["disc", "literal", "disc_tail"])
 def test_logodds_equals_probability_form_after_random_scans(pfa_model):
     params = SearchParams(b=30, a=2.0, pfa_model=pfa_model)  # update window 20 cells < grid diagonal

@@ -416,6 +416,8 @@ def evidence_by_the_document(
     pfa = np.clip(np.where(r <= params.sensing_radius_factor * params.a + 1e-9, pfa_in, pfa_out), clamp, 1 - clamp)
     miss = np.log(1 - pd) - np.log(1 - pfa)
     hit = np.log(pd) - np.log(pfa)
+    if params.hit_cap > 0:
+        hit = np.minimum(hit, params.hit_cap)
     window = (dx * dx + dy * dy <= (params.update_window * params.a / params.R0) ** 2 + 1e-9).astype(float)
     delta = n * miss * window
     for cx, cy in detections:
@@ -445,10 +447,12 @@ def test_the_worked_examples_map_increments_are_what_the_document_says() -> None
     assert np.allclose(fused, delta, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("model", ["disc", "literal", "disc_tail", "disc_scaled"])
-def test_the_documented_evidence_of_a_batch_is_the_implementations(model: str) -> None:
+@pytest.mark.parametrize(
+    ("model", "hit_cap"), [("disc", 0.0), ("literal", 0.0), ("disc_tail", 0.0), ("disc_scaled", 0.0), ("literal", 3.4)]
+)
+def test_the_documented_evidence_of_a_batch_is_the_implementations(model: str, hit_cap: float) -> None:
     # a small update window, so that detections fall beyond it too
-    params = SearchParams(b=30, a=2.5, update_window=2.0, pfa_model=model, lam=0.3)
+    params = SearchParams(b=30, a=2.5, update_window=2.0, pfa_model=model, lam=0.3, hit_cap=hit_cap)
     rng = np.random.default_rng(5)
     for _ in range(10):
         position = (int(rng.integers(30)), int(rng.integers(30)))
@@ -476,7 +480,11 @@ def test_the_documented_fingerprint_recipe_is_search_params_fingerprint() -> Non
     assert block == json.dumps(default.to_dict(), sort_keys=True, separators=(",", ":"))
     assert int.from_bytes(hashlib.sha256(block.encode()).digest()[:4], "little") == stated == default.fingerprint()
     assert stated.to_bytes(4, "little").hex(" ") in text
-    for params in (SearchParams(b=12, a=2.0, update_window=1.5), SearchParams(pfa_model="literal", clamp=1e-9)):
+    for params in (
+        SearchParams(b=12, a=2.0, update_window=1.5),
+        SearchParams(pfa_model="literal", clamp=1e-9),
+        SearchParams(pfa_model="literal", hit_cap=3.4),
+    ):
         recipe = json.dumps(params.to_dict(), sort_keys=True, separators=(",", ":"))
         assert int.from_bytes(hashlib.sha256(recipe.encode()).digest()[:4], "little") == params.fingerprint()
     assert SearchParams(a=3).fingerprint() == default.fingerprint()  # float fields are stored as floats
