@@ -32,6 +32,7 @@ from envs.policies import rollout
 from envs.threat_search import ThreatSearchEnv
 from swarm.arrays import FloatArray
 from swarm.montecarlo import Executor, JSONObject, MonteCarloResult, Row, executor_session, monte_carlo
+from swarm.options import param_flags
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs, team_policy_kwargs
 from swarm.sensor import Cell
@@ -241,18 +242,27 @@ def _scaling(
             row["over_independent"] = ratio
             row["over_independent_ci95"] = [low, high]
     (out / "scaling.json").write_text(json.dumps(rows, indent=2) + "\n")
-    (out / "scaling.md").write_text(_table(rows, params, target, base_seed, link))
+    (out / "scaling.md").write_text(_table(rows, params, target, base_seed, link, policy_kwargs))
     _plot(rows, out / "scaling.png")
     return rows
 
 
 def _table(
-    rows: list[ScalingRow], params: SearchParams, target: Cell | None, base_seed: int, link: str | None = None
+    rows: list[ScalingRow],
+    params: SearchParams,
+    target: Cell | None,
+    base_seed: int,
+    link: str | None = None,
+    policy_kwargs: PolicyKwargs | None = None,
 ) -> str:
     links = "the modes' own links" if link is None else f"link preset {link}"
+    # what makes the table something other than the paper's model under the team's policy, as options to rerun it
+    flags = " ".join(param_flags(params))
+    arguments = " ".join(f"--policy-arg {key}={value}" for key, value in (policy_kwargs or {}).items())
+    changed = " ".join(part for part in (flags, arguments) if part)
     lines = [
         f"Scaling at a = {params.a:g}, b = {params.b}, target {target or 'random'}, base seed {base_seed}, "
-        f"{links}; "
+        f"{links}{f', with `{changed}`' if changed else ''}; "
         "T(1)/T(N) beside the ideal N and the √N reference for independent searchers; "
         "T_independent(N)/T(N), the mean search time of independent drones over this mode's at the same N, "
         "with its paired-bootstrap 95% interval (run i of every mode has the same seed).",

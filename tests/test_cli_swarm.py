@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from swarm.commands import main
+from swarm.params import SearchParams
 
 SCRIPT = Path(sys.executable).parent / "swarm-search"
 SMALL = ["--b", "30", "--a", "2", "--t-max", "2000", "--target", "11,19"]
@@ -111,3 +112,13 @@ def test_scaling_passes_policy_arguments_to_every_mode(tmp_path, monkeypatch):
     argv = ["scaling", "--runs", "2", "--drones", "2", "--policy-arg", "nearby_suspects=0.5", "--out", str(tmp_path)]
     assert main(argv) == 0
     assert seen == [{"nearby_suspects": 0.5}]
+
+
+def test_the_scaling_table_names_what_differs_from_the_paper_as_options_to_rerun_it():
+    from envs.experiments import _table
+    from swarm.params import preset
+
+    default = _table([], SearchParams(), None, 0).splitlines()[0]
+    assert "with `" not in default
+    changed = _table([], preset("calibrated"), (35, 60), 0, None, {"suspect_radius": 9.0}).splitlines()[0]
+    assert "with `--pfa-model literal --hit-cap 3.4 --policy-arg suspect_radius=9.0`" in changed
