@@ -2,14 +2,14 @@
 
     python benchmarks/bench_revisions.py --base b27d561 [--rounds 3] [--runs 1000] [--json]
 
-The base revision is checked out into a temporary git worktree and run from its sources (``PYTHONPATH``);
-this checkout runs as installed, with its compiled kernels if it has them (``swarm.kernels``). Each round
+The base revision is checked out into a temporary git worktree and installed from it into a temporary folder
+(``pip install --no-deps --target``, with its own build requirements), which ``PYTHONPATH`` points to; this
+checkout runs as installed, with its compiled kernels if it has them (``swarm.kernels``). Each round
 runs, alternately in the two, ``swarm-search mc --runs N --json`` (2 workers at the defaults) and
 ``benchmarks/bench_env.py --json`` (this checkout's script, the env and ``World`` of each revision). It
 prints the medians over the rounds, their ratios, and whether both revisions gave the same Monte Carlo
-summary (the same missions). A base with compiled kernels of its own (``swarm/_kernels.c``) has them built
-in its worktree first (``setup.py build_ext --inplace``), so that both sides run as installed; the output
-says whether they were.
+summary (the same missions). The output says whether the base has compiled kernels and whether they were
+built (without a C compiler both sides run NumPy).
 """
 
 from __future__ import annotations
@@ -58,30 +58,36 @@ def main() -> None:
         if added.returncode != 0:
             parser.error(f"--base {args.base!r}: git worktree add failed: {added.stderr.strip()}")
         try:
-            base_kernels = _build_kernels(tree)
-            measured = _rounds(args, str(tree), tmp)
+            site = Path(tmp) / "base-site"
+            base_kernels = _install(tree, site)
+            measured = _rounds(args, str(site), tmp)
         finally:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tree)], check=False)
     _report(args, measured, base_kernels)
 
 
-def _build_kernels(tree: Path) -> str:
-    """Build the base's compiled kernels in its worktree, if it has any: "built", "none" or "build failed"."""
+def _install(tree: Path, site: Path) -> str:
+    """Install the base from its worktree into ``site``: its compiled kernels "built", "none" (it has none) or
+    "build failed" (then it runs NumPy). Exits if the install fails."""
+    installed = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site), str(tree)],
+        capture_output=True,
+        text=True,
+    )
+    if installed.returncode != 0:
+        sys.exit(f"bench_revisions: the base did not install: {installed.stderr.strip()[-500:]}")
     if not (tree / "swarm" / "_kernels.c").exists():
         return "none"
-    built = subprocess.run(
-        [sys.executable, "setup.py", "build_ext", "--inplace"], cwd=tree, capture_output=True, text=True
-    )
-    return "built" if built.returncode == 0 and any((tree / "swarm").glob("_kernels*.so")) else "build failed"
+    return "built" if any((site / "swarm").glob("_kernels*.so")) else "build failed"
 
 
-def _rounds(args: argparse.Namespace, base_tree: str, cwd: str) -> dict[str, dict[str, list[float]]]:
+def _rounds(args: argparse.Namespace, base_site: str, cwd: str) -> dict[str, dict[str, list[float]]]:
     mc = ["-c", MC, "mc", "--runs", str(args.runs), "--json"]
     env = [str(HERE / "bench_env.py"), "--json", "--seeds", str(args.env_seeds), "--rounds", "1"]
     measured: dict[str, dict[str, list[float]]] = {"base": {}, "head": {}}
     summaries: dict[str, list[object]] = {"base": [], "head": []}
     for _ in range(args.rounds):
-        for name, path in (("base", base_tree), ("head", None)):
+        for name, path in (("base", base_site), ("head", None)):
             summary = _run(mc, path, cwd)
             bench = _run(env, path, cwd)
             summaries[name].append(summary["mean_search_time"])
