@@ -19,6 +19,7 @@ import pytest
 from swarm import commands
 from swarm.cli import main
 from swarm.commands import GROUP, Command, build_parser, load_commands
+from swarm.reproduce import OPEN_CHOICES
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = Path(sys.executable).parent / "swarm-search"
@@ -321,6 +322,10 @@ def test_reproduce_writes_figures_report_and_results(tmp_path):
     assert results["figure3"]["runs"] == 30
     assert set(results["figure4"]) == {"2", "3", "4", "5", "6"}
     assert results["figure4"]["2"]["runs"] == 10
-    assert len(results["open_choices"]) == 5
+    assert [(c["choice"], c["alternative"]) for c in results["open_choices"]] == [
+        (choice, label) for choice, label, _ in OPEN_CHOICES
+    ]
+    calibrated = next(c for c in results["open_choices"] if "calibrated" in c["alternative"])
+    assert calibrated["changes"] == {"pfa_model": "literal", "hit_cap": 3.4}
     infotaxis = next(v for k, v in results["policies"].items() if "infotaxis" in k)
     assert infotaxis["runs"] == 3
