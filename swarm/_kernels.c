@@ -450,6 +450,31 @@ static int check_windows(const Buffer *padded, const Buffer *centres, const Buff
     return 0;
 }
 
+/* pfa, slope and h_slope (eq. 4's coefficients) of one length: the lanes, or -1 with the error set. */
+static Py_ssize_t coefficient_lanes(const Buffer *pfa, const Buffer *slope, const Buffer *h_slope, const char *name) {
+    Py_ssize_t lanes = length_of(pfa);
+    if (length_of(slope) != lanes || length_of(h_slope) != lanes) {
+        PyErr_Format(PyExc_ValueError, "%s: coefficient arrays disagree in length", name);
+        return -1;
+    }
+    return lanes;
+}
+
+/* slopes (1 to MAX_TANGENTS C-contiguous rows of lanes) and one intercept per row: the number of tangents, or
+ * -1 with the error set. */
+static Py_ssize_t tangent_count(const Buffer *slopes, const Buffer *intercepts, const char *name) {
+    Py_ssize_t n_tangents = slopes->view.shape[0], lanes = slopes->view.shape[1];
+    if (slopes->view.strides[0] != lanes * 8) {
+        PyErr_Format(PyExc_ValueError, "%s: slopes must be C-contiguous", name);
+        return -1;
+    }
+    if (n_tangents < 1 || n_tangents > MAX_TANGENTS || length_of(intercepts) != n_tangents) {
+        PyErr_Format(PyExc_ValueError, "%s: 1 to 8 tangents, as many intercepts as rows of slopes", name);
+        return -1;
+    }
+    return n_tangents;
+}
+
 PyDoc_STRVAR(gain_sums_doc,
              "gain_sums(padded, centres, run_start, run_lane, run_length, pfa, slope, h_slope, out)\n\n"
              "Sum over the gain window of q ln q + (1-q) ln(1-q) + P (h(Pd) - h(Pfa)) for each centre (a flat "
@@ -464,9 +489,12 @@ static PyObject *py_gain_sums(PyObject *self, PyObject *const *args, Py_ssize_t 
     if (take_arrays("gain_sums", args, nargs, 9, spec, 9, b) < 0) {
         goto done;
     }
-    Py_ssize_t lanes = length_of(&b[5]);
-    if (length_of(&b[6]) != lanes || length_of(&b[7]) != lanes || length_of(&b[8]) != length_of(&b[1])) {
-        PyErr_SetString(PyExc_ValueError, "gain_sums: coefficient arrays or out disagree in length");
+    Py_ssize_t lanes = coefficient_lanes(&b[5], &b[6], &b[7], "gain_sums");
+    if (lanes < 0) {
+        goto done;
+    }
+    if (length_of(&b[8]) != length_of(&b[1])) {
+        PyErr_SetString(PyExc_ValueError, "gain_sums: out and centres disagree in length");
         goto done;
     }
     if (check_windows(&b[0], &b[1], &b[2], &b[3], &b[4], lanes, "gain_sums") < 0) {
@@ -495,13 +523,8 @@ static PyObject *py_gain_bounds(PyObject *self, PyObject *const *args, Py_ssize_
     if (take_arrays("gain_bounds", args, nargs, 8, spec, 8, b) < 0) {
         goto done;
     }
-    Py_ssize_t n_tangents = b[5].view.shape[0], lanes = b[5].view.shape[1];
-    if (b[5].view.strides[0] != lanes * 8) {
-        PyErr_SetString(PyExc_ValueError, "gain_bounds: slopes must be C-contiguous");
-        goto done;
-    }
-    if (n_tangents < 1 || n_tangents > MAX_TANGENTS || length_of(&b[6]) != n_tangents) {
-        PyErr_SetString(PyExc_ValueError, "gain_bounds: 1 to 8 tangents, as many intercepts as rows of slopes");
+    Py_ssize_t n_tangents = tangent_count(&b[5], &b[6], "gain_bounds"), lanes = b[5].view.shape[1];
+    if (n_tangents < 0) {
         goto done;
     }
     if (length_of(&b[7]) != length_of(&b[1])) {
@@ -547,12 +570,13 @@ static PyObject *py_best_gain(PyObject *self, PyObject *const *args, Py_ssize_t 
         PyErr_SetString(PyExc_ValueError, "best_gain: scale must be < 0, resolution and margin >= 0");
         goto done;
     }
-    Py_ssize_t lanes = length_of(&b[5]), n_tangents = b[8].view.shape[0];
-    if (length_of(&b[6]) != lanes || length_of(&b[7]) != lanes || b[8].view.shape[1] != lanes ||
-        b[8].view.strides[0] != lanes * 8 || length_of(&b[9]) != n_tangents || n_tangents < 1 ||
-        n_tangents > MAX_TANGENTS) {
-        PyErr_SetString(PyExc_ValueError, "best_gain: coefficients, slopes (1 to 8 C-contiguous rows) or intercepts "
-                                          "disagree in length");
+    Py_ssize_t lanes = coefficient_lanes(&b[5], &b[6], &b[7], "best_gain");
+    Py_ssize_t n_tangents = lanes < 0 ? -1 : tangent_count(&b[8], &b[9], "best_gain");
+    if (n_tangents < 0) {
+        goto done;
+    }
+    if (b[8].view.shape[1] != lanes) {
+        PyErr_SetString(PyExc_ValueError, "best_gain: slopes and the coefficient arrays disagree in length");
         goto done;
     }
     if (length_of(&b[1]) < 1) {
