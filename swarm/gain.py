@@ -50,14 +50,16 @@ def expected_gain(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> FloatArra
 
     ``cells`` is an integer array ``(k, 2)`` of on-grid cells; returns ``(k,)``.
     """
-    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    return _gains_at(threat_map, _centres(threat_map, cells))
+
+
+def _gains_at(threat_map: ProbabilityMap, centres: IntArray) -> FloatArray:
+    """:func:`expected_gain` at flat indices into the padded map (:func:`_centres`)."""
     model = threat_map.model
-    pad = threat_map.pad
     padded = threat_map.padded_probabilities
-    centres = (cells[:, 0] + pad) * padded.shape[1] + (cells[:, 1] + pad)
     if compiled is not None:
         runs = model.gain_runs
-        neg_gain = np.empty(len(cells))
+        neg_gain = np.empty(len(centres))
         compiled.gain_sums(
             padded.ravel(), centres, runs.start, runs.lane, runs.length, runs.pfa, runs.slope, runs.h_slope, neg_gain
         )
@@ -65,6 +67,14 @@ def expected_gain(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> FloatArra
         neg_gain = _window_sums(threat_map, centres)
     neg_gain += model.gain_h_pfa_sum
     return neg_gain / (-_LN2 * threat_map.params.C)
+
+
+def _centres(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> IntArray:
+    """Flat indices of ``cells`` (``(k, 2)`` on the grid) into the map's padded probabilities."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    pad, stride = threat_map.pad, threat_map.padded_probabilities.shape[1]
+    centres: IntArray = (cells[:, 0] + pad) * stride + (cells[:, 1] + pad)
+    return centres
 
 
 def gain_resolution(threat_map: ProbabilityMap) -> float:
@@ -103,16 +113,15 @@ def best_gain_candidate(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> int
     for bit (tested). On the paper's missions 3.3 of 16 candidates are computed on average. The compiled
     kernel's ``best_gain`` runs this; without it every candidate is computed.
     """
-    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
     resolution = gain_resolution(threat_map)
-    if compiled is None or len(cells) < 3:
-        return best_candidate(expected_gain(threat_map, cells), resolution)
+    centres = _centres(threat_map, cells)
+    if compiled is None or len(centres) < 3:
+        return best_candidate(_gains_at(threat_map, centres), resolution)
     model = threat_map.model
     runs = model.gain_runs
-    padded = threat_map.padded_probabilities
-    centres = (cells[:, 0] + threat_map.pad) * padded.shape[1] + (cells[:, 1] + threat_map.pad)
     return compiled.best_gain(
-        padded.ravel(), centres, runs.start, runs.lane, runs.length, runs.pfa, runs.slope, runs.h_slope,
+        threat_map.padded_probabilities.ravel(), centres, runs.start, runs.lane, runs.length,
+        runs.pfa, runs.slope, runs.h_slope,
         runs.tangent_slopes, runs.tangent_intercepts, model.gain_h_pfa_sum, -_LN2 * threat_map.params.C,
         resolution, runs.bound_margin,
     )  # fmt: skip
