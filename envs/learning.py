@@ -22,6 +22,7 @@ only action its mask allows: a busy drone's action is ignored, and is not counte
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final
@@ -93,34 +94,45 @@ def reference_gain(params: SearchParams) -> float:
     return float(expected_gain(ThreatMap(params), [(centre, centre)])[0])
 
 
-def integer_action(agent: str, value: Any, shape: tuple[int, ...], space: spaces.Space[Any]) -> IntArray:
-    """``value`` as an int64 array of ``shape`` in ``space``, or ValueError naming ``agent``.
+class IntegerSpace:
+    """A ``Discrete`` or ``MultiDiscrete`` action space with its shape and bounds read once: Gymnasium's
+    ``space.contains`` checks the type and shape again on every step, a tenth of a scan's time in the env."""
 
-    Integers and integer-valued floats are taken (SB3 and SuperSuit hand over float arrays for some
-    spaces); anything else — fractions, NaN, booleans, the wrong shape, values outside the space — is an
-    error rather than a truncated or clipped action.
-    """
-    array = np.asarray(value)
-    if array.dtype.kind not in "iuf" or array.size != math.prod(shape):
-        raise ValueError(f"action of {agent}: {value!r} is not an action of {space} (integers, shape {shape})")
-    if array.dtype.kind == "f" and not (np.all(np.isfinite(array)) and np.all(array == np.rint(array))):
-        raise ValueError(f"action of {agent}: {value!r} is not an integer action of {space}")
-    integers = array.astype(np.int64).reshape(shape)
-    if not _inside(integers, space):
-        raise ValueError(f"action of {agent}: {value!r} is outside the action space {space}")
-    return integers
+    def __init__(self, space: spaces.Discrete | spaces.MultiDiscrete) -> None:
+        self.space = space
+        if isinstance(space, spaces.Discrete):
+            self.shape: tuple[int, ...] = ()
+            self._low, self._high = [int(space.start)], [int(space.start + space.n)]
+        else:
+            self.shape = tuple(space.shape)
+            self._low = space.start.ravel().tolist()
+            self._high = (space.start + space.nvec).ravel().tolist()
+
+    def action(self, agent: str, value: Any) -> IntArray:
+        """``value`` as an int64 array of :attr:`shape` in the space, or ValueError naming ``agent``.
+
+        Integers and integer-valued floats are taken (SB3 and SuperSuit hand over float arrays for some
+        spaces); anything else — fractions, NaN, booleans, the wrong shape, values outside the space — is an
+        error rather than a truncated or clipped action. An int64 array comes back as a view of itself (the
+        codings only read it).
+        """
+        space, shape = self.space, self.shape
+        array = np.asarray(value)
+        if array.dtype.kind not in "iuf" or array.size != math.prod(shape):
+            raise ValueError(f"action of {agent}: {value!r} is not an action of {space} (integers, shape {shape})")
+        if array.dtype.kind == "f" and not (np.all(np.isfinite(array)) and np.all(array == np.rint(array))):
+            raise ValueError(f"action of {agent}: {value!r} is not an integer action of {space}")
+        # a trainer's int64 actions, every step: no copy, no reshape
+        integers = array if array.dtype is _INT64 else array.astype(np.int64)
+        if integers.shape != shape:
+            integers = integers.reshape(shape)
+        values = integers.ravel().tolist()
+        if not (all(map(operator.le, self._low, values)) and all(map(operator.lt, values, self._high))):
+            raise ValueError(f"action of {agent}: {value!r} is outside the action space {space}")
+        return integers
 
 
-def _inside(integers: IntArray, space: spaces.Space[Any]) -> bool:
-    """``space.contains`` for integer arrays of the right shape: Gymnasium's checks the type and shape again
-    on every step, a tenth of a scan's time in the env."""
-    if isinstance(space, spaces.Discrete):
-        return bool(int(space.start) <= int(integers) < int(space.start + space.n))
-    if isinstance(space, spaces.MultiDiscrete):
-        low = space.start.reshape(-1).tolist()
-        values = integers.reshape(-1).tolist()
-        return all(lo <= v < lo + n for v, lo, n in zip(values, low, space.nvec.reshape(-1).tolist(), strict=True))
-    return bool(space.contains(integers))
+_INT64 = np.dtype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -150,6 +162,7 @@ class AbsoluteActions:
         b = params.b
         self.b = b
         self.space = spaces.MultiDiscrete([3, b, b])
+        self._actions = IntegerSpace(self.space)
         self.mask_size = 3 + 2 * b
         self._ready_parts = np.ones(3, np.int8), np.ones(b, np.int8), np.ones(b, np.int8)
         self._busy_parts = np.zeros(3, np.int8), np.zeros(b, np.int8), np.zeros(b, np.int8)
@@ -157,13 +170,7 @@ class AbsoluteActions:
             part[0] = 1
 
     def decode(self, agent: str, value: Any, view: DroneView) -> Action:
-        if isinstance(value, np.ndarray) and value.dtype.kind in "iu" and value.shape == (3,):
-            # an integer action in the space, as a trainer hands it over every step: taken as it is
-            mode, x, y = value.tolist()
-            if not (0 <= mode < 3 and 0 <= x < self.b and 0 <= y < self.b):
-                mode, x, y = integer_action(agent, value, (3,), self.space).tolist()  # raises, naming the space
-        else:
-            mode, x, y = integer_action(agent, value, (3,), self.space).tolist()
+        mode, x, y = self._actions.action(agent, value).tolist()
         if mode == 0:
             return Scan(1)
         return Fly((x, y)) if mode == 1 else SurfaceMove((x, y))
@@ -202,6 +209,7 @@ class RelativeActions:
         self.offsets = np.concatenate([np.zeros((1, 2)), np.array(DIRECTIONS, dtype=float), flights]).astype(np.int64)
         """Per action, the ``(dx, dy)`` it aims at (0 for the scan)."""
         self.space = spaces.Discrete(len(self.offsets))
+        self._actions = IntegerSpace(self.space)
         self.mask_size = len(self.offsets)
 
     def destinations(self, position: Cell) -> IntArray:
@@ -210,7 +218,7 @@ class RelativeActions:
         return cells
 
     def decode(self, agent: str, value: Any, view: DroneView) -> Action:
-        k = int(integer_action(agent, value, (), self.space))
+        k = int(self._actions.action(agent, value))
         cell = self.destinations(view.position)[k]
         destination = (int(cell[0]), int(cell[1]))
         if destination == view.position:
@@ -248,6 +256,7 @@ class CandidateActions:
         self.count = params.A
         self.phase = params.phase_scans
         self.space = spaces.Discrete(3 + self.count)
+        self._actions = IntegerSpace(self.space)
         self.mask_size = 3 + self.count
 
     def draw(self, rng: np.random.Generator, position: Cell) -> IntArray:
@@ -255,7 +264,7 @@ class CandidateActions:
         return jump_candidates(rng, self.params, position, exponential_lengths(self.params), self.count)
 
     def decode(self, agent: str, value: Any, view: DroneView) -> Action:
-        k = int(integer_action(agent, value, (), self.space))
+        k = int(self._actions.action(agent, value))
         if k == 0:
             return Scan(1)
         if k == 1:
