@@ -172,9 +172,12 @@ class Agent:
         self.statuses: Intake[zenoh.Sample, dict[str, Any]] = Intake(self._check_status, STATUS_QUEUE)
         """The world's statuses, checked as they arrive."""
         self.replies_rejected = 0
+        """World replies dropped: not authentic, or answering another request."""
         self.other_mission: str | None = None
         """Why the world of another mission (same id and key, another seed) refused this drone, if one did."""
-        """World replies dropped: not authentic, or answering another request."""
+        self.waiting: str | None = None
+        """What this drone is waiting for, if anything (a query, a point's messages, the status, its sessions'
+        close): printed when it exits, so that a drone stopped from outside says where it was."""
         self.peers_seen: set[int] = set()
         self.peers_gone: set[int] = set()
         """Peers whose liveliness token was up and went while this drone still ran (e.g. a killed drone)."""
@@ -211,6 +214,8 @@ class Agent:
             if self._join():
                 self._search()
             self._wait_status()
+            self.waiting = "close"
+        self.waiting = None
         return self.stats
 
     def _join(self) -> bool:
@@ -338,22 +343,37 @@ class Agent:
         self.query_seq += 1
         req = self.query_seq
         key = self.base_key if what == "start" else self.key
-        # every queryable on the key is asked, and the first reply the key authenticates is kept: anyone on
-        # the network may declare a queryable there
-        replies = self.link.get(
-            world_key(self.mission, what, self.id),
-            payload=seal({**payload, "kind": what, **self._signature(), "req": req}, key),
-            target=zenoh.QueryTarget.ALL,
-            consolidation=zenoh.ConsolidationMode.NONE,
-            timeout=timeout,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
+        self.waiting = f"query {what}"
+        try:
+            # every queryable on the key is asked, and the first reply the key authenticates is kept: anyone on
+            # the network may declare a queryable there
+            replies = self.link.get(
+                world_key(self.mission, what, self.id),
+                payload=seal({**payload, "kind": what, **self._signature(), "req": req}, key),
+                target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=timeout,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            return self._first_reply(replies, what, key, req)
+        finally:
+            self.waiting = None
+
+    def _first_reply(
+        self, replies: zenoh.Handler[zenoh.Reply], what: str, key: bytes | None, req: int
+    ) -> dict[str, Any] | None:
+        """The first of ``replies`` that ``key`` authenticates as the answer to request ``req`` (None if the
+        stream ends without one, or the mission ends first)."""
         while True:
             try:
                 reply = replies.try_recv()
             except zenoh.ZError:  # the stream has ended (every reply in, or the timeout)
                 return None
             if reply is None:
+                # a query can outlive the world's loop (it arrived as the world ended): the status or the
+                # world's token going ends the wait, not the query's timeout
+                if self._world_over():
+                    return None
                 # the world may hold this query a while: keep answering keyframe queries meanwhile
                 self.bus.serve()
                 time.sleep(POLL)
@@ -392,6 +412,14 @@ class Agent:
             # until the run's key is known, what the peers send waits in the bus (a peer may start first)
             for _channel, _sender, data in self.bus.drain():
                 self.peer.hear(data)
+        over = self._world_over()
+        peers = self.bus.peers()
+        self.peers_gone |= self.peers_seen - peers
+        self.peers_seen |= peers
+        return over
+
+    def _world_over(self) -> bool:
+        """Take in what the world link holds (notices, statuses, the world's token); whether the mission is over."""
         # the notices before the status: the world puts each notice before its status
         for notice in self.notices.drain():
             self._take_notice(notice)
@@ -399,9 +427,6 @@ class Agent:
             self.stats.status = status
         while (sample := self.world_alive.try_recv()) is not None:
             self.world_gone = sample.kind == zenoh.SampleKind.DELETE
-        peers = self.bus.peers()
-        self.peers_gone |= self.peers_seen - peers
-        self.peers_seen |= peers
         return self.stats.status is not None or self.world_gone
 
     def _keyless(self) -> bool:
@@ -470,20 +495,24 @@ class Agent:
         put. They are waited for, so that every message made before this point is held and every
         declaration made before it cleared.
         """
-        self._receive()
+        over = self._receive()
         need = {} if grant is None else grant.get("need") or {}
         wanted = {int(drone): int(count) for drone, count in need.items()}
         notices = 0 if grant is None else int(grant.get("notices", 0))
         deadline = time.monotonic() + QUERY_TIMEOUT
-        while len(self.notices_taken) < notices or any(
-            self.peer.heard.get(drone, 0) < count for drone, count in wanted.items()
+        self.waiting = "point"
+        # once the mission is over, what the world counted no longer matters: the drone only stops
+        while not over and (
+            len(self.notices_taken) < notices
+            or any(self.peer.heard.get(drone, 0) < count for drone, count in wanted.items())
         ):
             if time.monotonic() > deadline:
                 raise TimeoutError(
                     f"lockstep: the messages ({wanted}) and notices ({notices}) the world counted did not all arrive"
                 )
             time.sleep(POLL)
-            self._receive()
+            over = self._receive()
+        self.waiting = None
         changed, relays = self.peer.take_in(self.stats.clock)
         self._send(relays)
         if changed:
@@ -652,6 +681,7 @@ class Agent:
     def _wait_status(self) -> None:
         """Tell the world this drone is done, then keep serving until the status comes or the world goes."""
         self._report(done=True)
+        self.waiting = "status"
         self._world_ended(timeout=60.0)
 
 
@@ -709,6 +739,7 @@ def agent_command(args: argparse.Namespace) -> int:
             line: dict[str, Any] = {"drone": agent.id, "clock": agent.stats.clock, "scans": agent.stats.scans}
             line.update(published=agent.published)
             line.update(declared=agent.stats.declared, status_seen=agent.stats.status is not None)
+            line.update(waiting=agent.waiting)
             if agent.params.targets > 1:
                 line.update(declarations=agent.declarations, declared_cells=sorted(agent.declared_cells))
                 refused = agent.notices.rejected

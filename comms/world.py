@@ -736,11 +736,12 @@ def run_world(service: WorldService, conf: zenoh.Config, mission: int, key: byte
             service.notices.clear()
             if not busy:
                 time.sleep(0.0005)
-        for queue in held:
-            for *_, query in queue:
-                with query:  # the mission is over: release the drones still waiting
-                    pass
-        for _, query in held_starts.values():
+        # the mission is over: release the drones still waiting, those whose queries came in meanwhile too
+        # (one arriving later still is never answered: its drone stops on the status)
+        waiting = [entry[-1] for queue in held for entry in queue] + [query for _, query in held_starts.values()]
+        for intake in (*starts, *steps["scan"], *steps["sync"]):
+            waiting += [query for _, query in intake.drain()]
+        for query in waiting:
             with query:
                 pass
         arrivals = sum(sum(intake.rejected.values()) + intake.overflowed for intake in intakes)

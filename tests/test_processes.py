@@ -6,23 +6,27 @@ hard timeout (``--timeout``) and the test's subprocess another one above it, so 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import random
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
+from attacker import Child
 from waiting import wait_until
 
-from comms.agent import agent_main, batches_digest
+from comms.agent import QUERY_TIMEOUT, agent_main, batches_digest
 from comms.launch import free_ports
 from comms.monitor import Monitor
-from comms.protocol import seal, unseal
+from comms.protocol import reply_to, seal, unseal, world_key
 from comms.world import WorldService, world_main
 from comms.zenoh_bus import make_config
 from swarm.params import SearchParams
@@ -205,6 +209,56 @@ def test_a_drone_whose_parameters_differ_is_refused_and_says_why() -> None:
     assert json.loads(good_out.strip().splitlines()[-1])["scans"] > 0
     assert wall < 30
     assert processes_with(f"--mission {mission}") == []
+
+
+def test_a_drone_whose_query_the_world_never_answers_stops_on_the_status() -> None:
+    """The world may end a mission with a drone's query still unanswered (it arrived as the world's loop
+    ended, so nobody releases it): the drone stops on the world's status, not at the query's 30 s timeout.
+
+    The world here is a session of the test's that answers the start, holds every scan query and then puts
+    its status, as a world ending at that moment does."""
+    world_port, agent_port = free_ports(2)
+    mission = random.randrange(10**6, 10**7)
+    held: list[zenoh.Query] = []
+    asked = threading.Event()
+
+    def start(query: zenoh.Query) -> None:
+        request = unseal(query.payload.to_bytes(), None)
+        if request is None:
+            return
+        answer = {"x": 5, "y": 5, "b": 40, "challenge": request["challenge"], "run": "0" * 32}
+        query.reply(world_key(mission, "start", 0), seal(reply_to(mission, 0, "start", request, answer), None))
+
+    def hold(query: zenoh.Query) -> None:
+        held.append(query)
+        asked.set()
+
+    conf = make_config(listen=[f"tcp/127.0.0.1:{world_port}"], multicast_scouting=False)
+    shared = ["--mission", str(mission), "--drones", "1", "--seed", "0", *SMALL, "--insecure"]
+    with contextlib.ExitStack() as stack:
+        session = stack.enter_context(zenoh.open(conf))
+        stack.enter_context(session.declare_queryable(world_key(mission, "start", 0), start))
+        stack.enter_context(session.declare_queryable(world_key(mission, "scan", 0), hold))
+        stack.enter_context(session.liveliness().declare_token(world_key(mission, "alive")))
+        agent = Child([sys.executable, "-c", AGENT, "--id", "0", *shared, *net(agent_port, world_port)])
+        stack.callback(agent.close)
+        assert asked.wait(timeout=20), agent.stderr()
+        status = {"kind": "status", "mission": mission, "found": False, "forced": True}
+        ended = time.monotonic()
+        for _ in range(3):
+            session.put(world_key(mission, "status"), seal(status, None))
+            time.sleep(0.05)
+        code = agent.wait(timeout=QUERY_TIMEOUT)
+        stopped = time.monotonic() - ended
+        out, err = agent.stdout(), agent.stderr()
+        assert len(held) == 1  # the scan query the world never answered
+        for query in held:
+            with query:
+                pass
+    assert code == 0, err
+    assert stopped < QUERY_TIMEOUT / 3, stopped
+    counters = json.loads(out.strip().splitlines()[-1])
+    assert counters["status_seen"] and counters["waiting"] is None and counters["scans"] == 0
 
 
 @pytest.mark.slow

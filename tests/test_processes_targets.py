@@ -80,7 +80,7 @@ def assert_every_target_found(report: dict[str, Any], k: int) -> None:
     notices of the declarations before the last (when the last came at least :data:`NOTICE_GAP` later: the
     drones then all scanned after the world had put them, and their outcome can come no sooner)."""
     assert report["ok"] and report["found"] and not report["forced"], report.get("error")
-    assert report["exit_codes"] == [0] * (DRONES + 1), report["stderr"]
+    assert report["exit_codes"] == [0] * (DRONES + 1), (report["stderr"], report["drones"])
     targets, declarations = report["targets"], report["declarations"]
     assert len(targets) == k and len(declarations) == k
     assert all(t["found_time"] is not None and t["found_by"] in range(DRONES) for t in targets), targets
