@@ -631,12 +631,11 @@ class Agent:
     def _maybe_declare(self) -> None:
         """Declare the map's most likely cell while the map has reached ``1 - ε`` (a cell declared before is
         cleared again instead: the evidence of its target, still coming in) and the mission may go on."""
-        while not self._finished() and self.peer.should_declare():
-            cell = self.threat_map.argmax()
-            if cell in self.declared_cells:
-                self.threat_map.clear(cell, -self.peer.stop_logodds)
-                self.recleared += 1
-                continue
+        while not self._finished():
+            cell, cleared = self.threat_map.cell_to_declare(self.declared_cells, self.peer.stop_logodds)
+            self.recleared += cleared
+            if cell is None:
+                return
             x, y = cell
             self.stats.declared = True
             declaration = {"x": x, "y": y, "time": self.stats.clock}

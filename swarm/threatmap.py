@@ -16,7 +16,7 @@ skips the prediction entirely.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -273,6 +273,23 @@ class ThreatMap(ProbabilityMap):
         """The cell of highest probability (first in row-major order on ties; read from the
         log-odds, which stay distinct where probabilities round to 1)."""
         return divmod(int(np.argmax(self.logodds)), self.params.b)
+
+    def cell_to_declare(self, declared: Collection[Cell], stop_logodds: float) -> tuple[Cell | None, int]:
+        """The cell a drone declares now: the most likely one once the map has reached ``stop_logodds``
+        (``logit(1 - ε)``), or None below it; and how many cells of ``declared`` were on top first.
+
+        A cell already declared that tops the map again holds the found target's evidence, still coming in
+        (several targets): it is cleared again (to ``-stop_logodds``), never declared twice, and the map
+        looked at anew. The simulator's :class:`~swarm.world.Mission` and a drone process apply this rule.
+        """
+        cleared = 0
+        while self.logodds.max() >= stop_logodds:
+            cell = self.argmax()
+            if cell not in declared:
+                return cell, cleared
+            self.clear(cell, -stop_logodds)
+            cleared += 1
+        return None, cleared
 
     def add_evidence(self, region: tuple[slice, slice], delta: FloatArray, own: bool = False) -> None:
         """Add log-likelihood ratios ``delta`` to the cells of ``region``.

@@ -611,18 +611,16 @@ class Mission:
     def _declare(self, i: int, now: float) -> None:
         """Drone ``i`` declares its map's most likely cell at ``now`` (it reached ``1 - ε``)."""
         tm = self.drones[i].threat_map
-        cell = tm.argmax()
         if self.declaration is not None:
             if len(self._targets) == 1 and now < self.declaration[0]:  # an earlier declaration ends it first
-                self.declaration = (now, i, cell)
+                winner = tm.argmax()
+                self.declaration = (now, i, winner)
                 self._declared_target = self.target_at(now)
-                self.declarations[-1] = Declaration(now, i, cell, *judge(cell, {0: self._declared_target}))
+                self.declarations[-1] = Declaration(now, i, winner, *judge(winner, {0: self._declared_target}))
                 self.found[0] = (now, i) if self.declarations[-1].target is not None else None
             return
-        if cell in self._declared_cells:  # the found target's evidence, still in flight: not a new target
-            tm.clear(cell, -self._stop_logodds)
-            if tm.logodds.max() >= self._stop_logodds:
-                self._declare(i, now)
+        cell, _ = tm.cell_to_declare(self._declared_cells, self._stop_logodds)
+        if cell is None:
             return
         unfound = {k: cell for k, cell in enumerate(self.targets_at(now)) if self.found[k] is None}
         found, within_one = judge(cell, unfound)

@@ -406,3 +406,20 @@ def test_batched_stopping_equals_scan_by_scan_stopping():
         np.testing.assert_allclose(tm.logodds, ell, rtol=1e-12, atol=1e-9)
         stops += stopped
     assert 30 < stops < 120  # both outcomes are exercised
+
+
+def test_the_cell_to_declare_skips_and_clears_the_cells_declared_before() -> None:
+    """A declared cell on top of the map is cleared to ``-stop`` (never declared twice) and the next one
+    that reached ``1 - ε`` is declared; below ``1 - ε`` there is none."""
+    params = SearchParams(b=10)
+    stop = params.stop_logodds
+    tm = ThreatMap(params)
+    tm.clear((2, 3), stop + 2.0)
+    tm.clear((7, 1), stop + 1.0)
+    tm.clear((5, 5), stop - 0.5)
+    assert tm.cell_to_declare(set(), stop) == ((2, 3), 0)
+    assert tm.cell_to_declare({(2, 3)}, stop) == ((7, 1), 1)
+    assert tm.logodds[2, 3] == -stop and tm.p[2, 3] == pytest.approx(1 / (1 + math.exp(stop)))
+    assert tm.cell_to_declare({(2, 3), (7, 1)}, stop) == (None, 1)
+    assert tm.logodds[7, 1] == -stop and tm.logodds[5, 5] == stop - 0.5  # below 1 - ε: left as it was
+    assert tm.cell_to_declare(set(), stop) == (None, 0)
