@@ -681,6 +681,75 @@ done:
     return result;
 }
 
+/* Cells reached by jumps from (x, y): for each j, rint(x + length/R0 cos θ), rint(y + length/R0 sin θ), the
+ * libm values NumPy's complex exp gives (eq. 6's jump, section III.C); written to cells[rows[j]]. rows is then
+ * compacted in place to the rows whose cell is off the b x b grid, and their number returned. */
+static Py_ssize_t jump_cells(const double *lengths, const double *angles, Py_ssize_t n, double x, double y, double r0,
+                             double b, int64_t *cells, int64_t *rows) {
+    Py_ssize_t off = 0;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        double reach = lengths[j] / r0;
+        double cx = rint(x + reach * cos(angles[j])), cy = rint(y + reach * sin(angles[j]));
+        int64_t row = rows[j];
+        cells[2 * row] = (int64_t)cx;
+        cells[2 * row + 1] = (int64_t)cy;
+        if (cx < 0.0 || cx >= b || cy < 0.0 || cy >= b) {
+            rows[off++] = row;
+        }
+    }
+    return off;
+}
+
+PyDoc_STRVAR(jump_cells_doc,
+             "jump_cells(lengths, angles, cells, rows, x, y, R0, b) -> int\n\n"
+             "For each j, the cell (rint(x + lengths[j]/R0 cos angles[j]), rint(y + lengths[j]/R0 sin angles[j])) "
+             "is written to the row rows[j] of cells, an (N, 2) int64 array; rows (int64, as long as lengths and "
+             "angles) is then compacted in place to the rows whose cell is off the b x b grid, and their number "
+             "returned. swarm.policies.jump_candidates is the specification.");
+
+static PyObject *py_jump_cells(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    static const ArraySpec spec[] = {
+        {"lengths", 'd', 1, 0, 0}, {"angles", 'd', 1, 0, 0}, {"cells", 'q', 2, 1, 0}, {"rows", 'q', 1, 1, 0}};
+    Buffer b[4] = {{{0}, 0}, {{0}, 0}, {{0}, 0}, {{0}, 0}};
+    PyObject *result = NULL;
+    if (take_arrays("jump_cells", args, nargs, 8, spec, 4, b) < 0) {
+        goto done;
+    }
+    double numbers[4];
+    for (int i = 0; i < 4; i++) {
+        numbers[i] = PyFloat_AsDouble(args[4 + i]);
+        if (numbers[i] == -1.0 && PyErr_Occurred()) {
+            goto done;
+        }
+    }
+    if (!(numbers[2] > 0.0) || !(numbers[3] >= 1.0)) {
+        PyErr_SetString(PyExc_ValueError, "jump_cells: R0 must be > 0 and b >= 1");
+        goto done;
+    }
+    Py_ssize_t n = length_of(&b[0]), n_cells = length_of(&b[2]);
+    if (length_of(&b[1]) != n || length_of(&b[3]) != n) {
+        PyErr_SetString(PyExc_ValueError, "jump_cells: lengths, angles and rows differ in length");
+        goto done;
+    }
+    if (b[2].view.shape[1] != 2 || b[2].view.strides[0] != 16) {
+        PyErr_SetString(PyExc_ValueError, "jump_cells: cells must be a C-contiguous (N, 2) array");
+        goto done;
+    }
+    int64_t *rows = b[3].view.buf;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        if (rows[j] < 0 || rows[j] >= n_cells) {
+            PyErr_SetString(PyExc_ValueError, "jump_cells: a row is outside cells");
+            goto done;
+        }
+    }
+    result = PyLong_FromSsize_t(jump_cells(b[0].view.buf, b[1].view.buf, n, numbers[0], numbers[1], numbers[2],
+                                           numbers[3], b[2].view.buf, rows));
+done:
+    release(b, 4);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"gain_sums", (PyCFunction)(void (*)(void))py_gain_sums, METH_FASTCALL, gain_sums_doc},
     {"gain_bounds", (PyCFunction)(void (*)(void))py_gain_bounds, METH_FASTCALL, gain_bounds_doc},
@@ -689,6 +758,7 @@ static PyMethodDef methods[] = {
     {"entropy_bits", (PyCFunction)(void (*)(void))py_entropy_bits, METH_FASTCALL, entropy_doc},
     {"window_max", (PyCFunction)(void (*)(void))py_window_max, METH_FASTCALL, window_max_doc},
     {"window_add", (PyCFunction)(void (*)(void))py_window_add, METH_FASTCALL, window_add_doc},
+    {"jump_cells", (PyCFunction)(void (*)(void))py_jump_cells, METH_FASTCALL, jump_cells_doc},
     {NULL, NULL, 0, NULL},
 };
 

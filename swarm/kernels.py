@@ -86,6 +86,21 @@ class Kernels(Protocol):
     def entropy_bits(self, logodds: FloatArray, p: FloatArray, out: FloatArray) -> None:
         """``out`` = binary entropy in bits of the cells (:func:`swarm.threatmap.entropy_from` / ln 2)."""
 
+    def jump_cells(
+        self,
+        lengths: FloatArray,
+        angles: FloatArray,
+        cells: IntArray,
+        rows: IntArray,
+        x: float,
+        y: float,
+        R0: float,
+        b: int,
+    ) -> int:
+        """``cells[rows[j]]`` = the cell a jump of ``lengths[j]`` a.u. at angle ``angles[j]`` from ``(x, y)``
+        reaches; ``rows`` compacted in place to the rows off the grid, and their number returned
+        (:func:`swarm.policies.jump_candidates`)."""
+
 
 def _load() -> Kernels | None:
     if os.environ.get("SWARM_SEARCH_KERNELS", "").strip().lower() == "numpy":

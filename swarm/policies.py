@@ -17,6 +17,7 @@ from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove
 from swarm.arrays import FloatArray, IntArray
 from swarm.flux import flux_decision
 from swarm.gain import best_gain_candidate, expected_gain
+from swarm.kernels import compiled
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import BeliefMap, ProbabilityMap
@@ -52,10 +53,21 @@ def jump_candidates(
 
     ``lengths(rng, k)`` draws ``k`` jump lengths in a.u.; jumps that leave the grid are drawn
     again (section III.C). Returns ``(count, 2)`` integer cells.
+
+    The compiled kernel (``jump_cells``) takes the same draws and gives the same cells as the NumPy code here,
+    which is the specification: both use the C library's cos and sin (NumPy's complex exp does).
     """
     cells = np.empty((count, 2), dtype=np.int64)
-    todo = np.arange(count)
     x, y = position
+    if compiled is not None:
+        rows = np.arange(count)
+        left = count
+        while left:
+            drawn = lengths(rng, left)
+            angles = rng.uniform(0.0, 2.0 * math.pi, size=left)
+            left = compiled.jump_cells(drawn, angles, cells, rows[:left], x, y, params.R0, params.b)
+        return cells
+    todo = np.arange(count)
     while todo.size:
         step = lengths(rng, todo.size) / params.R0 * np.exp(1j * rng.uniform(0.0, 2.0 * math.pi, size=todo.size))
         ex, ey = np.rint(x + step.real), np.rint(y + step.imag)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import swarm.gain
+import swarm.policies
 import swarm.threatmap
 from swarm import kernels
 from swarm.gain import _window_sums, best_candidate, best_gain_candidate, expected_gain, gain_resolution
@@ -25,6 +26,7 @@ needs_kernels = pytest.mark.skipif(compiled is None, reason="swarm._kernels is n
 
 def _numpy_only(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(swarm.gain, "compiled", None)
+    monkeypatch.setattr(swarm.policies, "compiled", None)
     monkeypatch.setattr(swarm.threatmap, "compiled", None)
 
 
@@ -156,6 +158,42 @@ def test_the_kernel_entropy_is_numpys_to_a_few_ulp_and_one_at_the_prior():
     assert fresh.entropy() == 1.0
 
 
+def _jump(rows: np.ndarray | None = None, cells: np.ndarray | None = None, R0: float = 1.0, b: float = 10.0) -> int:
+    """``jump_cells`` of two jumps from (5, 5) into 4 cells, with one argument replaced."""
+    assert compiled is not None
+    cells = np.zeros((4, 2), dtype=np.int64) if cells is None else cells
+    rows = np.array([0, 1]) if rows is None else rows
+    return compiled.jump_cells(np.ones(2), np.zeros(2), cells, rows, 5, 5, R0, b)
+
+
+@needs_kernels
+@pytest.mark.parametrize("position", [(50, 50), (0, 0), (99, 3), (2, 97)])
+def test_the_kernel_jumps_are_numpys_cells_from_the_same_draws(position, monkeypatch):
+    """Jumps from the centre, a corner and the edges (where many are drawn again): the kernel's cells and
+    the generator's state after them are the NumPy code's."""
+    params = SearchParams()
+    lengths = swarm.policies.exponential_lengths(params)
+    fast_rng, slow_rng = np.random.default_rng(7), np.random.default_rng(7)
+    fast = [swarm.policies.jump_candidates(fast_rng, params, position, lengths, 16) for _ in range(2000)]
+    monkeypatch.setattr(swarm.policies, "compiled", None)
+    slow = [swarm.policies.jump_candidates(slow_rng, params, position, lengths, 16) for _ in range(2000)]
+    assert all(np.array_equal(f, s) for f, s in zip(fast, slow, strict=True))
+    assert fast_rng.bit_generator.state == slow_rng.bit_generator.state
+    cells = np.concatenate(fast)
+    assert cells.min() >= 0 and cells.max() < params.b
+
+
+@needs_kernels
+def test_the_kernel_jump_compacts_the_rows_off_the_grid_in_order():
+    cells = np.full((5, 2), -7, dtype=np.int64)
+    rows = np.array([4, 0, 2, 3])
+    # from (1, 1): east 2.4 cells, west 1.6 (off), north 3 (off at b = 4), south 0.4
+    angles = np.array([0.0, math.pi, math.pi / 2, -math.pi / 2])
+    left = compiled.jump_cells(np.array([2.4, 1.6, 3.0, 0.4]), angles, cells, rows, 1, 1, 1.0, 4)
+    assert left == 2 and list(rows[:2]) == [0, 2]
+    assert cells.tolist() == [[-1, 1], [-7, -7], [1, 4], [1, 1], [3, 1]]
+
+
 @needs_kernels
 @pytest.mark.parametrize(
     ("call", "message"),
@@ -173,6 +211,14 @@ def test_the_kernel_entropy_is_numpys_to_a_few_ulp_and_one_at_the_prior():
         (lambda: compiled.window_add(np.zeros((3, 3)), None, np.zeros((3, 3)), np.zeros((2, 3))), "p and logodds"),
         (lambda: compiled.window_add(np.zeros((3, 3)), np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3))), "own must"),
         (lambda: compiled.entropy_bits(np.zeros((3, 3)), np.zeros((3, 3), dtype=np.int64), np.zeros((3, 3))), "p must"),
+        (lambda: _jump(rows=np.array([0, 4])), "a row is outside cells"),
+        (lambda: _jump(rows=np.array([0, -1])), "a row is outside cells"),
+        (lambda: _jump(rows=np.array([0])), "differ in length"),
+        (lambda: _jump(cells=np.zeros((4, 3), dtype=np.int64)), r"\(N, 2\) array"),
+        (lambda: _jump(cells=np.zeros((4, 2))), "cells must be a 2D int64"),
+        (lambda: _jump(rows=np.array([0.0, 1.0])), "rows must be a 1D int64"),
+        (lambda: _jump(R0=0.0), "R0 must be > 0"),
+        (lambda: _jump(b=float("nan")), "b >= 1"),
     ],
 )
 def test_the_kernel_refuses_bad_arrays(call, message):
