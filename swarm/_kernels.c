@@ -148,11 +148,17 @@ static inline __attribute__((always_inline)) v4d logistic4(v4d logodds) {
 #define MAX_TANGENTS 8
 
 /* min over t of intercept[t] + Σ slopes[t, lane] P over the gain window, per centre: upper bounds of eq. (4)
- * (see swarm.scanmodel.gain_runs), at a few multiply-adds a cell instead of two logarithms. */
-CLONES static void gain_bounds(const double *padded, const int64_t *centres, Py_ssize_t n_centres,
-                               const int64_t *run_start, const int64_t *run_lane, const int64_t *run_length,
-                               Py_ssize_t n_runs, const double *slopes, Py_ssize_t lanes, const double *intercepts,
-                               Py_ssize_t n_tangents, double *out) {
+ * (see swarm.scanmodel.gain_runs), at a few multiply-adds a cell instead of two logarithms.
+ *
+ * Inlined with a constant n_tangents (gain_bounds dispatches), the accumulators live in registers: with a
+ * count known only at run time they went through memory, and each add waited for the one before it (three
+ * times slower). The additions are the same, in the same order, either way. */
+static inline __attribute__((always_inline)) void bounds_of(const double *padded, const int64_t *centres,
+                                                            Py_ssize_t n_centres, const int64_t *run_start,
+                                                            const int64_t *run_lane, const int64_t *run_length,
+                                                            Py_ssize_t n_runs, const double *slopes, Py_ssize_t lanes,
+                                                            const double *intercepts, const Py_ssize_t n_tangents,
+                                                            double *out) {
     for (Py_ssize_t c = 0; c < n_centres; c++) {
         v4d acc[MAX_TANGENTS];
         for (Py_ssize_t t = 0; t < n_tangents; t++) {
@@ -174,6 +180,30 @@ CLONES static void gain_bounds(const double *padded, const int64_t *centres, Py_
             best = bound < best ? bound : best;
         }
         out[c] = best;
+    }
+}
+
+#define BOUNDS_OF(count)                                                                                    \
+    case count:                                                                                             \
+        bounds_of(padded, centres, n_centres, run_start, run_lane, run_length, n_runs, slopes, lanes, intercepts, \
+                  count, out);                                                                              \
+        return
+
+CLONES static void gain_bounds(const double *padded, const int64_t *centres, Py_ssize_t n_centres,
+                               const int64_t *run_start, const int64_t *run_lane, const int64_t *run_length,
+                               Py_ssize_t n_runs, const double *slopes, Py_ssize_t lanes, const double *intercepts,
+                               Py_ssize_t n_tangents, double *out) {
+    switch (n_tangents) {
+        BOUNDS_OF(1);
+        BOUNDS_OF(2);
+        BOUNDS_OF(3);
+        BOUNDS_OF(4);
+        BOUNDS_OF(5);
+        BOUNDS_OF(6);
+        BOUNDS_OF(7);
+        BOUNDS_OF(8);
+    default:
+        return; /* tangent_count admits 1 to MAX_TANGENTS */
     }
 }
 
