@@ -26,6 +26,7 @@ from swarm.kernels import compiled
 from swarm.threatmap import ProbabilityMap
 
 _LN2 = math.log(2.0)
+_EPS = float(np.finfo(np.float64).eps)
 _workspaces = threading.local()
 
 
@@ -84,8 +85,7 @@ def gain_resolution(threat_map: ProbabilityMap) -> float:
     precision; ``8 K ε / C`` bounds the error of that sum with room to spare. A scan that cannot deliver
     more than this is no reason to stay (a sea with nothing left to learn would otherwise hold the drone).
     """
-    offsets = threat_map.model.gain_flat_offsets.size
-    return 8.0 * offsets * float(np.finfo(np.float64).eps) / threat_map.params.C
+    return 8.0 * threat_map.model.gain_flat_offsets.size * _EPS / threat_map.params.C
 
 
 def best_candidate(gains: npt.ArrayLike, resolution: float) -> int:

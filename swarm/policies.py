@@ -128,6 +128,8 @@ class _Intermittent(abc.ABC):
         self.suspect_radius = _distance("suspect_radius", suspect_radius)
         self.flight_beyond = _distance("flight_beyond", flight_beyond)
         self._flux = params.phase_length == "flux"
+        self._fixed_n = params.n_for(params.L0)
+        """Scans a phase makes from the mean flight length (section III.C), computed once."""
         self._held: tuple[Cell, IntArray] | None = None
         """The flux rule's relocation options from a cell: ``(cell, options)``, drawn once per stay there."""
 
@@ -190,10 +192,9 @@ class _Intermittent(abc.ABC):
         p = self.params
         if self._flux:
             return 1  # a phase of the flux rule is decided scan by scan (_flux_step)
-        length = p.L0
+        n = self._fixed_n
         if p.L0_rule == "last_flight" and obs.last_flight_length is not None:
-            length = obs.last_flight_length
-        n = p.n_for(length)
+            n = p.n_for(obs.last_flight_length)
         if p.phase_length == "exponential":
             scans = int(self.rng.geometric(1.0 / n)) if n > 1 else 1
         else:

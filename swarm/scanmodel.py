@@ -15,7 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from swarm.arrays import FloatArray, IntArray
+from swarm.arrays import FloatArray, IntArray, span
 from swarm.params import SearchParams
 from swarm.sensor import disc_offsets
 
@@ -157,7 +157,8 @@ class ScanModel:
         w = self.update_reach
         ix = offsets + w
         # the common case: every detection in the window (false alarms always are: the sensing disc is smaller)
-        if ix.min() >= 0 and ix.max() <= 2 * w:
+        low, high = span(ix)
+        if low >= 0 and high <= 2 * w:
             return self.hit_kernel[ix[:, 0], ix[:, 1]]
         inside = np.all(np.abs(offsets) <= w, axis=1)
         out = np.empty(len(offsets))

@@ -19,7 +19,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 import numpy.typing as npt
 
-from swarm.arrays import FloatArray, IntArray
+from swarm.arrays import FloatArray, IntArray, span
 from swarm.params import SearchParams
 
 Cell = tuple[int, int]
@@ -253,7 +253,8 @@ class Draws:
             cells = np.concatenate([cells, true_cells])
         if scan.size == 0:
             return ScanReport(scan=scan, cells=NO_CELLS)
-        if cells.min() < 0 or cells.max() >= self.b:
+        low, high = span(cells)
+        if low < 0 or high >= self.b:
             on_grid = np.all((cells >= 0) & (cells < self.b), axis=1)
             scan, cells = scan[on_grid], cells[on_grid]
         if scan.size > 1:

@@ -23,7 +23,7 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
-from swarm.arrays import FloatArray, IntArray
+from swarm.arrays import FloatArray, IntArray, span
 from swarm.kernels import compiled
 from swarm.params import SearchParams
 from swarm.scanmodel import ScanModel, scan_model
@@ -493,7 +493,8 @@ def _add_detections(
         return delta, NO_CELLS, _NO_VALUES
     offsets = cells - position
     reach = model.update_reach
-    if offsets.min() >= -reach and offsets.max() <= reach:  # all in the window, the common case
+    low, high = span(offsets)
+    if low >= -reach and high <= reach:  # all in the window, the common case
         local = cells - corner
         np.add.at(delta, (local[:, 0], local[:, 1]), extra)
         return delta, NO_CELLS, _NO_VALUES
