@@ -63,7 +63,7 @@ def jump_candidates(
         rows = np.arange(count)
         left = count
         while left:
-            drawn = lengths(rng, left)
+            drawn = np.asarray(lengths(rng, left), dtype=np.float64)  # the kernel reads float64, as draws are
             angles = rng.uniform(0.0, 2.0 * math.pi, size=left)
             left = compiled.jump_cells(drawn, angles, cells, rows[:left], x, y, params.R0, params.b)
         return cells
