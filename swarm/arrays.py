@@ -22,8 +22,8 @@ BoolArray: TypeAlias = npt.NDArray[np.bool_]
 def span(values: IntArray) -> tuple[int, int]:
     """The least and the greatest of ``values`` (non-empty integers, any shape).
 
-    The arrays it serves are a batch's detections or offsets, a few values each: Python's ``min`` and
-    ``max`` over their list cost a third of NumPy's two reductions (0.9 against 2.9 µs).
+    The arrays it serves are a batch's detections or offsets, a few values each, where Python's ``min`` and
+    ``max`` over their list cost less than NumPy's two reductions.
     """
     flat = values.ravel().tolist()
     return min(flat), max(flat)
