@@ -343,21 +343,21 @@ class Agent:
         self.query_seq += 1
         req = self.query_seq
         key = self.base_key if what == "start" else self.key
+        # set until the answer is in: a drone stopped meanwhile (SIGTERM) reports the query it was in
         self.waiting = f"query {what}"
-        try:
-            # every queryable on the key is asked, and the first reply the key authenticates is kept: anyone on
-            # the network may declare a queryable there
-            replies = self.link.get(
-                world_key(self.mission, what, self.id),
-                payload=seal({**payload, "kind": what, **self._signature(), "req": req}, key),
-                target=zenoh.QueryTarget.ALL,
-                consolidation=zenoh.ConsolidationMode.NONE,
-                timeout=timeout,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
-            return self._first_reply(replies, what, key, req)
-        finally:
-            self.waiting = None
+        # every queryable on the key is asked, and the first reply the key authenticates is kept: anyone on
+        # the network may declare a queryable there
+        replies = self.link.get(
+            world_key(self.mission, what, self.id),
+            payload=seal({**payload, "kind": what, **self._signature(), "req": req}, key),
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=timeout,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        reply = self._first_reply(replies, what, key, req)
+        self.waiting = None
+        return reply
 
     def _first_reply(
         self, replies: zenoh.Handler[zenoh.Reply], what: str, key: bytes | None, req: int

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -211,12 +212,11 @@ def test_a_drone_whose_parameters_differ_is_refused_and_says_why() -> None:
     assert processes_with(f"--mission {mission}") == []
 
 
-def test_a_drone_whose_query_the_world_never_answers_stops_on_the_status() -> None:
-    """The world may end a mission with a drone's query still unanswered (it arrived as the world's loop
-    ended, so nobody releases it): the drone stops on the world's status, not at the query's 30 s timeout.
-
-    The world here is a session of the test's that answers the start, holds every scan query and then puts
-    its status, as a world ending at that moment does."""
+@contextlib.contextmanager
+def holding_world() -> Iterator[tuple[zenoh.Session, int, Child, threading.Event, list[zenoh.Query]]]:
+    """A world of the test's own (a real session on 127.0.0.1) that answers one drone's start and holds every
+    scan query, with that drone running as a process: ``(session, mission, agent, asked, held)``, ``asked``
+    set once a scan query is held. The held queries are released on the way out."""
     world_port, agent_port = free_ports(2)
     mission = random.randrange(10**6, 10**7)
     held: list[zenoh.Query] = []
@@ -243,6 +243,20 @@ def test_a_drone_whose_query_the_world_never_answers_stops_on_the_status() -> No
         agent = Child([sys.executable, "-c", AGENT, "--id", "0", *shared, *net(agent_port, world_port)])
         stack.callback(agent.close)
         assert asked.wait(timeout=20), agent.stderr()
+        try:
+            yield session, mission, agent, asked, held
+        finally:
+            for query in held:
+                with query:
+                    pass
+
+
+def test_a_drone_whose_query_the_world_never_answers_stops_on_the_status() -> None:
+    """The world may end a mission with a drone's query still unanswered (it arrived as the world's loop
+    ended, so nobody releases it): the drone stops on the world's status, not at the query's 30 s timeout.
+
+    The world holds the scan query and then puts its status, as a world ending at that moment does."""
+    with holding_world() as (session, mission, agent, _, held):
         status = {"kind": "status", "mission": mission, "found": False, "forced": True}
         ended = time.monotonic()
         for _ in range(3):
@@ -252,13 +266,22 @@ def test_a_drone_whose_query_the_world_never_answers_stops_on_the_status() -> No
         stopped = time.monotonic() - ended
         out, err = agent.stdout(), agent.stderr()
         assert len(held) == 1  # the scan query the world never answered
-        for query in held:
-            with query:
-                pass
     assert code == 0, err
     assert stopped < QUERY_TIMEOUT / 3, stopped
     counters = json.loads(out.strip().splitlines()[-1])
     assert counters["status_seen"] and counters["waiting"] is None and counters["scans"] == 0
+
+
+def test_a_drone_stopped_from_outside_says_what_it_was_waiting_for() -> None:
+    """SIGTERM (launch stopping a child that outstays the world) while the world holds the drone's scan
+    query: the drone exits 143 and its exit line names the query it was in."""
+    with holding_world() as (_, _, agent, _, _):
+        agent.process.terminate()
+        code = agent.wait(timeout=QUERY_TIMEOUT)
+        out, err = agent.stdout(), agent.stderr()
+    assert code == 128 + signal.SIGTERM, err
+    counters = json.loads(out.strip().splitlines()[-1])
+    assert counters["waiting"] == "query scan" and not counters["status_seen"]
 
 
 @pytest.mark.slow
