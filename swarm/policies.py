@@ -128,8 +128,8 @@ class _Intermittent(abc.ABC):
         self.suspect_radius = _distance("suspect_radius", suspect_radius)
         self.flight_beyond = _distance("flight_beyond", flight_beyond)
         self._flux = params.phase_length == "flux"
-        self._fixed_n = params.n_for(params.L0)
-        """Scans a phase makes from the mean flight length (section III.C), computed once."""
+        self._fixed_n = params.n
+        """:attr:`SearchParams.n`, read once (a property computed anew on every read)."""
         self._held: tuple[Cell, IntArray] | None = None
         """The flux rule's relocation options from a cell: ``(cell, options)``, drawn once per stay there."""
 

@@ -30,7 +30,7 @@ PAPER = {"single_run": 555.0, "mean_search_time": 526.4, "success_rate": 0.997, 
 A_VALUES = (2.0, 3.0, 4.0, 5.0, 6.0)
 
 OPEN_CHOICES: list[tuple[str, str, dict[str, ParamValue]]] = [
-    ("filter Pfa", "λ/N_disc everywhere (`literal`)", {"pfa_model": "literal"}),
+    ("filter Pfa", "λ/N_disc everywhere (`literal`)", PRESETS["literal"]),
     (
         "filter Pfa",
         "λ/N_disc, a detection's evidence capped at 3.4 nats (`--preset calibrated`)",
