@@ -430,6 +430,17 @@ static int take_arrays(const char *function, PyObject *const *args, Py_ssize_t n
     return 0;
 }
 
+/* The count float arguments from args[first] on, into out; -1 with the error set. */
+static int take_numbers(PyObject *const *args, Py_ssize_t first, int count, double *out) {
+    for (int i = 0; i < count; i++) {
+        out[i] = PyFloat_AsDouble(args[first + i]);
+        if (out[i] == -1.0 && PyErr_Occurred()) {
+            return -1;
+        }
+    }
+    return 0;
+}
+
 /* Every 2D buffer held in b[1 .. n-1] has b[0]'s shape; -1 naming the first that has not. */
 static int same_shapes(const char *function, const ArraySpec *spec, const Buffer *b, int n) {
     for (int i = 1; i < n; i++) {
@@ -586,15 +597,9 @@ static PyObject *py_best_gain(PyObject *self, PyObject *const *args, Py_ssize_t 
                                      {"intercepts", 'd', 1, 0, 0}};
     Buffer b[10] = {{{0}, 0}};
     PyObject *result = NULL;
-    if (take_arrays("best_gain", args, nargs, 14, spec, 10, b) < 0) {
-        goto done;
-    }
     double numbers[4];
-    for (int i = 0; i < 4; i++) {
-        numbers[i] = PyFloat_AsDouble(args[10 + i]);
-        if (numbers[i] == -1.0 && PyErr_Occurred()) {
-            goto done;
-        }
+    if (take_arrays("best_gain", args, nargs, 14, spec, 10, b) < 0 || take_numbers(args, 10, 4, numbers) < 0) {
+        goto done;
     }
     if (!(numbers[1] < 0.0) || !(numbers[2] >= 0.0) || !(numbers[3] >= 0.0)) {
         PyErr_SetString(PyExc_ValueError, "best_gain: scale must be < 0, resolution and margin >= 0");
@@ -743,15 +748,9 @@ static PyObject *py_jump_cells(PyObject *self, PyObject *const *args, Py_ssize_t
         {"lengths", 'd', 1, 0, 0}, {"angles", 'd', 1, 0, 0}, {"cells", 'q', 2, 1, 0}, {"rows", 'q', 1, 1, 0}};
     Buffer b[4] = {{{0}, 0}, {{0}, 0}, {{0}, 0}, {{0}, 0}};
     PyObject *result = NULL;
-    if (take_arrays("jump_cells", args, nargs, 8, spec, 4, b) < 0) {
-        goto done;
-    }
     double numbers[4];
-    for (int i = 0; i < 4; i++) {
-        numbers[i] = PyFloat_AsDouble(args[4 + i]);
-        if (numbers[i] == -1.0 && PyErr_Occurred()) {
-            goto done;
-        }
+    if (take_arrays("jump_cells", args, nargs, 8, spec, 4, b) < 0 || take_numbers(args, 4, 4, numbers) < 0) {
+        goto done;
     }
     if (!(numbers[2] > 0.0) || !(numbers[3] >= 1.0)) {
         PyErr_SetString(PyExc_ValueError, "jump_cells: R0 must be > 0 and b >= 1");
