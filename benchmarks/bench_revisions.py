@@ -8,7 +8,8 @@ checkout runs as installed, with its compiled kernels if it has them (``swarm.ke
 runs, alternately in the two, ``swarm-search mc --runs N --json`` (2 workers at the defaults) and
 ``benchmarks/bench_env.py --json`` (this checkout's script, the env and ``World`` of each revision). It
 prints the medians over the rounds, their ratios, and whether both revisions gave the same Monte Carlo
-summary (the same missions). The output says whether the base has compiled kernels and whether they were
+summary in every round, key for key but its timings (the same missions; keys only one revision reports are
+not compared). The output says whether the base has compiled kernels and whether they were
 built (without a C compiler both sides run NumPy).
 """
 
@@ -60,10 +61,10 @@ def main() -> None:
         try:
             site = Path(tmp) / "base-site"
             base_kernels = _install(tree, site)
-            measured = _rounds(args, str(site), tmp)
+            measured, same = _rounds(args, str(site), tmp)
         finally:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tree)], check=False)
-    _report(args, measured, base_kernels)
+    _report(args, measured, same, base_kernels)
 
 
 def _install(tree: Path, site: Path) -> str:
@@ -81,25 +82,34 @@ def _install(tree: Path, site: Path) -> str:
     return "built" if any((site / "swarm").glob("_kernels*.so")) else "build failed"
 
 
-def _rounds(args: argparse.Namespace, base_site: str, cwd: str) -> dict[str, dict[str, list[float]]]:
+TIMINGS = ("wall_seconds", "runs_per_second")
+"""The keys of the Monte Carlo summary that time it: every other key is a result of its missions."""
+
+
+def _rounds(args: argparse.Namespace, base_site: str, cwd: str) -> tuple[dict[str, dict[str, list[float]]], bool]:
+    """Per revision, each measure's values over the rounds; and whether every round's Monte Carlo summary was
+    the same in both, key for key but the timings (over the keys both revisions report)."""
     mc = ["-c", MC, "mc", "--runs", str(args.runs), "--json"]
     env = [str(HERE / "bench_env.py"), "--json", "--seeds", str(args.env_seeds), "--rounds", "1"]
     measured: dict[str, dict[str, list[float]]] = {"base": {}, "head": {}}
-    summaries: dict[str, list[object]] = {"base": [], "head": []}
+    same = True
     for _ in range(args.rounds):
+        summaries = {}
         for name, path in (("base", base_site), ("head", None)):
-            summary = _run(mc, path, cwd)
+            summary = summaries[name] = _run(mc, path, cwd)
             bench = _run(env, path, cwd)
-            summaries[name].append(summary["mean_search_time"])
             values = measured[name]
             values.setdefault("mc_runs_per_second", []).append(float(summary["runs_per_second"]))  # type: ignore[arg-type]
             for key in ("world_ms_per_episode", "env_ms_per_episode", "env_per_scan_ms_per_episode"):
                 values.setdefault(key, []).append(float(bench[key]))  # type: ignore[arg-type]
-    measured["same"] = {"mean_search_time": [float(summaries["base"] == summaries["head"])]}
-    return measured
+        shared = (summaries["base"].keys() & summaries["head"].keys()) - set(TIMINGS)
+        same = same and all(summaries["base"][key] == summaries["head"][key] for key in shared)
+    return measured, same
 
 
-def _report(args: argparse.Namespace, measured: dict[str, dict[str, list[float]]], base_kernels: str) -> None:
+def _report(
+    args: argparse.Namespace, measured: dict[str, dict[str, list[float]]], same: bool, base_kernels: str
+) -> None:
     out: dict[str, object] = {
         "benchmark": "revisions",
         "base": args.base,
@@ -112,7 +122,7 @@ def _report(args: argparse.Namespace, measured: dict[str, dict[str, list[float]]
         # a ratio > 1 is this checkout's gain: more runs per second, or fewer milliseconds
         ratio = head / base if key.endswith("per_second") else base / head
         out[key] = {"base": base, "head": head, "speedup": ratio}
-    out["same_missions"] = bool(measured["same"]["mean_search_time"][0])
+    out["same_missions"] = same
     if args.json:
         print(json.dumps(out))
         return
