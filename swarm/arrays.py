@@ -1,4 +1,4 @@
-"""Array types of the annotations: numpy arrays by element type.
+"""Array types of the annotations (numpy arrays by element type), and :func:`span`, the bounds of a few integers.
 
 The model's arrays are float64 (maps, log-odds, kernels, times), int64 (cells, offsets, scan
 indices) or bool (masks); naming the element type lets mypy check what numpy computes from them.
