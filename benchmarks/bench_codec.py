@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from comms import Decoder, Message, encode
-from comms.message import Kind, Phase
+from comms.wire.message import Kind, Phase
 from swarm.fusion import ScanBatch
 from swarm.params import SearchParams
 

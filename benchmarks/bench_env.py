@@ -23,7 +23,7 @@ import math
 import statistics
 import time
 
-from comms.bus import CommModel
+from comms.wire.bus import CommModel
 from envs import ThreatSearchEnv, rollout
 from swarm import PAPER_TARGET, SearchParams, World
 from swarm.policies import team_policy_kwargs

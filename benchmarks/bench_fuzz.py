@@ -8,32 +8,33 @@ does not catch, and no accepted input may leave a map that is not finite.
 The inputs are split over six paths (:data:`SHARES`), each a mutation of valid inputs made by the code
 that makes them in a mission, plus hand-made nasty cases:
 
-| path              | inputs                                   | through                                      |
-|-------------------|------------------------------------------|----------------------------------------------|
-| ``codec``         | PHASE, LOG, POSE, INTENT of two          | :class:`comms.codec.Decoder` (no key), then   |
-|                   | :class:`~comms.peer.DronePeer` (and a    | :class:`~swarm.fusion.Fusion` (``receive``,   |
-|                   | relay's LOG), mutated: bit flips,        | ``relay``) for the accepted evidence          |
-|                   | truncation, extension, overwrites, cell  |                                              |
-|                   | swaps, splices, random bytes, header and |                                              |
-|                   | payload field edits                      |                                              |
-| ``codec_tagged``  | the same messages tagged under the       | :class:`~comms.codec.Decoder` with the key,   |
-|                   | mission's key, mutated whole (the tag    | then Fusion                                  |
-|                   | breaks) or mutated and tagged again (an  |                                              |
-|                   | insider's bytes)                         |                                              |
-| ``control``       | start, scan, sync queries, declarations, | :func:`comms.protocol.unseal` and             |
-|                   | reports, run queries as the agents seal  | :func:`~comms.protocol.unseal_from` (a dict or |
-|                   | them, mutated as objects (then sealed    | None, never an exception), then the           |
-|                   | under the right key: an insider's) or as | :class:`comms.world.WorldService` methods the |
-|                   | bytes; nasty bodies (deep nesting,       | world's loop calls on them (``request``,      |
-|                   | ``1e400``, ``NaN``, huge integers and     | ``start``, ``check_step``, ``step``,           |
-|                   | strings, non-UTF-8, UTF-16)              | ``declare``, ``report``, ``run_reply``) and    |
-|                   |                                          | now and then ``outcome`` and its ``seal``     |
-| ``recording_events`` | a mission's recording events, mutated | :meth:`comms.recording.MissionView.apply`     |
-|                   | field by field, in their batches, cells, |                                              |
-|                   | types; not objects at all                |                                              |
-| ``recording_files`` | a small recording file, cut, lines    | :func:`comms.recording.parse_recording` (what  |
-|                   | dropped, swapped, doubled, replaced by   | ``load_recording`` reads)                     |
-|                   | mutated events or garbage, bytes flipped |                                              |
+| path                 | inputs                                     | through                                          |
+|----------------------|--------------------------------------------|--------------------------------------------------|
+| ``codec``            | PHASE, LOG, POSE, INTENT of two            | :class:`comms.wire.codec.Decoder` (no key),      |
+|                      | :class:`~comms.wire.peer.DronePeer` (and a | then :class:`~swarm.fusion.Fusion` (``receive``, |
+|                      | relay's LOG), mutated: bit flips,          | ``relay``) for the accepted evidence             |
+|                      | truncation, extension, overwrites, cell    |                                                  |
+|                      | swaps, splices, random bytes, header and   |                                                  |
+|                      | payload field edits                        |                                                  |
+| ``codec_tagged``     | the same messages tagged under the         | :class:`~comms.wire.codec.Decoder` with the key, |
+|                      | mission's key, mutated whole (the tag      | then Fusion                                      |
+|                      | breaks) or mutated and tagged again (an    |                                                  |
+|                      | insider's bytes)                           |                                                  |
+| ``control``          | start, scan, sync queries, declarations,   | :func:`comms.wire.protocol.unseal` and           |
+|                      | reports, run queries as the agents seal    | :func:`~comms.wire.protocol.unseal_from` (a dict |
+|                      | them, mutated as objects (then sealed      | or None, never an exception), then the           |
+|                      | under the right key: an insider's) or as   | :class:`comms.processes.world.WorldService`      |
+|                      | bytes; nasty bodies (deep nesting,         | methods the world's loop calls on them           |
+|                      | ``1e400``, ``NaN``, huge integers and      | (``request``, ``start``, ``check_step``,         |
+|                      | strings, non-UTF-8, UTF-16)                | ``step``, ``declare``, ``report``,               |
+|                      |                                            | ``run_reply``) and now and then ``outcome``      |
+|                      |                                            | and its ``seal``                                 |
+| ``recording_events`` | a mission's recording events, mutated      | :meth:`comms.wire.recording.MissionView.apply`   |
+|                      | field by field, in their batches, cells,   |                                                  |
+|                      | types; not objects at all                  |                                                  |
+| ``recording_files``  | a small recording file, cut, lines         | :func:`comms.wire.recording.parse_recording`     |
+|                      | dropped, swapped, doubled, replaced by     | (what ``load_recording`` reads)                  |
+|                      | mutated events or garbage, bytes flipped   |                                                  |
 
 What counts as a failure, per path:
 
@@ -47,7 +48,7 @@ What counts as a failure, per path:
   counted (``status_unreadable``).
 - ``recording_events``: ``apply`` raising anything but ValueError, KeyError or TypeError, or changing the
   view when it raises; a map that is not finite.
-- ``recording_files``: ``parse_recording`` raising anything but :class:`~comms.recording.RecordingError`;
+- ``recording_files``: ``parse_recording`` raising anything but :class:`~comms.wire.recording.RecordingError`;
   a recording whose events do not apply, or whose stop is not after them.
 
 Each path prints its inputs, how many were rejected and accepted, its failures (must be 0, the exit
@@ -72,12 +73,12 @@ from typing import Any
 
 import numpy as np
 
-from comms.codec import FLAG_TAGGED, HEADER_SIZE, REASONS, TAG_SIZE, Decoder, encode, tag
-from comms.message import Kind, Message, Phase
-from comms.peer import DronePeer
-from comms.protocol import run_key, seal, unseal, unseal_from
-from comms.recording import MissionView, Recording, RecordingError, format_outcome, format_view, parse_recording
-from comms.world import WorldService
+from comms.processes.world import WorldService
+from comms.wire.codec import FLAG_TAGGED, HEADER_SIZE, REASONS, TAG_SIZE, Decoder, encode, tag
+from comms.wire.message import Kind, Message, Phase
+from comms.wire.peer import DronePeer
+from comms.wire.protocol import run_key, seal, unseal, unseal_from
+from comms.wire.recording import MissionView, Recording, RecordingError, format_outcome, format_view, parse_recording
 from swarm.fusion import Fusion
 from swarm.params import SearchParams
 from swarm.threatmap import ThreatMap
@@ -542,7 +543,7 @@ def _mutate_bytes(rng: np.random.Generator, data: bytes, pool: list[bytes]) -> b
 
 
 class WorldUnderFuzz:
-    """A :class:`WorldService` fed as the world's loop (:func:`comms.world.run_world`) feeds it."""
+    """A :class:`WorldService` fed as the world's loop (:func:`comms.processes.world.run_world`) feeds it."""
 
     def __init__(self, rng: np.random.Generator, secure: bool, lockstep: bool) -> None:
         self.key = KEY if secure else None
@@ -605,7 +606,7 @@ def fuzz_control(n: int, rng: np.random.Generator) -> PathResult:
 
 
 def seal_bytes(body: bytes, key: bytes) -> bytes:
-    """``body`` followed by its HMAC-SHA256 tag under ``key``, as :func:`comms.protocol.seal` tags JSON."""
+    """``body`` followed by its HMAC-SHA256 tag under ``key``, as :func:`comms.wire.protocol.seal` tags JSON."""
     import hashlib
     import hmac
 
@@ -698,7 +699,7 @@ def _publish_status(result: PathResult, service: WorldService, last: bytes) -> N
 
 
 def mission_events(rng: np.random.Generator, drones: int = 3, steps: int = 6) -> list[dict[str, Any]]:
-    """The events of a small mission as a monitor records them (``comms.recording``'s table)."""
+    """The events of a small mission as a monitor records them (``comms.wire.recording``'s table)."""
     events: list[dict[str, Any]] = [{"type": "world", "up": True}]
     events += [{"type": "alive", "drone": i, "up": True} for i in range(drones)]
     for step in range(steps):

@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from envs.experiments import SwarmScenario
+from envs.cli.experiments import SwarmScenario
 
 SCRIPT = Path(sys.executable).parent / "swarm-search"
 

@@ -25,7 +25,7 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-MC = "from swarm.commands import main; main()"
+MC = "from swarm.cli.dispatch import main; main()"
 
 
 def _run(args: list[str], pythonpath: str | None, cwd: str) -> dict[str, object]:

@@ -23,8 +23,8 @@
 3. ``latency``: two OS processes on loopback over Zenoh (peers, ``tcp/127.0.0.1``, multicast scouting
    off). Process A (this one) puts ``--messages`` tagged PHASE messages taken from a recorded mission,
    one every ``--interval`` seconds, stamping each (its ``time`` field) before encoding it; process B
-   drains its :class:`~comms.zenoh_bus.ZenohBus` in a busy loop, checks and decodes each with a keyed
-   :class:`~comms.codec.Decoder`, fuses it into a :class:`~swarm.fusion.Fusion`, and replies with a tagged
+   drains its :class:`~comms.net.zenoh_bus.ZenohBus` in a busy loop, checks and decodes each with a keyed
+   :class:`~comms.wire.codec.Decoder`, fuses it into a :class:`~swarm.fusion.Fusion`, and replies with a tagged
    POSE of the same seq. CLOCK_MONOTONIC is one clock for all processes of a Linux machine, so B measures
    the one-way times itself: ``a_to_b_received`` (encode + tag + put + Zenoh + drain) and
    ``a_to_b_fused`` (the same plus tag check, decode and fusion: the evidence latency); A measures
@@ -53,11 +53,11 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from comms.bus import CommModel
-from comms.codec import TAG_SIZE, Decoder, decode, encode
-from comms.launch import free_ports
-from comms.message import Kind, Message, Phase
-from comms.zenoh_bus import ZenohBus, make_config
+from comms.net.zenoh_bus import ZenohBus, make_config
+from comms.processes.launch import free_ports
+from comms.wire.bus import CommModel
+from comms.wire.codec import TAG_SIZE, Decoder, decode, encode
+from comms.wire.message import Kind, Message, Phase
 from envs import ThreatSearchEnv, rollout
 from swarm import SearchParams
 from swarm.fusion import Fusion, centralised_logodds

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from comms.bus import CommModel
+from comms.wire.bus import CommModel
 from envs.policies import rollout
 from envs.threat_search import AgentInfo, AgentObservation, EnvAction, ThreatSearchEnv
 from swarm.params import SearchParams

@@ -20,7 +20,7 @@ Drones search a `b x b` sea for one target or several (`targets = K`), static or
 Skvortsov, *Intermittent Information-Driven Search for Underwater Targets*; the motion is a random walk
 with drift, `target_D` and the drifts of `swarm.SearchParams`, which the filter may predict with its own
 `filter_D`). Each drone keeps its **own** Bayesian threat
-map and is a `comms.peer.DronePeer`, the object a drone process drives over Zenoh; with a comm
+map and is a `comms.wire.peer.DronePeer`, the object a drone process drives over Zenoh; with a comm
 model it broadcasts its scans (one PHASE message when it leaves a cell, and its whole LOG every
 `keyframe_every` messages, through the same codec as the Zenoh transport) and fuses what it hears
 from its neighbours at its own event points, never counting a scan twice.
@@ -102,7 +102,7 @@ ThreatSearchEnv(n_drones=1, params=None, comm=None, intents=False, target=None,
 ```
 
 `n_drones`: number of drones. `params`: `swarm.SearchParams` (the paper's by default).
-`comm`: `comms.CommModel` (radius, loss, latency, relay, keyframe cadence), or `None` for
+`comm`: `comms.wire.bus.CommModel` (radius, loss, latency, relay, keyframe cadence), or `None` for
 drones that never communicate. `intents`: drones also broadcast the destination they chose,
 and a scripted policy scores its candidates against the others' announced scans (needs
 `comm`). `target`: fixed target cell (`K` distinct cells with `K` targets), or `None` for uniformly
@@ -135,9 +135,10 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from comms.bus import CommModel, Delivery, InProcessBus
-from comms.peer import DronePeer, Outgoing
+from comms.wire.bus import CommModel, InProcessBus
+from comms.wire.peer import DronePeer
 from envs.learning import ACTIONS, OBSERVATIONS, REWARDS, CandidateActions, DroneView, Egocentric, action_coding
+from envs.links import PeerLinks
 from envs.rendering import Frame, render_ansi, render_rgb
 from swarm.actions import Action, Fly, Scan, SurfaceMove
 from swarm.arrays import IntArray
@@ -298,13 +299,14 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         self._scans_here = [0] * self.n_drones
         self._decisions = [0] * self.n_drones
         self._candidates: list[tuple[Cell, IntArray] | None] = [None] * self.n_drones
-        self._candidate_rngs = [np.random.default_rng(d.policy_seed) for d in self.mission.drones]
+        self._candidate_rngs = [np.random.default_rng(seed) for seed in self.mission.sea.policy_seeds]
         self._gains = [np.zeros(0)] * self.n_drones
         self._views: dict[int, DroneView] = {}
         self._declared = False
         self._found = 0
+        self.links: PeerLinks | None = None
         self.peers: list[DronePeer] = []
-        """The drones' :class:`~comms.peer.DronePeer` (with a comm model): maps, fusion, decoders, intents."""
+        """The drones' :class:`~comms.wire.peer.DronePeer` (with a comm model): maps, fusion, decoders, intents."""
         if self.comm is not None:
             streams = np.random.SeedSequence(mission_seed).spawn(self.n_drones + 2)
             self.bus = InProcessBus(self.comm, self.n_drones, np.random.default_rng(streams[-1]))
@@ -321,8 +323,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                 )
                 for i, d in enumerate(self.mission.drones)
             ]
-            self.mission.on_scan(self._scanned)
-            self.mission.on_point(self._point)
+            self.links = PeerLinks(self.mission, self.peers, self.bus, self.intents)
+            self.mission.connect(self.links)
         self.last_frame = None
         ready = set(self.mission.ready())
         if self.render_mode == "human":
@@ -332,7 +334,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
 
     def policy_seed(self, agent: str) -> np.random.SeedSequence:
         """The seed a scripted policy of ``agent`` should use: the one :class:`swarm.World` uses."""
-        return self._require_mission().drones[self.agent_index[agent]].policy_seed
+        return self._require_mission().sea.policy_seeds[self.agent_index[agent]]
 
     def step(
         self, actions: Mapping[str, EnvAction | None]
@@ -359,21 +361,14 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         for i, action in decided.items():
             self._decisions[i] += 1
             self._scans_here[i] = self._scans_here[i] + action.count if isinstance(action, Scan) else 0
-            if self.peers and not isinstance(action, Scan) and mission.drones[i].position != action.cell:
-                self._send(i, self.peers[i].leaving(mission.time))
             mission.submit(i, action)
-            if self.intents and not isinstance(action, Scan):
-                self._send(i, [self.peers[i].intent(mission.time, action.cell)])
         ready = set(mission.advance())
-        if mission.declaration is not None and self.peers and not self._declared:
+        if mission.declaration is not None and self.links is not None and not self._declared:
             # the declarer's last scans go out as a drone process's do; the clock has stopped, so the
             # copies are handed over at once (held by the receivers, as at the end of any mission)
             now, i, _ = mission.declaration
             self._declared = True
-            positions = [d.position for d in mission.drones]
-            for message in self.peers[i].declaring(now):
-                for delivery in self.bus.broadcast(i, message.data, now, positions, self.params.R0):
-                    self._deliver(delivery, now)
+            self.links.hand_over(i, self.peers[i].declaring(now), now)
         self.num_cycles += 1
         declared = mission.declaration is not None
         # the mission's own verdicts (against a moving target's cell at the declaration's time); 1/K a target
@@ -563,27 +558,6 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             infos[agent] = info
         return infos
 
-    def _send(self, sender: int, messages: list[Outgoing]) -> None:
-        mission = self._require_mission()
-        positions = [d.position for d in mission.drones]
-        for message in messages:
-            for delivery in self.bus.broadcast(sender, message.data, mission.time, positions, self.params.R0):
-                mission.call_at(delivery.time, functools.partial(self._deliver, delivery))
-
-    def _scanned(self, i: int, now: float, scans: int, detections: IntArray) -> None:
-        position = self._require_mission().drones[i].position
-        self._send(i, self.peers[i].scanned(now, position, scans, detections))
-
-    def _deliver(self, delivery: Delivery, now: float) -> None:
-        self.bus.delivered(delivery)
-        self.peers[delivery.receiver].hear(delivery.data)
-
-    def _point(self, i: int, now: float) -> None:
-        changed, relays = self.peers[i].take_in(now)
-        if changed:
-            self._require_mission().check_declaration(i, now)
-        self._send(i, relays)
-
 
 def _mode_code(action: Action | None) -> int:
     if action is None:
@@ -600,6 +574,4 @@ def parallel_env(**kwargs: Any) -> ThreatSearchEnv:
 
 def env(**kwargs: Any) -> AECEnv[str, AgentObservation, EnvAction | None]:
     """The same environment through PettingZoo's AEC API."""
-    # parallel_to_aec takes ParallelEnv[..., ActionType | None]: mypy cannot solve ActionType when the
-    # action type is itself a union (EnvAction)
-    return parallel_to_aec(ThreatSearchEnv(**kwargs))  # type: ignore[misc]
+    return parallel_to_aec(ThreatSearchEnv(**kwargs))

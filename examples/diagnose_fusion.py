@@ -1,6 +1,6 @@
 """Why eight fused drones are slower than eight independent ones at the paper's target, and not elsewhere.
 
-Runs :class:`envs.diagnosis.TailScenario` for the fused and the independent team at several fixed targets
+Runs :class:`envs.cli.diagnosis.TailScenario` for the fused and the independent team at several fixed targets
 (the paper's (35, 60) among them, from the grid's centre to its corner) and at random targets, on the same
 seeds, and writes into ``--out``: ``REPORT.md`` (the tables), ``targets.png`` (mean search time against the
 target's distance from the centre) and ``rows.json`` (every mission's row)::
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.diagnosis import TailScenario
+from envs.cli.diagnosis import TailScenario
 from swarm.montecarlo import monte_carlo
 from swarm.params import SearchParams
 from swarm.stats import MeanCI, mean_ci, paired_ratio_ci

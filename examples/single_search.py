@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 
 from swarm import PAPER_TARGET, SearchParams, World
-from swarm.plots import plot_run
+from swarm.cli.plots import plot_run
 
 
 def main() -> None:

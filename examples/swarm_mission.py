@@ -9,7 +9,7 @@ import argparse
 
 from PIL import Image
 
-from comms.bus import CommModel
+from comms.wire.bus import CommModel
 from envs import ThreatSearchEnv, make_policies
 from swarm import PAPER_TARGET, SearchParams
 

@@ -29,7 +29,7 @@ except ImportError as missing:
     sys.exit(f"this example needs the extra 'rl' ({missing.name} is missing): pip install '.[rl]'")
 
 from envs import ThreatSearchEnv
-from envs.experiments import MODES
+from envs.cli.experiments import MODES
 
 DRONES = 4
 COMM, INTENTS = MODES["fusion"]

@@ -26,7 +26,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
-from comms.bus import CommModel
+from comms.wire.bus import CommModel
 from envs import ThreatSearchEnv
 from envs.evaluation import BASELINES, Act, baseline_results, comparison, learned_results
 from swarm.params import SearchParams

@@ -16,9 +16,10 @@ from swarm.gain import expected_gain
 from swarm.montecarlo import MonteCarloResult, Scenario, monte_carlo
 from swarm.params import PRESETS, SearchParams, preset
 from swarm.policies import POLICIES, Policy, make_policy
+from swarm.sea import Declaration
 from swarm.sensor import ScanReport, Sensor
 from swarm.threatmap import ThreatMap
-from swarm.world import PAPER_TARGET, Declaration, Mission, SearchResult, World, simulate
+from swarm.world import PAPER_TARGET, Mission, SearchResult, World, simulate
 
 __version__ = "0.1.0"
 

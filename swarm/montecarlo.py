@@ -18,29 +18,27 @@ import importlib.util
 import json
 import logging
 import math
-import multiprocessing
-import multiprocessing.context
 import os
-import socket
 import sys
 import threading
 import time
 from collections.abc import Generator, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Final, Protocol, TypeAlias, cast
+from typing import TYPE_CHECKING, Any, Final, Protocol, TypeAlias, cast
 
 import numpy as np
 
 from swarm.arrays import FloatArray
-from swarm.options import one_line
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs
 from swarm.sensor import Cell
 from swarm.stats import mean_ci, wilson
 from swarm.world import World
+
+if TYPE_CHECKING:
+    import multiprocessing.context
 
 Row: TypeAlias = dict[str, float]
 """One run's flat result record (a line of ``runs.csv``): numbers by column, counts and flags as ints."""
@@ -143,10 +141,11 @@ paper's 100 x 100), and Ray's guidance is that tasks under about 10 ms do not pa
 50 runs make its cost (about a millisecond a task) well under 1 %."""
 MAX_CHUNK_RUNS: Final = 200
 """Most runs of a Ray task: the progress bar moves, and a task lost with its node is cheap to run again."""
-PROBE_SECONDS: Final = 3.0
-"""Time a Ray cluster's head has to accept a connection and answer as a gRPC server (:func:`probe_ray`)."""
+REACH_SECONDS: Final = 3.0
+"""Time a Ray address has to accept a TCP connection (:func:`unreachable`)."""
 CONNECT_SECONDS: Final = 60.0
-"""Time ``ray.init`` has to connect to a cluster that answered the probe (it retries for many minutes)."""
+"""Time ``ray.init`` has by default to connect to a cluster whose address accepts connections (it retries an
+address that does not serve for many minutes)."""
 
 
 class Executor(Protocol):
@@ -199,6 +198,8 @@ class PoolExecutor:
         # Small chunks keep the progress bar live and the two cores evenly loaded with heavy tails.
         size = max(1, min(16, runs // (8 * workers)))
         chunks = [(scenario, seeds[i : i + size]) for i in range(0, runs, size)]
+        from concurrent.futures import ProcessPoolExecutor  # here: `import swarm` loads no multiprocessing
+
         with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
             for rows in pool.map(_run_chunk, chunks):
                 yield from rows
@@ -215,6 +216,8 @@ def _pool_context() -> multiprocessing.context.BaseContext | None:
     been imported in this process. Then a fork server: a process forked from one running Ray's threads (gRPC)
     crashes when it frees Ray's objects."""
     if sys.modules.get("ray") is not None:
+        import multiprocessing
+
         return multiprocessing.get_context("forkserver" if os.name == "posix" else "spawn")
     return None
 
@@ -273,140 +276,33 @@ def parse_ray_address(text: str) -> tuple[str, int] | None:
     return host, port
 
 
-_HTTP2_PREFACE: Final = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
-_PROBE_PATH: Final = b"/ray.rpc.NodeInfoGcsService/GetClusterId"
-"""A method of a Ray head's GCS; any gRPC server answers a call (of any method) with HTTP status 200."""
-_STATIC_STATUS: Final = {0x88: "200", 0x89: "204", 0x8A: "206", 0x8B: "304", 0x8C: "400", 0x8D: "404", 0x8E: "500"}
-"""The ``:status`` fields of HPACK's static table (RFC 7541, appendix A), by their one-byte encoding."""
+def unreachable(host: str, port: int, timeout: float = REACH_SECONDS) -> str | None:
+    """Why nothing accepts a TCP connection at ``host:port`` within ``timeout`` seconds, or None when something
+    does.
 
-
-def _h2_frame(kind: int, flags: int, stream: int, payload: bytes = b"") -> bytes:
-    return len(payload).to_bytes(3, "big") + bytes((kind, flags)) + stream.to_bytes(4, "big") + payload
-
-
-def _hpack_int(value: int, prefix: int, first: int = 0) -> bytes:
-    limit = (1 << prefix) - 1
-    if value < limit:
-        return bytes((first | value,))
-    out = bytearray((first | limit,))
-    value -= limit
-    while value >= 128:
-        out.append(value % 128 + 128)
-        value //= 128
-    out.append(value)
-    return bytes(out)
-
-
-def _hpack_text(text: bytes) -> bytes:
-    return _hpack_int(len(text), 7) + text
-
-
-def _grpc_call(host: str, port: int) -> bytes:
-    """A client's HTTP/2 preface, its SETTINGS, and one gRPC call of an empty message on stream 1."""
-    block = (
-        b"\x83\x86"  # :method POST, :scheme http (HPACK's static table)
-        + _hpack_int(4, 4)  # the fields below: literals without indexing, named from the static table
-        + _hpack_text(_PROBE_PATH)
-        + _hpack_int(1, 4)
-        + _hpack_text(f"{host}:{port}".encode())
-        + _hpack_int(31, 4)
-        + _hpack_text(b"application/grpc")
-        + b"\x00"  # a literal with a new name
-        + _hpack_text(b"te")
-        + _hpack_text(b"trailers")
-    )
-    return (
-        _HTTP2_PREFACE
-        + _h2_frame(4, 0, 0)  # SETTINGS
-        + _h2_frame(1, 0x4, 1, block)  # HEADERS, END_HEADERS
-        + _h2_frame(0, 0x1, 1, b"\x00\x00\x00\x00\x00")  # DATA, END_STREAM: an empty uncompressed message
-    )
-
-
-def _status(block: bytes) -> str | None:
-    """The ``:status`` of a response's header block when its first field is one (as every server sends it)."""
-    i = 0
-    while i < len(block) and block[i] & 0xE0 == 0x20:  # dynamic table size updates come first
-        long = block[i] & 0x1F == 0x1F
-        i += 1
-        while long and i < len(block) and block[i] & 0x80:
-            i += 1
-        i += long
-    if i >= len(block):
-        return None
-    if block[i] in _STATIC_STATUS:
-        return _STATIC_STATUS[block[i]]
-    if block[i] in (0x48, 0x08, 0x18) and i + 1 < len(block):  # a literal named :status (static index 8)
-        size = block[i + 1] & 0x7F
-        value = block[i + 2 : i + 2 + size]
-        if block[i + 1] & 0x80:  # Huffman-coded: "200" is 0x10 0x01
-            return "200" if value == b"\x10\x01" else "not 200"
-        return value.decode("latin-1")
-    return None
-
-
-def probe_ray(host: str, port: int, timeout: float = PROBE_SECONDS) -> str | None:
-    """Why no Ray head answers at ``host:port`` within ``timeout`` seconds, or None when one does.
-
-    A Ray head's GCS (and the Ray Client server) is a gRPC server: over a TCP connection it answers an HTTP/2
-    preface with its SETTINGS and a gRPC call with HTTP status 200 (whatever the call's own status). This
-    tells "refused", "no answer" (a firewall, a host that is off, a listener that never speaks), "another
-    protocol" (the dashboard's HTTP, a database) and "another HTTP/2 server" (a proxy answering 404) apart, in
-    bounded time, before ``ray.init`` (which retries such an address for minutes, logging as it goes).
+    The first check of a Ray address, in bounded time, before ``ray.init`` (which retries an address for
+    minutes, logging as it goes): an unknown host, a port where nothing listens, a firewall or a host that is
+    off. Whether what listens there is a Ray head is ``ray.init``'s to say, within :data:`CONNECT_SECONDS`
+    (:meth:`RayExecutor.open`).
     """
-    deadline = time.monotonic() + timeout
+    import socket
 
-    def receive(sock: socket.socket, size: int) -> bytes:
-        data = b""
-        while len(data) < size:
-            sock.settimeout(max(0.01, deadline - time.monotonic()))
-            part = sock.recv(size - len(data))
-            if not part:
-                raise EOFError
-            data += part
-        return data
-
-    not_grpc = "not a Ray head: the server there does not answer as a gRPC server (a head's port is 6379 by default)"
     try:
-        with socket.create_connection((host, port), timeout=timeout) as sock:
-            if os.environ.get("RAY_USE_TLS", "0") not in ("", "0"):
-                return None  # TLS: plain HTTP/2 is not the protocol; the connection has to do
-            sock.settimeout(max(0.01, deadline - time.monotonic()))
-            sock.sendall(_grpc_call(host, port))
-            first = True
-            while True:
-                header = receive(sock, 9)
-                size, kind, flags = int.from_bytes(header[:3], "big"), header[3], header[4]
-                stream = int.from_bytes(header[5:], "big") & 0x7FFFFFFF
-                if (first and kind != 4) or size > 1 << 20:  # a server's first frame is its SETTINGS
-                    return not_grpc
-                first = False
-                payload = receive(sock, size)
-                if kind == 4 and not flags & 0x1:
-                    sock.sendall(_h2_frame(4, 0x1, 0))  # SETTINGS ACK
-                elif kind == 7 or (kind == 3 and stream == 1):  # GOAWAY, RST_STREAM
-                    frame = "GOAWAY" if kind == 7 else "RST_STREAM"
-                    return f"not a Ray head: the HTTP/2 server there refused a gRPC call ({frame})"
-                elif kind == 1 and stream == 1:  # the response's HEADERS
-                    if flags & 0x8:  # PADDED
-                        payload = payload[1 : len(payload) - payload[0]]
-                    if flags & 0x20:  # PRIORITY
-                        payload = payload[5:]
-                    status = _status(payload)
-                    if status == "200":
-                        return None
-                    status = status or "(unreadable)"
-                    return f"not a Ray head: the HTTP/2 server there answered a gRPC call with HTTP status {status}"
+        with socket.create_connection((host, port), timeout=timeout):
+            return None
     except socket.gaierror:
         return f"unknown host {host!r}"
     except ConnectionRefusedError:
         return "connection refused: no Ray head listens there"
     except TimeoutError:
         return f"no answer within {timeout:g} s"
-    except EOFError:
-        return f"{not_grpc}: it closed the connection"
     except OSError as error:
-        return one_line(error.strerror or error)
+        return _one_line(error.strerror or error)
+
+
+def _one_line(message: object) -> str:
+    """``message`` as one line (newlines and runs of blanks become one space): an error of Ray's, quoted."""
+    return " ".join(str(message).split())
 
 
 class _NoThreadWarning(logging.Filter):
@@ -422,7 +318,9 @@ class RayExecutor:
     ``address`` is ``ray.init``'s: ``HOST:PORT`` of a running cluster's head, ``ray://HOST:PORT`` (Ray
     Client), ``auto``, ``local`` (a new local instance), or None: Ray's own discovery (``RAY_ADDRESS``, else
     the cluster ``ray start`` started on this machine, else a new local instance). ``label`` names the
-    address in errors (the commands pass ``--address``).
+    address in errors (the commands pass ``--address``). ``connect_seconds``: how long ``ray.init`` may take
+    to connect to a cluster whose address accepts TCP connections (a server there that is not a Ray head
+    makes it retry for minutes): then :class:`ExecutorError`.
 
     Use it as a context manager (or :meth:`open` and :meth:`close`): it connects when opened and, if it
     called ``ray.init``, calls ``ray.shutdown`` when closed, which stops a local instance it started and only
@@ -435,7 +333,11 @@ class RayExecutor:
 
     name: Final = "ray"
 
-    def __init__(self, address: str | None = None, *, label: str = "address") -> None:
+    def __init__(
+        self, address: str | None = None, *, label: str = "address", connect_seconds: float = CONNECT_SECONDS
+    ) -> None:
+        if not connect_seconds > 0:
+            raise ValueError(f"connect_seconds={connect_seconds!r} is out of range: connect_seconds must be > 0")
         if address is not None:
             try:
                 parse_ray_address(address)
@@ -443,6 +345,7 @@ class RayExecutor:
                 raise ExecutorError(f"{label}={address}: {error}") from None
         self.address = address
         self.label = label
+        self.connect_seconds = connect_seconds
         self.startup_seconds = 0.0
         """Seconds :meth:`open` took: importing Ray if not yet imported, :meth:`check`, ``ray.init`` (about 0
         when Ray was initialised already)."""
@@ -457,9 +360,10 @@ class RayExecutor:
     # -- connection
 
     def check(self) -> tuple[str, str]:
-        """The checks before any work, in bounded time (:data:`PROBE_SECONDS` per address): the address (or
-        ``RAY_ADDRESS``) is well formed and a Ray head answers there; Ray is installed; the cluster Ray's
-        discovery finds, if any, answers. :class:`ExecutorError` naming the address at fault, or
+        """The checks before any work, in bounded time (:data:`REACH_SECONDS` per address): the address (or
+        ``RAY_ADDRESS``) is well formed and accepts a TCP connection (:func:`unreachable`); Ray is installed;
+        the cluster Ray's discovery finds, if any, accepts one too. Whether a Ray head serves there is
+        ``ray.init``'s to tell (:meth:`open`). :class:`ExecutorError` naming the address at fault, or
         :class:`ImportError`. Returns what ``ray.init`` is to be given (``local``: start a local instance)
         and how errors name it."""
         address, label = self.address, self.label
@@ -471,7 +375,7 @@ class RayExecutor:
             except ValueError as error:
                 raise ExecutorError(f"RAY_ADDRESS={env}: {error}") from None
         if address is not None and address not in ("auto", "local"):
-            self._probe(address, f"{label}={address}")
+            self._reach(address, f"{label}={address}")
             if address.startswith("ray://") and importlib.util.find_spec("grpc") is None:
                 raise ExecutorError(f"{label}={address}: the Ray Client (ray://) needs pip install 'ray[client]'")
         import_ray()
@@ -481,15 +385,15 @@ class RayExecutor:
                 return "local", f"{label}=local"
             shown = f"{label}={address}" if address else f"{label} not given"
             where = f"{shown}: Ray's discovery found {found} (the cluster `ray start` started on this machine)"
-            self._probe(found, where, hint=f"; give {label}=local for a new local instance")
+            self._reach(found, where, hint=f"; give {label}=local for a new local instance")
             return found, where
         return address, f"{label}={address}"
 
     @staticmethod
-    def _probe(address: str, shown: str, hint: str = "") -> None:
+    def _reach(address: str, shown: str, hint: str = "") -> None:
         where = parse_ray_address(address)
         if where is not None:
-            why = probe_ray(*where)
+            why = unreachable(*where)
             if why is not None:
                 raise ExecutorError(f"{shown}: cannot reach a Ray cluster: {why}{hint}")
 
@@ -504,7 +408,7 @@ class RayExecutor:
             # typed `str`, but None is the documented "no address given" (Ray's own ray.init passes it)
             found: str | None = canonicalize_bootstrap_address(cast(str, address))
         except Exception as error:
-            raise ExecutorError(f"{label}={address or 'auto'}: {one_line(error)}") from None
+            raise ExecutorError(f"{label}={address or 'auto'}: {_one_line(error)}") from None
         return found
 
     def open(self) -> RayExecutor:
@@ -524,8 +428,7 @@ class RayExecutor:
         self.startup_seconds = time.perf_counter() - began
         return self
 
-    @staticmethod
-    def _init(address: str, shown: str) -> bool:
+    def _init(self, address: str, shown: str) -> bool:
         """``ray.init`` for ``address`` (``shown`` in errors): whether it started a local instance."""
         import ray
 
@@ -534,7 +437,7 @@ class RayExecutor:
             ray.init(address="local", include_dashboard=False, logging_level=logging.WARNING)
             return True
         # A cluster: ray.init retries an address that accepts connections but never serves for many minutes.
-        # It runs in a thread waited on for CONNECT_SECONDS (ray.init sets no SIGTERM handler there: a
+        # It runs in a thread waited on for connect_seconds (ray.init sets no SIGTERM handler there: a
         # driver killed by SIGTERM is then not shut down cleanly, and the cluster drops its job).
         outcome: dict[str, BaseException] = {}
 
@@ -550,16 +453,19 @@ class RayExecutor:
         try:
             thread = threading.Thread(target=connect, name="ray.init", daemon=True)
             thread.start()
-            thread.join(CONNECT_SECONDS)
+            thread.join(self.connect_seconds)
         finally:
             logger.removeFilter(hush)
         if thread.is_alive():
-            raise ExecutorError(f"{shown}: no Ray cluster answered within {CONNECT_SECONDS:g} s")
+            raise ExecutorError(
+                f"{shown}: no Ray cluster answered within {self.connect_seconds:g} s (something accepts connections "
+                "there, but not as a Ray head: a head's port is 6379 by default)"
+            )
         if "error" in outcome:
             error = outcome["error"]
             if isinstance(error, KeyboardInterrupt):
                 raise error
-            cause = one_line(error.__cause__ or error)
+            cause = _one_line(error.__cause__ or error)
             raise ExecutorError(f"{shown}: cannot connect: {type(error).__name__}: {cause}") from None
         return False
 

@@ -27,7 +27,8 @@ Cell = tuple[int, int]
 
 def detection_probability(r: FloatArray | float, a: float) -> FloatArray | float:
     """``Pd(r) = exp(-r/a)`` (eq. 1)."""
-    return np.exp(-np.asarray(r, dtype=float) / a)
+    pd: FloatArray | float = np.exp(-np.asarray(r, dtype=float) / a)
+    return pd
 
 
 def disc_offsets(radius_cells: float) -> IntArray:

@@ -87,7 +87,8 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
 def inverse_gaussian_pdf(x: npt.ArrayLike, mu: float, lam: float) -> FloatArray:
     """Density of the inverse Gaussian ``IG(μ, λ)``."""
     x = np.asarray(x, dtype=float)
-    return np.sqrt(lam / (2 * math.pi * x**3)) * np.exp(-lam * (x - mu) ** 2 / (2 * mu * mu * x))
+    density: FloatArray = np.sqrt(lam / (2 * math.pi * x**3)) * np.exp(-lam * (x - mu) ** 2 / (2 * mu * mu * x))
+    return density
 
 
 @dataclass(frozen=True)

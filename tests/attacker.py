@@ -2,7 +2,7 @@
 
 An :class:`Attacker` is a real Zenoh session on 127.0.0.1 that connects to every port of a mission (the
 world's and each drone's, ``launch --base-port``): an *outsider* has no credentials; a *password holder*
-gets :func:`comms.auth.apply`'s credentials of the mission (Zenoh admits it) but not the key, so it can
+gets :func:`comms.net.auth.apply`'s credentials of the mission (Zenoh admits it) but not the key, so it can
 hear, declare and put, never tag. Its attacks run in threads of the test's process while the mission runs;
 every wait is bounded and every session is closed (an unclosed session can hang the interpreter).
 """
@@ -26,15 +26,15 @@ from typing import IO, Any
 
 import zenoh
 
-from comms.auth import apply
-from comms.zenoh_bus import make_config
+from comms.net.auth import apply
+from comms.net.zenoh_bus import make_config
 from swarm.params import SearchParams
 from swarm.world import Mission
 
 ROOT = Path(__file__).resolve().parent.parent
-LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
-WORLD = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"
-AGENT = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
+LAUNCH = "import sys; from comms.cli.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
+WORLD = "import sys; from comms.cli.world import world_main; sys.exit(world_main(sys.argv[1:]))"
+AGENT = "import sys; from comms.cli.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
 SMALL = ["--b", "40", "--a", "3", "--t-max", "2000"]
 PARAMS = SearchParams(b=40, a=3.0, t_max=2000.0)
 """The parameters :data:`SMALL` gives the mission."""
@@ -209,7 +209,7 @@ def run_launch(key_file: Path, mission: int, seed: int = 0, *flags: str, **kwarg
 class Attacker:
     """An attacker's Zenoh session connected to ``ports`` on 127.0.0.1, and the threads of its attacks.
 
-    ``key`` (with ``directory``) makes it a password holder of ``mission`` (:func:`comms.auth.apply`); None,
+    ``key`` (with ``directory``) makes it a password holder of ``mission`` (:func:`comms.net.auth.apply`); None,
     an outsider. It always watches the mission's liveliness tokens (:attr:`tokens`) and, with ``record``,
     every sample on ``swarm/<mission>/**`` (:attr:`samples`, with the liveliness tokens in :attr:`tokens`).
     """

@@ -6,7 +6,7 @@ every one of them before they listen. Two kinds of attacker:
 
 - the *outsider* has neither key nor password: Zenoh refuses its session outright, so it sees no token and
   nothing it puts arrives (no counter of the mission moves);
-- the *password holder* has the mission's Zenoh credentials (:func:`comms.auth.apply`) but not the key: Zenoh
+- the *password holder* has the mission's Zenoh credentials (:func:`comms.net.auth.apply`) but not the key: Zenoh
   admits it, it hears everything, declares tokens and queryables and puts anything, but it cannot tag. This
   exercises the message-level defences: the mission must still end found and correct, and what it sent be
   rejected (and counted where the protocol counts it).
@@ -43,11 +43,11 @@ from attacker import (
     target_of,
 )
 
-from comms.auth import credentials
-from comms.message import Kind, Phase
-from comms.peer import DronePeer
-from comms.protocol import SEAL_TAG_SIZE, parse_key, seal
-from comms.world import BARRIER_WAIT, SILENCE
+from comms.net.auth import credentials
+from comms.processes.world import BARRIER_WAIT, SILENCE
+from comms.wire.message import Kind, Phase
+from comms.wire.peer import DronePeer
+from comms.wire.protocol import SEAL_TAG_SIZE, parse_key, seal
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
 """Real missions on 127.0.0.1 under attack: about three minutes on 2 cores."""

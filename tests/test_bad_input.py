@@ -11,6 +11,7 @@ The memory estimate that refuses huge grids and candidate counts is unit-tested 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
@@ -25,8 +26,8 @@ from pathlib import Path
 
 import pytest
 
-from swarm.commands import load_commands
-from swarm.options import (
+from swarm.cli.dispatch import load_commands
+from swarm.cli.options import (
     CommandParser,
     check_memory,
     check_output_dir,
@@ -34,9 +35,9 @@ from swarm.options import (
     estimate_memory,
     format_bytes,
     integer,
-    read_small_file,
     real,
 )
+from swarm.files import read_small_file
 from swarm.params import SearchParams
 from swarm.threatmap import ThreatMap
 
@@ -48,6 +49,8 @@ TIMEOUT = 20.0
 """Seconds a bad command line may take at most (it is refused before any work)."""
 HUGE = str(10**7)
 """A grid side whose maps (about 10^14 float64) no machine holds."""
+RAY = importlib.util.find_spec("ray") is not None
+"""Whether Ray is installed (the extra ``ray``): see the cases of a listening port that is not a Ray head."""
 
 HEADER = {"format": "swarm-search-recording", "version": 2, "mission": 3, "params": {"b": 10}}
 
@@ -203,18 +206,26 @@ CASES: list[Case] = [
     case("monitor-key-file-directory", "monitor --key-file {d}/folder", "--key-file"),
     case("monitor-listen-port-busy", "monitor --insecure -l tcp/127.0.0.1:{busy}", "--listen"),
     case("monitor-b-huge", f"monitor --insecure --b {HUGE}", "--b"),
-    # the Ray executor (checked before ray is imported: the same whether it is installed or not)
+    # the Ray executor: its address is checked (well formed, accepting TCP connections) before ray is imported
     case("mc-executor-unknown", "mc --executor dask", "--executor"),
     case("mc-address-without-executor-ray", "mc --address 127.0.0.1:6379", "--address"),
     case("mc-address-malformed", "mc --executor ray --address nonsense", "--address"),
     case("mc-address-port-out-of-range", "mc --executor ray --address 127.0.0.1:70000", "--address"),
     case("mc-address-dashboard-url", "mc --executor ray --address http://127.0.0.1:8265", "--address"),
     case("mc-address-refused", "mc --executor ray --address 127.0.0.1:1", "--address"),
-    case("mc-address-silent", "mc --executor ray --address 127.0.0.1:{busy}", "--address"),
     case("swarm-mc-executor-unknown", "swarm-mc --executor dask", "--executor"),
-    case("swarm-mc-address-silent", "swarm-mc --executor ray --address 127.0.0.1:{busy}", "--address"),
     case("scaling-address-without-executor-ray", "scaling --address 127.0.0.1:6379", "--address"),
-    case("scaling-address-silent", "scaling --executor ray --address 127.0.0.1:{busy}", "--address"),
+    # a port that accepts connections passes that check: without Ray, the command stops at `ray is not
+    # installed`; with Ray, `ray.init` has CONNECT_SECONDS to find no Ray head there (tests/test_ray.py)
+    *(
+        []
+        if RAY
+        else [
+            case("mc-address-silent", "mc --executor ray --address 127.0.0.1:{busy}", "--executor"),
+            case("swarm-mc-address-silent", "swarm-mc --executor ray --address 127.0.0.1:{busy}", "--executor"),
+            case("scaling-address-silent", "scaling --executor ray --address 127.0.0.1:{busy}", "--executor"),
+        ]
+    ),
     # router
     case("router-no-key", "router", "--key-file"),
     case("router-insecure", "router --insecure", "--insecure"),
@@ -484,9 +495,17 @@ def test_check_memory_names_the_option_most_to_blame() -> None:
     assert format_bytes(1536) == "1.5 KB" and format_bytes(3 * 2**30) == "3.0 GB"
 
 
-def test_available_memory_is_read_on_this_machine() -> None:
-    from swarm.options import available_memory
+def test_the_memory_available_is_psutils(monkeypatch: pytest.MonkeyPatch) -> None:
+    import psutil
 
-    available = available_memory()
-    if Path("/proc/meminfo").exists():
-        assert available is not None and 0 < available < 2**60
+    paper = estimate_memory(SearchParams())
+    check_memory(paper)  # this machine's memory (psutil): the paper's mission fits
+    available = psutil.virtual_memory().available
+    assert 0 < paper.total < available < 2**60
+
+    class Small:
+        available = 2**20
+
+    monkeypatch.setattr(psutil, "virtual_memory", lambda: Small())
+    with pytest.raises(ValueError, match=r"^--b=100: needs about .* more than the 1.0 MB available"):
+        check_memory(paper)

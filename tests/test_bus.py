@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from comms.bus import LINK_FIELDS, LINKS, CommModel, Delivery, InProcessBus, link, with_link
+from comms.wire.bus import LINK_FIELDS, LINKS, CommModel, Delivery, InProcessBus, link, with_link
 
 
 def old_broadcast(model, n_drones, rng, sender, data, now, positions, R0=1.0):
@@ -202,8 +202,8 @@ def test_presets_and_with_link():
 
 
 def test_scenario_and_cli_take_a_link():
-    from envs.experiments import SwarmScenario
-    from swarm.cli import build_parser
+    from envs.cli.experiments import SwarmScenario
+    from swarm.cli.dispatch import build_parser
 
     scenario = SwarmScenario(n_drones=3, mode="limited", link="acoustic")
     comm, _ = scenario.links()

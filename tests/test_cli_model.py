@@ -7,6 +7,7 @@ test_launch.py, test_monitor.py and test_router.py.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import re
 import subprocess
@@ -16,10 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from swarm import commands
-from swarm.cli import main
-from swarm.commands import GROUP, Command, build_parser, load_commands
-from swarm.reproduce import OPEN_CHOICES
+from swarm.cli import dispatch
+from swarm.cli.dispatch import GROUP, Command, build_parser, load_commands, main
+from swarm.cli.reproduce import OPEN_CHOICES
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = Path(sys.executable).parent / "swarm-search"
@@ -70,18 +70,20 @@ def test_every_command_is_an_entry_point_of_a_cli_module():
     assert sorted(names) == sorted(COMMANDS)
     for name, value in names.items():
         module = value.partition(":")[0]
-        assert module in ("swarm.cli", "envs.cli", "comms.cli"), value
+        assert "cli" in module.split("."), f"{value}: a command lives in a cli package (the application layer)"
         command = EntryPoint(name, value, GROUP).load()
         assert isinstance(command, Command) and command.name == name
-    # and every Command the CLI modules define is declared
-    import comms.cli
-    import envs.cli
-    import swarm.cli
-
+    # and every Command a module of a cli package defines is declared
+    cli_modules = [
+        ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        for package in ("swarm", "envs", "comms")
+        for path in sorted((ROOT / package).rglob("*.py"))
+        if "cli" in path.relative_to(ROOT).parts[:-1] and path.stem not in ("__init__", "__main__")
+    ]
     defined = {
-        f"{m.__name__}:{k}"
-        for m in (swarm.cli, envs.cli, comms.cli)
-        for k, v in vars(m).items()
+        f"{name}:{k}"
+        for name in cli_modules
+        for k, v in vars(importlib.import_module(name)).items()
         if isinstance(v, Command)
     }
     assert defined == set(names.values())
@@ -133,7 +135,7 @@ def test_unrecognized_arguments_are_the_commands_one_line(capsys):
 
 
 def test_no_installed_command_says_to_install(monkeypatch, capsys):
-    monkeypatch.setattr(commands, "entry_points", lambda group: [])
+    monkeypatch.setattr(dispatch, "entry_points", lambda group: [])
     assert main(["run"]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pip install -e ." in err and GROUP in err
@@ -141,13 +143,13 @@ def test_no_installed_command_says_to_install(monkeypatch, capsys):
 
 def test_a_command_that_cannot_be_loaded_leaves_the_others(monkeypatch, capsys):
     found = [
-        EntryPoint("run", "swarm.cli:RUN", GROUP),
+        EntryPoint("run", "swarm.cli.commands:RUN", GROUP),
         EntryPoint("broken", "no_such_module_here:THING", GROUP),
-        EntryPoint("wrong", "swarm.cli:MC", GROUP),  # a Command named otherwise
-        EntryPoint("twice", "swarm.cli:RUN", GROUP),
-        EntryPoint("twice", "swarm.cli:MC", GROUP),
+        EntryPoint("wrong", "swarm.cli.commands:MC", GROUP),  # a Command named otherwise
+        EntryPoint("twice", "swarm.cli.commands:RUN", GROUP),
+        EntryPoint("twice", "swarm.cli.commands:MC", GROUP),
     ]
-    monkeypatch.setattr(commands, "entry_points", lambda group: found)
+    monkeypatch.setattr(dispatch, "entry_points", lambda group: found)
     assert list(load_commands()) == ["run", "broken", "twice", "wrong"]
     assert "(unavailable: cannot load no_such_module_here:THING" in build_parser().format_help()
     argv = ["run", "--seed", "1", "--b", "30", "--a", "2", "--target", "20,9", "--policy", "random", "--json"]

@@ -1,4 +1,5 @@
-"""The environment's commands (envs/cli.py): `swarm-search swarm-mc` and `swarm-search scaling`, with tiny budgets."""
+"""The environment's commands (envs/cli/commands.py): `swarm-search swarm-mc` and `swarm-search scaling`, with tiny
+budgets."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm.commands import main
+from swarm.cli.dispatch import main
 from swarm.params import SearchParams
 
 SCRIPT = Path(sys.executable).parent / "swarm-search"
@@ -104,7 +105,7 @@ def test_bad_options_are_one_line_in_process(argv, line, capsys):
 
 
 def test_scaling_passes_policy_arguments_to_every_mode(tmp_path, monkeypatch):
-    from envs import cli as envs_cli
+    from envs.cli import commands as envs_cli
 
     seen: list[dict[str, object]] = []
     monkeypatch.setattr(envs_cli, "scaling", lambda out, **kwargs: seen.append(kwargs["policy_kwargs"]))
@@ -115,7 +116,7 @@ def test_scaling_passes_policy_arguments_to_every_mode(tmp_path, monkeypatch):
 
 
 def test_the_scaling_table_names_what_differs_from_the_paper_as_options_to_rerun_it():
-    from envs.experiments import _table
+    from envs.cli.experiments import _table
     from swarm.params import preset
 
     default = _table([], SearchParams(), None, 0).splitlines()[0]

@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-import comms.codec
+import comms.wire.codec
 from comms import DecodeError, Decoder, Kind, Message, decode, encode
-from comms.codec import DEFAULT_MAX_BYTES, FLAG_TAGGED, HEADER_SIZE, REASONS, TAG_SIZE
-from comms.message import SEQ_MAX, PayloadError, Phase
-from comms.peer import DronePeer
+from comms.wire.codec import DEFAULT_MAX_BYTES, FLAG_TAGGED, HEADER_SIZE, REASONS, TAG_SIZE
+from comms.wire.message import SEQ_MAX, PayloadError, Phase
+from comms.wire.peer import DronePeer
 from swarm.fusion import MAX_SCANS, Fusion, ScanBatch
 from swarm.params import SearchParams
 from swarm.threatmap import ThreatMap, scan_evidence
@@ -520,7 +520,7 @@ def test_each_rejection_reason(case: Rejection) -> None:
 def test_reasons_come_in_the_documented_order_and_each_is_produced() -> None:
     produced = list(dict.fromkeys(case.reason for case in REJECTIONS))
     assert produced == list(REASONS)
-    doc = comms.codec.__doc__
+    doc = comms.wire.codec.__doc__
     assert doc is not None
     table = doc[doc.index("| reason") :]
     assert all(f"``{reason}``" in table for reason in REASONS)  # the docstring's table names every reason
@@ -538,7 +538,7 @@ def test_crafted_valid_bytes_are_accepted() -> None:
     assert decode(tagged(VALID, KEY), b=B, key=KEY, params=FP) == MESSAGES["phase_one_detection"]
 
 
-# When bytes fail several checks, the first in the documented order (comms/codec.py, docs/wire.md §5) is
+# When bytes fail several checks, the first in the documented order (comms/wire/codec.py, docs/wire.md §5) is
 # reported: the header's checks, then the payload's length, then the batches one by one.
 
 _PRECEDENCE = [
@@ -661,7 +661,7 @@ def test_decoder_and_error_arguments_fail_loudly() -> None:
 
 
 def test_module_docstring_examples() -> None:
-    assert doctest.testmod(comms.codec).failed == 0
+    assert doctest.testmod(comms.wire.codec).failed == 0
 
 
 # ------------------------------------------------------------------------------------------- fuzzing helpers
@@ -675,7 +675,7 @@ MISSION = 42
 
 
 def fuzz_messages() -> list[Message]:
-    """What drones 1 and 2 (:class:`~comms.peer.DronePeer`, a LOG every 3rd evidence message) and a
+    """What drones 1 and 2 (:class:`~comms.wire.peer.DronePeer`, a LOG every 3rd evidence message) and a
     relaying drone 5 put on the wire in a short mission: PHASEs of 0 to many detections (duplicates
     among them), LOGs of several batches, poses and intents; seqs rise per origin and channel."""
     rng = np.random.default_rng(7)

@@ -20,8 +20,8 @@ from test_codec import (
     pose,
 )
 
-from comms.codec import FLAG_TAGGED, HEADER_SIZE, REASONS, TAG_SIZE, DecodeError, Decoder, decode, encode, tag
-from comms.message import Kind, Message, Phase
+from comms.wire.codec import FLAG_TAGGED, HEADER_SIZE, REASONS, TAG_SIZE, DecodeError, Decoder, decode, encode, tag
+from comms.wire.message import Kind, Message, Phase
 from swarm.fusion import ScanBatch
 
 KEY = b"mission-42-secret-key-0123456789"

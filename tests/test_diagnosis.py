@@ -1,4 +1,4 @@
-"""The fusion-tail study (:mod:`envs.diagnosis`): its passes by hand, and missions unchanged by watching them."""
+"""The fusion-tail study (:mod:`envs.cli.diagnosis`): its passes by hand, and missions unchanged by watching them."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from envs.diagnosis import PASS_GAP, TailScenario, _passes
-from envs.experiments import SwarmScenario
+from envs.cli.diagnosis import PASS_GAP, TailScenario, _passes
+from envs.cli.experiments import SwarmScenario
 from swarm.params import SearchParams
 
 

@@ -13,7 +13,7 @@ from pettingzoo.test import max_cycles_test, parallel_api_test, parallel_seed_te
 from pettingzoo.utils.conversions import parallel_to_aec
 
 import envs
-from comms.bus import CommModel
+from comms.wire.bus import CommModel
 from envs import ThreatSearchEnv, rollout
 from envs import threat_search as threat_search_module
 from swarm.actions import Fly, Scan, SurfaceMove

@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
-from comms.bus import CommModel
+from comms.wire.bus import CommModel
 from envs import ThreatSearchEnv, make_policies, rollout
 from envs.learning import CHANNELS, FEATURES
 from swarm.params import SearchParams

@@ -49,6 +49,15 @@ def test_swarm_mission_example_writes_a_gif(tmp_path: Path) -> None:
     assert (tmp_path / "m.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
 
 
+@pytest.mark.zenoh
+def test_custom_sensor_example_runs_a_real_mission_to_a_correct_declaration(tmp_path: Path) -> None:
+    """A drone process whose scans come from user code (the runtime's sensor port), against a real world
+    process on 127.0.0.1: the world judges its declaration."""
+    verdict = json.loads(_run("custom_sensor_agent.py", "--target", "12,30", "--seed", "4", cwd=tmp_path))
+    assert verdict["found"] is True and verdict["correct"] is True
+    assert verdict["declared_cell"] == [12, 30] and verdict["scans"] > 0 and verdict["world_exit"] == 0
+
+
 def test_random_policy_loop_example(tmp_path: Path) -> None:
     out = _run("random_policy_loop.py", "--steps", "40", cwd=tmp_path)
     assert "drone_2" in out

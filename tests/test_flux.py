@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from comms.bus import CommModel
+from comms.wire.bus import CommModel
 from envs import ThreatSearchEnv, rollout
 from swarm.actions import Fly, Observation, Scan, travel_time
 from swarm.flux import best_phase, flux_decision, phase_gains

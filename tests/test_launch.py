@@ -24,19 +24,20 @@ from typing import IO
 import pytest
 from attacker import port_block
 
-from comms import launch as launch_module
-from comms.auth import admitted
-from comms.launch import KEY_ENV, launch_main, plan_launch
-from comms.monitor import Monitor
-from comms.options import parse_command
-from comms.zenoh_bus import make_config
+from comms.cli.launch import add_launch_arguments, launch_config, launch_main
+from comms.cli.options import parse_command
+from comms.net.auth import admitted
+from comms.net.zenoh_bus import make_config
+from comms.processes import launch as launch_module
+from comms.processes.launch import KEY_ENV, plan_launch
+from comms.processes.monitor import Monitor
 from swarm.params import SearchParams
 
 pytestmark = pytest.mark.zenoh
 """Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""
 
 ROOT = Path(__file__).resolve().parent.parent
-LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
+LAUNCH = "import sys; from comms.cli.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
 TINY = ["--b", "30", "--a", "3", "--timeout", "45"]
 TINY_PARAMS = SearchParams(b=30, a=3.0)
 """The parameters TINY gives the mission (a monitor needs them: the messages carry their fingerprint)."""
@@ -230,8 +231,8 @@ def test_every_model_and_policy_option_reaches_the_world_and_the_agents() -> Non
 
 
 def test_each_launch_makes_its_own_key_and_hands_it_over_in_the_environment(tmp_path: Path) -> None:
-    args = parse_command(launch_module.add_launch_arguments, ["--drones", "2"], "launch")
-    one, two = plan_launch(args), plan_launch(args)
+    config = launch_config(parse_command(add_launch_arguments, ["--drones", "2"], "launch"))
+    one, two = plan_launch(config), plan_launch(config)
     assert one.key_source == "generated" and one.key is not None and len(one.key) == 64
     assert one.key != two.key
     assert one.key_flags == ["--key-env", KEY_ENV] and one.env == {KEY_ENV: one.key.decode()}
@@ -239,10 +240,10 @@ def test_each_launch_makes_its_own_key_and_hands_it_over_in_the_environment(tmp_
     key_out = tmp_path / "k"
     key_out.write_text("old")
     key_out.chmod(0o644)
-    args = parse_command(launch_module.add_launch_arguments, ["--key-out", str(key_out)], "launch")
-    plan = plan_launch(args)
+    config = launch_config(parse_command(add_launch_arguments, ["--key-out", str(key_out)], "launch"))
+    plan = plan_launch(config)
     assert key_out.read_bytes() == plan.key and stat.S_IMODE(key_out.stat().st_mode) == 0o600
-    insecure = plan_launch(parse_command(launch_module.add_launch_arguments, ["--insecure"], "launch"))
+    insecure = plan_launch(launch_config(parse_command(add_launch_arguments, ["--insecure"], "launch")))
     assert insecure.key is None and insecure.key_source == "insecure" and insecure.key_flags == ["--insecure"]
 
 

@@ -10,7 +10,7 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
 import envs
-from comms.bus import CommModel
+from comms.wire.bus import CommModel
 from envs import ThreatSearchEnv
 from envs.evaluation import baseline_results, comparison, learned_results
 from envs.learning import CANDIDATE_FEATURES, CHANNELS, DIRECTIONS, FEATURES, reference_gain
@@ -105,7 +105,11 @@ def test_candidate_features_are_the_paper_strategys_candidates_and_gains():
     obs, _ = env.reset(seed=11)
     drone = env.mission.drones[0]
     expected = jump_candidates(
-        np.random.default_rng(drone.policy_seed), params, drone.position, exponential_lengths(params), params.A
+        np.random.default_rng(env.mission.sea.policy_seeds[0]),
+        params,
+        drone.position,
+        exponential_lengths(params),
+        params.A,
     )
     gains = expected_gain(drone.threat_map, expected) / reference_gain(params)
     order = np.argsort(-gains, kind="stable")

@@ -23,15 +23,17 @@ import pytest
 import zenoh
 from PIL import Image
 
-import comms.recording
-from comms.auth import admitted
-from comms.codec import encode
-from comms.launch import free_ports
-from comms.message import Message, Phase
-from comms.monitor import Monitor, open_live_plot, watch
-from comms.protocol import MAX_MISSION, control_key, drone_key, run_key, seal, unseal_from, world_key
-from comms.recording import NO_OBSERVER, MissionView, Recording, RecordingError, Stop, load_recording, replay_main
-from comms.zenoh_bus import ZenohBus, make_config
+import comms.cli.replay
+from comms.cli.monitor import open_live_plot
+from comms.cli.replay import replay_main
+from comms.net.auth import admitted
+from comms.net.zenoh_bus import ZenohBus, make_config
+from comms.processes.launch import free_ports
+from comms.processes.monitor import Monitor, watch
+from comms.wire.codec import encode
+from comms.wire.message import Message, Phase
+from comms.wire.protocol import MAX_MISSION, control_key, drone_key, run_key, seal, unseal_from, world_key
+from comms.wire.recording import NO_OBSERVER, MissionView, Recording, RecordingError, Stop, load_recording
 from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
 from swarm.params import SearchParams
 from swarm.threatmap import ThreatMap
@@ -167,8 +169,8 @@ def test_monitor_watches_and_records_a_mission_that_replay_draws(mission: int, t
         # the monitor prints its first block once subscribed: the mission starts after it
         up = wait_until(lambda: out.stat().st_size > 0 or started[0].poll() is not None, timeout=15.0)
         assert up and started[0].poll() is None, f"the monitor did not start: {err.read_text()}"
-        world = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"
-        agent = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
+        world = "import sys; from comms.cli.world import world_main; sys.exit(world_main(sys.argv[1:]))"
+        agent = "import sys; from comms.cli.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": ROOT}
         started.append(subprocess.Popen([sys.executable, "-c", world, *shared, *net(ports[1], ports[0])], **quiet))
         for i in range(2):
@@ -236,8 +238,8 @@ def test_the_replay_of_a_live_recording_is_the_live_view_bit_for_bit(mission: in
     record = io.StringIO()
     shown = io.StringIO()
     with admitted(KEY, mission, conf), processes() as started, Monitor(conf, mission, PARAMS, KEY, record) as monitor:
-        world = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"
-        agent = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
+        world = "import sys; from comms.cli.world import world_main; sys.exit(world_main(sys.argv[1:]))"
+        agent = "import sys; from comms.cli.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "cwd": ROOT}
         started.append(subprocess.Popen([sys.executable, "-c", world, *shared, *net(ports[1], ports[0])], **quiet))
         # Until the monitor has the run's key it rejects what is tagged under it (bad_tag, as it must): the
@@ -577,7 +579,7 @@ def test_replay_of_a_damaged_recording_draws_up_to_the_bad_line_and_exits_1(
         drawn.append(([line for line, _ in recording.events], Path(out)))
         return [Path(out) / "final.png"]
 
-    monkeypatch.setattr(comms.recording, "replay", draw)
+    monkeypatch.setattr(comms.cli.replay, "replay", draw)
     lines = [json.dumps(HEADER), WORLD_UP, json.dumps(EVIDENCE), damage, *[json.dumps(POSE)] * after]
     path = tmp_path / "recording.jsonl"
     path.write_bytes("\n".join(lines).encode("utf-8", "surrogateescape"))  # "\udcff": the byte 0xff

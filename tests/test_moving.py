@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from swarm.actions import Fly
+from swarm.cli.options import add_param_options, param_flags, params_from_args
 from swarm.gain import expected_gain
-from swarm.options import add_param_options, param_flags, params_from_args
 from swarm.params import MOTION_FIELDS, SearchParams
+from swarm.sea import TargetWalk, _reflect, walk_seed
 from swarm.sensor import Sensor, SensorStreams
 from swarm.threatmap import BeliefMap, ThreatMap, _stencil, axis_motion, entropy_nats, probability
-from swarm.world import Mission, TargetWalk, World, _reflect, walk_seed
+from swarm.world import Mission, World
 
 MOVING = SearchParams(b=40, t_max=1500.0, target_D=0.05)
 """A small sea with a diffusing target (the static filter's setting; with_(filter_D=...) for the others)."""
@@ -94,14 +95,21 @@ def _parse(*argv: str) -> SearchParams:
 
 
 def test_options_of_the_motion_fields():
-    p = _parse("--target-D", "0.05", "--filter-D", "0.04", "--target-drift-x", "0.01", "--filter-drift", "0.02,-0.03")
+    p = _parse("--target-D", "0.05", "--filter-D", "0.04", "--target-drift", "0.01,0", "--filter-drift", "0.02,-0.03")
     assert (p.target_D, p.filter_D, p.target_drift_x, p.target_drift_y) == (0.05, 0.04, 0.01, 0.0)
     assert (p.filter_drift_x, p.filter_drift_y) == (0.02, -0.03)
     assert _parse("--target-drift", "1e-3,2").target_drift_y == 2.0
-    # another process is given the same parameters (launch, monitor)
-    assert _parse(*param_flags(p)) == p
-    with pytest.raises(ValueError, match=r"^--target-drift: .*--target-drift-y"):
-        _parse("--target-drift", "0.1,0.1", "--target-drift-y", "0.2")
+    # another process is given the same parameters (launch, monitor), a drift as its one option
+    flags = param_flags(p)
+    assert _parse(*flags) == p
+    assert "--target-drift=0.01,0.0" in flags and "--filter-drift=0.02,-0.03" in flags
+    backwards = SearchParams(target_drift_x=-0.25, target_drift_y=1e-3)
+    assert param_flags(backwards) == ["--target-drift=-0.25,0.001"]
+    assert _parse(*param_flags(backwards)) == backwards
+    # a drift has one spelling: VX,VY
+    for gone in ("--target-drift-x", "--target-drift-y", "--filter-drift-x", "--filter-drift-y"):
+        with pytest.raises(SystemExit):
+            _parse(gone, "0.2")
     with pytest.raises(ValueError, match=r"^--filter-D: filter_D=-0.1 is out of range"):
         _parse("--filter-D", "-0.1")
 
@@ -416,16 +424,18 @@ def test_every_motion_field_has_an_option_and_help():
     add_param_options(parser)
     text = parser.format_help()
     for f in fields(SearchParams):
-        if f.name in MOTION_FIELDS:
+        if f.name in MOTION_FIELDS and "drift" not in f.name:
             assert "--" + f.name.replace("_", "-") in text
+    # a drift's two fields are one option
     assert "--target-drift VX,VY" in text and "--filter-drift VX,VY" in text
+    assert "--target-drift-x" not in text and "--filter-drift-y" not in text
 
 
 @pytest.mark.parametrize("n_drones", [1, 3])
 def test_pettingzoo_api_with_a_moving_target_and_a_predicting_filter(n_drones):
     from pettingzoo.test import parallel_api_test
 
-    from comms.bus import CommModel
+    from comms.wire.bus import CommModel
     from envs import ThreatSearchEnv
 
     params = SearchParams(b=30, a=2.0, t_max=300.0, target_D=0.2, filter_D=0.2, target_drift_x=0.05)

@@ -1,4 +1,4 @@
-"""One drone's message rules (comms.peer.DronePeer), bytes in and bytes out, whatever carries them."""
+"""One drone's message rules (comms.wire.peer.DronePeer), bytes in and bytes out, whatever carries them."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import struct
 import numpy as np
 import pytest
 
-from comms.bus import CommModel
-from comms.codec import HEADER_SIZE, TAG_SIZE, decode
-from comms.message import Kind, Message, Phase
-from comms.peer import DronePeer, Outgoing, intent_scans
+from comms.wire.bus import CommModel
+from comms.wire.codec import HEADER_SIZE, TAG_SIZE, decode
+from comms.wire.message import Kind, Message, Phase
+from comms.wire.peer import DronePeer, Outgoing, intent_scans
 from envs.policies import rollout
 from envs.threat_search import ThreatSearchEnv
 from swarm.fusion import centralised_logodds, same_batch

@@ -24,22 +24,25 @@ import zenoh
 from attacker import Child
 from waiting import wait_until
 
-from comms.agent import QUERY_TIMEOUT, agent_main, batches_digest
-from comms.launch import free_ports
-from comms.monitor import Monitor
-from comms.protocol import reply_to, seal, unseal, world_key
-from comms.world import WorldService, world_main
-from comms.zenoh_bus import make_config
+from comms.cli.agent import agent_main
+from comms.cli.world import world_main
+from comms.net.zenoh_bus import make_config
+from comms.processes.agent import QUERY_TIMEOUT, batches_digest
+from comms.processes.launch import free_ports
+from comms.processes.monitor import Monitor
+from comms.processes.world import WorldService
+from comms.wire.protocol import reply_to, seal, unseal, world_key
 from swarm.params import SearchParams
-from swarm.world import Mission, mission_seeds
+from swarm.sea import mission_seeds
+from swarm.world import Mission
 
 pytestmark = pytest.mark.zenoh
 """Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""
 
 ROOT = Path(__file__).resolve().parent.parent
-LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
-WORLD = "import sys; from comms.world import world_main; sys.exit(world_main(sys.argv[1:]))"
-AGENT = "import sys; from comms.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
+LAUNCH = "import sys; from comms.cli.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
+WORLD = "import sys; from comms.cli.world import world_main; sys.exit(world_main(sys.argv[1:]))"
+AGENT = "import sys; from comms.cli.agent import agent_main; sys.exit(agent_main(sys.argv[1:]))"
 SMALL = ["--b", "40", "--a", "3", "--t-max", "2000"]
 
 
@@ -93,14 +96,14 @@ def test_world_uses_the_missions_seed_layout() -> None:
     params = SearchParams(b=40, a=3.0)
     service = WorldService(params, seed=5, n_drones=3, target=None)
     mission = Mission(params, seed=5, n_drones=3)
-    assert service.mission.target == mission.target
+    assert service.sea.targets == mission.targets
     team = {"params": params.to_dict()}
     starts = [service.start(i, {"team": team}) for i in range(3)]
     assert [(start["x"], start["y"]) for start in starts] == [d.position for d in mission.drones]
     # drone i's policy seed, as an agent process takes it, is the simulator's
     _, seeds = mission_seeds(5, 3)
-    for i, drone in enumerate(mission.drones):
-        assert np.array_equal(seeds[i][1].generate_state(4), drone.policy_seed.generate_state(4))
+    for i, policy_seed in enumerate(mission.sea.policy_seeds):
+        assert np.array_equal(seeds[i][1].generate_state(4), policy_seed.generate_state(4))
 
 
 def test_world_serves_only_authentic_fresh_queries_and_a_forgery_changes_nothing() -> None:

@@ -23,9 +23,9 @@ import pytest
 import zenoh
 from attacker import PARAMS, Attacker, Launch
 
-from comms.auth import credentials
-from comms.protocol import NOTICE, Notice, world_key
-from envs.experiments import SwarmScenario
+from comms.net.auth import credentials
+from comms.wire.protocol import NOTICE, Notice, world_key
+from envs.cli.experiments import SwarmScenario
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.world import Mission
@@ -35,7 +35,7 @@ pytestmark = [pytest.mark.zenoh, pytest.mark.slow]
 """Every test here starts processes that open real Zenoh sessions on 127.0.0.1."""
 
 ROOT = Path(__file__).resolve().parent.parent
-LAUNCH = "import sys; from comms.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
+LAUNCH = "import sys; from comms.cli.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
 TINY = ["--b", "30", "--a", "3", "--t-max", "2000"]
 TINY_PARAMS = SearchParams(b=30, a=3.0, t_max=2000.0)
 """The parameters :data:`TINY` gives the mission."""
@@ -110,7 +110,7 @@ def test_two_static_targets_are_both_found(seed: int) -> None:
 
 
 def cell_of(x: float, b: int) -> int:
-    """The cell of coordinate ``x`` (:class:`swarm.world.TargetWalk`'s: the edges' outer halves are the edge
+    """The cell of coordinate ``x`` (:class:`swarm.sea.TargetWalk`'s: the edges' outer halves are the edge
     cells')."""
     return min(max(math.floor(x + 0.5), 0), b - 1)
 

@@ -1,13 +1,15 @@
 """Monte Carlo on Ray (``--executor ray``; :class:`swarm.montecarlo.RayExecutor`): the same rows, in run
 order, as the process pool, whatever the order the tasks end in.
 
-The chunking, the addresses, the probe of an address and the one-line errors need no Ray and always run.
+The chunking, the addresses, the TCP check of an address and the one-line errors need no Ray and always run.
 The rest runs on a local Ray instance: skipped when Ray is not installed (CI installs ``.[test]`` only;
 ``pip install '.[ray]'`` adds it), and marked ``slow`` (an instance takes seconds to start).
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
 import json
 import math
 import os
@@ -15,26 +17,28 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from envs.experiments import SwarmScenario, scaling
-from swarm.commands import main
+from envs.cli.experiments import SwarmScenario, scaling
+from swarm.cli.dispatch import main
 from swarm.montecarlo import (
     MAX_CHUNK_RUNS,
     MIN_CHUNK_RUNS,
     RAY_NOT_INSTALLED,
+    REACH_SECONDS,
     TASKS_PER_CPU,
     ExecutorError,
     RayExecutor,
     Scenario,
     monte_carlo,
     parse_ray_address,
-    probe_ray,
     ray_chunks,
+    unreachable,
 )
 from swarm.params import SearchParams
 
@@ -88,7 +92,7 @@ def test_chunks_refuse_no_runs_or_no_cpus() -> None:
         ray_chunks(10, 0)
 
 
-# --- addresses and the probe (no Ray) ------------------------------------------------------------------------
+# --- addresses and their TCP check (no Ray) ------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
@@ -133,7 +137,8 @@ def _closed_port() -> int:
 
 
 class Server:
-    """A loopback TCP server that answers every connection with ``answer`` (None: accepts and stays silent)."""
+    """A loopback TCP server, not Ray's: it accepts every connection and sends ``answer`` at once (None: stays
+    silent)."""
 
     def __init__(self, answer: bytes | None) -> None:
         self.sock = socket.socket()
@@ -152,22 +157,13 @@ class Server:
                 return
             self.connections.append(conn)
             if self.answer is not None:
-                conn.recv(4096)
-                conn.sendall(self.answer)
+                with contextlib.suppress(OSError):  # the client may have gone
+                    conn.sendall(self.answer)
 
     def close(self) -> None:
         self.sock.close()
         for conn in self.connections:
             conn.close()
-
-
-def frame(kind: int, flags: int, stream: int, payload: bytes = b"") -> bytes:
-    return len(payload).to_bytes(3, "big") + bytes((kind, flags)) + stream.to_bytes(4, "big") + payload
-
-
-SETTINGS = frame(4, 0, 0)
-GRPC_OK = SETTINGS + frame(1, 0x4, 1, b"\x88")  # HEADERS :status 200 (HPACK static index 8)
-HTTP2_404 = SETTINGS + frame(1, 0x4, 1, b"\x8d")  # :status 404, as a proxy answers
 
 
 @pytest.fixture
@@ -183,14 +179,25 @@ def server() -> Iterator[Callable[[bytes | None], Server]]:
         each.close()
 
 
-def test_the_probe_tells_a_grpc_server_from_everything_else(server: Callable[[bytes | None], Server]) -> None:
-    assert probe_ray("127.0.0.1", server(GRPC_OK).port) is None
-    assert "connection refused" in str(probe_ray("127.0.0.1", _closed_port()))
-    assert probe_ray("127.0.0.1", server(None).port, timeout=0.3) == "no answer within 0.3 s"
-    http1 = probe_ray("127.0.0.1", server(b"HTTP/1.1 400 Bad Request\r\n\r\n").port)
-    assert http1 is not None and "not a Ray head" in http1 and "gRPC" in http1
-    assert "HTTP status 404" in str(probe_ray("127.0.0.1", server(HTTP2_404).port))
-    assert "unknown host" in str(probe_ray("no-such-host.invalid", 6379))
+def test_the_tcp_check_tells_a_listener_from_nothing(server: Callable[[bytes | None], Server]) -> None:
+    assert unreachable("127.0.0.1", server(None).port) is None  # something listens: ray.init is to tell what
+    assert unreachable("127.0.0.1", server(b"HTTP/1.1 400 Bad Request\r\n\r\n").port) is None
+    assert unreachable("127.0.0.1", _closed_port()) == "connection refused: no Ray head listens there"
+    assert unreachable("no-such-host.invalid", 6379) == "unknown host 'no-such-host.invalid'"
+
+
+def test_the_tcp_check_is_bounded_by_its_timeout(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a host that never answers (a firewall, a host that is off), as the socket module reports it
+    asked: list[tuple[tuple[str, int], float]] = []
+
+    def silent(address: tuple[str, int], timeout: float) -> socket.socket:
+        asked.append((address, timeout))
+        raise TimeoutError
+
+    monkeypatch.setattr(socket, "create_connection", silent)
+    assert unreachable("head", 6379, timeout=0.3) == "no answer within 0.3 s"
+    assert unreachable("head", 6379) == "no answer within 3 s"
+    assert asked == [(("head", 6379), 0.3), (("head", 6379), REACH_SECONDS)] and REACH_SECONDS == 3.0
 
 
 def test_an_unreachable_address_is_one_line_naming_it(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -204,6 +211,48 @@ def test_an_unreachable_address_is_one_line_naming_it(monkeypatch: pytest.Monkey
     monkeypatch.setenv("RAY_ADDRESS", "nonsense")
     with pytest.raises(ExecutorError, match=r"^RAY_ADDRESS=nonsense: 'nonsense': give HOST:PORT"):
         RayExecutor().check()
+
+
+def test_a_listener_passes_the_tcp_check_then_ray_is_asked(
+    server: Callable[[bytes | None], Server], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ModuleNotFoundError
+    with pytest.raises(ImportError, match=r"pip install 'swarm-search\[ray\]'"):
+        RayExecutor(f"127.0.0.1:{server(None).port}").check()
+
+
+NOT_RAY_CONNECT_SECONDS = 5.0
+"""``ray.init``'s time to connect in :func:`test_a_listener_that_is_not_ray_is_one_line_within_the_timeout`."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("answer", [None, b"HTTP/1.1 400 Bad Request\r\n\r\n"], ids=["silent", "http"])
+def test_a_listener_that_is_not_ray_is_one_line_within_the_timeout(
+    answer: bytes | None, server: Callable[[bytes | None], Server]
+) -> None:
+    """Something listens at the address, but not a Ray head: ``ray.init`` (which would retry for minutes) is
+    given ``connect_seconds``, then one line naming the address. In a process of its own: the ``ray.init``
+    left running there must not meet this process's Ray."""
+    if importlib.util.find_spec("ray") is None:
+        pytest.skip("Ray is not installed (pip install '.[ray]')")
+    address = f"127.0.0.1:{server(answer).port}"
+    code = (
+        "import sys; from swarm.montecarlo import ExecutorError, RayExecutor\n"
+        "try:\n"
+        f"    RayExecutor({address!r}, label='--address', connect_seconds={NOT_RAY_CONNECT_SECONDS}).open()\n"
+        "except ExecutorError as error:\n"
+        "    print(error); sys.exit(2)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    began = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    took = time.monotonic() - began
+    assert done.returncode == 2, done.stdout + done.stderr
+    lines = done.stdout.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"--address={address}: "), done.stdout
+    assert "no Ray cluster answered within 5 s" in lines[0] or "cannot connect" in lines[0]
+    assert took < NOT_RAY_CONNECT_SECONDS + 60  # the bound, plus importing Ray in a new interpreter
 
 
 def _fails(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
@@ -263,7 +312,8 @@ def test_without_ray_the_ray_executor_is_one_line(
 
 def test_the_model_imports_no_ray() -> None:
     code = (
-        "import sys, swarm.cli, swarm.montecarlo, envs.cli, envs.experiments;sys.exit(1 if 'ray' in sys.modules else 0)"
+        "import sys, swarm.cli.dispatch, swarm.cli.commands, swarm.montecarlo, envs.cli.commands, envs.cli.experiments;"
+        "sys.exit(1 if 'ray' in sys.modules else 0)"
     )
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT, timeout=60).returncode == 0
 

@@ -9,7 +9,8 @@ from typing import Any
 import pytest
 from matplotlib.figure import Figure
 
-from comms.recording import MapDrawing, MissionView, format_outcome, replay_main
+from comms.cli.replay import MapDrawing, replay_main
+from comms.wire.recording import MissionView, format_outcome
 from swarm.params import SearchParams
 
 PARAMS = SearchParams(b=10, targets=2, target_D=0.05, filter_D=0.05)

@@ -19,12 +19,12 @@ import pytest
 import zenoh
 from attacker import AGENT, SMALL, WORLD, Child, last_json, port_block
 
-from comms.auth import admitted
-from comms.zenoh_bus import make_config
+from comms.net.auth import admitted
+from comms.net.zenoh_bus import make_config
 
 pytestmark = pytest.mark.zenoh
 
-ROUTER = "import sys; from comms.router import router_main; sys.exit(router_main(sys.argv[1:]))"
+ROUTER = "import sys; from comms.cli.router import router_main; sys.exit(router_main(sys.argv[1:]))"
 KEY = b"the router test's key, 32 bytes."
 MISSION = 5150
 DEADLINE = 30.0

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from envs.study import StudySettings, _breakdown, moving_study, targets_study
+from envs.cli.study import StudySettings, _breakdown, moving_study, targets_study
 from swarm.montecarlo import Scenario, monte_carlo
 from swarm.params import SearchParams
 

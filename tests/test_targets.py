@@ -14,8 +14,9 @@ import pytest
 from swarm.actions import Scan
 from swarm.montecarlo import Scenario, monte_carlo
 from swarm.params import SearchParams
+from swarm.sea import judge, random_targets, walk_seed
 from swarm.sensor import Sensor, SensorStreams
-from swarm.world import Mission, World, _random_targets, judge, walk_seed
+from swarm.world import Mission, World
 
 SMALL = SearchParams(b=30, a=3.0, t_max=3000.0)
 """A small sea (fast missions) with the paper's other defaults."""
@@ -68,7 +69,7 @@ def test_drawn_targets_are_distinct_and_the_first_is_the_single_targets():
         assert cells[0] == Mission(SearchParams(), seed=seed).target
     rng = np.random.default_rng(0)
     tight = SearchParams(b=2, a=0.5, targets=4)
-    assert sorted(_random_targets(rng, tight)) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    assert sorted(random_targets(rng, tight)) == [(0, 0), (0, 1), (1, 0), (1, 1)]
 
 
 def test_each_target_walks_from_its_own_seed_and_target_0_from_the_single_targets():

@@ -17,7 +17,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from comms.recording import MissionView
+from comms.wire.recording import MissionView
 
 ROOT = Path(__file__).resolve().parent.parent
 INPUTS = 20_000

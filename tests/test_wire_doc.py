@@ -2,8 +2,8 @@
 
 The decoder here uses nothing but :mod:`struct`, :mod:`hmac` and :mod:`hashlib`, and takes the byte
 layout from the document's own tables (offsets, sizes, types), its kind and phase codes from its text;
-:mod:`comms.codec` is not used to decode (only, in one place, to get the reference ``Message`` of bytes a
-:class:`~comms.peer.DronePeer` made). The worked example's hex, its field table and its map increments,
+:mod:`comms.wire.codec` is not used to decode (only, in one place, to get the reference ``Message`` of bytes a
+:class:`~comms.wire.peer.DronePeer` made). The worked example's hex, its field table and its map increments,
 the fingerprint recipe and the sealed-JSON example are checked against the implementation.
 """
 
@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from comms.message import Kind, Message, Phase
-from comms.peer import DronePeer
+from comms.wire.message import Kind, Message, Phase
+from comms.wire.peer import DronePeer
 from swarm.fusion import ScanBatch
 from swarm.params import SearchParams
 from swarm.threatmap import ThreatMap, scan_evidence
@@ -131,6 +131,14 @@ class Rejected(Exception):
 
 def doc_decode(data: bytes, key: bytes | None) -> dict[str, Any]:
     """The fields of ``data`` as docs/wire.md describes them (raises Rejected for what it says to reject)."""
+    out, end = doc_header(data, key)
+    out.update(doc_payload(out["kind"], data[HEADER.struct.size : end], out["seq"]))
+    return out
+
+
+def doc_header(data: bytes, key: bytes | None) -> tuple[dict[str, Any], int]:
+    """The header's fields of ``data``, its kind's name and whether it is tagged, checked (the tag too); and
+    where the payload ends."""
     if len(data) < HEADER.struct.size:
         raise Rejected("too_short")
     out = HEADER.unpack(data)
@@ -153,42 +161,49 @@ def doc_decode(data: bytes, key: bytes | None) -> dict[str, Any]:
         raise Rejected("bad_time or bad_seq")
     out["kind"] = next(name for name, code in KINDS.items() if code == kind)
     out["tagged"] = tagged
-    payload = data[HEADER.struct.size : end]
+    return out, end
 
-    def detections(offset: int, k: int) -> list[tuple[int, int]]:
-        return [struct.unpack_from("<HH", payload, offset + 4 * i) for i in range(k)]
 
-    if out["kind"] == "PHASE":
+def _detections(payload: bytes, offset: int, k: int) -> list[tuple[int, int]]:
+    return [struct.unpack_from("<HH", payload, offset + 4 * i) for i in range(k)]
+
+
+def doc_payload(kind: str, payload: bytes, seq: int) -> dict[str, Any]:
+    """The payload's fields of a message of ``kind`` and sequence number ``seq``, checked."""
+    if kind == "PHASE":
         base, stride = PHASE.repeat  # type: ignore[misc]
         if len(payload) < base or (len(payload) - base) % stride:
             raise Rejected("length_mismatch")
         batch = PHASE.unpack(payload)
-        batch["seq"] = out["seq"]
-        batch["detections"] = detections(base, (len(payload) - base) // stride)
-        out["batches"] = [batch]
-    elif out["kind"] == "LOG":
-        if len(payload) < LOG.struct.size:
+        batch["seq"] = seq
+        batch["detections"] = _detections(payload, base, (len(payload) - base) // stride)
+        return {"batches": [batch]}
+    if kind == "LOG":
+        return {"batches": doc_log_batches(payload, seq)}
+    layout = POSE if kind == "POSE" else INTENT
+    if len(payload) != layout.struct.size:
+        raise Rejected("length_mismatch")
+    return layout.unpack(payload)
+
+
+def doc_log_batches(payload: bytes, seq: int) -> list[dict[str, Any]]:
+    """The batches of a LOG payload, checked (the last one's seq is the message's ``seq``)."""
+    if len(payload) < LOG.struct.size:
+        raise Rejected("length_mismatch")
+    offset, batches = LOG.struct.size, []
+    for _ in range(LOG.unpack(payload)["count"]):
+        if offset + LOG_BATCH.struct.size > len(payload):
             raise Rejected("length_mismatch")
-        offset, batches = LOG.struct.size, []
-        for _ in range(LOG.unpack(payload)["count"]):
-            if offset + LOG_BATCH.struct.size > len(payload):
-                raise Rejected("length_mismatch")
-            batch = LOG_BATCH.unpack(payload, offset)
-            offset += LOG_BATCH.struct.size
-            if offset + 4 * batch["k"] > len(payload):
-                raise Rejected("length_mismatch")
-            batch["detections"] = detections(offset, batch["k"])
-            offset += 4 * batch["k"]
-            batches.append(batch)
-        if offset != len(payload) or not batches or batches[-1]["seq"] != out["seq"]:
-            raise Rejected("length_mismatch or bad_layout")
-        out["batches"] = batches
-    else:
-        layout = POSE if out["kind"] == "POSE" else INTENT
-        if len(payload) != layout.struct.size:
+        batch = LOG_BATCH.unpack(payload, offset)
+        offset += LOG_BATCH.struct.size
+        if offset + 4 * batch["k"] > len(payload):
             raise Rejected("length_mismatch")
-        out.update(layout.unpack(payload))
-    return out
+        batch["detections"] = _detections(payload, offset, batch["k"])
+        offset += 4 * batch["k"]
+        batches.append(batch)
+    if offset != len(payload) or not batches or batches[-1]["seq"] != seq:
+        raise Rejected("length_mismatch or bad_layout")
+    return batches
 
 
 def check_against(fields: dict[str, Any], message: Message) -> None:
@@ -211,8 +226,8 @@ def check_against(fields: dict[str, Any], message: Message) -> None:
 
 
 def reference(data: bytes, params: SearchParams, key: bytes | None) -> Message:
-    """The implementation's Message of ``data`` (the only use of comms.codec here)."""
-    from comms.codec import decode
+    """The implementation's Message of ``data`` (the only use of comms.wire.codec here)."""
+    from comms.wire.codec import decode
 
     return decode(data, b=params.b, params=params.fingerprint(), key=key)
 
@@ -269,7 +284,7 @@ def test_real_messages_decode_by_the_document_alone(key: bytes | None) -> None:
 
 
 def _encoded(key: bytes | None) -> list[tuple[bytes, Message]]:
-    from comms.codec import encode
+    from comms.wire.codec import encode
 
     b = 2**16 - 1
     messages = [
@@ -491,7 +506,7 @@ def test_the_documented_fingerprint_recipe_is_search_params_fingerprint() -> Non
 
 
 def test_the_sealed_json_example() -> None:
-    from comms.protocol import SEAL_TAG_SIZE, seal, unseal_from
+    from comms.wire.protocol import SEAL_TAG_SIZE, seal, unseal_from
 
     text = section("## 6.")
     example = text[text.index("Example: drone 2") :]
@@ -508,7 +523,16 @@ def test_the_sealed_json_example() -> None:
 
 
 def test_every_documented_key_is_the_implementations() -> None:
-    from comms.protocol import CHANNELS, CONTROLS, KEYFRAME, alive_key, control_key, drone_key, parse_key, world_key
+    from comms.wire.protocol import (
+        CHANNELS,
+        CONTROLS,
+        KEYFRAME,
+        alive_key,
+        control_key,
+        drone_key,
+        parse_key,
+        world_key,
+    )
 
     keys = [row["key"] for row in table(section("## 1."))]
     made = {drone_key(7, 2, channel) for channel in (*CHANNELS, KEYFRAME)}
@@ -524,7 +548,7 @@ def test_every_documented_key_is_the_implementations() -> None:
 
 
 def test_every_rejection_reason_is_documented() -> None:
-    from comms.codec import REASONS
+    from comms.wire.codec import REASONS
 
     documented = set(re.findall(r"[a-z_]+", " ".join(row["reason"] for row in table(section("## 5.")))))
     assert documented == set(REASONS)
@@ -549,7 +573,7 @@ def test_every_rejection_reason_is_documented() -> None:
     ids=["time_before_length", "params_before_batch_seq", "batches_before_log_seq", "scans_before_detections"],
 )
 def test_the_reference_decoder_checks_in_the_documented_order(reason: str, data: bytes, options: dict) -> None:
-    from comms.codec import DecodeError, decode
+    from comms.wire.codec import DecodeError, decode
 
     with pytest.raises(DecodeError) as raised:
         decode(data, b=9, **options)

@@ -215,9 +215,8 @@ def solo_declaration_times(params, seed, n_drones, target):
     times = []
     for i in range(n_drones):
         world = World(params, seed=seed, n_drones=n_drones, target=target)
-        # keep drone i alone: same sensor and policy streams, same start
+        # keep drone i alone: same sensor and policy streams (its index), same start
         world.mission.drones = world.drones = [world.drones[i]]
-        world.policies = [world.policies[i]]
         result = world.run()
         times.append(result.search_time if result.declared else np.inf)
     return times

@@ -1,4 +1,4 @@
-"""Engine-level admission (:mod:`comms.auth`) over real Zenoh sessions on loopback.
+"""Engine-level admission (:mod:`comms.net.auth`) over real Zenoh sessions on loopback.
 
 Every session has multicast scouting off and explicit ``tcp/127.0.0.1`` endpoints; every wait has a
 deadline. A refusal is shown by what does not happen in a quiet window, next to a control peer with the
@@ -19,10 +19,10 @@ from types import TracebackType
 import pytest
 import zenoh
 
-from comms.auth import CONFIG_KEY, DOMAIN, apply, credentials
-from comms.launch import free_ports
-from comms.protocol import ALIVE, KEYFRAME, alive_key, drone_key, parse_key
-from comms.zenoh_bus import make_config
+from comms.net.auth import CONFIG_KEY, DOMAIN, apply, credentials
+from comms.net.zenoh_bus import make_config
+from comms.processes.launch import free_ports
+from comms.wire.protocol import ALIVE, KEYFRAME, alive_key, drone_key, parse_key
 
 pytestmark = pytest.mark.zenoh
 """Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""

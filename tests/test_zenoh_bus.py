@@ -24,8 +24,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from comms.intake import Refused
-from comms.protocol import (
+from comms.cli.options import add_network_arguments, network_from_args
+from comms.net.zenoh_bus import ZenohBus, make_config
+from comms.wire.intake import Refused
+from comms.wire.protocol import (
     CHANNELS,
     CONTROLS,
     MAX_DRONE,
@@ -37,7 +39,6 @@ from comms.protocol import (
     parse_drone_id,
     parse_key,
 )
-from comms.zenoh_bus import ZenohBus, add_network_arguments, config_from_args, make_config
 
 pytestmark = pytest.mark.zenoh
 """Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""
@@ -252,7 +253,7 @@ def test_network_arguments_follow_zenoh_examples() -> None:
             "transport/unicast/max_links:3",
         ]
     )
-    conf = config_from_args(args)
+    conf = network_from_args(args).zenoh_config()
     assert json.loads(conf.get_json("mode")) == "peer"
     # --cfg is applied last and may override the dedicated flags; VALUE may itself contain ':'
     assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:1234"]
@@ -262,7 +263,7 @@ def test_network_arguments_follow_zenoh_examples() -> None:
 
     defaults = parser.parse_args([])
     assert (defaults.mode, defaults.connect, defaults.listen, defaults.config, defaults.cfg) == (None, [], [], None, [])
-    assert json.loads(config_from_args(defaults).get_json("scouting/multicast/enabled")) is None
+    assert json.loads(network_from_args(defaults).zenoh_config().get_json("scouting/multicast/enabled")) is None
     with pytest.raises(SystemExit):
         parser.parse_args(["-m", "bogus"])
 
@@ -604,7 +605,7 @@ def test_interpreter_exits_after_the_context(mission: int) -> None:
     script = textwrap.dedent(
         """
         import contextlib, socket, sys, time
-        from comms.zenoh_bus import ZenohBus, make_config
+        from comms.net.zenoh_bus import ZenohBus, make_config
 
         def config(*connect):
             with socket.socket() as probe:

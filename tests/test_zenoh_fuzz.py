@@ -2,11 +2,11 @@
 
 Two peer sessions on ``tcp/127.0.0.1`` with multicast scouting off (the mesh of
 ``tests/test_zenoh_bus.py``): drone 1 puts the valid tagged messages of a short mission
-(``test_codec.fuzz_messages``: PHASEs and LOGs of :class:`~comms.peer.DronePeer` drones, poses, intents)
+(``test_codec.fuzz_messages``: PHASEs and LOGs of :class:`~comms.wire.peer.DronePeer` drones, poses, intents)
 interleaved with more than 10^3 mutations of them (``test_codec.mutate``: bit flips, truncations,
 extensions, overwrites, swaps, splices, header and payload edits, copies under another key, untagged
-copies) on its evidence key; drone 0 drains them through a :class:`~comms.zenoh_bus.ZenohBus` into a
-keyed :class:`~comms.peer.DronePeer` (``hear``, then ``take_in``), as an agent does.
+copies) on its evidence key; drone 0 drains them through a :class:`~comms.net.zenoh_bus.ZenohBus` into a
+keyed :class:`~comms.wire.peer.DronePeer` (``hear``, then ``take_in``), as an agent does.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ import pytest
 from test_codec import FUZZ_PARAMS, MISSION, fuzz_messages, mutate
 from test_zenoh_bus import DEADLINE, Mesh, wait_until
 
-from comms.codec import REASONS, encode
-from comms.message import Kind
-from comms.peer import DronePeer
-from comms.protocol import MAX_MISSION
+from comms.wire.codec import REASONS, encode
+from comms.wire.message import Kind
+from comms.wire.peer import DronePeer
+from comms.wire.protocol import MAX_MISSION
 
 pytestmark = pytest.mark.zenoh
 """Every test here opens real Zenoh sessions (or starts processes that do) on 127.0.0.1."""

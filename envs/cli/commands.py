@@ -1,0 +1,322 @@
+"""The environment's commands of ``swarm-search``: ``swarm-mc`` and ``scaling`` (N drones through the
+PettingZoo environment, over the simulated links of :mod:`comms.wire.bus`), and ``study`` (a moving target and
+several targets, :mod:`envs.cli.study`).
+
+Contributed to the dispatcher (:mod:`swarm.cli.dispatch`) by the entry points
+``swarm-mc = "envs.cli.commands:SWARM_MC"``, ``scaling = "envs.cli.commands:SCALING"`` and
+``study = "envs.cli.commands:STUDY"``. Their options, checks and errors are the model commands' (see
+:mod:`swarm.cli.commands`), plus the mode and the links.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Final
+
+from comms.wire.bus import LINKS, CommModel, with_link
+from envs.cli.experiments import MODES, SwarmScenario, scaling
+from envs.cli.study import (
+    D_VALUES,
+    EXPERIMENTS,
+    FILTERS,
+    TARGET_COUNTS,
+    TEAM,
+    StudySettings,
+    moving_study,
+    targets_study,
+)
+from swarm.cli.commands import (
+    add_executor_options,
+    add_monte_carlo_options,
+    check_executor_options,
+    check_search,
+    checked_command,
+    open_executor,
+    report_monte_carlo,
+    target,
+    worker_processes,
+)
+from swarm.cli.options import (
+    COUNT,
+    SEED,
+    add_param_options,
+    add_policy_options,
+    integer,
+    params_from_args,
+    policy_arg,
+    policy_kwargs_from_args,
+    real,
+)
+from swarm.montecarlo import monte_carlo
+
+MAX_TEAM: Final = 2**16
+"""Most drones of a swarm through the environment: their ids are u16 on the wire."""
+ENVIRONMENT_MAPS: Final = 2.5
+"""b x b maps per drone of a swarm through the environment: its threat map, the policy's belief, the observations."""
+
+
+def _add_link_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    parser.add_argument(
+        "--link",
+        choices=list(LINKS),
+        default=None,
+        metavar="PRESET",
+        help=f"link preset ({', '.join(LINKS)}): its bit rate, frame size and overhead, duty cycle and "
+        "propagation replace those of the mode's links (radius and loss stay the mode's); "
+        "irrelevant in mode independent, which has no links (default: the mode's own links)",
+    )
+
+
+def _add_comm_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("links (override the mode's comm model)")
+    _add_link_option(group)
+    group.add_argument(
+        "--comm-radius", type=real(0, lo_open=True, inf=True), default=None, help="comm radius R_comm in a.u."
+    )
+    group.add_argument(
+        "--loss",
+        type=real(0, 1, hi_open=True),
+        default=None,
+        help="probability that one frame of a message copy is lost",
+    )
+    group.add_argument("--latency", type=real(0), default=None, help="delivery delay in simulated time")
+    group.add_argument("--relay", action="store_true", help="drones forward evidence (multi-hop)")
+    group.add_argument(
+        "--period", type=real(0, inf=True), default=None, help="simulated time between evidence messages"
+    )
+
+
+# --- swarm-mc ----------------------------------------------------------------------------------------
+
+
+def add_swarm_mc_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--drones", type=integer(1, MAX_TEAM), default=4, help="number of drones (default: 4)")
+    parser.add_argument(
+        "--mode", default="fusion", help="independent, fusion, fusion+intent or limited (default: fusion)"
+    )
+    _add_comm_options(parser)
+    add_policy_options(parser)
+    parser.add_argument("--target", type=target, default=None, help="target X,Y or 'random' (default: random)")
+    add_monte_carlo_options(parser, runs=300)
+    add_param_options(parser)
+
+
+def swarm_comm(args: argparse.Namespace) -> CommModel | None:
+    """The comm model ``swarm-mc``'s link options ask for (None: the mode's own); ValueError naming the option."""
+    if args.mode not in MODES:
+        raise ValueError(f"--mode {args.mode!r} is unknown: use one of {', '.join(MODES)}")
+    base, _ = MODES[args.mode]
+    if base is not None and args.link is not None:
+        base = with_link(base, args.link)  # then the explicit options below win
+    overrides = {
+        key: value
+        for key, value in (
+            ("radius", args.comm_radius),
+            ("loss", args.loss),
+            ("latency", args.latency),
+            ("period", args.period),
+        )
+        if value is not None
+    }
+    if args.relay:
+        overrides["relay"] = True
+    if not overrides:
+        return None
+    if base is None:
+        raise ValueError(f"--mode {args.mode} has no links: link options need another mode")
+    return CommModel(**{**base.__dict__, **overrides})
+
+
+def _check_team_search(args: argparse.Namespace, drones: int, rows: int) -> None:
+    """The checks every command that runs teams through the environment makes:
+    :func:`swarm.cli.commands.check_search` for ``drones`` drones with ``rows`` rows held, and the executor's
+    options."""
+    check_search(
+        args,
+        drones=drones,
+        maps=ENVIRONMENT_MAPS,
+        processes=worker_processes(args, args.runs),
+        runs=rows,
+        team=True,
+    )
+    check_executor_options(args)
+
+
+def check_swarm_mc(args: argparse.Namespace) -> None:
+    """``swarm-mc``'s checks before any work (the mode and the links first); ValueError naming the option."""
+    swarm_comm(args)
+    _check_team_search(args, args.drones, args.runs)
+
+
+def swarm_mc_command(args: argparse.Namespace) -> int:
+    comm = swarm_comm(args)
+    scenario = SwarmScenario(
+        params=params_from_args(args),
+        n_drones=args.drones,
+        mode=args.mode,
+        policy=args.policy,
+        policy_kwargs=policy_kwargs_from_args(args),
+        target=args.target,
+        comm=comm,
+        link=args.link,
+    )
+    label = False if args.no_progress else f"{args.mode} N={args.drones}"
+    with open_executor(args) as executor:
+        result = monte_carlo(
+            scenario, args.runs, base_seed=args.seed, workers=args.workers, progress=label, executor=executor
+        )
+    return report_monte_carlo(result, args)
+
+
+# --- scaling -----------------------------------------------------------------------------------------
+
+
+def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="scaling", help="output folder (default: scaling)")
+    parser.add_argument("--runs", type=COUNT, default=300, help="runs per point (default: 300)")
+    parser.add_argument(
+        "--drones", type=integer(1, MAX_TEAM), nargs="+", default=[1, 2, 4, 8], help="values of N (default: 1 2 4 8)"
+    )
+    parser.add_argument("--modes", nargs="+", default=None, help="modes (default: all four)")
+    _add_link_option(parser)
+    parser.add_argument("--target", type=target, default=None, help="target X,Y or 'random' (default: random)")
+    parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
+    add_executor_options(parser)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--policy-arg",
+        type=policy_arg,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a keyword argument of the team's paper strategy on top of the team's own, for every mode "
+        "(e.g. nearby_suspects=0.5; repeatable)",
+    )
+    add_param_options(parser)
+
+
+def _scaling_modes(args: argparse.Namespace) -> tuple[str, ...]:
+    modes = tuple(args.modes or MODES)
+    for mode in modes:
+        if mode not in MODES:
+            raise ValueError(f"--modes: {mode!r} is unknown: use {', '.join(MODES)}")
+    return modes
+
+
+def check_scaling(args: argparse.Namespace) -> None:
+    """``scaling``'s checks before any work (the modes first); ValueError naming the option."""
+    modes = _scaling_modes(args)
+    # every point's rows are held
+    _check_team_search(args, max(args.drones), args.runs * len(args.drones) * len(modes))
+
+
+def scaling_command(args: argparse.Namespace) -> int:
+    with open_executor(args) as executor:
+        scaling(
+            args.out,
+            runs=args.runs,
+            drones=tuple(args.drones),
+            modes=_scaling_modes(args),
+            params=params_from_args(args),
+            target=args.target,
+            base_seed=args.seed,
+            workers=args.workers,
+            progress=not args.no_progress,
+            link=args.link,
+            policy_kwargs=policy_kwargs_from_args(args),
+            executor=executor,
+        )
+    print((Path(args.out) / "scaling.md").read_text())
+    return 0
+
+
+# --- study -------------------------------------------------------------------------------------------
+
+
+def add_study_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--experiments", nargs="+", choices=EXPERIMENTS, default=list(EXPERIMENTS), help="(default: both)"
+    )
+    parser.add_argument("--out", default="study", help="output folder (default: study)")
+    parser.add_argument("--runs", type=COUNT, default=200, help="runs per point (default: 200)")
+    parser.add_argument(
+        "--D",
+        dest="d_values",
+        type=real(0.0),
+        nargs="+",
+        default=list(D_VALUES),
+        help=f"the target's D values of the moving study (default: {' '.join(f'{d:g}' for d in D_VALUES)})",
+    )
+    parser.add_argument(
+        "--filters", nargs="+", choices=tuple(FILTERS), default=list(FILTERS), help="the moving study's filters"
+    )
+    parser.add_argument(
+        "--counts",
+        type=integer(1),
+        nargs="+",
+        default=list(TARGET_COUNTS),
+        help=f"numbers of targets K (default: {' '.join(map(str, TARGET_COUNTS))})",
+    )
+    parser.add_argument(
+        "--team", type=integer(2, MAX_TEAM), default=TEAM, help=f"the fused team's drones (default: {TEAM})"
+    )
+    parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
+    add_executor_options(parser)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_param_options(parser)
+
+
+def check_study(args: argparse.Namespace) -> None:
+    """``study``'s checks before any work (``--D`` is checked by its converter): the numbers of targets, the
+    team's memory; ValueError naming the option."""
+    params = params_from_args(args)
+    for k in args.counts:
+        if k > params.C:
+            raise ValueError(f"--counts: {k} targets do not fit in {params.C} cells")
+    _check_team_search(args, args.team, args.runs)
+
+
+def study_command(args: argparse.Namespace) -> int:
+    settings = StudySettings(
+        runs=args.runs,
+        params=params_from_args(args),
+        base_seed=args.seed,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    out = Path(args.out)
+    with open_executor(args) as executor:
+        if "moving" in args.experiments:
+            moving_study(out, settings, tuple(args.d_values), tuple(args.filters), executor=executor)
+            print((out / "moving.md").read_text())
+        if "targets" in args.experiments:
+            targets_study(out, settings, tuple(args.counts), (1, args.team), executor=executor)
+            print((out / "targets.md").read_text())
+    return 0
+
+
+SWARM_MC: Final = checked_command(
+    "swarm-mc",
+    "Monte Carlo of N drones through the PettingZoo environment",
+    add_swarm_mc_arguments,
+    check_swarm_mc,
+    swarm_mc_command,
+    order=40,
+)
+SCALING: Final = checked_command(
+    "scaling",
+    "mean search time and success versus the number of drones, per mode",
+    add_scaling_arguments,
+    check_scaling,
+    scaling_command,
+    order=50,
+)
+STUDY: Final = checked_command(
+    "study",
+    "a moving target against the filter's motion model, and several targets for one drone and a team",
+    add_study_arguments,
+    check_study,
+    study_command,
+    order=55,
+)
