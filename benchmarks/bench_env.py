@@ -23,7 +23,10 @@ import math
 import statistics
 import time
 
-from comms.wire.bus import CommModel
+try:
+    from comms.wire.bus import CommModel
+except ImportError:  # a revision from before comms/wire/ (a22bd95 and earlier), run by bench_revisions.py
+    from comms.bus import CommModel
 from envs import ThreatSearchEnv, rollout
 from swarm import PAPER_TARGET, SearchParams, World
 from swarm.policies import team_policy_kwargs

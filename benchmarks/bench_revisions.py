@@ -25,7 +25,13 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-MC = "from swarm.cli.dispatch import main; main()"
+MC = """
+try:
+    from swarm.cli.dispatch import main
+except ImportError:  # a revision from before swarm/cli/ (a22bd95 and earlier)
+    from swarm.commands import main
+main()
+"""
 
 
 def _run(args: list[str], pythonpath: str | None, cwd: str) -> dict[str, object]:

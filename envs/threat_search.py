@@ -135,10 +135,10 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from comms.wire.bus import CommModel, InProcessBus
+from comms.wire.bus import CommModel
 from comms.wire.peer import DronePeer
 from envs.learning import ACTIONS, OBSERVATIONS, REWARDS, CandidateActions, DroneView, Egocentric, action_coding
-from envs.links import PeerLinks
+from envs.links import PeerLinks, mission_id
 from envs.rendering import Frame, render_ansi, render_rgb
 from swarm.actions import Action, Fly, Scan, SurfaceMove
 from swarm.arrays import IntArray
@@ -291,7 +291,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             # one drone's phase is one windowed update; a team's drones scan one scan per event
             batch_scans=self.n_drones == 1,
         )
-        self.mission_id = mission_seed & 0xFFFFFFFF
+        self.mission_id = mission_id(mission_seed)
         self.agents = self.possible_agents[:]
         self.num_cycles = 0
         self._entropy = [d.threat_map.entropy() for d in self.mission.drones]
@@ -308,23 +308,10 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         self.peers: list[DronePeer] = []
         """The drones' :class:`~comms.wire.peer.DronePeer` (with a comm model): maps, fusion, decoders, intents."""
         if self.comm is not None:
-            streams = np.random.SeedSequence(mission_seed).spawn(self.n_drones + 2)
-            self.bus = InProcessBus(self.comm, self.n_drones, np.random.default_rng(streams[-1]))
-            self.peers = [
-                DronePeer(
-                    self.params,
-                    i,
-                    mission=self.mission_id,
-                    key=self.key,
-                    threat_map=d.threat_map,
-                    keyframe_every=self.comm.keyframe_every,
-                    period=self.comm.period,
-                    relay=self.comm.relay,
-                )
-                for i, d in enumerate(self.mission.drones)
-            ]
-            self.links = PeerLinks(self.mission, self.peers, self.bus, self.intents)
-            self.mission.connect(self.links)
+            # the peers, the bus and its stream as envs.team builds them: the same messages
+            self.links = PeerLinks.build(self.mission, self.comm, intents=self.intents, key=self.key)
+            self.bus = self.links.bus
+            self.peers = self.links.peers
         self.last_frame = None
         ready = set(self.mission.ready())
         if self.render_mode == "human":
@@ -366,9 +353,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         if mission.declaration is not None and self.links is not None and not self._declared:
             # the declarer's last scans go out as a drone process's do; the clock has stopped, so the
             # copies are handed over at once (held by the receivers, as at the end of any mission)
-            now, i, _ = mission.declaration
             self._declared = True
-            self.links.hand_over(i, self.peers[i].declaring(now), now)
+            self.links.declared()
         self.num_cycles += 1
         declared = mission.declaration is not None
         # the mission's own verdicts (against a moving target's cell at the declaration's time); 1/K a target

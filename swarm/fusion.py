@@ -103,10 +103,9 @@ def centralised_logodds(prior: npt.ArrayLike, owns: list[FloatArray]) -> FloatAr
 
 @dataclass
 class _OriginState:
-    values: FloatArray
-    """The sum of the origin's batches held, ``(b, b)``."""
     batches: dict[int, ScanBatch] = field(default_factory=dict)
-    """The batches held, by seq."""
+    """The batches held, by seq, in the order applied. What a drone knows of another is its batches (a few
+    bytes a scan), never a map of its own: a drone's memory is its one map whatever the team's size."""
     newest: int = -1
     """The highest seq held (-1: none): read on every env step, where ``max(batches)`` grew with the mission."""
 
@@ -254,16 +253,14 @@ class Fusion:
             return False
         state = self._origins.get(origin)
         if state is None:
-            state = self._origins[origin] = _OriginState(np.zeros((self._b, self._b)))
+            state = self._origins[origin] = _OriginState()
         changed = False
         for batch in update.batches:
             if batch.seq in state.batches:
                 continue
             state.batches[batch.seq] = batch
             state.newest = max(state.newest, batch.seq)
-            evidence = self._evidence(batch)
-            _add(state.values, evidence)
-            self.threat_map.add_scans(evidence)
+            self.threat_map.add_scans(self._evidence(batch))
             changed = True
         if changed:
             self._applied += 1
@@ -334,21 +331,27 @@ class Fusion:
         return True
 
     def others(self) -> FloatArray:
-        """The summed evidence held of all other origins, ``b x b``."""
+        """The summed evidence held of all other origins, ``b x b`` (computed from their batches)."""
         total = np.zeros((self._b, self._b))
         for state in self._origins.values():
-            total += state.values
+            total += self._sum(state)
         return total
 
     def evidence_of(self, origin: int) -> FloatArray | None:
-        """The evidence held of ``origin`` (flat, read-only view), or None if none arrived yet."""
+        """The evidence held of ``origin``, flat and read-only (computed from its batches, added in the order
+        they were applied), or None if none arrived yet."""
         state = self._origins.get(origin)
         if state is None:
             return None
-        # annotated: numpy's stubs type view() with typing.Self, which mypy does not resolve for Python 3.10
-        view: FloatArray = state.values.reshape(-1).view()
-        view.setflags(write=False)
-        return view
+        values = self._sum(state).reshape(-1)
+        values.setflags(write=False)
+        return values
+
+    def _sum(self, state: _OriginState) -> FloatArray:
+        values = np.zeros((self._b, self._b))
+        for batch in state.batches.values():
+            _add(values, self._evidence(batch))
+        return values
 
     def holds(self, origin: int, seq: int) -> bool:
         """Whether this drone holds ``origin``'s batch ``seq`` (its own origin: whether it made it)."""

@@ -39,6 +39,70 @@ _P_CEILING = 1.0 - 2.0**-53
 _DENSE_PER_SUBSTEP = 60
 """A ``(b, b)`` matrix product along an axis costs about ``b / 60`` stencil sub-steps (5 passes over the
 grid each; measured at b = 40-200): beyond that many sub-steps the matrix is cheaper."""
+_TILE = 64
+"""The side of a tile of :class:`_TileMaxima`."""
+_TILED_FROM = 256
+"""Seas of this side and more keep their maxima by tiles (:class:`_TileMaxima`); below, one pass over the grid
+costs less than the bookkeeping."""
+
+
+class _TileMaxima:
+    """The maxima of a map's log-odds and of its probabilities (two ``(b, b)`` arrays), kept by tiles of
+    :data:`_TILE` cells a side: an update marks the tiles it touched, and a query recomputes those alone. The
+    maximum and the arg-max (first in row-major order on ties) are exactly those of one pass over the array,
+    at the cost of the few tiles a scan's window touches."""
+
+    def __init__(self, b: int) -> None:
+        tiles = -(-b // _TILE)
+        self.b = b
+        self.top = (np.full((tiles, tiles), -np.inf), np.full((tiles, tiles), -np.inf))
+        self.dirty = (np.ones((tiles, tiles), dtype=bool), np.ones((tiles, tiles), dtype=bool))
+
+    def mark(self, region: tuple[slice, slice]) -> None:
+        rows, columns = region
+        r0, c0 = (rows.start or 0) // _TILE, (columns.start or 0) // _TILE
+        r1 = (self.b if rows.stop is None else rows.stop) - 1
+        c1 = (self.b if columns.stop is None else columns.stop) - 1
+        for dirty in self.dirty:
+            dirty[r0 : r1 // _TILE + 1, c0 : c1 // _TILE + 1] = True
+
+    def mark_flat(self, flat_cells: IntArray) -> None:
+        rows, columns = np.divmod(flat_cells, self.b)
+        for dirty in self.dirty:
+            dirty[rows // _TILE, columns // _TILE] = True
+
+    def mark_all(self) -> None:
+        for dirty in self.dirty:
+            dirty[...] = True
+
+    def max(self, values: FloatArray, which: int) -> float:
+        """``values.max()``: ``values`` is the map's log-odds (``which = 0``) or its probabilities (1)."""
+        top, dirty = self.top[which], self.dirty[which]
+        if dirty.any():
+            for i, j in zip(*np.nonzero(dirty), strict=True):
+                top[i, j] = values[i * _TILE : (i + 1) * _TILE, j * _TILE : (j + 1) * _TILE].max()
+            dirty[...] = False
+        return float(top.max())
+
+    def argmax(self, values: FloatArray, which: int) -> Cell:
+        """``divmod(np.argmax(values), b)``: the first cell in row-major order holding the maximum."""
+        top = self.max(values, which)
+        first: Cell | None = None
+        for i, j in zip(*np.nonzero(self.top[which] == top), strict=True):
+            tile = values[i * _TILE : (i + 1) * _TILE, j * _TILE : (j + 1) * _TILE]
+            x, y = divmod(int(np.argmax(tile)), tile.shape[1])
+            cell = (int(i) * _TILE + x, int(j) * _TILE + y)
+            if first is None or cell < first:
+                first = cell
+        assert first is not None
+        return first
+
+
+@lru_cache(maxsize=4)
+def _work_arrays(b: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Scratch grids of a prediction (:meth:`ThreatMap.predict`), shared by every map of side ``b`` in the process:
+    a prediction uses them within one call and keeps nothing in them."""
+    return np.empty((b, b)), np.empty((b, b)), np.empty((b, b))
 
 
 def logit(p: float) -> float:
@@ -156,33 +220,63 @@ class BeliefMap(ProbabilityMap):
 
 
 class ThreatMap(ProbabilityMap):
-    """Per-cell probability of target presence of one drone, over a ``b x b`` grid."""
+    """Per-cell probability of target presence of one drone, over a ``b x b`` grid.
 
-    def __init__(self, params: SearchParams, prior: npt.ArrayLike | None = None) -> None:
+    Its memory is two ``b x b`` float64 grids (the log-odds and the probabilities), a third for :attr:`own`
+    (``keep_own=False`` keeps none: a drone that never reports its own scans' map, as the team simulations'),
+    and one for the cells' entropies once :meth:`entropy` is first asked for; a uniform prior (None) takes no
+    grid. Seas of :data:`_TILED_FROM` cells a side and more keep the maps' maxima by tiles, so that the
+    declaration check and the policy's suspect need no pass over the whole grid.
+    """
+
+    def __init__(self, params: SearchParams, prior: npt.ArrayLike | None = None, keep_own: bool = True) -> None:
         super().__init__(params)
         b = params.b
         if prior is None:
-            prior = np.zeros((b, b))
-        prior = np.asarray(prior, dtype=float)
-        if prior.shape != (b, b) or not np.all(np.isfinite(prior)):
-            raise ValueError(f"prior must be a finite ({b}, {b}) array of log-odds")
-        self.prior = prior.copy()
-        self.prior.setflags(write=False)
-        self.own = np.zeros((b, b))
-        """Sum of the log-likelihood ratios of this drone's own scans (what it can tell others). A
-        prediction (:meth:`predict`) moves :attr:`logodds` but not this record of evidence: with a moving
-        filter ``logodds = prior + own + others`` holds only until the first prediction."""
-        self.logodds = self.prior.copy()
+            self.prior: FloatArray = np.broadcast_to(np.zeros(()), (b, b))
+            self.logodds = np.zeros((b, b))
+        else:
+            given = np.asarray(prior, dtype=float)
+            if given.shape != (b, b) or not np.all(np.isfinite(given)):
+                raise ValueError(f"prior must be a finite ({b}, {b}) array of log-odds")
+            self.prior = given.copy()
+            self.prior.setflags(write=False)
+            self.logodds = self.prior.copy()
         """``prior + own + others``, the map the drone acts on (then predicted, with a moving filter)."""
+        self._own = np.zeros((b, b)) if keep_own else None
         self.time = 0.0
         """The time the map describes: that of its last prediction (:meth:`predict_to`)."""
-        self._work: tuple[FloatArray, FloatArray, FloatArray] | None = None
-        self._h = np.empty((b, b))
-        whole = (slice(0, b), slice(0, b))
+        self._h: FloatArray | None = None
         probability(self.logodds, out=self.p)
         # Cell entropies are only needed when someone asks for H: regions changed since then
         # are refreshed on demand.
-        self._stale: list[tuple[slice, slice]] = [whole]
+        self._stale: list[tuple[slice, slice]] = [(slice(0, b), slice(0, b))]
+        self._tiles = _TileMaxima(b) if b >= _TILED_FROM else None
+
+    @property
+    def own(self) -> FloatArray:
+        """Sum of the log-likelihood ratios of this drone's own scans (what it can tell others). A prediction
+        (:meth:`predict`) moves :attr:`logodds` but not this record of evidence: with a moving filter
+        ``logodds = prior + own + others`` holds only until the first prediction. ValueError for a map made
+        with ``keep_own=False``."""
+        if self._own is None:
+            raise ValueError("this map keeps no record of its own scans' evidence (it was made with keep_own=False)")
+        return self._own
+
+    def _changed(self, region: tuple[slice, slice]) -> None:
+        """``region``'s log-odds and probabilities changed: its entropies are stale, its tiles' maxima too."""
+        if self._h is not None:
+            if len(self._stale) < _MAX_STALE:
+                self._stale.append(region)
+            else:
+                self._stale = [(slice(None), slice(None))]
+        if self._tiles is not None:
+            self._tiles.mark(region)
+
+    def max_probability(self) -> float:
+        if self._tiles is None:
+            return float(self.p.max())
+        return self._tiles.max(self.p, 1)
 
     def predict_to(self, time: float) -> None:
         """Predict the map from :attr:`time` towards ``time`` (:meth:`predict`) in whole steps of the filter's
@@ -226,25 +320,27 @@ class ThreatMap(ProbabilityMap):
         if dt <= 0 or not p.filter_moves:
             return
         b = p.b
-        if self._work is None:
-            self._work = (np.empty((b, b)), np.empty((b, b)), np.empty((b, b)))
-        moved = self._work[0]
+        work = _work_arrays(b)
+        moved = work[0]
         np.copyto(moved, self.p)  # the stencils are faster on a contiguous grid (and need one along y)
         for axis, drift in enumerate((p.filter_drift_x, p.filter_drift_y)):
             if p.filter_D > 0 or drift != 0:
-                moved = self._move(axis_motion(b, p.filter_D, drift, dt), moved, axis)
+                moved = self._move(axis_motion(b, p.filter_D, drift, dt), moved, axis, work)
         # P stays in [min P, max P]: the clip only keeps logit finite where P rounded to 0 or 1
         np.clip(moved, _P_FLOOR, _P_CEILING, out=self.p)
-        odds = self._work[2]
+        odds = work[2]
         np.subtract(1.0, self.p, out=odds)
         np.divide(self.p, odds, out=odds)
         np.log(odds, out=self.logodds)
         self._stale = [(slice(None), slice(None))]
+        if self._tiles is not None:
+            self._tiles.mark_all()
 
-    def _move(self, motion: AxisMotion, source: FloatArray, axis: int) -> FloatArray:
-        """``motion`` applied along ``axis`` to ``source`` (a work array); returns the one holding the result."""
-        assert self._work is not None
-        first, second, spare = self._work
+    def _move(
+        self, motion: AxisMotion, source: FloatArray, axis: int, work: tuple[FloatArray, FloatArray, FloatArray]
+    ) -> FloatArray:
+        """``motion`` applied along ``axis`` to ``source`` (one of ``work``); returns the one holding the result."""
+        first, second, spare = work
         if motion.matrix is not None:
             out = second if source is first else first
             if axis == 0:
@@ -260,6 +356,10 @@ class ThreatMap(ProbabilityMap):
 
     def entropy(self) -> float:
         """Mean binary entropy of the map in bits, eq. (5); ``H_0 = 1``."""
+        if self._h is None:
+            b = self.params.b
+            self._h = np.empty((b, b))
+            self._stale = [(slice(0, b), slice(0, b))]
         for region in self._stale:
             # Bits per cell before summing: a fresh map then sums C exact ones, H_0 = 1 exactly.
             if compiled is not None:
@@ -272,7 +372,15 @@ class ThreatMap(ProbabilityMap):
     def argmax(self) -> Cell:
         """The cell of highest probability (first in row-major order on ties; read from the
         log-odds, which stay distinct where probabilities round to 1)."""
-        return divmod(int(np.argmax(self.logodds)), self.params.b)
+        if self._tiles is None:
+            return divmod(int(np.argmax(self.logodds)), self.params.b)
+        return self._tiles.argmax(self.logodds, 0)
+
+    def max_logodds(self) -> float:
+        """The largest log-odds of the map."""
+        if self._tiles is None:
+            return float(self.logodds.max())
+        return self._tiles.max(self.logodds, 0)
 
     def cell_to_declare(self, declared: Collection[Cell], stop_logodds: float) -> tuple[Cell | None, int]:
         """The cell a drone declares now: the most likely one once the map has reached ``stop_logodds``
@@ -283,7 +391,7 @@ class ThreatMap(ProbabilityMap):
         looked at anew. The simulator's :class:`~swarm.world.Mission` and a drone process apply this rule.
         """
         cleared = 0
-        while self.logodds.max() >= stop_logodds:
+        while self.max_logodds() >= stop_logodds:
             cell = self.argmax()
             if cell not in declared:
                 return cell, cleared
@@ -301,18 +409,16 @@ class ThreatMap(ProbabilityMap):
     def _add_window(self, region: tuple[slice, slice], delta: FloatArray, own: bool) -> float:
         """:meth:`add_evidence`; returns the region's largest log-odds after it."""
         logodds = self.logodds[region]
+        own_window = self._own[region] if own and self._own is not None else None
         if compiled is not None and _rows_of(delta, logodds.shape):
-            top = compiled.window_add(logodds, self.own[region] if own else None, delta, self.p[region])
+            top = compiled.window_add(logodds, own_window, delta, self.p[region])
         else:
-            if own:
-                self.own[region] += delta
+            if own_window is not None:
+                own_window += delta
             logodds += delta
             probability(logodds, out=self.p[region])
             top = float(logodds.max())
-        if len(self._stale) < _MAX_STALE:
-            self._stale.append(region)
-        else:
-            self._stale = [(slice(None), slice(None))]
+        self._changed(region)
         return top
 
     def clear(self, cell: Cell, logodds: float) -> None:
@@ -324,10 +430,7 @@ class ThreatMap(ProbabilityMap):
         region = (slice(cell[0], cell[0] + 1), slice(cell[1], cell[1] + 1))
         self.logodds[region] = logodds
         probability(self.logodds[region], out=self.p[region])
-        if len(self._stale) < _MAX_STALE:
-            self._stale.append(region)
-        else:
-            self._stale = [(slice(None), slice(None))]
+        self._changed(region)
 
     def add_scans(self, evidence: ScanEvidence, own: bool = False) -> None:
         """Add the evidence of scans made elsewhere (:func:`scan_evidence`), e.g. another drone's."""
@@ -441,8 +544,8 @@ class ThreatMap(ProbabilityMap):
         drones observed (``own=False``)."""
         if not flat_cells.size:
             return
-        if own:
-            self.own.reshape(-1)[flat_cells] += delta
+        if own and self._own is not None:
+            self._own.reshape(-1)[flat_cells] += delta
         logodds = self.logodds.reshape(-1)
         logodds[flat_cells] += delta
         values = logodds[flat_cells]
@@ -450,7 +553,10 @@ class ThreatMap(ProbabilityMap):
         rows, columns = np.divmod(flat_cells, self.params.b)
         stride = self._p_padded.shape[1]
         self._p_padded.reshape(-1)[(rows + self.pad) * stride + (columns + self.pad)] = p
-        self._h.reshape(-1)[flat_cells] = entropy_from(values, p) / _LN2
+        if self._h is not None:
+            self._h.reshape(-1)[flat_cells] = entropy_from(values, p) / _LN2
+        if self._tiles is not None:
+            self._tiles.mark_flat(flat_cells)
 
 
 @dataclass(frozen=True, eq=False)

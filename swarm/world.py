@@ -177,7 +177,9 @@ class Mission:
     step (a single drone: scans of a phase then integrate in one window update); otherwise each scan is a step
     of its own, so that drones interleave exactly and no drone's work runs past the declaration. Both draw the
     same random numbers. A moving filter integrates the scans of a batch one at a time, each after the
-    prediction of its map to that scan's time.
+    prediction of its map to that scan's time. ``keep_own=False``: the drones' maps keep no record of their own
+    scans' evidence (:attr:`ThreatMap.own <swarm.threatmap.ThreatMap.own>`), a third less memory, for drivers
+    that never read it.
 
     The mission is each drone's :class:`~swarm.drone.MissionPort`: a declaration is judged by the sea at once,
     every drone knows of it at once, and the mission's horizon is the final declaration's time.
@@ -193,6 +195,7 @@ class Mission:
         starts: list[Cell] | None = None,
         record: bool = True,
         batch_scans: bool | None = None,
+        keep_own: bool = True,
     ) -> None:
         if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
             raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be an integer >= 1")
@@ -218,6 +221,7 @@ class Mission:
                 start,
                 sensor=self.sea,
                 mission=self,
+                threat_map=ThreatMap(params, keep_own=keep_own),
                 record=record,
                 batch_scans=n_drones == 1 if batch_scans is None else batch_scans,
             )
@@ -335,12 +339,16 @@ class Mission:
         # Events due at the current time (e.g. deliveries of what a scan just sent) go before
         # the ready drones act, so that they act on everything that has happened.
         events = self._events
-        while events and (not self.ready() or events[0][0] <= self.time):
+        # a drone turns ready only as one of its steps ends: one look at the team, then one per step
+        anyone_ready = any(drone.ready for drone in self.drones)
+        while events and (self.declaration is not None or not anyone_ready or events[0][0] <= self.time):
             end, _, i, _, payload = heapq.heappop(events)
             if isinstance(payload, Step):
-                step = self.drones[i].complete(payload)
+                drone = self.drones[i]
+                step = drone.complete(payload)
                 if step is not None:
                     heapq.heappush(events, (step.end, step.start, i, next(self._order), step))
+                anyone_ready = anyone_ready or drone.ready
             elif end <= self.horizon():  # a call_at callback (drone -1)
                 self.time = end
                 payload(end)

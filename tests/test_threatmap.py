@@ -423,3 +423,46 @@ def test_the_cell_to_declare_skips_and_clears_the_cells_declared_before() -> Non
     assert tm.cell_to_declare({(2, 3), (7, 1)}, stop) == (None, 1)
     assert tm.logodds[7, 1] == -stop and tm.logodds[5, 5] == stop - 0.5  # below 1 - ε: left as it was
     assert tm.cell_to_declare(set(), stop) == (None, 0)
+
+
+def test_tile_maxima_are_one_passs_maximum_and_first_arg_max():
+    """The tiles' maximum and arg-max (first in row-major order on ties) equal numpy's over the whole grid,
+    through window updates, single cells, ties across tiles and a side that is no multiple of a tile."""
+    from swarm.threatmap import _TileMaxima
+
+    rng = np.random.default_rng(4)
+    b = 203
+    values = rng.normal(size=(b, b))
+    tiles = _TileMaxima(b)
+    for step in range(200):
+        x, y = rng.integers(0, b, size=2)
+        region = (slice(x, min(x + 21, b)), slice(y, min(y + 21, b)))
+        values[region] += rng.normal(size=values[region].shape)
+        tiles.mark(region)
+        if step % 7 == 0:  # a tie of the maximum in two tiles, the later one first in row-major order
+            top = values.max() + 1.0
+            values[150, 10] = values[20, 190] = top
+            tiles.mark_flat(np.array([150 * b + 10, 20 * b + 190]))
+        for which in (0, 1):  # each of the two arrays a map keeps the maxima of, on its own marks
+            assert tiles.max(values, which) == values.max()
+            assert tiles.argmax(values, which) == divmod(int(np.argmax(values)), b)
+    values[...] = 0.0
+    tiles.mark_all()
+    assert tiles.max(values, 0) == 0.0 and tiles.argmax(values, 1) == (0, 0)
+
+
+@pytest.mark.parametrize("b", [256, 300])
+def test_a_tiled_map_gives_the_missions_of_whole_grid_passes(b, monkeypatch):
+    """Seas from 256 cells a side keep the maxima by tiles: the same missions, draw for draw, as one pass over
+    the grid; and a map without its own record (keep_own=False) decides the same."""
+    import swarm.threatmap as threatmap
+    from swarm.world import World
+
+    params = SearchParams(b=b, t_max=400.0)
+    tiled = [World(params, seed=seed, n_drones=2, record=False).run().row() for seed in range(3)]
+    monkeypatch.setattr(threatmap, "_TILED_FROM", 10**9)
+    whole = [World(params, seed=seed, n_drones=2, record=False).run().row() for seed in range(3)]
+    assert tiled == whole
+    map_without = ThreatMap(params, keep_own=False)
+    with pytest.raises(ValueError, match="keep_own"):
+        _ = map_without.own

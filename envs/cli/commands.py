@@ -1,6 +1,6 @@
-"""The environment's commands of ``swarm-search``: ``swarm-mc`` and ``scaling`` (N drones through the
-PettingZoo environment, over the simulated links of :mod:`comms.wire.bus`), and ``study`` (a moving target and
-several targets, :mod:`envs.cli.study`).
+"""The environment's commands of ``swarm-search``: ``swarm-mc`` and ``scaling`` (N drones on the environment's
+missions, flown by :class:`envs.team.Team` over the simulated links of :mod:`comms.wire.bus`; ``scaling --weak``,
+a sea that grows with the team), and ``study`` (a moving target and several targets, :mod:`envs.cli.study`).
 
 Contributed to the dispatcher (:mod:`swarm.cli.dispatch`) by the entry points
 ``swarm-mc = "envs.cli.commands:SWARM_MC"``, ``scaling = "envs.cli.commands:SCALING"`` and
@@ -15,7 +15,17 @@ from pathlib import Path
 from typing import Final
 
 from comms.wire.bus import LINKS, CommModel, with_link
-from envs.cli.experiments import MODES, SwarmScenario, scaling
+from envs.cli.experiments import (
+    CELLS_PER_DRONE,
+    MODES,
+    WEAK_DRONES,
+    WEAK_RUNS,
+    SwarmScenario,
+    scaling,
+    weak_b,
+    weak_runs,
+    weak_scaling,
+)
 from envs.cli.study import (
     D_VALUES,
     EXPERIMENTS,
@@ -52,8 +62,14 @@ from swarm.montecarlo import monte_carlo
 
 MAX_TEAM: Final = 2**16
 """Most drones of a swarm through the environment: their ids are u16 on the wire."""
-ENVIRONMENT_MAPS: Final = 2.5
-"""b x b maps per drone of a swarm through the environment: its threat map, the policy's belief, the observations."""
+TEAM_MAPS: Final = 0.55
+"""b x b maps per drone of a swarm flown by :class:`envs.team.Team` (in :func:`swarm.cli.options.estimate_memory`'s
+unit, a map with every grid it may hold): its log-odds and padded probabilities alone (no record of its own
+evidence, no entropies, no observation); what its peer holds of the others is their batches."""
+STRONG_RUNS: Final = 300
+"""``scaling``'s runs per point by default (strong scaling)."""
+STRONG_DRONES: Final = (1, 2, 4, 8)
+"""``scaling``'s teams by default (strong scaling: the paper's sea for every team)."""
 
 
 def _add_link_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
@@ -128,15 +144,15 @@ def swarm_comm(args: argparse.Namespace) -> CommModel | None:
     return CommModel(**{**base.__dict__, **overrides})
 
 
-def _check_team_search(args: argparse.Namespace, drones: int, rows: int) -> None:
-    """The checks every command that runs teams through the environment makes:
-    :func:`swarm.cli.commands.check_search` for ``drones`` drones with ``rows`` rows held, and the executor's
-    options."""
+def _check_team_search(args: argparse.Namespace, drones: int, rows: int, runs: int | None = None) -> None:
+    """The checks every command that runs teams makes: :func:`swarm.cli.commands.check_search` for ``drones``
+    drones with ``rows`` rows held, in as many processes as ``runs`` runs (default: ``--runs``) use, and the
+    executor's options."""
     check_search(
         args,
         drones=drones,
-        maps=ENVIRONMENT_MAPS,
-        processes=worker_processes(args, args.runs),
+        maps=TEAM_MAPS,
+        processes=worker_processes(args, args.runs if runs is None else runs),
         runs=rows,
         team=True,
     )
@@ -174,11 +190,38 @@ def swarm_mc_command(args: argparse.Namespace) -> int:
 
 def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="scaling", help="output folder (default: scaling)")
-    parser.add_argument("--runs", type=COUNT, default=300, help="runs per point (default: 300)")
     parser.add_argument(
-        "--drones", type=integer(1, MAX_TEAM), nargs="+", default=[1, 2, 4, 8], help="values of N (default: 1 2 4 8)"
+        "--weak",
+        action="store_true",
+        help="weak scaling: the sea grows with the team, --cells-per-drone cells a drone (b = 100·√N by default), "
+        "mode fusion by default; writes weak_scaling.md/.json/.png with the core-seconds and the peak memory of "
+        "each mission",
     )
-    parser.add_argument("--modes", nargs="+", default=None, help="modes (default: all four)")
+    parser.add_argument(
+        "--runs",
+        type=COUNT,
+        nargs="+",
+        default=None,
+        help=f"runs per point (default: {STRONG_RUNS}); with --weak one count for every N or one per N "
+        f"(default: {', '.join(f'{r} at N = {n}' for n, r in zip(WEAK_DRONES, WEAK_RUNS))}, and for another N "
+        "the count of the largest of these below it)",
+    )
+    parser.add_argument(
+        "--drones",
+        type=integer(1, MAX_TEAM),
+        nargs="+",
+        default=None,
+        help=f"values of N (default: {' '.join(map(str, STRONG_DRONES))}; with --weak "
+        f"{' '.join(map(str, WEAK_DRONES))})",
+    )
+    parser.add_argument("--modes", nargs="+", default=None, help="modes (default: all four; with --weak fusion)")
+    parser.add_argument(
+        "--cells-per-drone",
+        type=integer(1),
+        default=None,
+        help=f"with --weak: cells of the sea per drone, b = round(√(cells·N)) (default: {CELLS_PER_DRONE}, the "
+        "paper's 100 x 100)",
+    )
     _add_link_option(parser)
     parser.add_argument("--target", type=target, default=None, help="target X,Y or 'random' (default: random)")
     parser.add_argument("--seed", type=SEED, default=0, help="base seed (default: 0)")
@@ -197,37 +240,70 @@ def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _scaling_modes(args: argparse.Namespace) -> tuple[str, ...]:
-    modes = tuple(args.modes or MODES)
+    modes = tuple(args.modes or (("fusion",) if args.weak else MODES))
     for mode in modes:
         if mode not in MODES:
             raise ValueError(f"--modes: {mode!r} is unknown: use {', '.join(MODES)}")
     return modes
 
 
+def _scaling_points(args: argparse.Namespace) -> list[tuple[int, int]]:
+    """``(N, runs)`` of every team of the study; ValueError naming the option."""
+    drones = args.drones or (WEAK_DRONES if args.weak else STRONG_DRONES)
+    runs = args.runs or ([weak_runs(n) for n in drones] if args.weak else [STRONG_RUNS])
+    if not args.weak and len(runs) > 1:
+        raise ValueError("--runs: give one count (one per N is --weak's)")
+    if len(runs) not in (1, len(drones)):
+        raise ValueError(f"--runs: give one count, or one per N ({len(drones)} with --drones)")
+    return list(zip(drones, runs * len(drones) if len(runs) == 1 else runs, strict=True))
+
+
+def _check_weak(args: argparse.Namespace, modes: tuple[str, ...], points: list[tuple[int, int]]) -> None:
+    """``scaling --weak``'s checks: ``--b`` is the study's, and each team's memory on its own sea (one team at a
+    time, every row held)."""
+    if args.param_b is not None:
+        raise ValueError("--b: --weak sets the sea's size from --cells-per-drone")
+    cells = CELLS_PER_DRONE if args.cells_per_drone is None else args.cells_per_drone
+    rows = len(modes) * sum(runs for _, runs in points)
+    for n, runs in points:
+        _check_team_search(argparse.Namespace(**{**vars(args), "param_b": weak_b(n, cells)}), n, rows, runs)
+
+
 def check_scaling(args: argparse.Namespace) -> None:
     """``scaling``'s checks before any work (the modes first); ValueError naming the option."""
     modes = _scaling_modes(args)
+    points = _scaling_points(args)
+    if args.weak:
+        _check_weak(args, modes, points)
+        return
+    if args.cells_per_drone is not None:
+        raise ValueError("--cells-per-drone: an option of --weak")
+    runs = points[0][1]
     # every point's rows are held
-    _check_team_search(args, max(args.drones), args.runs * len(args.drones) * len(modes))
+    _check_team_search(args, max(n for n, _ in points), runs * len(points) * len(modes), runs)
 
 
 def scaling_command(args: argparse.Namespace) -> int:
+    points = _scaling_points(args)
+    common = {
+        "drones": tuple(n for n, _ in points),
+        "modes": _scaling_modes(args),
+        "params": params_from_args(args),
+        "target": args.target,
+        "base_seed": args.seed,
+        "workers": args.workers,
+        "progress": not args.no_progress,
+        "link": args.link,
+        "policy_kwargs": policy_kwargs_from_args(args),
+    }
     with open_executor(args) as executor:
-        scaling(
-            args.out,
-            runs=args.runs,
-            drones=tuple(args.drones),
-            modes=_scaling_modes(args),
-            params=params_from_args(args),
-            target=args.target,
-            base_seed=args.seed,
-            workers=args.workers,
-            progress=not args.no_progress,
-            link=args.link,
-            policy_kwargs=policy_kwargs_from_args(args),
-            executor=executor,
-        )
-    print((Path(args.out) / "scaling.md").read_text())
+        if args.weak:
+            cells = CELLS_PER_DRONE if args.cells_per_drone is None else args.cells_per_drone
+            runs = [runs for _, runs in points]
+            weak_scaling(args.out, runs=runs, cells_per_drone=cells, executor=executor, **common)
+        else:
+            scaling(args.out, runs=points[0][1], executor=executor, **common)
+    print((Path(args.out) / ("weak_scaling.md" if args.weak else "scaling.md")).read_text())
     return 0
 
 
@@ -306,7 +382,7 @@ SWARM_MC: Final = checked_command(
 )
 SCALING: Final = checked_command(
     "scaling",
-    "mean search time and success versus the number of drones, per mode",
+    "mean search time and success versus the number of drones, per mode; --weak: the sea grows with the team",
     add_scaling_arguments,
     check_scaling,
     scaling_command,

@@ -1,4 +1,5 @@
-"""Swarm experiments over the environment: Monte Carlo of N drones and the scaling study.
+"""Swarm experiments on the environment's missions: Monte Carlo of N drones, the scaling study, and the weak-scaling
+study (a sea of ``cells_per_drone`` cells a drone, with the core-seconds and the peak memory of each mission).
 
 Four ways of flying N drones with the paper's strategy:
 
@@ -21,22 +22,27 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypedDict
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
 from comms.wire.bus import LINKS, CommModel, with_link
-from envs.policies import rollout
-from envs.threat_search import ThreatSearchEnv
+from envs.team import Team
 from swarm.arrays import FloatArray
 from swarm.cli.options import param_flags
 from swarm.montecarlo import Executor, JSONObject, MonteCarloResult, Row, executor_session, monte_carlo
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs, team_policy_kwargs
 from swarm.sensor import Cell
-from swarm.stats import paired_ratio_ci
+from swarm.stats import mean_ci, paired_ratio_ci
+
+if TYPE_CHECKING:
+    from multiprocessing.connection import Connection
 
 MODES: dict[str, tuple[CommModel | None, bool]] = {
     "independent": (None, False),
@@ -54,7 +60,8 @@ that links with a rate carry their real size (the tag changes nothing else)."""
 
 @dataclass(frozen=True)
 class SwarmScenario:
-    """``n_drones`` drones under ``mode`` running ``policy`` through :class:`ThreatSearchEnv`."""
+    """``n_drones`` drones under ``mode`` running ``policy``: the missions of
+    :class:`~envs.threat_search.ThreatSearchEnv`, flown by :class:`envs.team.Team`."""
 
     params: SearchParams = field(default_factory=SearchParams)
     n_drones: int = 1
@@ -87,27 +94,21 @@ class SwarmScenario:
         return comm, intents
 
     def run(self, seed: int) -> Row:
+        """Mission ``seed`` by :class:`envs.team.Team` (the environment's missions, without its observations):
+        its row, with the team's message counters when it has links."""
         comm, intents = self.links()
-        env = ThreatSearchEnv(
+        team = Team(
+            self.params,
+            seed,
             n_drones=self.n_drones,
-            params=self.params,
             comm=comm,
-            key=SIMULATION_KEY,
             intents=intents and self.n_drones > 1,
             target=self.target,
+            policy=self.policy,
+            policy_kwargs=self.kwargs(),
+            key=SIMULATION_KEY,
         )
-        row = rollout(env, seed=seed, policy=self.policy, **self.kwargs()).row()
-        if comm is not None:
-            row["messages_sent"] = sum(c.messages_sent for c in env.bus.counters)
-            row["messages_received"] = sum(c.messages_received for c in env.bus.counters)
-            row["messages_lost"] = sum(c.messages_lost for c in env.bus.counters)
-            row["bytes_sent"] = sum(c.bytes_sent for c in env.bus.counters)
-            row["frames_sent"] = sum(c.frames_sent for c in env.bus.counters)
-            row["messages_refused"] = sum(c.messages_refused for c in env.bus.counters)
-            row["queue_delay"] = sum(c.queue_delay for c in env.bus.counters)
-            row["max_queue_delay"] = max(c.max_queue_delay for c in env.bus.counters)
-            row["messages_rejected"] = sum(p.decoder.total_rejected for p in env.peers)
-        return row
+        return {**team.run().row(), **team.counters()}
 
     def describe(self) -> JSONObject:
         comm, intents = self.links()
@@ -312,4 +313,304 @@ def _plot(rows: list[ScalingRow], path: Path) -> None:
         ax.legend(fontsize=8)
     ax_t.set_ylabel("mean search time (a.u., 95% CI)")
     ax_s.set_ylabel("T(1) / T(N)")
+    fig.savefig(path, dpi=110)
+
+
+# --- weak scaling --------------------------------------------------------------------------------------
+
+WEAK_DRONES: tuple[int, ...] = (1, 4, 16, 64, 256)
+"""The teams of the weak-scaling study."""
+WEAK_RUNS: tuple[int, ...] = (200, 100, 20, 4, 2)
+"""Runs per team of the weak-scaling study by default (one per :data:`WEAK_DRONES`): fewer for the large teams,
+whose missions take longest (see the README for their times)."""
+CELLS_PER_DRONE = 10_000
+"""Cells of the sea per drone in the weak-scaling study: the paper's 100 x 100 for each."""
+MEASURES: JSONObject = {
+    "core_seconds": "CPU time (user + system) of the process that flew the mission, time.process_time()",
+    "peak_rss": "peak resident set of the process that flew the mission, resource.getrusage(RUSAGE_SELF)"
+    ".ru_maxrss: each mission in a process of its own, forked from the Monte Carlo's worker, so that its peak is "
+    "its own; the interpreter and the modules at the fork (start_rss) included, as /usr/bin/time -v counts them",
+    "bytes_per_cell_per_drone": "(peak_rss - start_rss) / (N b^2), the largest over the runs",
+}
+"""How the weak-scaling study measures a mission's cost (recorded in ``weak_scaling.json``)."""
+
+
+def weak_runs(n_drones: int) -> int:
+    """The weak-scaling study's runs for a team of ``n_drones`` by default: :data:`WEAK_RUNS`' count for the
+    largest team of :data:`WEAK_DRONES` not above it."""
+    return next(runs for n, runs in zip(WEAK_DRONES[::-1], WEAK_RUNS[::-1], strict=True) if n <= n_drones)
+
+
+def weak_b(n_drones: int, cells_per_drone: int = CELLS_PER_DRONE) -> int:
+    """The side of a sea of ``cells_per_drone`` cells a drone for ``n_drones`` drones: ``round(√(N·cells))``
+    (``100·√N`` at the paper's 10 000)."""
+    return max(1, round(math.sqrt(n_drones * cells_per_drone)))
+
+
+@dataclass(frozen=True)
+class Measured:
+    """The missions of ``scenario``, each flown in a process of its own (forked), its row with what it cost:
+    ``core_seconds``, ``wall_seconds``, ``peak_rss`` and ``start_rss`` (bytes; see :data:`MEASURES`)."""
+
+    scenario: SwarmScenario
+
+    @property
+    def params(self) -> SearchParams:
+        return self.scenario.params
+
+    def describe(self) -> JSONObject:
+        return self.scenario.describe()
+
+    def run(self, seed: int) -> Row:
+        import multiprocessing
+
+        # a fork of a process running Ray's threads crashes (as swarm.montecarlo's pool knows): spawn there
+        forks = "fork" in multiprocessing.get_all_start_methods() and "ray" not in sys.modules
+        context = multiprocessing.get_context("fork") if forks else multiprocessing.get_context("spawn")
+        receiver, sender = context.Pipe(duplex=False)
+        process = context.Process(target=_measured_mission, args=(self.scenario, seed, sender), daemon=True)
+        process.start()
+        sender.close()
+        try:
+            outcome: Row | BaseException = receiver.recv()
+        except EOFError:
+            process.join()
+            outcome = RuntimeError(f"the process of mission {seed} died (exit code {process.exitcode})")
+        finally:
+            receiver.close()
+            process.join()
+        if isinstance(outcome, BaseException):
+            raise outcome
+        return outcome
+
+
+def _measured_mission(scenario: SwarmScenario, seed: int, sender: Connection) -> None:
+    """Fly mission ``seed`` of ``scenario`` in this (new) process and send its row, or its error, by ``sender``."""
+    import resource  # POSIX only: here, not at the module's import
+
+    unit = 1 if sys.platform == "darwin" else 1024  # ru_maxrss is in bytes on macOS, KiB on Linux
+    start_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * unit
+    cpu, wall = time.process_time(), time.perf_counter()
+    try:
+        row = scenario.run(seed)
+        row["core_seconds"] = time.process_time() - cpu
+        row["wall_seconds"] = time.perf_counter() - wall
+        row["peak_rss"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * unit
+        row["start_rss"] = start_rss
+        sender.send(row)
+    except BaseException as error:  # the parent raises it
+        sender.send(error)
+
+
+def weak_scaling(
+    out: str | Path,
+    runs: int | Sequence[int] = WEAK_RUNS,
+    drones: Sequence[int] = WEAK_DRONES,
+    modes: Sequence[str] = ("fusion",),
+    cells_per_drone: int = CELLS_PER_DRONE,
+    params: SearchParams | None = None,
+    target: Cell | None = None,
+    base_seed: int = 0,
+    workers: int | None = None,
+    progress: bool = True,
+    link: str | None = None,
+    *,
+    policy_kwargs: PolicyKwargs | None = None,
+    executor: str | Executor = "pool",
+    address: str | None = None,
+) -> list[JSONObject]:
+    """Weak scaling: ``N`` drones on a sea of ``cells_per_drone`` cells a drone (``b = round(√(N·cells))``, the
+    other parameters ``params``'), for each mode; writes weak_scaling.json/.md/.png in ``out``.
+
+    ``runs``: one count for every ``N``, or one per ``N``. Each row has the mean search time (declared runs)
+    with its 95 % interval and ``T(N)/T(1)`` within the mode (1 under ideal coordination: each drone's share of
+    the sea is the same) with its bootstrap interval, success and correct rates with Wilson intervals, and per
+    mission the core-seconds and the peak resident memory of the process that flew it (:class:`Measured`,
+    :data:`MEASURES`). ``executor`` and ``address``: see :func:`swarm.montecarlo.monte_carlo`.
+    """
+    counts = [runs] * len(drones) if isinstance(runs, int) else list(runs)
+    if len(counts) != len(drones):
+        raise ValueError(f"runs={runs!r}: give one count, or one per team ({len(drones)})")
+    if link is not None and link not in LINKS:
+        raise ValueError(f"link={link!r} is unknown: link must be one of {', '.join(LINKS)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = params or SearchParams()
+    rows: list[JSONObject] = []
+    times: dict[tuple[str, int], FloatArray] = {}
+    with executor_session(executor, address) as session:
+        for mode in modes:
+            for n, count in zip(drones, counts, strict=True):
+                b = weak_b(n, cells_per_drone)
+                scenario = SwarmScenario(
+                    params=params.with_(b=b),
+                    n_drones=n,
+                    mode=mode,
+                    target=target,
+                    link=link,
+                    policy_kwargs=policy_kwargs or {},
+                )
+                label = f"{mode} N={n} b={b}" if progress else False
+                result = monte_carlo(Measured(scenario), count, base_seed, workers, label, executor=session)
+                rows.append(_weak_row(mode, link, n, b, result))
+                times[mode, n] = result.times()
+    _relative_times(rows, times)
+    summary = {
+        "rows": rows,
+        "cells_per_drone": cells_per_drone,
+        "base_seed": base_seed,
+        "target": list(target) if target else "random",
+        "link": link,
+        "policy_kwargs": policy_kwargs or {},
+        "measures": MEASURES,
+        "params": params.to_dict(),
+    }
+    (out / "weak_scaling.json").write_text(json.dumps(summary, indent=2) + "\n")
+    table = _weak_table(rows, params, cells_per_drone, target, base_seed, link, policy_kwargs)
+    (out / "weak_scaling.md").write_text(table)
+    _plot_weak(rows, out / "weak_scaling.png", cells_per_drone)
+    return rows
+
+
+def _weak_row(mode: str, link: str | None, n: int, b: int, result: MonteCarloResult) -> JSONObject:
+    """One point of the weak-scaling study: the Monte Carlo's outcome and what its missions cost."""
+    s = result.summary()
+    cpu = mean_ci([r["core_seconds"] for r in result.rows])
+    wall = mean_ci([r["wall_seconds"] for r in result.rows])
+    peak = max(result.rows, key=lambda r: r["peak_rss"])
+    return {
+        "mode": mode,
+        "link": link,
+        "n_drones": n,
+        "b": b,
+        "cells": b * b,
+        "cells_per_drone": b * b / n,
+        "runs": s["runs"],
+        "mean_search_time": s["mean_search_time"],
+        "mean_search_time_ci95": s["mean_search_time_ci95"],
+        "median_search_time": s["median_search_time"],
+        "success_rate": s["success_rate"],
+        "success_ci95": s["success_ci95"],
+        "correct_rate": s["correct_rate"],
+        "correct_ci95": s["correct_ci95"],
+        "core_seconds": cpu.mean,
+        "core_seconds_ci95": [cpu.low, cpu.high],
+        "wall_seconds_per_mission": wall.mean,
+        "peak_rss": peak["peak_rss"],
+        "mean_peak_rss": float(np.mean([r["peak_rss"] for r in result.rows])),
+        "start_rss": peak["start_rss"],
+        "bytes_per_cell_per_drone": max((r["peak_rss"] - r["start_rss"]) / (n * b * b) for r in result.rows),
+        "wall_seconds": result.wall_seconds,
+        "workers": result.workers,
+    }
+
+
+def _relative_times(rows: list[JSONObject], times: dict[tuple[str, int], FloatArray]) -> None:
+    """``over_one``: ``T(N)/T(1)`` within each mode (declared runs), with its 95 % bootstrap interval
+    (``times``: the declared runs' times by mode and N; the teams' runs are not paired, their seas differ);
+    None without a one-drone point or without declared runs."""
+    for row in rows:
+        mine, one = times[row["mode"], row["n_drones"]], times.get((row["mode"], 1))
+        row["over_one"], row["over_one_ci95"] = None, None
+        if one is not None and mine.size and one.size:
+            ratio, low, high = _ratio_ci(mine, one)
+            row["over_one"], row["over_one_ci95"] = ratio, [low, high]
+
+
+def _ratio_ci(
+    numerator: FloatArray, denominator: FloatArray, resamples: int = 10_000, seed: int = 0
+) -> tuple[float, float, float]:
+    """``mean(numerator) / mean(denominator)`` with its 95 % percentile-bootstrap interval, the two samples
+    resampled independently (seeded: the same inputs give the same interval; NaN bounds under two runs each)."""
+    ratio = float(numerator.mean() / denominator.mean())
+    if numerator.size < 2 or denominator.size < 2:
+        return ratio, math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    top = numerator[rng.integers(numerator.size, size=(resamples, numerator.size))].mean(axis=1)
+    bottom = denominator[rng.integers(denominator.size, size=(resamples, denominator.size))].mean(axis=1)
+    low, high = np.quantile(top / bottom, [0.025, 0.975])
+    return ratio, float(low), float(high)
+
+
+def _weak_table(
+    rows: list[JSONObject],
+    params: SearchParams,
+    cells_per_drone: int,
+    target: Cell | None,
+    base_seed: int,
+    link: str | None = None,
+    policy_kwargs: PolicyKwargs | None = None,
+) -> str:
+    links = "the modes' own links" if link is None else f"link preset {link}"
+    flags = " ".join(param_flags(params.with_(b=SearchParams().b)))
+    arguments = " ".join(f"--policy-arg {key}={value}" for key, value in (policy_kwargs or {}).items())
+    changed = " ".join(part for part in (flags, arguments) if part)
+    lines = [
+        f"Weak scaling: N drones on a sea of b = round(√({cells_per_drone}·N)) cells a side ({cells_per_drone} cells "
+        f"a drone), a = {params.a:g}, t_max = {params.t_max:g}, target {target or 'random'}, base seed {base_seed}, "
+        f"{links}{f', with `{changed}`' if changed else ''}. "
+        "T(N)/T(1): 1 under ideal coordination (each drone's share of the sea is the same), with its bootstrap 95% "
+        "interval; mean search time over the runs that declared. Per mission, each in a process of its own (forked): "
+        "core-seconds, its CPU time (time.process_time); peak RSS, its peak resident memory (getrusage ru_maxrss, "
+        "the interpreter and modules at the fork included, as /usr/bin/time -v counts them; the largest over the "
+        "runs); B/cell/drone, (peak RSS − RSS at the fork) / (N b²); s/mission, its wall time.",
+        "",
+        "| mode | N | b | runs | mean search time [95% CI] | T(N)/T(1) [95% CI] | success % [Wilson 95%] "
+        "| correct % [Wilson 95%] | core-s / mission [95% CI] | peak RSS MiB | B / cell / drone | s / mission |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ratio = "–"
+        if r["over_one"] is not None:
+            ratio = f"{r['over_one']:.2f} {_interval(r['over_one_ci95'], 2)}"
+        lines.append(
+            f"| {r['mode']} | {r['n_drones']} | {r['b']} | {r['runs']} | {r['mean_search_time']:.1f} "
+            f"{_interval(r['mean_search_time_ci95'], 1)} | {ratio} | {100 * r['success_rate']:.1f} "
+            f"{_interval(r['success_ci95'], 1, 100)} | {100 * r['correct_rate']:.1f} "
+            f"{_interval(r['correct_ci95'], 1, 100)} | {r['core_seconds']:.2f} {_interval(r['core_seconds_ci95'], 2)} "
+            f"| {r['peak_rss'] / 2**20:.0f} | {r['bytes_per_cell_per_drone']:.0f} "
+            f"| {r['wall_seconds_per_mission']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _interval(bounds: Sequence[float] | None, digits: int, scale: float = 1.0) -> str:
+    """``[low, high]``; ``[–]`` when there is none (one run, or one declared)."""
+    if bounds is None or not all(math.isfinite(bound) for bound in bounds):
+        return "[–]"
+    low, high = bounds
+    return f"[{scale * low:.{digits}f}, {scale * high:.{digits}f}]"
+
+
+def _plot_weak(rows: list[JSONObject], path: Path, cells_per_drone: int) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(15, 4.2), layout="constrained")
+    ax_t, ax_s, ax_c, ax_m = fig.subplots(1, 4)
+    for mode in dict.fromkeys(r["mode"] for r in rows):
+        mine = [r for r in rows if r["mode"] == mode]
+        n = np.array([r["n_drones"] for r in mine], dtype=np.float64)
+        for ax, key, scale in ((ax_t, "mean_search_time", 1.0), (ax_s, "success", 100.0)):
+            y = scale * np.array([r[f"{key}_rate" if key == "success" else key] for r in mine], dtype=np.float64)
+            ci = scale * np.array([r[f"{key}_ci95"] for r in mine], dtype=np.float64)
+            ax.errorbar(n, y, yerr=[y - ci[:, 0], ci[:, 1] - y], marker="o", capsize=3, label=mode)
+        one = next((r for r in mine if r["n_drones"] == 1), None)
+        if one is not None:
+            ax_t.axhline(one["mean_search_time"], color="k", ls="--", lw=1, label=f"{mode}: T(1), ideal")
+        cpu = np.array([r["core_seconds"] for r in mine])
+        ax_c.plot(n, cpu, marker="o", label=mode)
+        ax_m.plot(n, [r["peak_rss"] / 2**30 for r in mine], marker="o", label=f"{mode}: peak RSS")
+    n_all = np.array(sorted({r["n_drones"] for r in rows}), dtype=np.float64)
+    for ax in (ax_t, ax_s, ax_c, ax_m):
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(n_all, [str(int(v)) for v in n_all])
+        ax.set_xlabel(f"drones N (b = round(√({cells_per_drone}·N)))")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    ax_c.set_yscale("log")
+    ax_m.set_yscale("log")
+    ax_t.set_ylabel("mean search time (a.u., 95% CI)")
+    ax_s.set_ylabel("success % (Wilson 95%)")
+    ax_c.set_ylabel("core-seconds per mission")
+    ax_m.set_ylabel("peak resident memory per mission (GiB)")
     fig.savefig(path, dpi=110)

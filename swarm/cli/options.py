@@ -328,9 +328,9 @@ def estimate_memory(
     maps (``maps_per_drone`` b x b maps each: a :class:`~swarm.threatmap.ThreatMap` is one), with policy
     ``policy``, plus ``runs`` result rows in the parent and ``process_bytes`` per process but the first.
 
-    A map holds a ``(b + 2 pad)²`` padded array and about eight ``b²`` float64 arrays (log-odds, prior,
-    own evidence, entropies and the temporaries of a whole-map update; three more with a moving filter, for
-    its prediction), ``pad`` the gain window's reach;
+    A map holds a ``(b + 2 pad)²`` padded array of probabilities and at most three ``b²`` float64 arrays (the
+    log-odds, the record of its own evidence, the cells' entropies once asked for), ``pad`` the gain window's
+    reach; a moving filter's prediction three more per process (the maps share them);
     a decision among ``k`` candidates (``A`` plus a team's or ``global_candidates``) holds twelve float64
     values a candidate while they are drawn (measured: ten), and their expected gain six
     ``k x π (gain_window a / R0)²`` arrays more on the NumPy path (the compiled kernels of
@@ -345,7 +345,7 @@ def estimate_memory(
         "--sensing-radius-factor": p.sensing_radius / p.R0,
     }
     pad = math.floor(reach["--gain-window"])
-    one_map = _FLOAT * ((b + 2.0 * pad) ** 2 + (11.0 if p.filter_moves else 8.0) * b * b)
+    one_map = _FLOAT * ((b + 2.0 * pad) ** 2 + 3.0 * b * b)
     gain_cells = _disc_cells(reach["--gain-window"])
     candidates = 9.0 if policy == "infotaxis" else (float(p.A) if policy == "intermittent" else 1.0)
     extra = kwargs.get("global_candidates", 0)
@@ -364,6 +364,8 @@ def estimate_memory(
     # one workspace per process (policies share it), one kernel of each window
     per_process = {name: drones * value for name, value in per_drone.items()}
     per_process["--A"] = _FLOAT * candidates * (12.0 + (0.0 if COMPILED else 6.0 * gain_cells))
+    if p.filter_moves:
+        per_process["--b"] += _FLOAT * 3.0 * b * b
     for option, radius in reach.items():
         per_process[option] = 8.0 * _FLOAT * (2.0 * math.floor(radius) + 1.0) ** 2
     parts = {name: processes * value for name, value in per_process.items()}
