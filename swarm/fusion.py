@@ -26,6 +26,7 @@ The wire format (``comms``) converts to and from :class:`EvidenceUpdate`; this m
 
 from __future__ import annotations
 
+import functools
 import operator
 from dataclasses import dataclass, field
 
@@ -33,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from swarm.arrays import FloatArray, IntArray
+from swarm.scanmodel import ScanModel
 from swarm.sensor import Cell
 from swarm.threatmap import ScanEvidence, ThreatMap, scan_evidence
 
@@ -267,7 +269,8 @@ class Fusion:
         return changed
 
     def _evidence(self, batch: ScanBatch) -> ScanEvidence:
-        return scan_evidence(self.threat_map.model, batch.position, batch.scans, batch.detections)
+        detections = np.ascontiguousarray(batch.detections, dtype=np.int64)
+        return _shared_evidence(self.threat_map.model, batch.position, batch.scans, detections.tobytes())
 
     def copy_of(self, origin: int, time: float) -> EvidenceUpdate | None:
         """What this drone holds of ``origin``'s batches, as a log in ``origin``'s name (None if nothing).
@@ -402,6 +405,17 @@ class Fusion:
             if cells.size and (cells.min() < 0 or cells.max() >= b):
                 raise ValueError(f"batch detections must be cells of the {b}x{b} grid")
         return origin
+
+
+@functools.lru_cache(maxsize=4096)
+def _shared_evidence(model: ScanModel, position: Cell, scans: int, detections: bytes) -> ScanEvidence:
+    """:func:`scan_evidence` of a batch, computed once for every drone of the process that receives it (a team
+    simulated in one process: each of N receivers would compute the same arrays). Its arrays are read only."""
+    cells = np.frombuffer(detections, dtype=np.int64).reshape(-1, 2)
+    evidence = scan_evidence(model, (int(position[0]), int(position[1])), int(scans), cells)
+    for array in (evidence.window, evidence.far_cells, evidence.far_values):
+        array.setflags(write=False)
+    return evidence
 
 
 def _add(values: FloatArray, evidence: ScanEvidence) -> None:

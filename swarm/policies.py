@@ -180,7 +180,7 @@ class _Intermittent(abc.ABC):
         tm = obs.threat_map
         zeta = self.params.zeta
         if self.suspect_radius is None:
-            return tm.argmax() if tm.max_probability() >= zeta else None
+            return tm.argmax() if tm.probability_reaches(zeta) else None
         cell, p = _most_likely_within(obs, self.suspect_radius)
         return cell if p >= zeta else None
 

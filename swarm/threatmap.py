@@ -31,6 +31,10 @@ from swarm.sensor import NO_CELLS, Cell, ScanReport
 
 _LN2 = math.log(2.0)
 _MAX_STALE = 64
+_REACH_MARGIN = 1e-9
+"""How far below ``logit(threshold)``, times ``threshold (1 - threshold)``, a map's log-odds bound must be for
+:meth:`ThreatMap.probability_reaches` to answer without a pass: in probability, far above the disagreement of a
+cell's probability with its log-odds (a few ulps)."""
 _NO_VALUES = np.zeros(0)
 _NO_VALUES.setflags(write=False)
 # A prediction keeps P within these so that its logit is finite (probability() never goes below 1e-304).
@@ -39,63 +43,6 @@ _P_CEILING = 1.0 - 2.0**-53
 _DENSE_PER_SUBSTEP = 60
 """A ``(b, b)`` matrix product along an axis costs about ``b / 60`` stencil sub-steps (5 passes over the
 grid each; measured at b = 40-200): beyond that many sub-steps the matrix is cheaper."""
-_TILE = 64
-"""The side of a tile of :class:`_TileMaxima`."""
-_TILED_FROM = 256
-"""Seas of this side and more keep their maxima by tiles (:class:`_TileMaxima`); below, one pass over the grid
-costs less than the bookkeeping."""
-
-
-class _TileMaxima:
-    """The maxima of a map's log-odds and of its probabilities (two ``(b, b)`` arrays), kept by tiles of
-    :data:`_TILE` cells a side: an update marks the tiles it touched, and a query recomputes those alone. The
-    maximum and the arg-max (first in row-major order on ties) are exactly those of one pass over the array,
-    at the cost of the few tiles a scan's window touches."""
-
-    def __init__(self, b: int) -> None:
-        tiles = -(-b // _TILE)
-        self.b = b
-        self.top = (np.full((tiles, tiles), -np.inf), np.full((tiles, tiles), -np.inf))
-        self.dirty = (np.ones((tiles, tiles), dtype=bool), np.ones((tiles, tiles), dtype=bool))
-
-    def mark(self, region: tuple[slice, slice]) -> None:
-        rows, columns = region
-        r0, c0 = (rows.start or 0) // _TILE, (columns.start or 0) // _TILE
-        r1 = (self.b if rows.stop is None else rows.stop) - 1
-        c1 = (self.b if columns.stop is None else columns.stop) - 1
-        for dirty in self.dirty:
-            dirty[r0 : r1 // _TILE + 1, c0 : c1 // _TILE + 1] = True
-
-    def mark_flat(self, flat_cells: IntArray) -> None:
-        rows, columns = np.divmod(flat_cells, self.b)
-        for dirty in self.dirty:
-            dirty[rows // _TILE, columns // _TILE] = True
-
-    def mark_all(self) -> None:
-        for dirty in self.dirty:
-            dirty[...] = True
-
-    def max(self, values: FloatArray, which: int) -> float:
-        """``values.max()``: ``values`` is the map's log-odds (``which = 0``) or its probabilities (1)."""
-        top, dirty = self.top[which], self.dirty[which]
-        if dirty.any():
-            for i, j in zip(*np.nonzero(dirty), strict=True):
-                top[i, j] = values[i * _TILE : (i + 1) * _TILE, j * _TILE : (j + 1) * _TILE].max()
-            dirty[...] = False
-        return float(top.max())
-
-    def argmax(self, values: FloatArray, which: int) -> Cell:
-        """``divmod(np.argmax(values), b)``: the first cell in row-major order holding the maximum."""
-        top = self.max(values, which)
-        first: Cell | None = None
-        for i, j in zip(*np.nonzero(self.top[which] == top), strict=True):
-            tile = values[i * _TILE : (i + 1) * _TILE, j * _TILE : (j + 1) * _TILE]
-            x, y = divmod(int(np.argmax(tile)), tile.shape[1])
-            cell = (int(i) * _TILE + x, int(j) * _TILE + y)
-            if first is None or cell < first:
-                first = cell
-        assert first is not None
-        return first
 
 
 @lru_cache(maxsize=4)
@@ -186,6 +133,10 @@ class ProbabilityMap:
         """``Π = max_m P_m``."""
         return float(self.p.max())
 
+    def probability_reaches(self, threshold: float) -> bool:
+        """Whether a cell's probability is at least ``threshold`` (``max_probability() >= threshold``)."""
+        return self.max_probability() >= threshold
+
     def argmax(self) -> Cell:
         """The cell of highest probability (first in row-major order on ties)."""
         return divmod(int(np.argmax(self.p)), self.params.b)
@@ -225,8 +176,9 @@ class ThreatMap(ProbabilityMap):
     Its memory is two ``b x b`` float64 grids (the log-odds and the probabilities), a third for :attr:`own`
     (``keep_own=False`` keeps none: a drone that never reports its own scans' map, as the team simulations'),
     and one for the cells' entropies once :meth:`entropy` is first asked for; a uniform prior (None) takes no
-    grid. Seas of :data:`_TILED_FROM` cells a side and more keep the maps' maxima by tiles, so that the
-    declaration check and the policy's suspect need no pass over the whole grid.
+    grid. The map keeps an upper bound of its largest log-odds (each update's own window top raises it), so
+    that the declaration check and the policy's suspect look at the whole grid only once the bound has reached
+    their threshold (:meth:`reaches`, :meth:`max_probability`).
     """
 
     def __init__(self, params: SearchParams, prior: npt.ArrayLike | None = None, keep_own: bool = True) -> None:
@@ -251,7 +203,8 @@ class ThreatMap(ProbabilityMap):
         # Cell entropies are only needed when someone asks for H: regions changed since then
         # are refreshed on demand.
         self._stale: list[tuple[slice, slice]] = [(slice(0, b), slice(0, b))]
-        self._tiles = _TileMaxima(b) if b >= _TILED_FROM else None
+        self._bound = float(self.logodds.max())
+        """At least the largest log-odds: the exact maximum once looked at, raised by every update since."""
 
     @property
     def own(self) -> FloatArray:
@@ -263,20 +216,32 @@ class ThreatMap(ProbabilityMap):
             raise ValueError("this map keeps no record of its own scans' evidence (it was made with keep_own=False)")
         return self._own
 
-    def _changed(self, region: tuple[slice, slice]) -> None:
-        """``region``'s log-odds and probabilities changed: its entropies are stale, its tiles' maxima too."""
+    def _changed(self, region: tuple[slice, slice], top: float) -> None:
+        """``region``'s log-odds and probabilities changed, the largest of its log-odds now ``top``: its entropies
+        are stale, and the bound of the map's maximum rises to ``top``."""
         if self._h is not None:
             if len(self._stale) < _MAX_STALE:
                 self._stale.append(region)
             else:
                 self._stale = [(slice(None), slice(None))]
-        if self._tiles is not None:
-            self._tiles.mark(region)
+        if top > self._bound:
+            self._bound = top
 
-    def max_probability(self) -> float:
-        if self._tiles is None:
-            return float(self.p.max())
-        return self._tiles.max(self.p, 1)
+    def reaches(self, logodds: float) -> bool:
+        """Whether a cell's log-odds is at least ``logodds`` (one pass over the grid only once the map's bound
+        has reached it: most checks, far below the declaration threshold, take none)."""
+        if self._bound < logodds:
+            return False
+        return self.max_logodds() >= logodds
+
+    def probability_reaches(self, threshold: float) -> bool:
+        """Whether a cell's probability is at least ``threshold`` (``max_probability() >= threshold``), looking at
+        the grid only once the log-odds bound is within a margin of ``logit(threshold)`` (probabilities and
+        log-odds agree to far better than the margin, after a prediction too)."""
+        # in log-odds, a probability's rounding grows as 1 / (p (1 - p)): the margin with it
+        if 0.0 < threshold < 1.0 and self._bound < logit(threshold) - _REACH_MARGIN / (threshold * (1.0 - threshold)):
+            return False
+        return self.max_probability() >= threshold
 
     def predict_to(self, time: float) -> None:
         """Predict the map from :attr:`time` towards ``time`` (:meth:`predict`) in whole steps of the filter's
@@ -333,8 +298,7 @@ class ThreatMap(ProbabilityMap):
         np.divide(self.p, odds, out=odds)
         np.log(odds, out=self.logodds)
         self._stale = [(slice(None), slice(None))]
-        if self._tiles is not None:
-            self._tiles.mark_all()
+        self._bound = math.inf  # unknown until looked at
 
     def _move(
         self, motion: AxisMotion, source: FloatArray, axis: int, work: tuple[FloatArray, FloatArray, FloatArray]
@@ -372,15 +336,12 @@ class ThreatMap(ProbabilityMap):
     def argmax(self) -> Cell:
         """The cell of highest probability (first in row-major order on ties; read from the
         log-odds, which stay distinct where probabilities round to 1)."""
-        if self._tiles is None:
-            return divmod(int(np.argmax(self.logodds)), self.params.b)
-        return self._tiles.argmax(self.logodds, 0)
+        return divmod(int(np.argmax(self.logodds)), self.params.b)
 
     def max_logodds(self) -> float:
-        """The largest log-odds of the map."""
-        if self._tiles is None:
-            return float(self.logodds.max())
-        return self._tiles.max(self.logodds, 0)
+        """The largest log-odds of the map (one pass over the grid; the map's bound becomes it)."""
+        self._bound = float(self.logodds.max())
+        return self._bound
 
     def cell_to_declare(self, declared: Collection[Cell], stop_logodds: float) -> tuple[Cell | None, int]:
         """The cell a drone declares now: the most likely one once the map has reached ``stop_logodds``
@@ -391,7 +352,7 @@ class ThreatMap(ProbabilityMap):
         looked at anew. The simulator's :class:`~swarm.world.Mission` and a drone process apply this rule.
         """
         cleared = 0
-        while self.max_logodds() >= stop_logodds:
+        while self.reaches(stop_logodds):
             cell = self.argmax()
             if cell not in declared:
                 return cell, cleared
@@ -418,7 +379,7 @@ class ThreatMap(ProbabilityMap):
             logodds += delta
             probability(logodds, out=self.p[region])
             top = float(logodds.max())
-        self._changed(region)
+        self._changed(region, top)
         return top
 
     def clear(self, cell: Cell, logodds: float) -> None:
@@ -430,7 +391,7 @@ class ThreatMap(ProbabilityMap):
         region = (slice(cell[0], cell[0] + 1), slice(cell[1], cell[1] + 1))
         self.logodds[region] = logodds
         probability(self.logodds[region], out=self.p[region])
-        self._changed(region)
+        self._changed(region, logodds)
 
     def add_scans(self, evidence: ScanEvidence, own: bool = False) -> None:
         """Add the evidence of scans made elsewhere (:func:`scan_evidence`), e.g. another drone's."""
@@ -555,8 +516,9 @@ class ThreatMap(ProbabilityMap):
         self._p_padded.reshape(-1)[(rows + self.pad) * stride + (columns + self.pad)] = p
         if self._h is not None:
             self._h.reshape(-1)[flat_cells] = entropy_from(values, p) / _LN2
-        if self._tiles is not None:
-            self._tiles.mark_flat(flat_cells)
+        top = float(values.max())
+        if top > self._bound:
+            self._bound = top
 
 
 @dataclass(frozen=True, eq=False)

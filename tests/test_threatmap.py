@@ -425,44 +425,49 @@ def test_the_cell_to_declare_skips_and_clears_the_cells_declared_before() -> Non
     assert tm.cell_to_declare(set(), stop) == (None, 0)
 
 
-def test_tile_maxima_are_one_passs_maximum_and_first_arg_max():
-    """The tiles' maximum and arg-max (first in row-major order on ties) equal numpy's over the whole grid,
-    through window updates, single cells, ties across tiles and a side that is no multiple of a tile."""
-    from swarm.threatmap import _TileMaxima
-
+def test_the_bound_answers_the_threshold_checks_as_one_pass_does():
+    """The map's bound of its largest log-odds keeps the declaration check and the suspect check exact: through
+    own scans, others' windows and cells, clears and predictions, ``reaches`` and ``probability_reaches`` say
+    what one pass over the grid says, and the bound is never below the maximum."""
     rng = np.random.default_rng(4)
-    b = 203
-    values = rng.normal(size=(b, b))
-    tiles = _TileMaxima(b)
-    for step in range(200):
-        x, y = rng.integers(0, b, size=2)
-        region = (slice(x, min(x + 21, b)), slice(y, min(y + 21, b)))
-        values[region] += rng.normal(size=values[region].shape)
-        tiles.mark(region)
-        if step % 7 == 0:  # a tie of the maximum in two tiles, the later one first in row-major order
-            top = values.max() + 1.0
-            values[150, 10] = values[20, 190] = top
-            tiles.mark_flat(np.array([150 * b + 10, 20 * b + 190]))
-        for which in (0, 1):  # each of the two arrays a map keeps the maxima of, on its own marks
-            assert tiles.max(values, which) == values.max()
-            assert tiles.argmax(values, which) == divmod(int(np.argmax(values)), b)
-    values[...] = 0.0
-    tiles.mark_all()
-    assert tiles.max(values, 0) == 0.0 and tiles.argmax(values, 1) == (0, 0)
+    params = SearchParams(b=40, filter_D=0.02)
+    tm = ThreatMap(params)
+    for step in range(300):
+        x, y = (int(v) for v in rng.integers(0, 40, size=2))
+        kind = step % 5
+        if kind == 0:
+            cells = rng.integers(0, 40, size=(int(rng.integers(0, 4)), 2))
+            tm.integrate((x, y), 1, ScanReport(scan=np.zeros(len(cells), dtype=np.int64), cells=cells))
+        elif kind == 1:
+            region = (slice(x, min(x + 5, 40)), slice(y, min(y + 5, 40)))
+            tm.add_evidence(region, rng.normal(0.0, 3.0, size=tm.logodds[region].shape))
+        elif kind == 2:
+            tm.add_cell_evidence(np.array([[x, y]]), np.array([rng.normal(0.0, 5.0)]))
+        elif kind == 3:
+            tm.clear((x, y), -params.stop_logodds)
+        else:
+            tm.predict_to(tm.time + 1.0)
+        assert tm._bound >= tm.logodds.max()
+        for threshold in (params.stop_logodds, 0.0, 2.0, float(tm.logodds.max())):
+            assert tm.reaches(threshold) == (tm.logodds.max() >= threshold)
+        for zeta in (params.zeta, 0.5, 0.999, float(tm.p.max())):
+            assert tm.probability_reaches(zeta) == (tm.p.max() >= zeta)
 
 
-@pytest.mark.parametrize("b", [256, 300])
-def test_a_tiled_map_gives_the_missions_of_whole_grid_passes(b, monkeypatch):
-    """Seas from 256 cells a side keep the maxima by tiles: the same missions, draw for draw, as one pass over
-    the grid; and a map without its own record (keep_own=False) decides the same."""
-    import swarm.threatmap as threatmap
-    from swarm.world import World
+def test_a_map_without_its_own_record_decides_the_same():
+    """``keep_own=False`` (the team simulations' maps) changes no mission, and its record cannot be read."""
+    from swarm.world import Mission, World
 
-    params = SearchParams(b=b, t_max=400.0)
-    tiled = [World(params, seed=seed, n_drones=2, record=False).run().row() for seed in range(3)]
-    monkeypatch.setattr(threatmap, "_TILED_FROM", 10**9)
-    whole = [World(params, seed=seed, n_drones=2, record=False).run().row() for seed in range(3)]
-    assert tiled == whole
-    map_without = ThreatMap(params, keep_own=False)
+    params = SearchParams(b=60, t_max=600.0)
+    kept = [World(params, seed=seed, n_drones=2, record=False).run().row() for seed in range(3)]
+    lean = []
+    for seed in range(3):
+        world = World(params, seed=seed, n_drones=2, record=False)
+        mission = Mission(params, seed=seed, n_drones=2, record=False, keep_own=False)
+        for drone, lean_drone in zip(world.drones, mission.drones, strict=True):
+            lean_drone.policy = drone.policy
+        world.mission, world.drones = mission, mission.drones
+        lean.append(world.run().row())
+    assert lean == kept
     with pytest.raises(ValueError, match="keep_own"):
-        _ = map_without.own
+        _ = mission.drones[0].threat_map.own

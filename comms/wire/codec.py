@@ -66,6 +66,7 @@ depends on (``params_mismatch`` when it differs from the receiver's).
 from __future__ import annotations
 
 import collections
+import functools
 import hashlib
 import hmac
 import math
@@ -256,8 +257,18 @@ def decode(
         raise DecodeError(error.reason, str(error)) from None
 
 
+@functools.lru_cache(maxsize=256)
+def _shared_decode(data: bytes, b: int, params: int | None, max_bytes: int, key: bytes | None) -> Message:
+    """:func:`decode`, once for all the receivers of the same bytes under the same settings (a team simulated in
+    one process: each of N receivers would decode every message, and hold a copy of each batch). A decoded
+    message is immutable (its cells read only), so the receivers share it; a refusal is not kept."""
+    return decode(data, b=b, params=params, max_bytes=max_bytes, key=key)
+
+
 def _read_cells(payload: memoryview, offset: int, count: int) -> np.ndarray:
-    return np.frombuffer(payload, _CELL, 2 * count, offset).astype(np.int64).reshape(count, 2)
+    cells = np.frombuffer(payload, _CELL, 2 * count, offset).astype(np.int64).reshape(count, 2)
+    cells.setflags(write=False)
+    return cells
 
 
 def _read_log(payload: memoryview) -> tuple[ScanBatch, ...]:
@@ -336,7 +347,10 @@ class Decoder:
     def decode(self, data: Buffer) -> Message | None:
         """The message in ``data``, or None (counted in :attr:`rejected`) if it is not one."""
         try:
-            message = decode(data, b=self.b, params=self.params, max_bytes=self.max_bytes, key=self.key)
+            if type(data) is bytes:
+                message = _shared_decode(data, self.b, self.params, self.max_bytes, self.key)
+            else:
+                message = decode(data, b=self.b, params=self.params, max_bytes=self.max_bytes, key=self.key)
             if self.reject_replays:
                 channel = (message.mission, message.origin, _CHANNEL[message.kind])
                 if message.seq <= self._last_seq.get(channel, -1):

@@ -264,4 +264,4 @@ class DronePeer:
 
     def should_declare(self) -> bool:
         """Whether a cell of the map has reached ``1 - ε``."""
-        return self.threat_map.max_logodds() >= self.stop_logodds
+        return self.threat_map.reaches(self.stop_logodds)
