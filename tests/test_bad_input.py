@@ -503,9 +503,9 @@ def test_the_memory_available_is_psutils(monkeypatch: pytest.MonkeyPatch) -> Non
     available = psutil.virtual_memory().available
     assert 0 < paper.total < available < 2**60
 
-    class Small:
-        available = 2**20
+    class Small:  # less than the paper's one map
+        available = 2**18
 
     monkeypatch.setattr(psutil, "virtual_memory", lambda: Small())
-    with pytest.raises(ValueError, match=r"^--b=100: needs about .* more than the 1.0 MB available"):
+    with pytest.raises(ValueError, match=r"^--b=100: needs about .* more than the .* available"):
         check_memory(paper)

@@ -62,7 +62,7 @@ from swarm.montecarlo import monte_carlo
 
 MAX_TEAM: Final = 2**16
 """Most drones of a swarm through the environment: their ids are u16 on the wire."""
-TEAM_MAPS: Final = 0.55
+TEAM_MAPS: Final = 0.4
 """b x b maps per drone of a swarm flown by :class:`envs.team.Team` (in :func:`swarm.cli.options.estimate_memory`'s
 unit, a map with every grid it may hold): its log-odds and padded probabilities alone (no record of its own
 evidence, no entropies, no observation); what its peer holds of the others is their batches."""

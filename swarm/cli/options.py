@@ -329,8 +329,9 @@ def estimate_memory(
     ``policy``, plus ``runs`` result rows in the parent and ``process_bytes`` per process but the first.
 
     A map holds a ``(b + 2 pad)²`` padded array of probabilities and at most three ``b²`` float64 arrays (the
-    log-odds, the record of its own evidence, the cells' entropies once asked for), ``pad`` the gain window's
-    reach; a moving filter's prediction three more per process (the maps share them);
+    log-odds, the record of its own evidence, the cells' entropies once asked for), and two more while it is
+    made (the temporaries of its first probabilities; measured: ``tests/test_bad_input.py``), ``pad`` the gain
+    window's reach; a moving filter's prediction three more per process (the maps share them);
     a decision among ``k`` candidates (``A`` plus a team's or ``global_candidates``) holds twelve float64
     values a candidate while they are drawn (measured: ten), and their expected gain six
     ``k x π (gain_window a / R0)²`` arrays more on the NumPy path (the compiled kernels of
@@ -345,7 +346,7 @@ def estimate_memory(
         "--sensing-radius-factor": p.sensing_radius / p.R0,
     }
     pad = math.floor(reach["--gain-window"])
-    one_map = _FLOAT * ((b + 2.0 * pad) ** 2 + 3.0 * b * b)
+    one_map = _FLOAT * ((b + 2.0 * pad) ** 2 + 5.0 * b * b)
     gain_cells = _disc_cells(reach["--gain-window"])
     candidates = 9.0 if policy == "infotaxis" else (float(p.A) if policy == "intermittent" else 1.0)
     extra = kwargs.get("global_candidates", 0)
