@@ -93,6 +93,8 @@ def test_diagnose_fusion_example_writes_its_tables(tmp_path: Path) -> None:
 @pytest.mark.parametrize("script", ["train_ppo.py", "train_ppo_team.py"])
 def test_ppo_examples_smoke_train_and_evaluate(tmp_path: Path, script: str) -> None:
     """A few hundred PPO steps, then the held-out evaluation beside both baselines on the same missions."""
+    for extra in ("stable_baselines3", "supersuit"):
+        pytest.importorskip(extra, reason="the extra 'rl'")
     out = _run(script, "--timesteps", "400", "--eval-seeds", "3", "--envs", "2", "--out", "out", "--json", cwd=tmp_path)
     report = json.loads(out)
     assert report["timesteps"] == 400 and report["eval_seeds"][1] - report["eval_seeds"][0] == 3

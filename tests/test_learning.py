@@ -40,7 +40,7 @@ def test_parallel_api_on_every_option(observation, actions, n_drones):
 
 @pytest.mark.parametrize(("observation", "actions"), OPTIONS)
 def test_gymnasium_and_sb3_checkers_on_every_option(observation, actions):
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+    sb3_check_env = pytest.importorskip("stable_baselines3.common.env_checker", reason="the extra 'rl'").check_env
 
     env = gymnasium.make("swarm/ThreatSearch-v0", params=SMALL, observation=observation, actions=actions)
     check_env(env.unwrapped)
@@ -302,7 +302,8 @@ def test_time_reward_sums_to_correct_minus_search_time():
 
 
 def test_flat_observation_works_with_supersuit_and_sb3_vector_envs():
-    import supersuit as ss
+    ss = pytest.importorskip("supersuit", reason="the extra 'rl'")
+    pytest.importorskip("stable_baselines3", reason="the extra 'rl'")
 
     env = ThreatSearchEnv(2, SMALL, comm=CommModel(), observation="flat", actions="candidates", reward="time")
     env = ss.pad_observations_v0(env)
