@@ -300,8 +300,9 @@ class Drone:
             self.busy = False
             return None
         decided_before = mission.decided
-        if self.link.point(self.index, step.start + count * p.tau0):
-            self.check_declaration(step.start + count * p.tau0)
+        end = step.start + count * p.tau0
+        if self.link.point(self.index, end):
+            self.check_declaration(end)
         if mission.decided and not decided_before:  # what the drone received made it declare: no scan
             return None
         reading = self.sensor.scan(self.index, self.position, step.start, count)

@@ -694,25 +694,26 @@ class Agent:
         if isinstance(step.action, Scan) and self.world_scans is not None:
             x, y = self.drone.position
             request = {"x": x, "y": y, "n": step.scans, "time": step.start, "published": self.published}
-            reply = self._query("scan", request)
+            reply = self._step_query("scan", request)
             if reply is None:
-                # no answer is normal when the world has just ended the mission (its token goes with it)
-                if self._world_ended(timeout=2.0):
-                    return False
-                raise TimeoutError("the world did not answer a scan query")
+                return False
             self.world_scans.held = report_from_json(reply)
             self._advance(step.end)
             self._grant = reply
             return True
         self._advance(step.end)
         if self.config.mission.lockstep:
-            grant = self._query("sync", {"time": self.progress.clock, "published": self.published})
-            if grant is None:
-                if self._world_ended(timeout=2.0):
-                    return False
-                raise TimeoutError("the world did not answer a sync query")
-            self._grant = grant
+            self._grant = self._step_query("sync", {"time": self.progress.clock, "published": self.published})
+            return self._grant is not None
         return True
+
+    def _step_query(self, what: str, payload: dict[str, Any]) -> dict[str, Any] | None:
+        """The world's reply to a step's ``what`` query, or None when the world has just ended the mission (no
+        answer is normal then: its token goes with it); TimeoutError when it is there and does not answer."""
+        reply = self._query(what, payload)
+        if reply is None and not self._world_ended(timeout=2.0):
+            raise TimeoutError(f"the world did not answer a {what} query")
+        return reply
 
     def _world_ended(self, timeout: float) -> bool:
         """Whether the status arrives or the world's token goes within ``timeout`` seconds."""
