@@ -818,15 +818,17 @@ def test_an_agent_stopped_for_12_s_neither_stalls_nor_breaks_the_mission(
 @needs_proc
 def test_every_agent_exits_with_a_reason_when_the_world_is_killed(key_file: Path, key: bytes, tmp_path: Path) -> None:
     """A world and 4 agents by hand (launch would stop the agents itself); the world is SIGKILLed once every
-    drone has reported (mid-search, at 0.1 s per unit of time)."""
-    team = Team(key_file, mission_id(), SEED, "--time-scale", "0.1")
+    drone has reported (mid-search, at 0.2 s per unit of time)."""
+    team = Team(key_file, mission_id(), SEED, "--time-scale", "0.2")
     observer = Attacker(team.ports, team.mission, key, tmp_path / "observer")
     heard: set[int] = set()
     with observer:
         for i in range(DRONES):
             observer.watch(f"swarm/{team.mission}/drone/{i}/report", lambda sample, i=i: heard.add(i))
         with team:
-            if not observer.until(lambda: heard == set(range(DRONES)), 20.0):
+            # a loaded 2-core CI machine once took more than 20 s to start the fourth agent: 60 s, and a
+            # slower clock so that the mission is still on when the last report comes
+            if not observer.until(lambda: heard == set(range(DRONES)), 60.0):
                 raise RuntimeError(f"only drones {sorted(heard)} reported")
             assert team.world is not None and team.world.process.poll() is None  # still deciding: mid-mission
             killed = time.monotonic()
