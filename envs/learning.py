@@ -36,6 +36,7 @@ from swarm.arrays import FloatArray, IntArray
 from swarm.gain import expected_gain
 from swarm.params import SearchParams
 from swarm.policies import exponential_lengths, jump_candidates, scoring_map
+from swarm.posterior import new_threat_map
 from swarm.sensor import Cell
 from swarm.threatmap import ThreatMap, probability
 
@@ -91,7 +92,7 @@ def reference_gain(params: SearchParams) -> float:
     """The expected gain (eq. 4) of one scan from the grid's centre on the prior map: the unit of the
     features' gains, so that a scan where nothing has been searched scores about 1."""
     centre = params.b // 2
-    return float(expected_gain(ThreatMap(params), [(centre, centre)])[0])
+    return float(expected_gain(new_threat_map(params), [(centre, centre)])[0])
 
 
 class IntegerSpace:

@@ -36,6 +36,7 @@ from swarm.actions import Action, Fly, Observation, Scan, SurfaceMove, scans_tha
 from swarm.arrays import FloatArray, IntArray
 from swarm.params import SearchParams
 from swarm.policies import Policy
+from swarm.posterior import new_threat_map
 from swarm.sensor import Cell, ScanReport
 from swarm.threatmap import ThreatMap
 
@@ -175,7 +176,7 @@ class Drone:
         self.params = params
         self.index = index
         self.position: Cell = start
-        self.threat_map = threat_map if threat_map is not None else ThreatMap(params)
+        self.threat_map = threat_map if threat_map is not None else new_threat_map(params)
         self.sensor = sensor
         self.mission = mission
         self.link = link

@@ -23,6 +23,7 @@ import numpy.typing as npt
 
 from swarm.arrays import FloatArray, IntArray
 from swarm.kernels import compiled
+from swarm.posterior import information_resolution, target_information
 from swarm.threatmap import ProbabilityMap
 
 _LN2 = math.log(2.0)
@@ -49,8 +50,13 @@ def _workspace(k: int, n_offsets: int) -> _Workspace:
 def expected_gain(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> FloatArray:
     """Expected entropy reduction ``R(α) = H - E[H⁺]`` in bits (eq. 4) of a scan from each cell.
 
-    ``cells`` is an integer array ``(k, 2)`` of on-grid cells; returns ``(k,)``.
+    ``cells`` is an integer array ``(k, 2)`` of on-grid cells; returns ``(k,)``. For one target's exact
+    posterior (:attr:`~swarm.params.SearchParams.one_target_posterior`) the posterior's own expected entropy
+    reduction, :func:`swarm.posterior.target_information`, in the same unit (bits, divided by ``C``).
     """
+    if threat_map.params.one_target_posterior:
+        gains: FloatArray = target_information(threat_map, cells) / (_LN2 * threat_map.params.C)
+        return gains
     return _gains_at(threat_map, _centres(threat_map, cells))
 
 
@@ -113,6 +119,8 @@ def best_gain_candidate(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> int
     for bit (tested). On the paper's missions 3.3 of 16 candidates are computed on average. The compiled
     kernel's ``best_gain`` runs this; without it every candidate is computed.
     """
+    if threat_map.params.one_target_posterior:
+        return best_candidate(expected_gain(threat_map, cells), information_resolution(threat_map.params))
     resolution = gain_resolution(threat_map)
     centres = _centres(threat_map, cells)
     if compiled is None or len(centres) < 3:

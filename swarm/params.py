@@ -13,11 +13,13 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal, TypeAlias
 
-PfaModel = Literal["disc", "literal", "disc_tail", "disc_scaled"]
+PfaModel = Literal["disc", "literal", "disc_tail", "disc_scaled", "exact"]
+SensorModel = Literal["paper", "ranged"]
 PhaseLength = Literal["fixed", "exponential", "flux"]
 L0Rule = Literal["mean", "last_flight"]
 
-PFA_MODELS: tuple[str, ...] = ("disc", "literal", "disc_tail", "disc_scaled")
+PFA_MODELS: tuple[str, ...] = ("disc", "literal", "disc_tail", "disc_scaled", "exact")
+SENSOR_MODELS: tuple[str, ...] = ("paper", "ranged")
 PHASE_LENGTHS: tuple[str, ...] = ("fixed", "exponential", "flux")
 L0_RULES: tuple[str, ...] = ("mean", "last_flight")
 
@@ -32,7 +34,7 @@ MOTION_FIELDS: tuple[str, ...] = (
 )
 """The fields of a moving target and of the filter's motion model."""
 
-SCENARIO_FIELDS: tuple[str, ...] = (*MOTION_FIELDS, "targets", "hit_cap")
+SCENARIO_FIELDS: tuple[str, ...] = (*MOTION_FIELDS, "targets", "hit_cap", "sensor")
 """The fields added after the paper's model (motion, several targets, the cap on a detection's evidence): in
 :meth:`SearchParams.to_dict` and the fingerprint only when they differ from their default, so that the paper's
 missions keep theirs."""
@@ -82,7 +84,8 @@ class SearchParams:
     pfa_model: PfaModel = "disc"
     """Filter false-alarm model: ``disc`` = ``λ`` inside the sensing disc, 0 outside;
     ``literal`` = ``λ/N_disc`` everywhere; ``disc_tail`` = ``λ`` inside, ``λ/N_disc`` outside;
-    ``disc_scaled`` = ``3λ/N_disc`` inside, 0 outside."""
+    ``disc_scaled`` = ``3λ/N_disc`` inside, 0 outside; ``exact`` = the posterior of the ``ranged`` sensor
+    (:attr:`sensor`), no clamp and no cap (:mod:`swarm.posterior`)."""
     clamp: float = 1e-12
     """The filter clamps ``Pd`` and ``Pfa`` into ``[clamp, 1 - clamp]`` so log-odds stay finite."""
     hit_cap: float = 0.0
@@ -120,6 +123,12 @@ class SearchParams:
     ending less than a step after the last prediction is integrated without one. 0 (the default): the longest
     interval one 3-point sub-step of the kernel predicts (:attr:`prediction_step`); ``tau0`` or less: a
     prediction before every scan."""
+    sensor: SensorModel = "paper"
+    """The true sensor's field of view. ``paper`` (the paper's reading, the reproduction's): a true detection
+    with ``Pd(r) = exp(-r/a)`` at any range ``r`` (eq. 1), false alarms only in the sensing disc ``r <= R``
+    (``R`` = :attr:`sensing_radius`). ``ranged``: both over the same disc, ``Pd(r) = exp(-r/a)`` for ``r <= R``
+    and 0 beyond, so that a detection from beyond ``R`` cannot happen and every report has a likelihood the
+    filter can state exactly (``pfa_model="exact"``)."""
     targets: int = 1
     """Number of targets ``K`` in the sea: the search ends at the ``K``-th declaration (each judged by the
     world, the declared cell then cleared in every drone's map), or at ``t_max``."""
@@ -174,6 +183,19 @@ class SearchParams:
         need(self.pfa_model in PFA_MODELS, "pfa_model", f"one of {', '.join(PFA_MODELS)}")
         need(self.phase_length in PHASE_LENGTHS, "phase_length", f"one of {', '.join(PHASE_LENGTHS)}")
         need(self.L0_rule in L0_RULES, "L0_rule", f"one of {', '.join(L0_RULES)}")
+        need(self.sensor in SENSOR_MODELS, "sensor", f"one of {', '.join(SENSOR_MODELS)}")
+        if self.pfa_model == "exact":
+            exact = "the posterior of the ranged sensor without position noise (preset exact)"
+            need(self.sensor == "ranged", "sensor", f"'ranged' with pfa_model='exact', {exact}")
+            need(self.sigma_r == 0, "sigma_r", f"0 with pfa_model='exact', {exact}")
+            need(self.sigma_phi == 0, "sigma_phi", f"0 with pfa_model='exact', {exact}")
+            need(self.hit_cap == 0, "hit_cap", f"0 with pfa_model='exact' (no cap), {exact}")
+            need(
+                self.phase_length != "flux" or self.targets > 1,
+                "phase_length",
+                "'fixed' or 'exponential' with pfa_model='exact' and one target (the flux rule scores the "
+                "paper's per-cell map, not one target's posterior)",
+            )
         need(real("target_D") >= 0, "target_D", ">= 0")
         need(real("filter_D") >= 0, "filter_D", ">= 0")
         need(real("filter_step") >= 0, "filter_step", ">= 0")
@@ -249,8 +271,38 @@ class SearchParams:
         return self.lam / self.n_disc
 
     @property
+    def false_alarm_probability(self) -> float:
+        """The true sensor's chance that a given cell of the sensing disc holds a false alarm in one scan:
+        ``q = 1 - exp(-λ/N_disc)`` (a Poisson(λ) number of false alarms, each in a uniform cell of the disc, is
+        an independent Poisson(λ/N_disc) number per cell; a cell is reported once however many fall in it)."""
+        return -math.expm1(-self.lam / self.n_disc)
+
+    @property
+    def exact(self) -> bool:
+        """The filter is the exact posterior of the ranged sensor (``pfa_model="exact"``)."""
+        return self.pfa_model == "exact"
+
+    @property
+    def one_target_posterior(self) -> bool:
+        """The map is one target's normalised posterior over the cells (the exact filter with ``targets=1``:
+        :class:`swarm.posterior.TargetPosterior`), not the per-cell map of eqs. (2)-(3)."""
+        return self.pfa_model == "exact" and self.targets == 1
+
+    @property
+    def prior_logodds(self) -> float:
+        """Every cell's prior log-odds: 0 (``P_0 = 1/2``, the paper's) but for the exact filter, whose per-cell
+        prior is ``K/C`` (``K`` = :attr:`targets`: each cell holds a target independently with that chance, the
+        prior under which the per-cell map is the exact posterior)."""
+        if self.pfa_model != "exact":
+            return 0.0
+        rho = self.targets / self.C
+        return math.log(rho) - math.log1p(-rho) if rho < 1.0 else math.inf
+
+    @property
     def pfa_inside(self) -> float:
         """The filter's ``Pfa`` for cells inside the sensing disc (before clamping)."""
+        if self.pfa_model == "exact":
+            return self.false_alarm_probability
         if self.pfa_model == "disc" or self.pfa_model == "disc_tail":
             return self.lam
         if self.pfa_model == "disc_scaled":
@@ -260,7 +312,7 @@ class SearchParams:
     @property
     def pfa_outside(self) -> float:
         """The filter's ``Pfa`` for cells outside the sensing disc (before clamping)."""
-        if self.pfa_model == "disc" or self.pfa_model == "disc_scaled":
+        if self.pfa_model == "disc" or self.pfa_model == "disc_scaled" or self.pfa_model == "exact":
             return 0.0
         return self.pfa_literal
 
@@ -326,11 +378,13 @@ PRESETS: dict[str, dict[str, ParamValue]] = {
     "paper": {},
     "literal": {"pfa_model": "literal"},
     "calibrated": {"pfa_model": "literal", "hit_cap": 3.4},
+    "exact": {"sensor": "ranged", "pfa_model": "exact", "sigma_r": 0.0, "sigma_phi": 0.0},
 }
 """Named parameter sets: ``paper`` is the default filter, ``literal`` uses ``Pfa = λ/N_disc``, ``calibrated``
 that ``Pfa`` with a detection's evidence capped at 3.4 nats, just below half the declaration threshold at the
-defaults (``logit(0.999) = 6.91``): a declaration needs three detections of the cell or more (README, "Why a
-fused team loses at the paper's target")."""
+defaults (``logit(0.999) = 6.91``): a declaration needs three detections of the cell or more; ``exact`` the
+ranged sensor (no detection beyond the sensing disc) without position noise and its exact posterior (one target's
+distribution over the cells, :mod:`swarm.posterior`)."""
 
 
 def preset(name: str, **changes: Any) -> SearchParams:

@@ -5,6 +5,15 @@ detection and ``ℓ ← ℓ + log(Pd/Pfa)`` for a cell with one. Both terms depe
 between the cell and the scanning drone, so they are precomputed once as kernels over a disc of
 offsets (radius ``update_window * a``); the expected-gain kernels (``Pd``, ``Pfa`` and their
 binary entropies) over a disc of radius ``gain_window * a``.
+
+The exact filter (``pfa_model="exact"``, the ranged sensor's posterior) has the same form with the sensor's own
+probabilities: a cell holding a target is reported with ``π = 1 - (1-Pd)(1-q)`` (its detection or a false alarm
+in it), an empty one with ``q = 1 - exp(-λ/N_disc)`` (:attr:`~swarm.params.SearchParams.false_alarm_probability`),
+within the sensing disc; beyond it nothing is ever reported. Given which cells hold targets, the cells' reports
+are independent (Poisson thinning of the false alarms), so a scan multiplies each cell's likelihood ratio by
+``(1-π)/(1-q) = 1-Pd`` when it is not reported and by ``π/q`` when it is, and by 1 beyond the disc: no clamp,
+no cap. A miss at ``r = 0`` (``Pd = 1``) proves the cell empty; its log-likelihood ratio ``-inf`` is held at
+:data:`EXCLUDED` so that sums stay finite.
 """
 
 from __future__ import annotations
@@ -19,17 +28,29 @@ from swarm.arrays import FloatArray, IntArray, span
 from swarm.params import SearchParams
 from swarm.sensor import disc_offsets
 
+EXCLUDED = -700.0
+"""The exact filter's log-likelihood ratio of a miss at ``Pd = 1`` (``-inf``: the cell is empty), in nats: a
+cell's probability below ``e^-700 < 1e-304``, which no sum of the map's terms can undo or overflow."""
+
 
 def binary_entropy_nats(p: FloatArray) -> FloatArray:
-    """``-p ln p - (1-p) ln(1-p)`` for ``p`` in ``(0, 1)``."""
-    return -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
+    """``-p ln p - (1-p) ln(1-p)`` for ``p`` in ``[0, 1]`` (0 at both ends)."""
+    p = np.asarray(p, dtype=float)
+    inner = (p > 0.0) & (p < 1.0)
+    safe = np.where(inner, p, 0.5)
+    return np.where(inner, -(safe * np.log(safe) + (1.0 - safe) * np.log1p(-safe)), 0.0)
 
 
 def filter_probabilities(params: SearchParams, offsets: IntArray) -> tuple[FloatArray, FloatArray]:
-    """The filter's clamped ``(Pd, Pfa)`` for cells at integer ``offsets`` ``(k, 2)`` from the drone."""
+    """The filter's ``(Pd, Pfa)``, the chances that a cell at integer ``offsets`` ``(k, 2)`` from the drone is
+    reported when it holds a target and when it does not: clamped, for the paper's filter; for the exact one
+    ``(π, q)`` in the sensing disc and ``(0, 0)`` beyond (see the module's docstring)."""
     r = params.R0 * np.hypot(offsets[..., 0], offsets[..., 1])
     pd = np.exp(-r / params.a)
     inside = r <= params.sensing_radius + 1e-9
+    if params.exact:
+        q = params.false_alarm_probability
+        return np.where(inside, 1.0 - (1.0 - pd) * (1.0 - q), 0.0), np.where(inside, q, 0.0)
     pfa = np.where(inside, params.pfa_inside, params.pfa_outside)
     lo, hi = params.clamp, 1.0 - params.clamp
     return np.clip(pd, lo, hi), np.clip(pfa, lo, hi)
@@ -39,8 +60,19 @@ def log_likelihood_ratios(params: SearchParams, offsets: IntArray) -> tuple[Floa
     """``(miss, hit)`` log-likelihood ratios of eqs. (2)-(3) at ``offsets``.
 
     ``miss = log((1-Pd)/(1-Pfa))`` is added to a cell without a detection, ``hit = log(Pd/Pfa)``
-    to a cell with one, at most :attr:`~swarm.params.SearchParams.hit_cap` when that is set.
+    to a cell with one, at most :attr:`~swarm.params.SearchParams.hit_cap` when that is set. The exact filter's
+    are ``log(1-Pd)`` (at least :data:`EXCLUDED`) and ``log(π/q) = log1p(Pd (1-q)/q)`` in the sensing disc, 0
+    beyond it (where the ranged sensor reports nothing: a report there, which no honest sensor makes, changes
+    nothing).
     """
+    if params.exact:
+        r = params.R0 * np.hypot(offsets[..., 0], offsets[..., 1])
+        inside = r <= params.sensing_radius + 1e-9
+        pd = np.where(inside, np.exp(-r / params.a), 0.0)
+        q = params.false_alarm_probability
+        with np.errstate(divide="ignore"):
+            miss = np.maximum(np.log1p(-pd), EXCLUDED)
+        return miss, np.log1p(pd * ((1.0 - q) / q))
     pd, pfa = filter_probabilities(params, offsets)
     hit = np.log(pd) - np.log(pfa)
     if params.hit_cap > 0:
@@ -185,7 +217,11 @@ def scan_model(params: SearchParams) -> ScanModel:
     in_disc = grid[..., 0] ** 2 + grid[..., 1] ** 2 <= radius * radius + 1e-9
     miss = np.where(in_disc, miss, 0.0)
 
-    g_offsets = disc_offsets(params.gain_window * params.a / params.R0)
+    # the exact filter's scan tells nothing beyond the sensing disc
+    gain_radius = (
+        min(params.gain_window * params.a, params.sensing_radius) if params.exact else params.gain_window * params.a
+    )
+    g_offsets = disc_offsets(gain_radius / params.R0)
     g_reach = int(np.abs(g_offsets).max())
     g_pd, g_pfa = filter_probabilities(params, g_offsets)
     h_pd, h_pfa = binary_entropy_nats(g_pd), binary_entropy_nats(g_pfa)

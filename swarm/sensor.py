@@ -3,7 +3,9 @@
 A scan reports a Poisson(``λ``) number of false alarms, each in a cell drawn uniformly from the
 cells of the sensing disc of radius ``3a``, plus, with probability ``Pd(r) = exp(-r/a)``
 (eq. 1), a detection of the target whose range and azimuth carry zero-mean Gaussian noise,
-reported in the grid cell nearest to the noisy point. Reports that fall off the grid are lost.
+reported in the grid cell nearest to the noisy point. Reports that fall off the grid are lost. The ``ranged``
+sensor (:attr:`~swarm.params.SearchParams.sensor`) detects the target only within the sensing disc
+(``Pd(r) = exp(-r/a)`` for ``r <= 3a``, 0 beyond): true detections and false alarms share one field of view.
 This is the world's model; the drone's filter (:mod:`swarm.scanmodel`) only knows ``Pd`` and
 its own ``Pfa``.
 """
@@ -149,6 +151,14 @@ class Sensor:
     def _disc(self) -> IntArray:
         return disc_offsets(self.params.sensing_radius / self.params.R0)
 
+    @cached_property
+    def _view(self) -> float:
+        """The ranged sensor's reach: the sensing radius, with the disc's own tolerance for cells on its rim."""
+        return self.params.sensing_radius + 1e-9 * self.params.R0
+
+    def _in_view(self, r: float) -> bool:
+        return self.params.sensor == "paper" or r <= self._view
+
     def sample(
         self,
         rng: np.random.Generator | SensorStreams,
@@ -197,7 +207,7 @@ class Sensor:
             # the paper's one static target: scalars, and its Pd by math.exp as it always was
             dx, dy = (targets[0][0] - x) * p.R0, (targets[0][1] - y) * p.R0
             r_seen, bearing_seen = math.hypot(dx, dy), math.atan2(dy, dx)
-            pd = math.exp(-r_seen / p.a)
+            pd = math.exp(-r_seen / p.a) if self._in_view(r_seen) else 0.0
             if n_scans == 1:
                 true_scan = _FIRST if float(streams.uniforms(1)[0]) < pd else _NO_INTS
             else:
@@ -214,7 +224,10 @@ class Sensor:
                     dx, dy = (target[0] - x) * p.R0, (target[1] - y) * p.R0
                     r[:, k], bearing[:, k] = math.hypot(dx, dy), math.atan2(dy, dx)
             # scan-major: row s holds scan s's uniforms, one per target
-            true_scan, source = np.nonzero(streams.uniforms(r.size).reshape(r.shape) < np.exp(-r / p.a))
+            pd_all = np.exp(-r / p.a)
+            if p.sensor == "ranged":
+                pd_all[r > self._view] = 0.0
+            true_scan, source = np.nonzero(streams.uniforms(r.size).reshape(r.shape) < pd_all)
             r_seen, bearing_seen = r[true_scan, source], bearing[true_scan, source]
         if not true_scan.size:
             return Draws(scan, cells, _NO_INTS, _NO_INTS, NO_CELLS, p.b)

@@ -1,8 +1,8 @@
 """The Bayesian threat map of one drone, kept in log-odds (eqs. 2-3, 5).
 
 The log-odds of cell ``m`` is ``ℓ_m = prior_m + own_m + others_m``: the prior (0, i.e.
-``P_0 = 1/2``), the sum of the log-likelihood ratios of the drone's own scans, and whatever
-evidence of other drones a fusion layer adds through :meth:`ThreatMap.add_scans`. Only the
+``P_0 = 1/2``; the exact filter's ``logit(K/C)``), the sum of the log-likelihood ratios of the drone's own
+scans, and whatever evidence of other drones a fusion layer adds through :meth:`ThreatMap.add_scans`. Only the
 window a scan can change is touched by an update; probabilities and per-cell entropies are kept
 up to date in that window so that the expected gain and the entropy never need a full pass.
 
@@ -164,6 +164,10 @@ class BeliefMap(ProbabilityMap):
         region that drone will clear stops attracting this one.
         """
         region, miss = _update_window(self.model, self.params.b, position)
+        if self.params.one_target_posterior:  # one target's posterior: Bayes' rule, then normalised
+            self.p[region] *= np.exp(n_scans * miss)
+            self.p /= self.p.sum()
+            return
         p = np.clip(self.p[region], 1e-300, 1.0 - 1e-16)
         logodds = np.log(p) - np.log1p(-p)
         logodds += n_scans * miss
@@ -185,8 +189,8 @@ class ThreatMap(ProbabilityMap):
         super().__init__(params)
         b = params.b
         if prior is None:
-            self.prior: FloatArray = np.broadcast_to(np.zeros(()), (b, b))
-            self.logodds = np.zeros((b, b))
+            self.prior: FloatArray = np.broadcast_to(np.full((), params.prior_logodds), (b, b))
+            self.logodds = np.full((b, b), params.prior_logodds)
         else:
             given = np.asarray(prior, dtype=float)
             if given.shape != (b, b) or not np.all(np.isfinite(given)):

@@ -45,6 +45,7 @@ from swarm.arrays import IntArray
 from swarm.drone import NO_LINK, Drone, DroneLog, Link, Step, detected_cells
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs, make_policy
+from swarm.posterior import new_threat_map
 from swarm.sea import Declaration, Sea, TrackPoint
 from swarm.sensor import Cell, ScanReport
 from swarm.threatmap import ThreatMap
@@ -221,7 +222,7 @@ class Mission:
                 start,
                 sensor=self.sea,
                 mission=self,
-                threat_map=ThreatMap(params, keep_own=keep_own),
+                threat_map=new_threat_map(params, keep_own=keep_own),
                 record=record,
                 batch_scans=n_drones == 1 if batch_scans is None else batch_scans,
             )

@@ -63,7 +63,7 @@ def test_pfa_models(model, inside, outside):
 
 
 def test_every_pfa_model_is_covered():
-    assert set(PFA_MODELS) == {"disc", "literal", "disc_tail", "disc_scaled"}
+    assert set(PFA_MODELS) == {"disc", "literal", "disc_tail", "disc_scaled", "exact"}  # exact: test_posterior.py
 
 
 @pytest.mark.parametrize(

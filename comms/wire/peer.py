@@ -38,6 +38,7 @@ from comms.wire.codec import Decoder, encode
 from comms.wire.message import Kind, Message, Phase
 from swarm.fusion import MAX_DETECTIONS, MAX_SCANS, Fusion
 from swarm.params import SearchParams
+from swarm.posterior import new_threat_map
 from swarm.sensor import Cell
 from swarm.threatmap import ThreatMap
 
@@ -100,7 +101,7 @@ class DronePeer:
         self.period = float(period)
         self.relay = relay
         self.fingerprint = params.fingerprint()
-        self.threat_map = threat_map if threat_map is not None else ThreatMap(params)
+        self.threat_map = threat_map if threat_map is not None else new_threat_map(params)
         self.fusion = Fusion(drone_id, self.threat_map, keyframe_every=keyframe_every, first_seq=first_seq)
         self.decoder = Decoder(params.b, params=self.fingerprint, key=key)
         self.stop_logodds = params.stop_logodds

@@ -47,8 +47,8 @@ import numpy as np
 from comms.wire.message import Phase
 from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
 from swarm.params import SearchParams
+from swarm.posterior import new_threat_map
 from swarm.sensor import Cell
-from swarm.threatmap import ThreatMap
 
 FORMAT: Final = "swarm-search-recording"
 """The header's ``format``."""
@@ -156,7 +156,7 @@ class MissionView:
         self.mission = mission
         self.params = params
         self.b = params.b
-        self.threat_map = ThreatMap(params)
+        self.threat_map = new_threat_map(params)
         """The fused map: the prior (``P_0 = 1/2``) plus the evidence of every drone's batches held."""
         self.fusion = Fusion(NO_OBSERVER, self.threat_map)
         self.drones: dict[int, MonitoredDrone] = {}
