@@ -35,7 +35,7 @@ from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs
 from swarm.sensor import Cell
 from swarm.stats import mean_ci, wilson
-from swarm.world import World
+from swarm.world import SearchResult, World
 
 if TYPE_CHECKING:
     import multiprocessing.context
@@ -86,7 +86,7 @@ class Scenario:
             target=self.target,
             record=False,
         )
-        return world.run().row()
+        return mission_row(world.run())
 
     def describe(self) -> JSONObject:
         return {
@@ -95,6 +95,13 @@ class Scenario:
             "n_drones": self.n_drones,
             "target": _listed(self.target) if self.target else "random",
         }
+
+
+def mission_row(result: SearchResult) -> Row:
+    """A Monte Carlo's row of one mission: :meth:`SearchResult.row <swarm.world.SearchResult.row>` and the
+    ``declaring_distance`` (a.u.) of the declaration that ended it (the ``K``-th; NaN when none:
+    :attr:`SearchResult.declaring_distance <swarm.world.SearchResult.declaring_distance>`)."""
+    return {**result.row(), "declaring_distance": result.declaring_distance}
 
 
 def _listed(cells: Cell | tuple[Cell, ...]) -> list[Any]:
@@ -642,12 +649,36 @@ class MonteCarloResult:
             "mean_flights": float(np.mean([r["flights"] for r in self.rows])),
             "mean_surface_moves": float(np.mean([r["surface_moves"] for r in self.rows])),
             **self._targets_summary(),
+            **self.declaring_summary(),
             "wall_seconds": self.wall_seconds,
             "workers": self.workers,
             "runs_per_second": n / self.wall_seconds if self.wall_seconds > 0 else math.inf,
             "executor": self.executor,
             **({"startup_seconds": self.startup_seconds, "ray": self.execution} if self.executor == "ray" else {}),
             "params": self.scenario.params.to_dict(),
+        }
+
+    def declaring_distances(self) -> FloatArray:
+        """The ``declaring_distance`` of each run that declared, in run order (rows without one, or NaN, left
+        out: a spec whose rows do not carry it, a judge not told where the drone was)."""
+        values = [r.get("declaring_distance", math.nan) for r in self.rows if r["declared"]]
+        distances = np.array(values, dtype=np.float64)
+        return distances[~np.isnan(distances)]
+
+    def declaring_summary(self) -> JSONObject:
+        """Where the drones declared from: the median declaring distance (a.u.) over the runs that declared,
+        and the share of them declared from beyond the sensing disc (``> params.sensing_radius``, ``3a`` by
+        default) with its Wilson 95 % interval and its count (NaN when no run declared)."""
+        distances = self.declaring_distances()
+        radius = self.scenario.params.sensing_radius
+        beyond = int(np.count_nonzero(distances > radius))
+        return {
+            "declaring_distance_median": float(np.median(distances)) if distances.size else math.nan,
+            "declaring_distance_beyond_3a": beyond / distances.size if distances.size else math.nan,
+            "declaring_distance_beyond_3a_ci95": list(wilson(beyond, distances.size)),
+            "declaring_distance_beyond_3a_count": beyond,
+            "declaring_distance_runs": int(distances.size),
+            "declaring_distance_radius": radius,
         }
 
     def _targets_summary(self) -> JSONObject:

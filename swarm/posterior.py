@@ -127,12 +127,16 @@ class TargetPosterior(ThreatMap):
     def _normalise(self) -> float:
         """``p = softmax(w)``; the bound becomes ``logit(max p)``, which is returned."""
         w = self.logodds
-        top = float(w.max())
+        top_index = int(np.argmax(w))
+        top = float(w.reshape(-1)[top_index])
         np.subtract(w, top, out=self.p)
         np.exp(self.p, out=self.p)
-        total = float(self.p.sum())  # the top cell adds exactly 1
-        self.p /= total
-        others = total - 1.0
+        # the mass beyond the top cell, summed on its own: total - 1 would lose it once it is below 1e-16
+        cell = divmod(top_index, self.params.b)
+        self.p[cell] = 0.0
+        others = float(self.p.sum())
+        self.p[cell] = 1.0
+        self.p /= 1.0 + others
         self._bound = -math.log(others) if others > 0.0 else math.inf
         self._stale = [(slice(None), slice(None))]
         return self._bound
@@ -198,7 +202,7 @@ class TargetPosterior(ThreatMap):
                 self.logodds[far[:, 0], far[:, 1]] += far_extra
                 if self._own is not None:
                     self._own[far[:, 0], far[:, 1]] += far_extra
-            if self._add_window(region, delta, own=True) >= stop_logodds:
+            if self._add_window(region, delta, own=True) >= stop_logodds and math.isfinite(stop_logodds):
                 return scan + 1, True
         return n_scans, False
 

@@ -143,6 +143,18 @@ class Declaration:
     """The index of the target found in :attr:`cell` (one not found before), or None: a false declaration."""
     within_one: bool
     """:attr:`cell` is a target's cell not found before, or one of its 8 neighbours."""
+    distance: float = math.nan
+    """The declaring drone's distance (a.u., ``R0`` times the Euclidean distance in cells), from where it was at
+    the declaration to the target found (its cell then, :attr:`cell`) or, for a false declaration, to the
+    nearest target not found yet; NaN when the judge was not told where the drone was (:meth:`Sea.judge`)."""
+
+
+def declaring_distance(params: SearchParams, position: Cell, found: int | None, targets: dict[int, Cell]) -> float:
+    """:attr:`Declaration.distance`: ``R0`` times the distance from ``position`` to target ``found`` of the
+    targets not found yet (``{index: cell}``), or to the nearest of them when ``found`` is None (NaN: none)."""
+    if found is not None:
+        return params.R0 * math.dist(position, targets[found])
+    return params.R0 * min((math.dist(position, cell) for cell in targets.values()), default=math.nan)
 
 
 def judge(declared: Cell, targets: dict[int, Cell]) -> tuple[int | None, bool]:
@@ -291,15 +303,17 @@ class Sea:
         draws = self.sensor.draw(self.streams[drone], position, targets, count)
         return SeaReading(draws, count, self.found)
 
-    def judge(self, time: float, drone: int, cell: Cell) -> Declaration | None:
+    def judge(self, time: float, drone: int, cell: Cell, position: Cell | None = None) -> Declaration | None:
         """Judge ``drone``'s declaration of ``cell`` at ``time`` against the targets not found yet then; None
-        (counted in :attr:`repeated`) if ``cell`` was declared before."""
+        (counted in :attr:`repeated`) if ``cell`` was declared before. ``position``: where the drone was when
+        it declared, for :attr:`Declaration.distance` (None: NaN)."""
         if cell in self.declared_cells:
             self.repeated += 1
             return None
         unfound = {k: at for k, at in enumerate(self.targets_at(time)) if self.found[k] is None}
         found, within_one = judge(cell, unfound)
-        declaration = Declaration(time, drone, cell, found, within_one)
+        distance = math.nan if position is None else declaring_distance(self.params, position, found, unfound)
+        declaration = Declaration(time, drone, cell, found, within_one, distance)
         self.declarations.append(declaration)
         if found is not None:
             self.found[found] = (time, drone)

@@ -109,6 +109,12 @@ class SearchResult:
         return sum(time is not None for time in self.found_times)
 
     @property
+    def declaring_distance(self) -> float:
+        """The declaring drone's distance (a.u.) to its target at the declaration that ended the mission (the
+        ``K``-th; :attr:`Declaration.distance <swarm.sea.Declaration.distance>`), NaN when there was none."""
+        return self.declarations[-1].distance if self.declared and self.declarations else math.nan
+
+    @property
     def false_declarations(self) -> int:
         """Declarations of a cell without a target not yet found."""
         return sum(d.target is None for d in self.declarations)
@@ -289,8 +295,9 @@ class Mission:
 
     def declare(self, drone: int, cell: Cell, time: float) -> None:
         """``drone`` declares ``cell`` at ``time``: judged by the sea; the ``K``-th ends the mission, any other
-        is cleared in every drone's map (:class:`~swarm.drone.MissionPort`)."""
-        self.sea.judge(time, drone, cell)
+        is cleared in every drone's map (:class:`~swarm.drone.MissionPort`). A drone declares where it is (at the
+        end of a move, or between scans): the declaration's distance is from its position."""
+        self.sea.judge(time, drone, cell, self._drone(drone).position)
         if self.sea.decided:
             self.declaration = (time, drone, cell)
             self._declared_target = self.sea.targets_at(time)[0]
@@ -299,6 +306,13 @@ class Mission:
             return
         for each in self.drones:
             each.threat_map.clear(cell, -self._stop_logodds)
+
+    def _drone(self, index: int) -> Drone:
+        """The drone of index ``index`` (the ``index``-th, unless a driver kept only some of them)."""
+        drones = self.drones
+        if index < len(drones) and drones[index].index == index:
+            return drones[index]
+        return next(drone for drone in drones if drone.index == index)
 
     def ready(self) -> list[int]:
         """Drones waiting for an action."""

@@ -37,6 +37,7 @@ COMMANDS = [
     "reproduce",
     "run",
     "mc",
+    "reliability",
     "swarm-mc",
     "scaling",
     "study",

@@ -10,6 +10,7 @@ from comms.wire.bus import CommModel, with_link
 from envs import ThreatSearchEnv, rollout
 from envs.cli.experiments import SIMULATION_KEY, SwarmScenario
 from envs.team import Team
+from swarm.montecarlo import mission_row
 from swarm.params import SearchParams
 from swarm.policies import team_policy_kwargs
 from swarm.world import SearchResult
@@ -97,7 +98,7 @@ def test_a_scenario_row_is_the_environments_with_its_message_counters():
     for seed in range(3):
         row = scenario.run(seed)
         (env_result, counters), _ = _both(SMALL, seed, 3, comm, False)
-        assert row == {**env_result.row(), **counters}
+        assert row == {**mission_row(env_result), **counters}
         assert list(row)[-9:] == [
             "messages_sent",
             "messages_received",

@@ -35,7 +35,15 @@ from comms.wire.bus import LINKS, CommModel, with_link
 from envs.team import Team
 from swarm.arrays import FloatArray
 from swarm.cli.options import param_flags
-from swarm.montecarlo import Executor, JSONObject, MonteCarloResult, Row, executor_session, monte_carlo
+from swarm.montecarlo import (
+    Executor,
+    JSONObject,
+    MonteCarloResult,
+    Row,
+    executor_session,
+    mission_row,
+    monte_carlo,
+)
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs, team_policy_kwargs
 from swarm.sensor import Cell
@@ -108,7 +116,7 @@ class SwarmScenario:
             policy_kwargs=self.kwargs(),
             key=SIMULATION_KEY,
         )
-        return {**team.run().row(), **team.counters()}
+        return {**mission_row(team.run()), **team.counters()}
 
     def describe(self) -> JSONObject:
         comm, intents = self.links()
@@ -136,7 +144,23 @@ class _ScalingPoint(TypedDict):
     success_ci95: list[float]
     correct_rate: float
     correct_ci95: list[float]
+    declaring_distance_median: float
+    declaring_distance_beyond_3a: float
+    declaring_distance_beyond_3a_ci95: list[float]
+    declaring_distance_beyond_3a_count: int
+    declaring_distance_runs: int
     runs_per_second: float
+
+
+DECLARING_KEYS = (
+    "declaring_distance_median",
+    "declaring_distance_beyond_3a",
+    "declaring_distance_beyond_3a_ci95",
+    "declaring_distance_beyond_3a_count",
+    "declaring_distance_runs",
+)
+"""The keys of a Monte Carlo summary on the declaring distance that the studies' rows carry
+(:meth:`MonteCarloResult.declaring_summary <swarm.montecarlo.MonteCarloResult.declaring_summary>`)."""
 
 
 class ScalingRow(_ScalingPoint, total=False):
@@ -231,6 +255,11 @@ def _scaling(
                     "success_ci95": summary["success_ci95"],
                     "correct_rate": summary["correct_rate"],
                     "correct_ci95": summary["correct_ci95"],
+                    "declaring_distance_median": summary["declaring_distance_median"],
+                    "declaring_distance_beyond_3a": summary["declaring_distance_beyond_3a"],
+                    "declaring_distance_beyond_3a_ci95": summary["declaring_distance_beyond_3a_ci95"],
+                    "declaring_distance_beyond_3a_count": summary["declaring_distance_beyond_3a_count"],
+                    "declaring_distance_runs": summary["declaring_distance_runs"],
                     "runs_per_second": summary["runs_per_second"],
                 }
             )
@@ -266,11 +295,12 @@ def _table(
         f"{links}{f', with `{changed}`' if changed else ''}; "
         "T(1)/T(N) beside the ideal N and the √N reference for independent searchers; "
         "T_independent(N)/T(N), the mean search time of independent drones over this mode's at the same N, "
-        "with its paired-bootstrap 95% interval (run i of every mode has the same seed).",
+        "with its paired-bootstrap 95% interval (run i of every mode has the same seed). "
+        f"{declaring_caption(params)}",
         "",
         "| mode | N | mean search time [95% CI] | median | success % [Wilson 95%] | correct % "
-        "| T(1)/T(N) | N | √N | T_indep(N)/T(N) [95% CI] | runs |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| T(1)/T(N) | N | √N | T_indep(N)/T(N) [95% CI] | {declaring_header(params)} | runs |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lo, hi = r["mean_search_time_ci95"]
@@ -284,9 +314,33 @@ def _table(
             f"| {r['mode']} | {r['n_drones']} | {r['mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}] | "
             f"{r['median_search_time']:.1f} | {100 * r['success_rate']:.1f} [{100 * sl:.1f}, {100 * sh:.1f}] | "
             f"{100 * r['correct_rate']:.1f} | {speedup} | {r['n_drones']} | {math.sqrt(r['n_drones']):.2f} | "
-            f"{versus} | {r['runs']} |"
+            f"{versus} | {declaring_cell(r)} | {r['runs']} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def declaring_caption(params: SearchParams) -> str:
+    """What a table's column of :func:`declaring_cell` means (the sensing disc's radius as ``3a = 9``)."""
+    return (
+        "Declared from: the median distance (a.u.) from the declaring drone to its target at the declaration that "
+        "ended the mission (the K-th of K targets), over the runs that declared, and the share of those runs "
+        "declared from beyond the sensing disc "
+        f"({params.sensing_radius_factor:g}a = {params.sensing_radius:g}), with its Wilson 95% interval."
+    )
+
+
+def declaring_header(params: SearchParams) -> str:
+    """The header of a table's column of :func:`declaring_cell`."""
+    return f"declared from: median a.u., % beyond {params.sensing_radius_factor:g}a [Wilson 95%]"
+
+
+def declaring_cell(row: ScalingRow | JSONObject) -> str:
+    """A table's cell of a row's declaring distance: ``9.9, 60.0 [54.4, 65.4]`` (``–`` when no run declared)."""
+    if not row["declaring_distance_runs"]:
+        return "–"
+    share = 100 * row["declaring_distance_beyond_3a"]
+    interval = _interval(row["declaring_distance_beyond_3a_ci95"], 1, 100)
+    return f"{row['declaring_distance_median']:.1f}, {share:.1f} {interval}"
 
 
 def _plot(rows: list[ScalingRow], path: Path) -> None:
@@ -493,6 +547,7 @@ def _weak_row(mode: str, link: str | None, n: int, b: int, result: MonteCarloRes
         "success_ci95": s["success_ci95"],
         "correct_rate": s["correct_rate"],
         "correct_ci95": s["correct_ci95"],
+        **{key: s[key] for key in DECLARING_KEYS},
         "core_seconds": cpu.mean,
         "core_seconds_ci95": [cpu.low, cpu.high],
         "wall_seconds_per_mission": wall.mean,
@@ -553,11 +608,13 @@ def _weak_table(
         "interval; mean search time over the runs that declared. Per mission, each in a process of its own (forked): "
         "core-seconds, its CPU time (time.process_time); peak RSS, its peak resident memory (getrusage ru_maxrss, "
         "the interpreter and modules at the fork included, as /usr/bin/time -v counts them; the largest over the "
-        "runs); B/cell/drone, (peak RSS − RSS at the fork) / (N b²); s/mission, its wall time.",
+        "runs); B/cell/drone, (peak RSS − RSS at the fork) / (N b²); s/mission, its wall time. "
+        f"{declaring_caption(params)}",
         "",
         "| mode | N | b | runs | mean search time [95% CI] | T(N)/T(1) [95% CI] | success % [Wilson 95%] "
-        "| correct % [Wilson 95%] | core-s / mission [95% CI] | peak RSS MiB | B / cell / drone | s / mission |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| correct % [Wilson 95%] | {declaring_header(params)} "
+        "| core-s / mission [95% CI] | peak RSS MiB | B / cell / drone | s / mission |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ratio = "–"
@@ -567,7 +624,8 @@ def _weak_table(
             f"| {r['mode']} | {r['n_drones']} | {r['b']} | {r['runs']} | {r['mean_search_time']:.1f} "
             f"{_interval(r['mean_search_time_ci95'], 1)} | {ratio} | {100 * r['success_rate']:.1f} "
             f"{_interval(r['success_ci95'], 1, 100)} | {100 * r['correct_rate']:.1f} "
-            f"{_interval(r['correct_ci95'], 1, 100)} | {r['core_seconds']:.2f} {_interval(r['core_seconds_ci95'], 2)} "
+            f"{_interval(r['correct_ci95'], 1, 100)} | {declaring_cell(r)} "
+            f"| {r['core_seconds']:.2f} {_interval(r['core_seconds_ci95'], 2)} "
             f"| {r['peak_rss'] / 2**20:.0f} | {r['bytes_per_cell_per_drone']:.0f} "
             f"| {r['wall_seconds_per_mission']:.2f} |"
         )

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.cli.experiments import SwarmScenario
+from envs.cli.experiments import DECLARING_KEYS, SwarmScenario, declaring_caption, declaring_cell, declaring_header
 from swarm.montecarlo import Executor, JSONObject, MonteCarloResult, RunSpec, Scenario, executor_session, monte_carlo
 from swarm.params import SearchParams
 from swarm.stats import mean_ci, paired_difference_ci, wilson
@@ -65,6 +65,7 @@ def _outcome(result: MonteCarloResult) -> JSONObject:
         "median_search_time": s["median_search_time"],
         "censored_mean_time": censored.mean,
         "censored_mean_time_ci95": [censored.low, censored.high],
+        **{key: s[key] for key in DECLARING_KEYS},
         "runs_per_second": s["runs_per_second"],
     }
 
@@ -199,11 +200,11 @@ def _moving_table(rows: list[JSONObject], settings: StudySettings, breakdown: fl
         "the same for every filter). Mean search time over the runs that declared; censored: over every run, "
         "a failure counted as t_max; Δ censored: this filter's minus the static filter's, paired by seed. "
         f"Static filter's breakdown (success below the matched filter's, Wilson intervals disjoint): "
-        f"{'none in the sweep' if breakdown is None else f'D = {breakdown:g}'}.",
+        f"{'none in the sweep' if breakdown is None else f'D = {breakdown:g}'}. {declaring_caption(p)}",
         "",
         "| D | filter | filter D | success % [95%] | correct % | mean time [95%] | median | censored mean [95%] "
-        "| Δ censored vs static [95%] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"| Δ censored vs static [95%] | {declaring_header(p)} |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         delta = "–"
@@ -213,7 +214,7 @@ def _moving_table(rows: list[JSONObject], settings: StudySettings, breakdown: fl
             f"| {r['target_D']:g} | {r['filter']} | {r['filter_D']:g} | {100 * r['success_rate']:.1f} "
             f"{_ci(r['success_ci95'], 1, 100)} | {100 * r['correct_rate']:.1f} | {r['mean_search_time']:.0f} "
             f"{_ci(r['mean_search_time_ci95'], 0)} | {r['median_search_time']:.0f} | {r['censored_mean_time']:.0f} "
-            f"{_ci(r['censored_mean_time_ci95'], 0)} | {delta} |"
+            f"{_ci(r['censored_mean_time_ci95'], 0)} | {delta} | {declaring_cell(r)} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -223,18 +224,20 @@ def _targets_table(rows: list[JSONObject], settings: StudySettings) -> str:
     lines = [
         f"K static targets at a = {p.a:g}, b = {p.b}, t_max = {p.t_max:g}, random targets and starts, "
         f"{settings.runs} runs per point. The mission ends at the K-th declaration; all found: every declaration "
-        "found a target; time to the k-th target over the runs that found k.",
+        "found a target; time to the k-th target over the runs that found k. "
+        f"{declaring_caption(p)}",
         "",
         "| K | drones | all found % [95%] | declared % | time to all K [95%] | time to each k | "
-        "false declarations / run |",
-        "|---|---|---|---|---|---|---|",
+        f"false declarations / run | {declaring_header(p)} |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         each = ", ".join(f"{t['mean_time']:.0f}" for t in r["time_to_kth_target"])
         lines.append(
             f"| {r['targets']} | {r['n_drones']} ({r['mode']}) | {100 * r['all_found_rate']:.1f} "
             f"{_ci(r['all_found_ci95'], 1, 100)} | {100 * r['success_rate']:.1f} | {r['mean_search_time']:.0f} "
-            f"{_ci(r['mean_search_time_ci95'], 0)} | {each} | {r['false_declarations_per_run']:.3f} |"
+            f"{_ci(r['mean_search_time_ci95'], 0)} | {each} | {r['false_declarations_per_run']:.3f} "
+            f"| {declaring_cell(r)} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -1,9 +1,9 @@
-"""The model's commands of ``swarm-search``: ``reproduce``, ``run``, ``mc``; and what the other packages'
-commands share with them (the target and Monte Carlo options, the summary, the checks, the error line).
+"""The model's commands of ``swarm-search``: ``reproduce``, ``run``, ``mc``, ``reliability``; and what the other
+packages' commands share with them (the target and Monte Carlo options, the summary, the checks, the error line).
 
 Contributed to the dispatcher (:mod:`swarm.cli.dispatch`, which also answers ``python -m swarm.cli``) by the
 entry points ``run = "swarm.cli.commands:RUN"``, ``mc = "swarm.cli.commands:MC"``,
-``reproduce = "swarm.cli.commands:REPRODUCE"``.
+``reproduce = "swarm.cli.commands:REPRODUCE"``, ``reliability = "swarm.cli.commands:RELIABILITY"``.
 Like the rest of :mod:`swarm`, this module imports nothing of :mod:`envs` or :mod:`comms`.
 
 Every field of :class:`~swarm.params.SearchParams` is an option (``--a 4``, ``--pfa-model
@@ -30,6 +30,7 @@ from swarm.cli.options import (
     add_policy_options,
     check_memory,
     check_output_dir,
+    check_output_file,
     check_plot_file,
     check_policy,
     check_targets,
@@ -42,6 +43,7 @@ from swarm.params import SearchParams
 from swarm.world import PAPER_TARGET
 
 if TYPE_CHECKING:
+    from swarm.calibration import ReliabilityTable
     from swarm.montecarlo import Executor, MonteCarloResult
 
 
@@ -171,9 +173,27 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"correct cell {100 * summary['correct_rate']:.1f}%  (Wilson 95% {100 * c_lo:.1f} - {100 * c_hi:.1f});"
             f"  within one cell {100 * summary['within_one_rate']:.1f}%",
             f"failures: {summary['failures']['timeout']} timeout, {summary['failures']['wrong_cell']} wrong cell",
+            *_declaring_line(summary),
             f"{summary['runs_per_second']:.1f} runs/s on {summary['workers']} worker(s)" + _on_ray(summary),
         ]
     )
+
+
+def _declaring_line(summary: dict[str, Any]) -> list[str]:
+    """The summary's line on where the drones declared from (none for a summary without it): the median
+    declaring distance and the share of the declared runs declared from beyond the sensing disc (``3a``)."""
+    if "declaring_distance_median" not in summary:
+        return []
+    declared = summary["declaring_distance_runs"]
+    if not declared:
+        return ["declaring distance: no run declared"]
+    factor = summary.get("params", {}).get("sensing_radius_factor", 3.0)
+    low, high = summary["declaring_distance_beyond_3a_ci95"]
+    return [
+        f"declaring distance: median {summary['declaring_distance_median']:.1f} a.u., "
+        f"{100 * summary['declaring_distance_beyond_3a']:.1f} % beyond {factor:g}a = "
+        f"{summary['declaring_distance_radius']:g} (Wilson 95% {100 * low:.1f} - {100 * high:.1f}), {declared} declared"
+    ]
 
 
 def _on_ray(summary: dict[str, Any]) -> str:
@@ -409,6 +429,84 @@ def mc_command(args: argparse.Namespace) -> int:
     return report_monte_carlo(result, args)
 
 
+def add_reliability_arguments(parser: argparse.ArgumentParser) -> None:
+    add_policy_options(parser)
+    parser.add_argument("--drones", type=COUNT, default=1, help="drones of each mission (default: 1)")
+    parser.add_argument("--runs", type=COUNT, default=600, help="missions, one snapshot each (default: 600)")
+    parser.add_argument("--seed", type=SEED, default=0, help="base seed: run i uses seed + i (default: 0)")
+    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
+    parser.add_argument(
+        "--horizon",
+        type=float,
+        default=600.0,
+        help="a run's snapshot is drone 0's map at its first decision after a time drawn uniformly in "
+        "[0, HORIZON] (default: 600, about the paper's mean search time)",
+    )
+    parser.add_argument("--out", metavar="FILE", help="write the table as JSON to FILE")
+    parser.add_argument("--json", action="store_true", help="print the table as one JSON object")
+    add_param_options(parser)
+
+
+def check_reliability(args: argparse.Namespace) -> None:
+    args.target = None  # drawn from the filter's prior: a fixed target would not be
+    check_search(args, drones=args.drones, maps=1.0, processes=worker_processes(args, args.runs), runs=0)
+    if not (args.horizon >= 0 and args.horizon < float("inf")):
+        raise ValueError(f"--horizon={args.horizon}: must be a finite number >= 0")
+    if args.out:
+        check_output_file("--out", args.out)
+
+
+def reliability_command(args: argparse.Namespace) -> int:
+    from swarm.calibration import reliability
+
+    params = params_from_args(args)
+    table = reliability(
+        params,
+        args.runs,
+        seed=args.seed,
+        n_drones=args.drones,
+        policy=args.policy,
+        horizon=args.horizon,
+        workers=worker_processes(args, args.runs),
+    )
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as file:
+            json.dump(table.to_dict(), file, indent=1)
+    if args.json:
+        print(json.dumps(table.to_dict()))
+        return 0
+    print(format_reliability(table))
+    return 0
+
+
+def format_reliability(table: ReliabilityTable) -> str:
+    """The table as text: one line per bin (its cells, their mean probability, the fraction that held a target
+    with its Wilson 95 % interval), then the verdict."""
+    p = table.params
+    lines = [
+        f"reliability of the filter pfa_model={p.pfa_model} (sensor {p.sensor}), {table.runs} runs of "
+        f"{table.drones} drone(s), {table.snapshots} snapshots (drone 0's map, targets drawn from the prior)",
+        f"{'bin':>17}  {'cells':>10}  {'mean P':>9}  {'held':>6}  {'truth':>9}  {'95% interval':>21}",
+    ]
+    for b in table.bins:
+        span = f"[{b.low:g}, {b.high:g})"
+        if not b.cells:
+            lines.append(f"{span:>17}  {0:>10}")
+            continue
+        mark = "" if b.agrees else "  outside"
+        lines.append(
+            f"{span:>17}  {b.cells:>10}  {b.mean_probability:>9.3g}  {b.holding:>6}  {b.truth:>9.3g}  "
+            f"[{b.truth_low:>8.3g}, {b.truth_high:>8.3g}]{mark}"
+        )
+    used = sum(1 for b in table.bins if b.cells)
+    verdict = "calibrated" if table.agrees else "NOT calibrated"
+    lines.append(
+        f"{verdict}: {table.outside} of {used} bins outside their 95 % interval; at a family-wise 95 % "
+        f"(Bonferroni over the bins) every bin {'agrees' if table.agrees else 'does not agree'}"
+    )
+    return "\n".join(lines)
+
+
 REPRODUCE: Final = checked_command(
     "reproduce",
     "reproduce the paper's figures and numbers (about 6 minutes on 2 cores)",
@@ -422,4 +520,12 @@ RUN: Final = checked_command(
 )
 MC: Final = checked_command(
     "mc", "Monte Carlo evaluation of a policy", add_mc_arguments, check_mc, mc_command, order=30
+)
+RELIABILITY: Final = checked_command(
+    "reliability",
+    "reliability table of a filter: among cells of posterior P, the fraction that hold the target",
+    add_reliability_arguments,
+    check_reliability,
+    reliability_command,
+    order=35,
 )
