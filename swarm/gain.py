@@ -120,7 +120,7 @@ def best_gain_candidate(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> int
     kernel's ``best_gain`` runs this; without it every candidate is computed.
     """
     if threat_map.params.one_target_posterior:
-        return best_candidate(expected_gain(threat_map, cells), information_resolution(threat_map.params))
+        return _best_target_candidate(threat_map, cells)
     resolution = gain_resolution(threat_map)
     centres = _centres(threat_map, cells)
     if compiled is None or len(centres) < 3:
@@ -133,6 +133,29 @@ def best_gain_candidate(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> int
         runs.tangent_slopes, runs.tangent_intercepts, model.gain_h_pfa_sum, -_LN2 * threat_map.params.C,
         resolution, runs.bound_margin,
     )  # fmt: skip
+
+
+def _best_target_candidate(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> int:
+    """:func:`best_gain_candidate` for one target's posterior, computing its information only where it can win.
+
+    The per-cell sum of eq. (4) over the posterior's probabilities bounds the information from above (``H(D) <=
+    Σ_j H(d_j)`` and the cells' reports are independent given the target: ``I(C; D) <= Σ_j I(d_j; [C = j])``),
+    about 1e-5 above it on the paper's missions. Candidates are computed in the order of their bounds until the
+    next bound, less its rounding, is below the best information so far by more than the tie's resolution: the
+    choice is the full computation's (tested), after one or two candidates instead of all.
+    """
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    resolution = information_resolution(threat_map.params)
+    bounds = _gains_at(threat_map, _centres(threat_map, cells))
+    margin = gain_resolution(threat_map)
+    gains = np.full(len(cells), -np.inf)
+    best = -np.inf
+    for k in np.argsort(-bounds, kind="stable").tolist():
+        if bounds[k] + margin < best - resolution:
+            break
+        gains[k] = target_information(threat_map, cells[k : k + 1])[0] / (_LN2 * threat_map.params.C)
+        best = max(best, float(gains[k]))
+    return best_candidate(gains, resolution)
 
 
 def _window_sums(threat_map: ProbabilityMap, centres: IntArray) -> FloatArray:

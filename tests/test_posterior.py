@@ -8,10 +8,11 @@ import math
 import numpy as np
 import pytest
 
+import swarm.gain as gain_module
 from swarm.calibration import reliability
-from swarm.gain import best_gain_candidate, expected_gain
+from swarm.gain import best_candidate, best_gain_candidate, expected_gain
 from swarm.params import SearchParams, preset
-from swarm.posterior import TargetPosterior, new_threat_map, target_information
+from swarm.posterior import TargetPosterior, information_resolution, new_threat_map, target_information
 from swarm.scanmodel import EXCLUDED, filter_probabilities, log_likelihood_ratios
 from swarm.sensor import ScanReport, Sensor, SensorStreams
 from swarm.threatmap import ThreatMap
@@ -228,6 +229,29 @@ def test_the_gain_of_a_one_target_posterior_ranks_candidates_by_its_information(
     np.testing.assert_allclose(gains, target_information(tm, cells) / (math.log(2) * params.C), rtol=1e-15)
     assert best_gain_candidate(tm, cells) == int(np.argmax(gains))
     assert np.all(gains >= 0)
+
+
+def test_the_bounded_search_chooses_what_the_full_computation_chooses():
+    """The per-cell sum of eq. (4) bounds one target's information from above; pruned by it, the choice is the
+    same as computing every candidate, along a mission's maps."""
+    params = preset("exact")
+    world = World(params, seed=3, record=False)
+    mission = world.mission
+    rng = np.random.default_rng(0)
+    ready = mission.ready()
+    checked = 0
+    while ready and checked < 25:
+        for i in ready:
+            mission.submit(i, world.drones[i].decide(mission.time))
+        ready = mission.advance()
+        tm = world.drones[0].threat_map
+        cells = np.concatenate([rng.integers(0, 100, (14, 2)), [[50, 50], [49, 50]]])
+        full = expected_gain(tm, cells)
+        bound = gain_module._gains_at(tm, gain_module._centres(tm, cells))
+        assert np.all(bound >= full * (1 - 1e-12))
+        assert best_gain_candidate(tm, cells) == best_candidate(full, information_resolution(params))
+        checked += 1
+    assert checked == 25
 
 
 def test_exact_missions_are_seeded_and_find_the_target():
