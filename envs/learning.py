@@ -34,6 +34,7 @@ from gymnasium import spaces
 from swarm.actions import Action, Fly, Scan, SurfaceMove
 from swarm.arrays import FloatArray, IntArray
 from swarm.gain import expected_gain
+from swarm.mvt import phase_scans
 from swarm.params import SearchParams
 from swarm.policies import exponential_lengths, jump_candidates, scoring_map
 from swarm.posterior import new_threat_map
@@ -255,7 +256,7 @@ class CandidateActions:
     def __init__(self, params: SearchParams) -> None:
         self.params = params
         self.count = params.A
-        self.phase = params.phase_scans
+        self.phase = phase_scans(params)
         self.space = spaces.Discrete(3 + self.count)
         self._actions = IntegerSpace(self.space)
         self.mask_size = 3 + self.count
@@ -316,7 +317,7 @@ class Egocentric:
         self.feature_high = np.array([high for _, _, high in bounds], np.float32)
         self.candidates = candidates
         self.gain_unit = reference_gain(params)
-        self.phase = params.phase_scans
+        self.phase = phase_scans(params)
         self.diagonal = math.hypot(params.b - 1, params.b - 1) or 1.0
 
     def crop_space(self) -> spaces.Box:

@@ -15,12 +15,12 @@ from typing import Any, Literal, TypeAlias
 
 PfaModel = Literal["disc", "literal", "disc_tail", "disc_scaled", "exact"]
 SensorModel = Literal["paper", "ranged"]
-PhaseLength = Literal["fixed", "exponential", "flux"]
+PhaseLength = Literal["fixed", "exponential", "flux", "mvt"]
 L0Rule = Literal["mean", "last_flight"]
 
 PFA_MODELS: tuple[str, ...] = ("disc", "literal", "disc_tail", "disc_scaled", "exact")
 SENSOR_MODELS: tuple[str, ...] = ("paper", "ranged")
-PHASE_LENGTHS: tuple[str, ...] = ("fixed", "exponential", "flux")
+PHASE_LENGTHS: tuple[str, ...] = ("fixed", "exponential", "flux", "mvt")
 L0_RULES: tuple[str, ...] = ("mean", "last_flight")
 
 MOTION_FIELDS: tuple[str, ...] = (
@@ -101,7 +101,9 @@ class SearchParams:
     phase_length: PhaseLength = "fixed"
     """Diffusion phase of ``round(n)`` scans (``fixed``), of a geometric number of scans with
     mean ``n`` (``exponential``, eq. 6 read literally), or of single scans while the next scan's
-    information-gain flux is at least a relocation's (``flux``: no ``p*``, see swarm/flux.py)."""
+    information-gain flux is at least a relocation's (``flux``: no ``p*``, see swarm/flux.py), or of the
+    marginal-value theorem's ``n*`` scans, the ``n`` maximising a fresh map's information of ``n`` scans per
+    ``τ_b + n τ0`` (``mvt``: no ``p*``, see swarm/mvt.py)."""
     L0_rule: L0Rule = "mean"
     """``L0`` used for ``n``: the mean flight ``γa`` (``mean``) or the last flight's length."""
     target_D: float = 0.0
@@ -237,7 +239,8 @@ class SearchParams:
     @property
     def phase_scans(self) -> int:
         """The scans of one fixed diffusion phase at ``L0 = γa``: ``round(n)``, at least one and at most the
-        scans that fit in ``t_max`` (all of those when ``n`` is infinite)."""
+        scans that fit in ``t_max`` (all of those when ``n`` is infinite). Under ``phase_length="mvt"`` a phase
+        is :func:`swarm.mvt.phase_scans`'s."""
         most = max(1, math.ceil(self.t_max / self.tau0))
         return min(max(round(self.n), 1), most) if math.isfinite(self.n) else most
 

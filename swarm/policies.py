@@ -18,6 +18,7 @@ from swarm.arrays import FloatArray, IntArray
 from swarm.flux import flux_decision
 from swarm.gain import best_gain_candidate, expected_gain
 from swarm.kernels import compiled
+from swarm.mvt import phase_scans
 from swarm.params import SearchParams
 from swarm.sensor import Cell
 from swarm.threatmap import BeliefMap, ProbabilityMap
@@ -130,6 +131,8 @@ class _Intermittent(abc.ABC):
         self._flux = params.phase_length == "flux"
         self._fixed_n = params.n
         """:attr:`SearchParams.n`, read once (a property computed anew on every read)."""
+        self._mvt_scans = phase_scans(params) if params.phase_length == "mvt" else 0
+        """The marginal-value phase (:func:`swarm.mvt.mvt_scans`) under ``phase_length="mvt"``."""
         self._held: tuple[Cell, IntArray] | None = None
         """The flux rule's relocation options from a cell: ``(cell, options)``, drawn once per stay there."""
 
@@ -192,6 +195,8 @@ class _Intermittent(abc.ABC):
         p = self.params
         if self._flux:
             return 1  # a phase of the flux rule is decided scan by scan (_flux_step)
+        if p.phase_length == "mvt":
+            return self._mvt_scans
         n = self._fixed_n
         if p.L0_rule == "last_flight" and obs.last_flight_length is not None:
             n = p.n_for(obs.last_flight_length)

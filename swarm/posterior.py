@@ -57,12 +57,18 @@ _HIGH = 40.0
 """Beyond ``t = _HIGH / min X`` (the least positive value of ``X``) the integrand is below ``e^-40``."""
 
 
-def target_information(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> FloatArray:
+def target_information(threat_map: ProbabilityMap, cells: npt.ArrayLike, scans: int = 1) -> FloatArray:
     """The expected entropy reduction, in nats, of one target's posterior ``threat_map.p`` (summing to 1) by
-    one scan from each of ``cells`` (``(k, 2)`` on the grid): ``I(C; D)`` of the module's docstring."""
+    ``scans`` scans from each of ``cells`` (``(k, 2)`` on the grid): ``I(C; D)`` of the module's docstring.
+
+    For ``n`` scans from one cell the counts ``K_j`` of reports of each disc cell are what the posterior keeps
+    (``Bin(n, π_j)`` if the target is in ``j``, ``Bin(n, q)`` otherwise): ``m(D) = 1 - Σ_W p_j + Σ_W p_j r_j(K_j)``
+    with ``r_j(k) = (π_j/q)^k (1 - Pd_j)^{n-k}``, and ``I = -n (1-q) logit(q) Σ p_j Pd_j - n Σ p_j (h(π_j) - h(q))
+    - E_0[X ln X]``, ``X = m(D)`` under the target-free law (``K_j ~ Bin(n, q)``)."""
     params = threat_map.params
     model = threat_map.model
     q = params.false_alarm_probability
+    n = scans
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
     pad, stride = threat_map.pad, threat_map.padded_probabilities.shape[1]
     centres = (cells[:, 0] + pad) * stride + (cells[:, 1] + pad)
@@ -71,31 +77,42 @@ def target_information(threat_map: ProbabilityMap, cells: npt.ArrayLike) -> Floa
     pd = model.gain_pd_minus_pfa / (1.0 - q)
     found = p @ pd
     mixed = p @ (binary_entropy_nats(pi) - binary_entropy_nats(np.full_like(pi, q)))
-    base = np.maximum(1.0 - found, 0.0)
-    expected = _expected_x_log_x(base, p * (pd / q), q)
+    counts = np.arange(1, n + 1)
+    with np.errstate(divide="ignore"):
+        # a miss at Pd = 1 (the target in the drone's cell) is impossible: held at EXCLUDED, as the map holds it
+        log_miss = np.maximum(np.log1p(-pd), EXCLUDED)
+    log_ratio = counts[None, :] * np.log1p(pd * ((1.0 - q) / q))[:, None] + (n - counts)[None, :] * log_miss[:, None]
+    all_miss = np.exp(n * log_miss)
+    # X = m(D) with each cell's least value (K_j = 0) in the base: X = base + Σ_j y_j(K_j), y_j(0) = 0
+    base = np.maximum(1.0 - p @ (1.0 - all_miss), 0.0)
+    steps = p[:, :, None] * (np.exp(np.minimum(log_ratio, 700.0)) - all_miss[:, None])[None, :, :]
+    log_weights = [math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1) for k in range(1, n + 1)]
+    weights = np.exp(np.array(log_weights) + counts * math.log(q) + (n - counts) * math.log1p(-q))
+    expected = _expected_x_log_x(base, steps, weights)
     logit_q = math.log(q) - math.log1p(-q)
-    information: FloatArray = -(1.0 - q) * logit_q * found - mixed - expected
+    information: FloatArray = -n * (1.0 - q) * logit_q * found - n * mixed - expected
     return information
 
 
-def _expected_x_log_x(base: FloatArray, v: FloatArray, q: float) -> FloatArray:
-    """``E_0[X ln X]`` for ``X = base_k + Σ_j b_j v[k, j]``, ``b_j`` Bernoulli(``q``): the integral of the
-    module's docstring, for each row ``k``."""
-    v_max = v.max(axis=1)
-    # X >= base: its least positive value is base, or the least v once base is 0
-    x_min = np.where(base > 0.0, base, np.where(v > 0.0, v, np.inf).min(axis=1))
+def _expected_x_log_x(base: FloatArray, steps: FloatArray, weights: FloatArray) -> FloatArray:
+    """``E_0[X ln X]`` for ``X = base_c + Σ_j y[c, j, K_j]``, ``K_j`` independent with ``P(K_j = k) = weights[k-1]``
+    for ``k >= 1`` (and ``y = 0`` for ``K_j = 0``), ``steps = y``: the integral of the module's docstring, for each
+    row ``c``. Per cell, ``E e^{-t y} = 1 + Σ_k w_k (e^{-t y_k} - 1)``."""
+    y_max = steps.max(axis=(1, 2))
+    # X >= base: its least positive value is base, or the least step once base is 0
+    x_min = np.where(base > 0.0, base, np.where(steps > 0.0, steps, np.inf).min(axis=(1, 2)))
     if not np.any(np.isfinite(x_min)):  # nothing in any window: X = base everywhere
         return np.where(base > 0.0, base * np.log(np.where(base > 0.0, base, 1.0)), 0.0)
-    low = math.log(_LOW / max(float(v_max.max()), 1.0))
+    low = math.log(_LOW / max(float(y_max.max()), 1.0))
     high = math.log(_HIGH / float(x_min[np.isfinite(x_min)].min()))
     s = np.arange(low, high + _STEP, _STEP)
     t = np.exp(s)
-    tv = t[None, :, None] * v[:, None, :]
+    ty = t[None, :, None, None] * steps[:, None, :, :]
     with np.errstate(divide="ignore", over="ignore"):
-        shrink = np.expm1(-tv)  # e^{-t v} - 1
-        log_den = np.log1p(q * shrink).sum(axis=2)
-        weighted = (q * v[:, None, :] * (1.0 + shrink) / (1.0 + q * shrink)).sum(axis=2)
-        log_phi = -t[None, :] * base[:, None] + log_den
+        shrink = np.expm1(-ty)  # e^{-t y} - 1
+        mean = np.log1p(shrink @ weights).sum(axis=2)
+        weighted = (((steps[:, None, :, :] * (1.0 + shrink)) @ weights) / (1.0 + shrink @ weights)).sum(axis=2)
+        log_phi = -t[None, :] * base[:, None] + mean
         log_mean = log_phi + np.log(base[:, None] + weighted)
         integrand = np.expm1(-t)[None, :] - np.expm1(log_mean)
     result: FloatArray = integrand.sum(axis=1) * _STEP

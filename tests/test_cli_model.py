@@ -38,6 +38,7 @@ COMMANDS = [
     "run",
     "mc",
     "reliability",
+    "phase-study",
     "swarm-mc",
     "scaling",
     "study",

@@ -37,6 +37,7 @@ import numpy as np
 from comms.wire.codec import Decoder, encode
 from comms.wire.message import Kind, Message, Phase
 from swarm.fusion import MAX_DETECTIONS, MAX_SCANS, Fusion
+from swarm.mvt import phase_scans
 from swarm.params import SearchParams
 from swarm.posterior import new_threat_map
 from swarm.sensor import Cell
@@ -67,7 +68,7 @@ _RANK: Final = {Kind.PHASE: 0, Kind.LOG: 0, Kind.INTENT: 1}
 
 def intent_scans(params: SearchParams) -> int:
     """The scans a drone announces with an intent: one diffusion phase (:attr:`SearchParams.phase_scans`)."""
-    return params.phase_scans
+    return phase_scans(params)
 
 
 class DronePeer:

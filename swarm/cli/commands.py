@@ -502,7 +502,7 @@ def format_reliability(table: ReliabilityTable) -> str:
     verdict = "calibrated" if table.agrees else "NOT calibrated"
     lines.append(
         f"{verdict}: {table.outside} of {used} bins outside their 95 % interval; at a family-wise 95 % "
-        f"(Bonferroni over the bins) every bin {'agrees' if table.agrees else 'does not agree'}"
+        f"(Bonferroni over the bins) {'every bin agrees' if table.agrees else 'not every bin agrees'}"
     )
     return "\n".join(lines)
 
