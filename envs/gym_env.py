@@ -59,7 +59,8 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     ## Arguments
     ``gymnasium.make("swarm/ThreatSearch-v0", params=None, target=None, render_mode=None,
     observation="dict", actions="absolute", reward="entropy", view_radius=15, flight_lengths=None,
-    targets=None, target_D=None, filter_D=None)``: the arguments of :class:`ThreatSearchEnv` for one drone.
+    preset=None, targets=None, target_D=None, filter_D=None)``: the arguments of :class:`ThreatSearchEnv` for
+    one drone (``preset="exact"``: the ranged sensor and one target's exact posterior, the ``belief``).
 
     ## Version History
     * v0: initial release (swarm-search 0.1.0).
@@ -79,6 +80,7 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
         view_radius: int = 15,
         flight_lengths: Sequence[float] | None = None,
         *,
+        preset: str | None = None,
         targets: int | None = None,
         target_D: float | None = None,
         filter_D: float | None = None,
@@ -93,6 +95,7 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
             reward=reward,
             view_radius=view_radius,
             flight_lengths=flight_lengths,
+            preset=preset,
             targets=targets,
             target_D=target_D,
             filter_D=filter_D,

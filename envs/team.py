@@ -18,7 +18,7 @@ processes' do). The time is read only by the ``flux`` phase rule, for the scans 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 
 import numpy as np
 
@@ -36,7 +36,8 @@ class Team:
     The arguments are :class:`~envs.threat_search.ThreatSearchEnv`'s and :func:`~envs.policies.rollout`'s:
     ``intents``, drones announce their destinations and score their candidates against the others' (needs
     ``comm``); ``target``, fixed target cells (None: random); ``key``, the mission's key, which tags every
-    message; ``policy_kwargs`` go to every drone's policy.
+    message; ``policy_kwargs`` go to every drone's policy; ``navigators``, the drones that decide on their own
+    scans' map alone (:class:`~swarm.world.Mission`'s: a hybrid team's drones, or some of a portfolio's).
     """
 
     def __init__(
@@ -51,6 +52,7 @@ class Team:
         policy: str = "intermittent",
         policy_kwargs: PolicyKwargs | None = None,
         key: bytes | None = None,
+        navigators: Collection[int] = (),
     ) -> None:
         if intents and comm is None:
             raise ValueError("intents=True needs a comm model: drones announce their destinations over it")
@@ -64,6 +66,7 @@ class Team:
             batch_scans=n_drones == 1,
             # nothing here reads a drone's record of its own scans (the env's learner views do): a third of a map
             keep_own=False,
+            navigators=navigators,
         )
         self.links: PeerLinks | None = None
         """The drones' links (with a comm model): their peers, the bus and its counters."""

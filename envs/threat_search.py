@@ -60,7 +60,8 @@ drone, the phase is integrated in one windowed update, as `swarm.World` does.
 
 `belief`: the drone's fused threat map, `P(target in cell)`; `position`: its cell; `time`:
 the simulated time; `last_mode`: 0 before the first action, else 1 + the mode of its last
-completed action.
+completed action. With the exact filter and one target (`preset="exact"`) the map is one target's
+posterior (`swarm.posterior.TargetPosterior`): `belief` is its probabilities, which sum to 1 over the cells.
 
 `observation="egocentric"`: `Dict(observation=Box(0, 1, (5, 2r+1, 2r+1), float32), features=Box(F,),
 action_mask=Box(0, 1, (n,), int8))`, PettingZoo's masked-observation convention (with absolute
@@ -98,10 +99,13 @@ its map), the `K`-th declaration with `K` targets; truncated at `t_max` of simul
 ThreatSearchEnv(n_drones=1, params=None, comm=None, intents=False, target=None,
                 max_cycles=100_000, render_mode=None, render_drone=0, key=None,
                 observation="dict", actions="absolute", reward="entropy", view_radius=15,
-                flight_lengths=None, *, targets=None, target_D=None, filter_D=None)
+                flight_lengths=None, *, preset=None, targets=None, target_D=None, filter_D=None)
 ```
 
-`n_drones`: number of drones. `params`: `swarm.SearchParams` (the paper's by default).
+`n_drones`: number of drones. `params`: `swarm.SearchParams` (the paper's by default). `preset`: instead of
+`params`, the name of one of `swarm.params.PRESETS` (the command line's `--preset`): `preset="exact"` is
+`params=swarm.params.preset("exact")`, the ranged sensor and one target's exact posterior, whose `belief` is
+that posterior (it sums to 1 over the cells); give `params=preset("exact", b=30)` to change its values.
 `comm`: `comms.wire.bus.CommModel` (radius, loss, latency, relay, keyframe cadence), or `None` for
 drones that never communicate. `intents`: drones also broadcast the destination they chose,
 and a scripted policy scores its candidates against the others' announced scans (needs
@@ -142,7 +146,8 @@ from envs.links import PeerLinks, mission_id
 from envs.rendering import Frame, render_ansi, render_rgb
 from swarm.actions import Action, Fly, Scan, SurfaceMove
 from swarm.arrays import IntArray
-from swarm.params import SearchParams
+from swarm.params import PRESETS, SearchParams
+from swarm.params import preset as named_preset
 from swarm.sensor import Cell
 from swarm.world import Mission, SearchResult
 
@@ -193,6 +198,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         view_radius: int = 15,
         flight_lengths: Sequence[float] | None = None,
         *,
+        preset: str | None = None,
         targets: int | None = None,
         target_D: float | None = None,
         filter_D: float | None = None,
@@ -200,7 +206,7 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         # SearchParams validates each value given and names it, in its range, in the ValueError
         overrides = {"targets": targets, "target_D": target_D, "filter_D": filter_D}
         changes = {name: value for name, value in overrides.items() if value is not None}
-        base = params or SearchParams()
+        base = _base_params(params, preset)
         self.params = base.with_(**changes) if changes else base
         for name, value, allowed in (
             ("observation", observation, OBSERVATIONS),
@@ -543,6 +549,17 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                 info["intents"] = self._views[i].intents  # the peer's announced(), read for the view this step
             infos[agent] = info
         return infos
+
+
+def _base_params(params: SearchParams | None, preset: str | None) -> SearchParams:
+    """The parameters ``params`` or ``preset`` name (the paper's if neither); ValueError naming the argument."""
+    if preset is None:
+        return params or SearchParams()
+    if params is not None:
+        raise ValueError("params, preset: give one of them (preset(name, **changes) changes a preset's values)")
+    if not isinstance(preset, str) or preset not in PRESETS:
+        raise ValueError(f"preset={preset!r} is unknown: use one of {', '.join(PRESETS)}")
+    return named_preset(preset)
 
 
 def _mode_code(action: Action | None) -> int:

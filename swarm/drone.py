@@ -157,6 +157,10 @@ class Drone:
 
     ``sensor``, ``mission`` and ``link`` are its ports; ``policy`` decides its actions when its driver asks
     it to (:meth:`decide`; a learner's driver decides itself). ``record`` keeps its path and entropy trace.
+
+    ``navigation_map``: a second map that only the drone's own scans update, on which its policy decides (a
+    drone of a *hybrid* team: it shares every scan, declares on the fused :attr:`threat_map`, and navigates on
+    its own evidence); None (the default): the policy reads :attr:`threat_map`.
     """
 
     def __init__(
@@ -169,6 +173,7 @@ class Drone:
         mission: MissionPort,
         link: Link = NO_LINK,
         threat_map: ThreatMap | None = None,
+        navigation_map: ThreatMap | None = None,
         policy: Policy | None = None,
         batch_scans: bool = False,
         record: bool = False,
@@ -177,6 +182,8 @@ class Drone:
         self.index = index
         self.position: Cell = start
         self.threat_map = threat_map if threat_map is not None else new_threat_map(params)
+        self.navigation_map = navigation_map
+        """The map of the drone's own scans its policy reads, or None (the policy reads :attr:`threat_map`)."""
         self.sensor = sensor
         self.mission = mission
         self.link = link
@@ -209,7 +216,7 @@ class Drone:
         return Observation(
             position=self.position,
             time=now,
-            threat_map=self.threat_map,
+            threat_map=self.threat_map if self.navigation_map is None else self.navigation_map,
             last_action=self.last_action,
             last_flight_length=self.last_flight_length,
             intents=intents,
@@ -343,14 +350,25 @@ class Drone:
         if times is None:
             rest = report if first == 0 else _scans_from(report, first)
             done, stopped = self.threat_map.integrate(self.position, count - first, rest, self._stop_logodds)
-            return first + done, stopped
-        return self._integrate_predicted(report, times, first)
+        else:
+            done, stopped = self._integrate_predicted(self.threat_map, report, times, first, self._stop_logodds)
+            done -= first
+        if self.navigation_map is not None and done:
+            own = _scans_from(report, first) if first else report
+            made = ScanReport(scan=own.scan[own.scan < done], cells=own.cells[own.scan < done])
+            if times is None:
+                self.navigation_map.integrate(self.position, done, made)
+            else:
+                self._integrate_predicted(self.navigation_map, made, times[first : first + done], 0, math.inf)
+        return first + done, stopped
 
-    def _integrate_predicted(self, report: ScanReport, times: FloatArray, first: int) -> tuple[int, bool]:
-        """:meth:`ThreatMap.integrate` of a moving filter: the scans of ``report`` from ``first`` on (ending at
-        ``times``), each after the prediction of the map to its time once ``filter_step`` has passed since the
-        last one (:meth:`ThreatMap.predict_to`); the scans between two predictions in one update."""
-        tm = self.threat_map
+    def _integrate_predicted(
+        self, tm: ThreatMap, report: ScanReport, times: FloatArray, first: int, stop_logodds: float
+    ) -> tuple[int, bool]:
+        """:meth:`ThreatMap.integrate` of a moving filter into ``tm``: the scans of ``report`` from ``first`` on
+        (ending at ``times``), each after the prediction of the map to its time once ``filter_step`` has passed
+        since the last one (:meth:`ThreatMap.predict_to`); the scans between two predictions in one update,
+        stopping at ``stop_logodds``."""
         ends = times.tolist()
         bounds = np.searchsorted(report.scan, np.arange(times.size + 1)).tolist()
         k = first
@@ -361,7 +379,7 @@ class Drone:
                 stop += 1
             lo, hi = bounds[k], bounds[stop]
             scans = ScanReport(scan=report.scan[lo:hi] - k, cells=report.cells[lo:hi])
-            done, stopped = tm.integrate(self.position, stop - k, scans, self._stop_logodds)
+            done, stopped = tm.integrate(self.position, stop - k, scans, stop_logodds)
             if stopped:
                 return k + done, True
             k = stop

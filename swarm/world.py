@@ -186,7 +186,8 @@ class Mission:
     same random numbers. A moving filter integrates the scans of a batch one at a time, each after the
     prediction of its map to that scan's time. ``keep_own=False``: the drones' maps keep no record of their own
     scans' evidence (:attr:`ThreatMap.own <swarm.threatmap.ThreatMap.own>`), a third less memory, for drivers
-    that never read it.
+    that never read it. ``navigators``: the drones that decide on a map of their own scans alone (their
+    :attr:`~swarm.drone.Drone.navigation_map`) while they declare on the fused one.
 
     The mission is each drone's :class:`~swarm.drone.MissionPort`: a declaration is judged by the sea at once,
     every drone knows of it at once, and the mission's horizon is the final declaration's time.
@@ -203,6 +204,7 @@ class Mission:
         record: bool = True,
         batch_scans: bool | None = None,
         keep_own: bool = True,
+        navigators: Collection[int] = (),
     ) -> None:
         if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
             raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be an integer >= 1")
@@ -229,6 +231,7 @@ class Mission:
                 sensor=self.sea,
                 mission=self,
                 threat_map=new_threat_map(params, keep_own=keep_own),
+                navigation_map=new_threat_map(params, keep_own=False) if i in navigators else None,
                 record=record,
                 batch_scans=n_drones == 1 if batch_scans is None else batch_scans,
             )

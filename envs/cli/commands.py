@@ -18,6 +18,7 @@ from comms.wire.bus import LINKS, CommModel, with_link
 from envs.cli.experiments import (
     CELLS_PER_DRONE,
     MODES,
+    SCALING_MODES,
     WEAK_DRONES,
     WEAK_RUNS,
     SwarmScenario,
@@ -109,7 +110,10 @@ def _add_comm_options(parser: argparse.ArgumentParser) -> None:
 def add_swarm_mc_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drones", type=integer(1, MAX_TEAM), default=4, help="number of drones (default: 4)")
     parser.add_argument(
-        "--mode", default="fusion", help="independent, fusion, fusion+intent or limited (default: fusion)"
+        "--mode",
+        default="fusion",
+        help=f"{', '.join(MODES)} (default: fusion); hybrid: every drone navigates on its own scans and declares "
+        "on the fused map; portfolio: half of them do",
     )
     _add_comm_options(parser)
     add_policy_options(parser)
@@ -214,7 +218,9 @@ def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"values of N (default: {' '.join(map(str, STRONG_DRONES))}; with --weak "
         f"{' '.join(map(str, WEAK_DRONES))})",
     )
-    parser.add_argument("--modes", nargs="+", default=None, help="modes (default: all four; with --weak fusion)")
+    parser.add_argument(
+        "--modes", nargs="+", default=None, help="modes (default: the four of SCALING_MODES; with --weak fusion)"
+    )
     parser.add_argument(
         "--cells-per-drone",
         type=integer(1),
@@ -240,7 +246,7 @@ def add_scaling_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _scaling_modes(args: argparse.Namespace) -> tuple[str, ...]:
-    modes = tuple(args.modes or (("fusion",) if args.weak else MODES))
+    modes = tuple(args.modes or (("fusion",) if args.weak else SCALING_MODES))
     for mode in modes:
         if mode not in MODES:
             raise ValueError(f"--modes: {mode!r} is unknown: use {', '.join(MODES)}")

@@ -57,8 +57,25 @@ MODES: dict[str, tuple[CommModel | None, bool]] = {
     "fusion": (CommModel(), False),
     "fusion+intent": (CommModel(), True),
     "limited": (CommModel(radius=25.0, loss=0.2), False),
+    "hybrid": (CommModel(), False),
+    "portfolio": (CommModel(), False),
 }
-"""Mode name: (comm model, intents)."""
+"""Mode name: (comm model, intents). ``hybrid`` and ``portfolio`` share every scan as ``fusion`` does, but some
+drones navigate on their own scans alone (:func:`navigators`)."""
+
+
+SCALING_MODES: tuple[str, ...] = ("independent", "fusion", "fusion+intent", "limited")
+"""The modes a scaling study runs unless told (those of its published tables)."""
+
+
+def navigators(mode: str, n_drones: int) -> tuple[int, ...]:
+    """The drones of a ``mode`` team that decide on their own scans' map (and declare on the fused one): all of a
+    ``hybrid`` team, the second half of a ``portfolio`` (``n // 2`` of ``n``), none otherwise."""
+    if mode == "hybrid":
+        return tuple(range(n_drones))
+    if mode == "portfolio":
+        return tuple(range(n_drones - n_drones // 2, n_drones))
+    return ()
 
 
 SIMULATION_KEY = b"swarm-search simulation"
@@ -115,6 +132,7 @@ class SwarmScenario:
             policy=self.policy,
             policy_kwargs=self.kwargs(),
             key=SIMULATION_KEY,
+            navigators=navigators(self.mode, self.n_drones),
         )
         return {**mission_row(team.run()), **team.counters()}
 
@@ -129,6 +147,7 @@ class SwarmScenario:
             "comm": None if comm is None else comm.__dict__,
             "link": self.link,
             "intents": intents,
+            "navigators": list(navigators(self.mode, self.n_drones)),
         }
 
 
@@ -180,7 +199,7 @@ def scaling(
     out: str | Path,
     runs: int = 300,
     drones: tuple[int, ...] = (1, 2, 4, 8),
-    modes: tuple[str, ...] = tuple(MODES),
+    modes: tuple[str, ...] = SCALING_MODES,
     params: SearchParams | None = None,
     target: Cell | None = None,
     base_seed: int = 0,

@@ -16,8 +16,8 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from swarm.cli.commands import Targets, check_targets, checked_command, target, worker_processes
-from swarm.cli.options import COUNT, SEED, add_param_options, check_output_dir, params_from_args
+from swarm.cli.commands import Targets, checked_command, target, worker_processes
+from swarm.cli.options import COUNT, SEED, add_param_options, check_output_dir, check_targets, params_from_args
 from swarm.mvt import phase_scans
 from swarm.params import PRESETS, SearchParams
 from swarm.world import PAPER_TARGET
