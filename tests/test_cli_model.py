@@ -42,6 +42,7 @@ COMMANDS = [
     "swarm-mc",
     "scaling",
     "study",
+    "team-study",
     "world",
     "agent",
     "launch",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -53,3 +55,22 @@ def test_hybrid_and_portfolio_teams_run_as_scenarios():
         assert row["declared"] and row["correct"]
         assert scenario.describe()["navigators"] == list(navigators(mode, 4))
         assert row == scenario.run(1)  # seeded
+
+
+def test_the_team_study_writes_its_tables_and_frontier(tmp_path):
+    from swarm.cli.dispatch import main
+
+    out = tmp_path / "teams"
+    argv = ["team-study", "--runs", "2", "--drones", "2", "--filters", "paper", "--modes", "independent", "hybrid"]
+    assert main([*argv, "--workers", "1", "--no-progress", "--out", str(out)]) == 0
+    study = json.loads((out / "teams.json").read_text())
+    rows = study["rows"]
+    assert len(rows) == 7 * 2 and {r["target"] for r in rows} >= {"(35, 60)", "random"}
+    for r in rows:
+        if r["mode"] == "hybrid":  # a hybrid pair of the paper's filter: at most the independent team's time
+            assert "over_independent" in r and r["over_independent_ci95"][0] <= r["over_independent"]
+    assert "## paper filter, N = 2" in (out / "TEAMS.md").read_text()
+    assert (out / "frontier.png").stat().st_size > 0
+    with pytest.raises(SystemExit) as refused:
+        main(["team-study", "--b", "50", "--out", str(tmp_path / "x")])
+    assert refused.value.code == 2
