@@ -55,18 +55,37 @@ the square of side 1 centred on ``(i, j)``)."""
 
 
 class TargetWalk:
-    """The true target's motion: a random walk with drift, reflected at the grid's edges.
+    """The true target's motion: a Brownian motion with drift, reflected at the grid's edges.
 
-    Between two sampled times ``Δt`` apart, each axis moves by ``drift·Δt + sqrt(2·D·Δt)·N(0, 1)`` (the
-    exact law of a Brownian motion with drift over ``Δt``); a position beyond the grid is then reflected
-    back onto it, mirror-like at the outer edges of the edge cells, so that it stays in
-    ``[-0.5, b - 0.5]`` on each axis. The walk is advanced lazily, only to the times asked for (the
-    scans), from its own generator, two normals (x, y) per step: the numbers drawn do not depend on how
-    the scans are batched.
+    Each axis is a Brownian motion of drift ``u`` (``target_drift_*``) and diffusion ``D`` (``target_D``: variance
+    ``2·D·Δt`` over ``Δt``) reflected at the outer edges of the edge cells, so that it stays in
+    ``[-1/2, b - 1/2]``: where a path would cross a wall it is pushed back, no further than the wall (Skorokhod's
+    reflection; the current still carries it after the bounce). Its density ``p(x, t)`` solves
+    ``∂p/∂t = D ∂²p/∂x² - u ∂p/∂x`` with no flux ``J = u p - D ∂p/∂x`` through either wall, so the chance of cell
+    ``i`` (``p`` over ``[i - 1/2, i + 1/2]``) changes only by the fluxes through its faces; the stationary law is
+    ``p ∝ exp(u x / D)``, a share ``exp(u / D)`` more in each cell downstream. The filter's lattice version of it
+    is :func:`swarm.threatmap.axis_motion`.
+
+    The walk is sampled at the times asked for (the scans), lazily, from its own generator, and its law does not
+    depend on those times. Without drift, an axis moves by ``sqrt(2·D·Δt)·N(0, 1)`` and is folded back by mirrors
+    at the walls (:func:`_reflect`, as often as needed): the exact law of the reflected motion, whatever ``Δt``,
+    one normal per axis and step. With a drift the fold would not be (a folded path drifts against the current),
+    so the step is cut into sub-steps of at most :attr:`_WALL_SHARE` of the grid each (``sqrt(2·D·h) + |u|·h``),
+    each the exact free step ``u·h + sqrt(2·D·h)·N(0, 1)`` and, where the path may have reached a wall (a chance
+    above 1e-17), that wall's reflection: the path pushed back by how far beyond the wall its minimum (maximum)
+    over the sub-step went, drawn exactly from the Brownian bridge between its ends (one more normal, made
+    uniform). This is exact but for a path reaching both walls within one sub-step (a move of most of the grid:
+    beyond 8 of its standard deviations). The numbers drawn depend only on the times, not on how the scans are
+    batched; a step of a drifting axis that moves less than an eighth of the grid and reaches no wall is the one
+    free step it was before the walls were drawn so.
     """
 
     _BLOCK = 256
     """Normals drawn at a time (numpy draws ``size=k`` as ``k`` successive single draws)."""
+    _WALL_SHARE = 1.0 / 8.0
+    """The most a drifting sub-step moves (``sqrt(2·D·h) + |u|·h``), as a share of the grid's side."""
+    _WALL_CHANCE = 1e-17
+    """Below this chance that a sub-step's path reached a wall, its reflection there is not drawn."""
 
     def __init__(self, params: SearchParams, start: Cell, rng: np.random.Generator) -> None:
         self.params = params
@@ -92,16 +111,49 @@ class TargetWalk:
         cells = np.empty((len(times), 2), dtype=np.int64)
         for k, time in enumerate(times.tolist()):
             dt = time - now
-            if len(self._normals) < 2:
-                self._normals = self.rng.standard_normal(self._BLOCK).tolist()[::-1]
-            scale = math.sqrt(2.0 * p.target_D * dt)
-            x = _reflect(x + p.target_drift_x * dt + scale * self._normals.pop(), p.b)
-            y = _reflect(y + p.target_drift_y * dt + scale * self._normals.pop(), p.b)
+            x = self._step(x, p.target_drift_x, dt)
+            y = self._step(y, p.target_drift_y, dt)
             now = time
             self.track.append((time, x, y))
             cells[k] = _cell_of(x, p.b), _cell_of(y, p.b)
         self.cell = (int(cells[-1, 0]), int(cells[-1, 1]))
         return cells
+
+    def _normal(self) -> float:
+        if not self._normals:
+            self._normals = self.rng.standard_normal(self._BLOCK).tolist()[::-1]
+        return self._normals.pop()
+
+    def _step(self, x: float, drift: float, dt: float) -> float:
+        """One axis's position ``dt`` after it was at ``x`` (see the class)."""
+        b, D = self.params.b, self.params.target_D
+        if drift == 0:
+            return _reflect(x + drift * dt + math.sqrt(2.0 * D * dt) * self._normal(), b)
+        low, high = -0.5, b - 0.5
+        substeps = max(1, math.ceil((math.sqrt(2.0 * D * dt) + abs(drift) * dt) / (self._WALL_SHARE * b)))
+        h = dt / substeps
+        variance = 2.0 * D * h
+        scale = math.sqrt(variance)
+        # a bridge from x to z goes below a wall at w <= min(x, z) with chance exp(-2 (x - w)(z - w) / variance)
+        reach = -0.5 * math.log(self._WALL_CHANCE) * variance
+        for _ in range(substeps):
+            z = x + drift * h + scale * self._normal()
+            push = 0.0
+            if (x - low) * max(z - low, 0.0) <= reach:
+                push = max(low - self._extreme(x, z, variance, -1.0), 0.0)
+            elif (high - x) * max(high - z, 0.0) <= reach:
+                push = min(high - self._extreme(x, z, variance, 1.0), 0.0)
+            x = min(max(z + push, low), high)
+        return x
+
+    def _extreme(self, x: float, z: float, variance: float, side: float) -> float:
+        """The minimum (``side = -1``) or maximum (``side = 1``) of a Brownian bridge from ``x`` to ``z`` of
+        ``variance``, drawn by inversion: ``P(min < m) = exp(-2 (x - m)(z - m) / variance)``."""
+        if variance == 0.0:
+            return max(x, z) if side > 0 else min(x, z)
+        # a uniform in (0, 1) from a normal; its log without underflow for the largest normals
+        log_u = math.log(0.5 * math.erfc(self._normal() / math.sqrt(2.0)) or 5e-324)
+        return 0.5 * (x + z + side * math.sqrt((z - x) ** 2 - 2.0 * variance * log_u))
 
     def cell_at(self, time: float) -> Cell:
         """The target's cell at ``time``: advanced to it if it is later than :attr:`time`, else that of the

@@ -273,17 +273,25 @@ class ThreatMap(ProbabilityMap):
         return math.floor(elapsed / step + 1e-9) * step
 
     def predict(self, dt: float) -> None:
-        """The prediction step over ``dt``: ``P ← K_dt ∗ P``, the filter's motion model, then ``ℓ = logit P``.
+        """The prediction step over ``dt``: ``P ← K_dt P``, the filter's motion model, then ``ℓ = logit P``.
 
-        ``K_dt`` is separable: along each axis, :func:`axis_motion` with ``filter_D`` and that axis's
-        drift, a lattice kernel of mean ``drift·dt`` and variance ``2·filter_D·dt`` (the Gaussian's, to
-        which its repeated applications converge), applied as a 3-point stencil per sub-step over the
-        whole grid, or as one ``(b, b)`` matrix product per axis when that costs less. A cell's new
-        probability is a weighted mean of the old ones (the departure point of a move off the grid is
-        reflected back onto it): no cell rises above the map's maximum, so a prediction alone never
-        declares, a uniform map stays uniform, and the sum of ``P`` is kept away from the edges (at the
-        edges too without drift). :attr:`own` is left as it is (see there). Nothing happens for a static
-        filter (``filter_D = 0``, no drift): its numbers are the paper's.
+        ``K_dt`` is separable: along each axis, :func:`axis_motion` with ``filter_D`` and that axis's drift, the
+        lattice version of the true walk's reflected Brownian motion (:class:`~swarm.sea.TargetWalk`): a chain on
+        the cells of mean ``drift·dt`` and variance ``2·filter_D·dt`` away from the edges, whose moves across the
+        outer edge of an edge cell come back into it (the walk's mirrors), applied as a 3-point stencil per
+        sub-step over the whole grid, or as one ``(b, b)`` matrix product per axis when that costs less.
+
+        It is a transport of each cell's ``P``: every column of ``K_dt`` sums to 1 (a cell's mass goes somewhere
+        on the grid), so ``Σ P`` is kept to rounding for any drift and ``dt`` (unless a cell would rise above
+        ``1 - 2⁻⁵³``: ``P`` is clipped to ``[1e-300, 1 - 2⁻⁵³]`` so that its logit is finite). Without drift
+        ``K_dt`` is also symmetric, hence row-stochastic: a cell's new ``P`` is a weighted mean of the old ones, no
+        cell rises above the map's maximum (a prediction alone never declares) and a uniform map stays uniform.
+        With a drift that no longer holds, as it does not for the true walk: mass drifts downstream and gathers at
+        the downstream edge (the walk's stationary law ``∝ exp(drift·x/D)``), where a cell may rise above the
+        map's maximum. A map that sums to 1 (one target's posterior) keeps every ``P ≤ 1``; the per-cell filter's
+        ``P`` (a uniform ``1/2``: ``Σ P = C/2``) may reach the clip there, and a prediction alone may then declare.
+        :attr:`own` is left as it is (see there). Nothing happens for a static filter (``filter_D = 0``, no
+        drift): its numbers are the paper's.
         """
         p = self.params
         if dt <= 0 or not p.filter_moves:
@@ -295,7 +303,7 @@ class ThreatMap(ProbabilityMap):
         for axis, drift in enumerate((p.filter_drift_x, p.filter_drift_y)):
             if p.filter_D > 0 or drift != 0:
                 moved = self._move(axis_motion(b, p.filter_D, drift, dt), moved, axis, work)
-        # P stays in [min P, max P]: the clip only keeps logit finite where P rounded to 0 or 1
+        # the clip keeps logit finite where P rounded to 0, or (a drift's downstream edge) rose to 1
         np.clip(moved, _P_FLOOR, _P_CEILING, out=self.p)
         odds = work[2]
         np.subtract(1.0, self.p, out=odds)
@@ -636,31 +644,53 @@ def _first_rising_crossing(window: FloatArray, miss: FloatArray, stop_logodds: f
 class AxisMotion:
     """The filter's motion along one axis over one interval: ``substeps`` applications of a 3-point stencil.
 
-    After a sub-step, cell ``i`` holds ``forward·P[i-1] + stay·P[i] + back·P[i+1]``: ``forward``
-    and ``back`` are the chances of a move by +1 and -1 cell. A move's departure point off the grid
-    is reflected onto it (``P[-1] = P[0]``, ``P[b] = P[b-1]``).
+    A sub-step moves each cell's mass by one cell forward (+1) with chance ``forward``, back (-1) with chance
+    ``back``, and keeps it with chance ``stay``; a move across the outer edge of an edge cell comes back into
+    it (the true walk's mirror there, :class:`~swarm.sea.TargetWalk`, folds a move by one cell from the edge
+    cell's centre back onto that centre). Cell ``i`` then holds
+
+        P'[i] = forward·P[i-1] + stay·P[i] + back·P[i+1],   P'[0] += back·P[0],   P'[b-1] += forward·P[b-1]
+
+    (no ``P[-1]``, ``P[b]`` term): the flux from ``i`` to ``i+1`` is ``forward·P[i] - back·P[i+1]``, and none
+    crosses the walls. Every column of the sub-step's matrix sums to 1: ``Σ P`` is kept exactly (to rounding).
+    Without drift (``forward = back``) the matrix is symmetric, so its rows sum to 1 as well.
     """
 
     weights: tuple[float, float, float]
     """``(back, stay, forward)``, which sum to 1."""
     substeps: int
     matrix: FloatArray | None
-    """All the sub-steps as one ``(b, b)`` row-stochastic matrix (read-only), when applying it costs less
-    than the stencils; None otherwise."""
+    """All the sub-steps as one ``(b, b)`` column-stochastic matrix (read-only; ``matrix[i, j]`` the chance of
+    a move from cell ``j`` to cell ``i``), when applying it costs less than the stencils; None otherwise."""
 
 
 @lru_cache(maxsize=64)
 def axis_motion(b: int, D: float, drift: float, dt: float) -> AxisMotion:
     """The prediction along one axis of a ``b``-cell grid over ``dt``: mean ``drift·dt``, variance ``2·D·dt``.
 
+    The true walk (:class:`~swarm.sea.TargetWalk`) is a Brownian motion with drift ``u`` and diffusion ``D``
+    reflected at the outer edges ``-1/2`` and ``b - 1/2`` of the edge cells. Its density ``p(x, t)`` solves
+    ``∂p/∂t = D ∂²p/∂x² - u ∂p/∂x`` with no flux ``J = u p - D ∂p/∂x`` through either wall; the chance
+    ``n_i`` of cell ``i`` (the integral of ``p`` over ``[i - 1/2, i + 1/2]``) changes only by the fluxes
+    through its faces, ``dn_i/dt = J(i - 1/2) - J(i + 1/2)`` with ``J = 0`` at the walls, so ``Σ n_i = 1``
+    always, and the stationary law is ``p ∝ exp(u x / D)``: ``n_{i+1} / n_i = exp(u / D)``. (The cells' law
+    is not itself a Markov chain: a cell's future depends on where in it the target is.) The filter's lattice
+    version is the nearest-neighbour chain of :class:`AxisMotion`, with the same walls.
+
     The interval is cut into ``m`` sub-steps of mean ``μ`` and variance ``v``, each the 3-point
     kernel ``forward, back = (v + μ² ± μ)/2``, ``stay = 1 - v - μ²``: the lattice kernel of exactly that
     mean and variance, so that ``m`` of them have the mean ``drift·dt`` and variance ``2·D·dt`` of the
-    Gaussian of a random walk with drift (and tend to it, by the central limit theorem). ``m`` is the
-    least with ``v + μ² ≤ 1/2`` and ``|μ| ≤ 1/2``, so that ``stay ≥ 1/2``. Where the drift outruns the
-    diffusion (``|drift| > 2D`` over a sub-step), ``back`` would be negative: the variance is raised to
+    Gaussian of a random walk with drift (and tend to it, by the central limit theorem) away from the walls.
+    ``m`` is the least with ``v + μ² ≤ 1/2`` and ``|μ| ≤ 1/2``, so that ``stay ≥ 1/2``. Where the drift outruns
+    the diffusion (``|drift| > 2D`` over a sub-step), ``back`` would be negative: the variance is raised to
     ``|μ|(1 - |μ|)``, the linear interpolation of a shift by a fraction of a cell, the least spread a
     map of cells can move with (``|drift|·dt`` per axis rather than ``2·D·dt``).
+
+    At a wall the chain's stationary law is geometric, ``n_{i+1} / n_i = forward / back = (2D + u + u²dt/m) /
+    (2D - u + u²dt/m)``: as the sub-steps shrink, ``(2D + u) / (2D - u)``, the walk's ``exp(u / D)`` to within a
+    relative ``(u/D)³ / 12`` in the cell's Péclet number ``u/D`` (3 rather than ``e`` at ``u = D``); beyond
+    ``|u| = 2D`` (``back = 0``) the whole stationary mass sits in the downstream edge cell, where the walk's
+    leaves a share ``exp(-|u|/D)`` of it to the next cell.
     """
     variance, shift = 2.0 * D * dt, drift * dt
     substeps = max(1, math.ceil(2.0 * max(variance + shift * shift, abs(shift))))
@@ -671,10 +701,13 @@ def axis_motion(b: int, D: float, drift: float, dt: float) -> AxisMotion:
     matrix = None
     if substeps * _DENSE_PER_SUBSTEP > b:
         cells = np.arange(b)
-        step = np.zeros((b, b))
-        np.add.at(step, (cells, np.maximum(cells - 1, 0)), forward)
+        step = np.zeros((b, b))  # step[i, j]: the chance of a move from j to i
+        # the moves across a wall stay in the edge cell (forward = back without drift: the same numbers)
+        into, out_of = np.full(b, forward), np.full(b, back)
+        into[0], out_of[-1] = back, forward
+        np.add.at(step, (cells, np.maximum(cells - 1, 0)), into)
         np.add.at(step, (cells, cells), weights[1])
-        np.add.at(step, (cells, np.minimum(cells + 1, b - 1)), back)
+        np.add.at(step, (cells, np.minimum(cells + 1, b - 1)), out_of)
         matrix = np.linalg.matrix_power(step, substeps)
         matrix.setflags(write=False)
     return AxisMotion(weights, substeps, matrix)
@@ -687,8 +720,8 @@ def _stencil(
 
     Each move is a whole-array operation: along x a shift of the rows; along y a shift of the flattened
     grid (``source`` and ``out`` C-contiguous) by one cell, which carries a row's last cell onto the next
-    row's first: that entry of the shifted copy is replaced by the reflected departure (the row's own edge
-    cell).
+    row's first: that entry of the shifted copy is replaced by the move that stays in the edge cell (the row's
+    own edge cell's back move at its first cell, its forward move at its last).
     """
     back, stay, forward = weights
     if axis:
@@ -697,12 +730,12 @@ def _stencil(
     np.multiply(source[:-1], forward, out=spare[:-1])
     if axis:
         b = round(math.sqrt(source.size))
-        np.multiply(source[b::b], forward, out=spare[b - 1 : -1 : b])
+        np.multiply(source[b::b], back, out=spare[b - 1 : -1 : b])
     out[1:] += spare[:-1]
     np.multiply(source[1:], back, out=spare[1:])
     if axis:
-        np.multiply(source[b - 1 : -1 : b], back, out=spare[b::b])
+        np.multiply(source[b - 1 : -1 : b], forward, out=spare[b::b])
     out[:-1] += spare[1:]
-    # the first and last cells (rows along x), whose reflected departures no shift brings
-    out[:1] += forward * source[:1]
-    out[-1:] += back * source[-1:]
+    # the first and last cells (rows along x) keep their moves across the wall, which no shift brings
+    out[:1] += back * source[:1]
+    out[-1:] += forward * source[-1:]

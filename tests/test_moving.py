@@ -239,7 +239,8 @@ def _moments(p: np.ndarray, floor: float) -> tuple[float, np.ndarray, np.ndarray
     ("D", "vx", "vy", "dt"), [(0.05, 0.0, 0.0, 1.0), (0.05, 0.05, -0.08, 1.0), (0.3, 0.2, 0.1, 7.5)]
 )
 def test_prediction_conserves_spreads_and_shifts_a_blob(D, vx, vy, dt):
-    b, floor = 61, 1e-12
+    # a floor far below the blob: with a drift the floor's own mass moves too (towards a wall), by 1e-30 here
+    b, floor = 61, 1e-30
     params = SearchParams(b=b, filter_D=D, filter_drift_x=vx, filter_drift_y=vy)
     tm = _map_of(params, _blob(b, (30, 30), floor=floor))
     before, mean0, var0 = _moments(tm.p, floor)
@@ -253,6 +254,7 @@ def test_prediction_conserves_spreads_and_shifts_a_blob(D, vx, vy, dt):
 def test_predictions_compose_in_mean_and_variance():
     b, floor = 61, 1e-12
     params = SearchParams(b=b, filter_D=0.05, filter_drift_x=0.02, filter_step=1.0)
+    floor = 1e-30
     tm = _map_of(params, _blob(b, (30, 30), floor=floor))
     for k in range(1, 11):
         tm.predict_to(float(k))
@@ -278,17 +280,20 @@ def test_prediction_is_the_identity_for_a_static_filter():
     assert tm.time == 12.0
 
 
-def test_prediction_never_raises_a_cell_above_the_maximum():
-    # a drift towards an edge: a uniform map stays uniform, no mass piles up at the edge into a declaration
-    params = SearchParams(b=30, a=1.0, filter_D=0.01, filter_drift_x=0.4, filter_drift_y=-0.3)
+def test_diffusion_never_raises_a_cell_above_the_maximum_and_a_drift_gathers_mass_downstream():
+    # without drift a prediction is a weighted mean (symmetric transport); with one, the mass is carried to the
+    # downstream walls and kept there, as the true walk's (tests/test_drift.py compares the two)
     rng = np.random.default_rng(2)
-    tm = _map_of(params, np.full((30, 30), 0.5))
-    tm.predict(40.0)
-    assert np.allclose(tm.p, 0.5, rtol=1e-12)
-    tm = _map_of(params, rng.uniform(0.01, 0.98, (30, 30)))
+    diffusing = SearchParams(b=30, a=1.0, filter_D=0.3)
+    tm = _map_of(diffusing, rng.uniform(0.01, 0.98, (30, 30)))
     top, bottom = tm.p.max(), tm.p.min()
     tm.predict(25.0)
     assert tm.p.max() <= top * (1 + 1e-12) and tm.p.min() >= bottom * (1 - 1e-12)
+    drifting = SearchParams(b=30, a=1.0, filter_D=0.01, filter_drift_x=0.4, filter_drift_y=-0.3)
+    tm = _map_of(drifting, np.full((30, 30), 1e-4))
+    tm.predict(40.0)
+    assert tm.p.sum() == pytest.approx(0.09, rel=1e-12)
+    assert tm.argmax()[0] == 29 and tm.argmax()[1] == 0 and tm.p.max() > 1e-3
 
 
 def test_pure_diffusion_conserves_the_sum_at_the_edges_too():
@@ -306,11 +311,14 @@ def test_the_stencil_and_the_matrix_are_one_operator(b):
     for D, v, dt in [(0.05, 0.0, 1.0), (0.05, 0.3, 1.0), (0.2, -0.1, 6.0), (0.0, 0.7, 3.0)]:
         motion = axis_motion(b, D, v, dt)
         back, stay, forward = motion.weights
+        # cell i gathers forward from i-1, stay from itself, back from i+1; a move across a wall stays in its cell
         step = np.zeros((b, b))
         cells = np.arange(b)
-        np.add.at(step, (cells, np.maximum(cells - 1, 0)), forward)
-        np.add.at(step, (cells, cells), stay)
-        np.add.at(step, (cells, np.minimum(cells + 1, b - 1)), back)
+        step[cells[1:], cells[:-1]] += forward
+        step[cells, cells] += stay
+        step[cells[:-1], cells[1:]] += back
+        step[0, 0] += back
+        step[b - 1, b - 1] += forward
         matrix = np.linalg.matrix_power(step, motion.substeps)
         if motion.matrix is not None:
             assert np.allclose(motion.matrix, matrix, rtol=1e-12, atol=1e-15)
