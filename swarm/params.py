@@ -195,7 +195,7 @@ class SearchParams:
             need(
                 self.phase_length != "flux" or self.targets > 1,
                 "phase_length",
-                "'fixed' or 'exponential' with pfa_model='exact' and one target (the flux rule scores the "
+                "'fixed', 'exponential' or 'mvt' with pfa_model='exact' and one target (the flux rule scores the "
                 "paper's per-cell map, not one target's posterior)",
             )
         need(real("target_D") >= 0, "target_D", ">= 0")

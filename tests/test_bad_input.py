@@ -101,6 +101,18 @@ CASES: list[Case] = [
     case("run-plot-folder-missing", "run --plot {d}/missing/fig.png", "--plot"),
     case("run-plot-a-directory", "run --plot {d}/folder", "--plot"),
     case("run-plot-unknown-format", "run --plot fig.xyz", "--plot"),
+    # reliability, phase-study, team-study
+    case("reliability-horizon-nan", "reliability --horizon nan", "--horizon"),
+    case("reliability-runs-0", "reliability --runs 0", "--runs"),
+    case("reliability-out-under-a-file", "reliability --out {d}/plain.txt/table.json", "--out"),
+    case("phase-study-a-negative", "phase-study --a-values -1", "--a-values"),
+    case("phase-study-a-too-large", "phase-study --a-values 80", "--a-values"),
+    case("phase-study-target-off-grid", "phase-study --target 500,500", "--target"),
+    case("team-study-b-not-the-papers", "team-study --b 50", "--b"),
+    case("team-study-mode-unknown", "team-study --modes nope", "--modes"),
+    case("team-study-drones-0", "team-study --drones 0", "--drones"),
+    case("mc-exact-with-flux", "mc --preset exact --phase-length flux", "--phase-length"),
+    case("mc-exact-on-the-papers-sensor", "mc --pfa-model exact", "--sensor"),
     # mc
     case("mc-runs-0", "mc --runs 0", "--runs"),
     case("mc-runs-negative", "mc --runs -1", "--runs"),
@@ -289,7 +301,12 @@ class Outcome:
     seconds: float
 
 
-def _run(case: Case, files: Path, busy: int, work: Path) -> Outcome:
+def _run(case: Case, files: Path, busy: int, work: Path, cache: Path) -> Outcome:
+    """``case`` in a subprocess of its own, in a new folder under ``work``.
+
+    Where the environment writes no bytecode (``PYTHONDONTWRITEBYTECODE``), every case would compile the
+    project's modules again, a sixth of its start-up (a case is mostly start-up): the cases then share a
+    bytecode cache under ``cache``, outside their folders and the sources."""
     import time
 
     cwd = work / case.name
@@ -297,6 +314,8 @@ def _run(case: Case, files: Path, busy: int, work: Path) -> Outcome:
     argv = [arg.format(d=files, busy=busy) for arg in case.argv]
     env = {k: v for k, v in os.environ.items() if not k.startswith("SWARM_SEARCH")}
     env["PYTHONPATH"] = os.pathsep.join(filter(None, (str(ROOT), env.get("PYTHONPATH"))))
+    if env.pop("PYTHONDONTWRITEBYTECODE", None):
+        env["PYTHONPYCACHEPREFIX"] = str(cache)
     env["MPLBACKEND"] = "Agg"
     began = time.monotonic()
     try:
@@ -335,9 +354,11 @@ def busy_port() -> Iterator[int]:
 def outcomes(files: Path, busy_port: int, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Outcome]:
     """Every case's outcome, four subprocesses at a time; the prepared files are left as they were."""
     work = tmp_path_factory.mktemp("work")
+    cache = tmp_path_factory.mktemp("pycache")
     before = _tree(files)
     with ThreadPoolExecutor(max_workers=4) as pool:
-        results = dict(zip((c.name for c in CASES), pool.map(lambda c: _run(c, files, busy_port, work), CASES)))
+        ran = pool.map(lambda c: _run(c, files, busy_port, work, cache), CASES)
+        results = dict(zip((c.name for c in CASES), ran))
     assert _tree(files) == before, "a bad command line changed or created files"
     return results
 

@@ -90,12 +90,20 @@ def test_diagnose_fusion_example_writes_its_tables(tmp_path: Path) -> None:
     assert (tmp_path / "ft" / "targets.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("script", ["train_ppo.py", "train_ppo_team.py"])
-def test_ppo_examples_smoke_train_and_evaluate(tmp_path: Path, script: str) -> None:
-    """A few hundred PPO steps, then the held-out evaluation beside both baselines on the same missions."""
+@pytest.mark.parametrize(
+    ("script", "envs"), [("train_ppo.py", "2"), ("train_ppo_team.py", "1")], ids=["train_ppo.py", "train_ppo_team.py"]
+)
+def test_ppo_examples_smoke_train_and_evaluate(tmp_path: Path, script: str, envs: str) -> None:
+    """A few hundred PPO steps, then the held-out evaluation beside both baselines on the same missions.
+
+    PPO collects one whole rollout (``n_steps`` = 1024 per entry of the vector env) whatever ``--timesteps``:
+    the single drone runs two missions side by side (a vector env of 2 entries); the team runs one, which is
+    already a vector env of one entry per drone (4), so its rollout is 4096 steps, not 8192 (about 30 s on
+    2 cores with two)."""
     for extra in ("stable_baselines3", "supersuit"):
         pytest.importorskip(extra, reason="the extra 'rl'")
-    out = _run(script, "--timesteps", "400", "--eval-seeds", "3", "--envs", "2", "--out", "out", "--json", cwd=tmp_path)
+    flags = ("--timesteps", "400", "--eval-seeds", "3", "--envs", envs, "--out", "out", "--json")
+    out = _run(script, *flags, cwd=tmp_path)
     report = json.loads(out)
     assert report["timesteps"] == 400 and report["eval_seeds"][1] - report["eval_seeds"][0] == 3
     for name in ("learned", "intermittent", "random"):

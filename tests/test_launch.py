@@ -102,11 +102,15 @@ def cmdlines_with(marker: str) -> list[str]:
 
 @pytest.mark.slow
 def test_base_port_puts_the_world_and_the_agents_on_known_ports() -> None:
+    """Also the mission of a drone with the wrong key (it was a test of tests/test_processes.py of its own: the
+    same 3-drone launch, with a key file; the intruder's flags are the same with either key source). It is the
+    slowest of the tiny missions: launch waits for the intruder, which gives up its start after JOIN_TIMEOUT."""
     base = port_block(4)
     # no key option: a fresh key; drone 2 gets another one and is shut out, as with a key file
     code, report, err = run("--drones", "3", "--seed", "0", "--base-port", str(base), "--wrong-key-drone", "2")
     assert code == 0, report
     assert report["ok"] and report["found"] and report["correct"]
+    assert all(exit_code is not None for exit_code in report["exit_codes"])
     assert report["key_source"] == "generated" and report["key_out"] is None
     world = f"tcp/127.0.0.1:{base}"
     assert report["endpoints"] == {
@@ -119,10 +123,12 @@ def test_base_port_puts_the_world_and_the_agents_on_known_ports() -> None:
         *("--connect", world, "--connect", f"tcp/127.0.0.1:{base + 1}"),
     ]
     assert [report["argv"]["agents"][str(k)].count(KEY_ENV) for k in range(3)] == [1, 1, 0]
-    # it never learns the run's key (the world does not answer a start it cannot authenticate): nothing of
-    # the others' is accepted, and the world does not count it as heard
-    assert report["drones"][2]["accepted"] == 0
+    # the intruder never learns the run's key (the world answers no start it cannot authenticate), so it
+    # accepts nothing of the team's; the world takes nothing of the intruder's, nor waits for it
+    bad = report["drones"][2]
+    assert bad["accepted"] == 0 and bad["replies_rejected"] == 0 and bad["status_seen"] is False
     assert [drone["trusted"] for drone in report["world_drones"]] == [True, True, False]
+    assert report["declared_by"] in (0, 1) and not report["forced"]
     first = err.splitlines()[0]
     # the mission id is drawn at random (two launches on one network must not share one): the report names it
     assert first.startswith(f"launch: world listening on {world} (join with: swarm-search monitor --mission ")

@@ -306,19 +306,8 @@ def test_launch_two_drones_find_the_target() -> None:
     print(f"launch wall time: {report['wall_seconds']:.2f} s")
 
 
-@pytest.mark.slow
-def test_a_drone_with_the_wrong_key_is_shut_out(tmp_path: Path) -> None:
-    key_file = tmp_path / "mission.key"
-    key_file.write_bytes(b"0123456789abcdef0123456789abcdef")
-    report = launch("--drones", "3", "--seed", "0", "--key-file", str(key_file), "--wrong-key-drone", "2")
-    assert report["ok"] and report["found"] and report["correct"]
-    assert all(code is not None for code in report["exit_codes"])
-    bad = report["drones"][2]
-    # the intruder never learns the run's key (the world answers no start it cannot authenticate), so it
-    # accepts nothing of the team's; the world takes nothing of the intruder's, nor waits for it
-    assert bad["accepted"] == 0 and bad["replies_rejected"] == 0 and bad["status_seen"] is False
-    assert [drone["trusted"] for drone in report["world_drones"]] == [True, True, False]
-    assert report["declared_by"] in (0, 1) and not report["forced"]
+# A drone with the wrong key shut out of a launched mission: tests/test_launch.py's
+# test_base_port_puts_the_world_and_the_agents_on_known_ports (the same 3-drone launch, which takes JOIN_TIMEOUT).
 
 
 def test_launch_fails_fast_and_stops_the_agents_when_the_world_dies() -> None:

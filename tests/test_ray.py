@@ -147,6 +147,9 @@ class Server:
         self.port: int = self.sock.getsockname()[1]
         self.answer = answer
         self.connections: list[socket.socket] = []
+        # a connection accepted while close() runs is closed by whichever of the two comes second
+        self._lock = threading.Lock()
+        self._closed = False
         threading.Thread(target=self._serve, daemon=True).start()
 
     def _serve(self) -> None:
@@ -155,15 +158,21 @@ class Server:
                 conn, _ = self.sock.accept()
             except OSError:
                 return
-            self.connections.append(conn)
+            with self._lock:
+                if self._closed:
+                    conn.close()
+                    return
+                self.connections.append(conn)
             if self.answer is not None:
                 with contextlib.suppress(OSError):  # the client may have gone
                     conn.sendall(self.answer)
 
     def close(self) -> None:
-        self.sock.close()
-        for conn in self.connections:
-            conn.close()
+        with self._lock:
+            self._closed = True
+            self.sock.close()
+            for conn in self.connections:
+                conn.close()
 
 
 @pytest.fixture
@@ -222,8 +231,10 @@ def test_a_listener_passes_the_tcp_check_then_ray_is_asked(
         RayExecutor(f"127.0.0.1:{server(None).port}").check()
 
 
-NOT_RAY_CONNECT_SECONDS = 5.0
-"""``ray.init``'s time to connect in :func:`test_a_listener_that_is_not_ray_is_one_line_within_the_timeout`."""
+NOT_RAY_CONNECT_SECONDS = 2.0
+"""``ray.init``'s time to connect in :func:`test_a_listener_that_is_not_ray_is_one_line_within_the_timeout`: the
+bound under test, waited in full (nothing there ever answers as a Ray head), so it is short; a machine too
+loaded for ``ray.init`` to fail first still ends in the bound's line. Ray is imported before it starts."""
 
 
 @pytest.mark.slow
@@ -251,7 +262,7 @@ def test_a_listener_that_is_not_ray_is_one_line_within_the_timeout(
     assert done.returncode == 2, done.stdout + done.stderr
     lines = done.stdout.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"--address={address}: "), done.stdout
-    assert "no Ray cluster answered within 5 s" in lines[0] or "cannot connect" in lines[0]
+    assert f"no Ray cluster answered within {NOT_RAY_CONNECT_SECONDS:g} s" in lines[0] or "cannot connect" in lines[0]
     assert took < NOT_RAY_CONNECT_SECONDS + 60  # the bound, plus importing Ray in a new interpreter
 
 

@@ -196,7 +196,11 @@ def check(args: argparse.Namespace) -> None:
         if not math.isfinite(a) or a <= 0:
             raise ValueError(f"--a-values: {a:g} is out of range: every a must be a finite number > 0")
         for name in args.filters:
-            check_targets(args.target, filter_params(base, name, a))
+            try:
+                params = filter_params(base, name, a)
+            except ValueError as error:
+                raise ValueError(f"--a-values: {a:g}: {error}") from None
+            check_targets(args.target, params)
     check_output_dir("--out", args.out)
 
 
