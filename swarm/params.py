@@ -390,6 +390,21 @@ ranged sensor (no detection beyond the sensing disc) without position noise and 
 distribution over the cells, :mod:`swarm.posterior`)."""
 
 
+FILTERS: dict[str, dict[str, ParamValue]] = {
+    "paper": {"sensor": "paper", "pfa_model": "disc", "sigma_r": 0.1, "sigma_phi": 0.002, "hit_cap": 0.0},
+    "exact": PRESETS["exact"],
+}
+"""The filters the studies compare, each with its sensor: the paper's (its defaults) and the exact preset."""
+
+
+def with_filter(params: SearchParams, name: str, **changes: Any) -> SearchParams:
+    """``params`` with filter ``name`` of :data:`FILTERS` (and its sensor), whatever filter ``params`` had, and
+    ``changes``."""
+    if name not in FILTERS:
+        raise ValueError(f"filter={name!r} is unknown: filter must be one of {', '.join(FILTERS)}")
+    return SearchParams(**{**params.to_dict(), **FILTERS[name], **changes})
+
+
 def preset(name: str, **changes: Any) -> SearchParams:
     """Parameters of a named preset (see :data:`PRESETS`), with optional changes."""
     if name not in PRESETS:

@@ -23,16 +23,11 @@ import numpy as np
 from envs.cli.experiments import MODES, SwarmScenario
 from swarm.cli.commands import checked_command, worker_processes
 from swarm.cli.options import COUNT, SEED, add_param_options, check_output_dir, params_from_args
-from swarm.params import PRESETS, SearchParams
+from swarm.params import FILTERS, SearchParams, with_filter
 from swarm.stats import mean_ci, paired_ratio_ci
 
 TARGETS: Final[tuple[tuple[int, int] | None, ...]] = ((50, 50), (35, 60), (70, 30), (85, 20), (50, 95), (10, 10), None)
 """The targets of docs/fusion_tail (None: drawn per run), for a 100 x 100 sea."""
-FILTERS: Final[dict[str, dict[str, Any]]] = {
-    "paper": {"sensor": "paper", "pfa_model": "disc", "sigma_r": 0.1, "sigma_phi": 0.002},
-    "exact": dict(PRESETS["exact"]),
-}
-"""A filter's name and the fields that select it with its sensor."""
 TEAM_MODES: Final = ("independent", "fusion", "hybrid", "portfolio")
 
 
@@ -55,7 +50,7 @@ def team_study(
 
     rows: list[dict[str, Any]] = []
     for name in filters:
-        params = SearchParams(**{**base.to_dict(), **FILTERS[name]})
+        params = with_filter(base, name)
         for n in sizes:
             for target in TARGETS:
                 times: dict[str, np.ndarray] = {}
@@ -204,7 +199,7 @@ def check(args: argparse.Namespace) -> None:
         if mode not in MODES:
             raise ValueError(f"--modes: {mode!r} is unknown: use {', '.join(MODES)}")
     for name in args.filters:
-        SearchParams(**{**base.to_dict(), **FILTERS[name]})
+        with_filter(base, name)
     check_output_dir("--out", args.out)
 
 

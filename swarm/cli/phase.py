@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Final
 from swarm.cli.commands import Targets, checked_command, target, worker_processes
 from swarm.cli.options import COUNT, SEED, add_param_options, check_output_dir, check_targets, params_from_args
 from swarm.mvt import phase_scans
-from swarm.params import PRESETS, SearchParams
+from swarm.params import FILTERS, SearchParams, with_filter
 from swarm.world import PAPER_TARGET
 
 if TYPE_CHECKING:
@@ -28,16 +28,6 @@ if TYPE_CHECKING:
 P_STARS: Final = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 """The ``p*`` of the sweep."""
 A_VALUES: Final = (2.0, 3.0, 4.0, 5.0, 6.0)
-FILTERS: Final[dict[str, dict[str, Any]]] = {
-    "paper": {"sensor": "paper", "pfa_model": "disc", "sigma_r": 0.1, "sigma_phi": 0.002},
-    "exact": dict(PRESETS["exact"]),
-}
-"""A filter's name and the fields that select it (with its sensor): the paper's defaults, the exact preset."""
-
-
-def filter_params(base: SearchParams, name: str, a: float) -> SearchParams:
-    """``base`` with filter ``name``'s fields and ``a``."""
-    return SearchParams(**{**base.to_dict(), **FILTERS[name], "a": a})
 
 
 def _stats(summary: JSONObject) -> JSONObject:
@@ -81,7 +71,7 @@ def phase_study(
     for name in filters:
         by_a: JSONObject = {}
         for a in a_values:
-            params = filter_params(base, name, a)
+            params = with_filter(base, name, a=a)
             by_scans: dict[int, Any] = {}
             fixed: JSONObject = {}
             for p_star in P_STARS:
@@ -197,7 +187,7 @@ def check(args: argparse.Namespace) -> None:
             raise ValueError(f"--a-values: {a:g} is out of range: every a must be a finite number > 0")
         for name in args.filters:
             try:
-                params = filter_params(base, name, a)
+                params = with_filter(base, name, a=a)
             except ValueError as error:
                 raise ValueError(f"--a-values: {a:g}: {error}") from None
             check_targets(args.target, params)
