@@ -20,9 +20,9 @@ from typing import Any, Final
 
 import numpy as np
 
-from envs.cli.experiments import MODES, SwarmScenario
-from swarm.cli.commands import checked_command, worker_processes
-from swarm.cli.options import COUNT, SEED, add_param_options, check_output_dir, params_from_args
+from envs.cli.experiments import DECLARING_KEYS, MODES, SwarmScenario
+from swarm.cli.commands import add_study_options, checked_command, worker_processes
+from swarm.cli.options import COUNT, check_output_dir, params_from_args
 from swarm.params import FILTERS, SearchParams, with_filter
 from swarm.stats import mean_ci, paired_ratio_ci
 
@@ -77,8 +77,7 @@ def team_study(
                             "success_ci95": s["success_ci95"],
                             "correct_rate": s["correct_rate"],
                             "correct_ci95": s["correct_ci95"],
-                            "declaring_distance_median": s.get("declaring_distance_median"),
-                            "declaring_distance_beyond_3a": s.get("declaring_distance_beyond_3a"),
+                            **{key: s[key] for key in DECLARING_KEYS},
                         }
                     )
                 if "independent" in times:
@@ -148,22 +147,16 @@ def _plot(rows: list[dict[str, Any]], path: Path) -> None:
     names = list(dict.fromkeys(r["filter"] for r in rows))
     fig = Figure(figsize=(5.2 * len(names), 4.6), layout="constrained")
     axes = fig.subplots(1, len(names), squeeze=False)[0]
+    by = {(r["filter"], r["mode"], r["n_drones"], r["target"]): r for r in rows}
     markers = {"independent": "o", "fusion": "s", "hybrid": "^", "portfolio": "D", "fusion+intent": "v", "limited": "x"}
     for ax, name in zip(axes, names, strict=True):
         for mode in dict.fromkeys(r["mode"] for r in rows):
             xs, ys, sizes = [], [], []
             for n in sorted({r["n_drones"] for r in rows}):
-                central = [
-                    r
-                    for r in rows
-                    if (r["filter"], r["mode"], r["n_drones"], r["target"]) == (name, mode, n, "(35, 60)")
-                ]
-                drawn = [
-                    r for r in rows if (r["filter"], r["mode"], r["n_drones"], r["target"]) == (name, mode, n, "random")
-                ]
+                central, drawn = by.get((name, mode, n, "(35, 60)")), by.get((name, mode, n, "random"))
                 if central and drawn:
-                    xs.append(central[0]["mean_search_time"])
-                    ys.append(drawn[0]["mean_search_time"])
+                    xs.append(central["mean_search_time"])
+                    ys.append(drawn["mean_search_time"])
                     sizes.append(n)
             if xs:
                 ax.plot(xs, ys, marker=markers.get(mode, "o"), label=mode)
@@ -183,12 +176,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--filters", nargs="+", choices=tuple(FILTERS), default=list(FILTERS), help="(default: both)")
     parser.add_argument("--drones", nargs="+", type=COUNT, default=[2, 4, 8], help="team sizes (default: 2 4 8)")
     parser.add_argument("--modes", nargs="+", default=list(TEAM_MODES), help=f"(default: {' '.join(TEAM_MODES)})")
-    parser.add_argument("--runs", type=COUNT, default=300, help="runs per point (default: 300)")
-    parser.add_argument("--seed", type=SEED, default=0, help="base seed: run i uses seed + i (default: 0)")
-    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
-    parser.add_argument("--out", default="team_study", help="output directory (default: team_study)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    add_param_options(parser)
+    add_study_options(parser, runs=300, out="team_study")
 
 
 def check(args: argparse.Namespace) -> None:

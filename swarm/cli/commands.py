@@ -84,6 +84,17 @@ def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drones", type=COUNT, default=1, help="number of independent drones (default: 1)")
 
 
+def add_study_options(parser: argparse.ArgumentParser, runs: int, out: str) -> None:
+    """A study command's options: ``--runs`` per point, ``--seed``, ``--workers``, ``--out`` (a folder, default
+    ``out``), ``--no-progress``, and every parameter."""
+    parser.add_argument("--runs", type=COUNT, default=runs, help=f"runs per point (default: {runs})")
+    parser.add_argument("--seed", type=SEED, default=0, help="base seed: run i uses seed + i (default: 0)")
+    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
+    parser.add_argument("--out", default=out, help=f"output directory (default: {out})")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_param_options(parser)
+
+
 def add_monte_carlo_options(parser: argparse.ArgumentParser, runs: int) -> None:
     parser.add_argument("--runs", type=COUNT, default=runs, help=f"number of runs (default: {runs})")
     parser.add_argument("--seed", type=SEED, default=0, help="base seed: run i uses seed + i (default: 0)")

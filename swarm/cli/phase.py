@@ -16,8 +16,8 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
-from swarm.cli.commands import Targets, checked_command, target, worker_processes
-from swarm.cli.options import COUNT, SEED, add_param_options, check_output_dir, check_targets, params_from_args
+from swarm.cli.commands import Targets, add_study_options, checked_command, target, worker_processes
+from swarm.cli.options import check_output_dir, check_targets, params_from_args
 from swarm.mvt import phase_scans
 from swarm.params import FILTERS, SearchParams, with_filter
 from swarm.world import PAPER_TARGET
@@ -61,6 +61,7 @@ def phase_study(
     where: Targets = PAPER_TARGET,
 ) -> JSONObject:
     """The study's numbers (the module's docstring), as JSON; ``where`` is the target (None: drawn per run)."""
+    from swarm.cli.reproduce import mean_or_inf
     from swarm.montecarlo import Scenario, monte_carlo
 
     def mc(label: str, params: SearchParams) -> Any:
@@ -80,7 +81,7 @@ def phase_study(
                 if scans not in by_scans:
                     by_scans[scans] = mc(f"{name} a={a:g} p*={p_star:g} ({scans} scans)", point)
                 fixed[f"{p_star:g}"] = {"scans": scans, **_stats(by_scans[scans].summary())}
-            best_scans = min(by_scans, key=lambda k: _mean(by_scans[k]))
+            best_scans = min(by_scans, key=lambda k: mean_or_inf(by_scans[k]))
             best = by_scans[best_scans]
             rules: JSONObject = {}
             mvt_params = params.with_(phase_length="mvt")
@@ -98,11 +99,6 @@ def phase_study(
             }
         study["filters"][name] = by_a
     return study
-
-
-def _mean(result: Any) -> float:
-    value = float(result.summary()["mean_search_time"])
-    return value if math.isfinite(value) else math.inf
 
 
 def write_report(study: JSONObject, out: Path) -> None:
@@ -172,12 +168,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--target", type=target, default=PAPER_TARGET, help="target cell X,Y or 'random' (default: the paper's 35,60)"
     )
-    parser.add_argument("--runs", type=COUNT, default=300, help="runs per point (default: 300)")
-    parser.add_argument("--seed", type=SEED, default=0, help="base seed: run i uses seed + i (default: 0)")
-    parser.add_argument("--workers", type=COUNT, default=None, help="worker processes (default: all cores)")
-    parser.add_argument("--out", default="phase_study", help="output directory (default: phase_study)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    add_param_options(parser)
+    add_study_options(parser, runs=300, out="phase_study")
 
 
 def check(args: argparse.Namespace) -> None:

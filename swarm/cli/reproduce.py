@@ -375,7 +375,7 @@ def _scans_per_stay(result: MonteCarloResult) -> float:
     return scans / stays
 
 
-def _mean_or_inf(result: MonteCarloResult) -> float:
+def mean_or_inf(result: MonteCarloResult) -> float:
     """Mean search time of the successful runs; infinite without one (never the best)."""
     value = float(result.summary()["mean_search_time"])
     return value if math.isfinite(value) else math.inf
@@ -406,7 +406,7 @@ def phase_length_study(mc: MonteCarlo, base: SearchParams, runs: int) -> JSONObj
         }
         flux = mc(f"flux, a={a:g}", runs, base.with_(a=a, phase_length="flux"))
 
-        means = {p: _mean_or_inf(r) for p, r in fixed.items()}
+        means = {p: mean_or_inf(r) for p, r in fixed.items()}
         best = min(P_STAR_VALUES, key=means.__getitem__)
         best_all = min(means, key=means.__getitem__)
         study[f"{a:g}"] = {
