@@ -26,6 +26,7 @@ import numpy as np
 
 from swarm.arrays import FloatArray
 from swarm.params import SearchParams
+from swarm.posterior import TargetPosterior, binomial_pmf, target_information
 from swarm.scanmodel import filter_probabilities
 from swarm.sensor import disc_offsets
 
@@ -40,19 +41,6 @@ def _entropy(pmf: FloatArray) -> FloatArray:
     return result
 
 
-def _binomial(n: int, p: FloatArray) -> FloatArray:
-    """``P(K = k)``, ``K ~ Bin(n, p)``, ``k = 0 .. n``, for each ``p`` (``(m,)`` → ``(m, n+1)``)."""
-    k = np.arange(n + 1)
-    log_choose = np.array([math.lgamma(n + 1) - math.lgamma(j + 1) - math.lgamma(n - j + 1) for j in k])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        log_pmf = log_choose + k * np.log(p)[:, None] + (n - k) * np.log1p(-p)[:, None]
-    pmf: FloatArray = np.nan_to_num(np.exp(log_pmf), nan=0.0)
-    # p = 0 or 1 exactly: all the mass on k = 0 or k = n
-    pmf[p == 0.0] = np.eye(n + 1)[0]
-    pmf[p == 1.0] = np.eye(n + 1)[n]
-    return pmf
-
-
 def fresh_information(params: SearchParams, scans: int) -> float:
     """``G(n)``, in nats: the expected information of ``scans`` scans from a cell of a fresh map far from the edges
     (the module's docstring)."""
@@ -61,14 +49,12 @@ def fresh_information(params: SearchParams, scans: int) -> float:
     if scans == 0:
         return 0.0
     if params.one_target_posterior:
-        from swarm.posterior import TargetPosterior, target_information
-
         centre = params.b // 2
         return float(target_information(TargetPosterior(params, keep_own=False), [(centre, centre)], scans)[0])
     offsets = disc_offsets(params.update_window * params.a / params.R0)
     pd, pfa = filter_probabilities(params, offsets)
     prior = 1.0 / (1.0 + math.exp(-params.prior_logodds))
-    with_target, without = _binomial(scans, pd), _binomial(scans, pfa)
+    with_target, without = binomial_pmf(scans, pd), binomial_pmf(scans, pfa)
     mixture = prior * with_target + (1.0 - prior) * without
     per_cell = _entropy(mixture) - prior * _entropy(with_target) - (1.0 - prior) * _entropy(without)
     return float(per_cell.sum())

@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass, fields, replace
+from functools import cached_property
 from typing import Any, Literal, TypeAlias
 
 PfaModel = Literal["disc", "literal", "disc_tail", "disc_scaled", "exact"]
@@ -260,9 +261,10 @@ class SearchParams:
         """Radius of the sensing disc ``3a`` (false alarms are uniform over its cells)."""
         return self.sensing_radius_factor * self.a
 
-    @property
+    @cached_property
     def n_disc(self) -> int:
-        """Number of grid cells whose centre lies in the sensing disc around a cell centre."""
+        """Number of grid cells whose centre lies in the sensing disc around a cell centre (counted once: the exact
+        filter's ``q`` reads it at every decision)."""
         reach = math.floor(self.sensing_radius / self.R0)
         span = range(-reach, reach + 1)
         radius2 = (self.sensing_radius / self.R0) ** 2

@@ -42,7 +42,7 @@ import numpy.typing as npt
 
 from swarm.arrays import FloatArray, IntArray
 from swarm.params import SearchParams
-from swarm.scanmodel import EXCLUDED, binary_entropy_nats
+from swarm.scanmodel import EXCLUDED
 from swarm.sensor import NO_CELLS, Cell, ScanReport
 from swarm.threatmap import _NO_VALUES, ProbabilityMap, ThreatMap, _add_detections, _update_window
 
@@ -73,10 +73,9 @@ def target_information(threat_map: ProbabilityMap, cells: npt.ArrayLike, scans: 
     pad, stride = threat_map.pad, threat_map.padded_probabilities.shape[1]
     centres = (cells[:, 0] + pad) * stride + (cells[:, 1] + pad)
     p = threat_map.padded_probabilities.ravel()[centres[:, None] + model.gain_flat_offsets[None, :]]
-    pi = model.gain_pfa + model.gain_pd_minus_pfa
     pd = model.gain_pd_minus_pfa / (1.0 - q)
     found = p @ pd
-    mixed = p @ (binary_entropy_nats(pi) - binary_entropy_nats(np.full_like(pi, q)))
+    mixed = p @ model.gain_h_pd_minus_pfa  # h(π) - h(q): the exact filter's (Pd, Pfa) are (π, q)
     counts = np.arange(1, n + 1)
     with np.errstate(divide="ignore"):
         # a miss at Pd = 1 (the target in the drone's cell) is impossible: held at EXCLUDED, as the map holds it
@@ -86,12 +85,24 @@ def target_information(threat_map: ProbabilityMap, cells: npt.ArrayLike, scans: 
     # X = m(D) with each cell's least value (K_j = 0) in the base: X = base + Σ_j y_j(K_j), y_j(0) = 0
     base = np.maximum(1.0 - p @ (1.0 - all_miss), 0.0)
     steps = p[:, :, None] * (np.exp(np.minimum(log_ratio, 700.0)) - all_miss[:, None])[None, :, :]
-    log_weights = [math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1) for k in range(1, n + 1)]
-    weights = np.exp(np.array(log_weights) + counts * math.log(q) + (n - counts) * math.log1p(-q))
+    weights = binomial_pmf(n, np.array([q]))[0, 1:]
     expected = _expected_x_log_x(base, steps, weights)
     logit_q = math.log(q) - math.log1p(-q)
     information: FloatArray = -n * (1.0 - q) * logit_q * found - n * mixed - expected
     return information
+
+
+def binomial_pmf(n: int, p: FloatArray) -> FloatArray:
+    """``P(K = k)``, ``K ~ Bin(n, p)``, ``k = 0 .. n``, for each ``p`` (``(m,)`` → ``(m, n+1)``); exact at
+    ``p = 0`` and ``p = 1``."""
+    k = np.arange(n + 1)
+    log_choose = np.array([math.lgamma(n + 1) - math.lgamma(j + 1) - math.lgamma(n - j + 1) for j in k])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_pmf = log_choose + k * np.log(p)[:, None] + (n - k) * np.log1p(-p)[:, None]
+    pmf: FloatArray = np.nan_to_num(np.exp(log_pmf), nan=0.0)
+    pmf[p == 0.0] = np.eye(n + 1)[0]
+    pmf[p == 1.0] = np.eye(n + 1)[n]
+    return pmf
 
 
 def _expected_x_log_x(base: FloatArray, steps: FloatArray, weights: FloatArray) -> FloatArray:
@@ -175,9 +186,8 @@ class TargetPosterior(ThreatMap):
     def clear(self, cell: Cell, logodds: float) -> None:
         """Hold ``cell`` as empty (its probability to ``e^-700`` of the rest's): a declared cell (``logodds`` is
         the per-cell map's and has no meaning here)."""
-        self.logodds[cell] = (
-            float(np.delete(self.logodds.reshape(-1), cell[0] * self.params.b + cell[1]).max()) + EXCLUDED
-        )
+        self.logodds[cell] = -np.inf
+        self.logodds[cell] = float(self.logodds.max()) + EXCLUDED
         self._normalise()
 
     def reaches(self, logodds: float) -> bool:

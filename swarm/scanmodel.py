@@ -24,7 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from swarm.arrays import FloatArray, IntArray, span
+from swarm.arrays import BoolArray, FloatArray, IntArray, span
 from swarm.params import SearchParams
 from swarm.sensor import disc_offsets
 
@@ -41,13 +41,19 @@ def binary_entropy_nats(p: FloatArray) -> FloatArray:
     return np.where(inner, -(safe * np.log(safe) + (1.0 - safe) * np.log1p(-safe)), 0.0)
 
 
+def _detection(params: SearchParams, offsets: IntArray) -> tuple[FloatArray, BoolArray]:
+    """``Pd(r) = exp(-r/a)`` (eq. 1) at integer ``offsets`` ``(k, 2)`` from the drone, and whether each lies in the
+    sensing disc."""
+    r = params.R0 * np.hypot(offsets[..., 0], offsets[..., 1])
+    inside: BoolArray = r <= params.sensing_radius + 1e-9
+    return np.exp(-r / params.a), inside
+
+
 def filter_probabilities(params: SearchParams, offsets: IntArray) -> tuple[FloatArray, FloatArray]:
     """The filter's ``(Pd, Pfa)``, the chances that a cell at integer ``offsets`` ``(k, 2)`` from the drone is
     reported when it holds a target and when it does not: clamped, for the paper's filter; for the exact one
     ``(π, q)`` in the sensing disc and ``(0, 0)`` beyond (see the module's docstring)."""
-    r = params.R0 * np.hypot(offsets[..., 0], offsets[..., 1])
-    pd = np.exp(-r / params.a)
-    inside = r <= params.sensing_radius + 1e-9
+    pd, inside = _detection(params, offsets)
     if params.exact:
         q = params.false_alarm_probability
         return np.where(inside, 1.0 - (1.0 - pd) * (1.0 - q), 0.0), np.where(inside, q, 0.0)
@@ -66,9 +72,8 @@ def log_likelihood_ratios(params: SearchParams, offsets: IntArray) -> tuple[Floa
     nothing).
     """
     if params.exact:
-        r = params.R0 * np.hypot(offsets[..., 0], offsets[..., 1])
-        inside = r <= params.sensing_radius + 1e-9
-        pd = np.where(inside, np.exp(-r / params.a), 0.0)
+        pd, inside = _detection(params, offsets)
+        pd = np.where(inside, pd, 0.0)
         q = params.false_alarm_probability
         with np.errstate(divide="ignore"):
             miss = np.maximum(np.log1p(-pd), EXCLUDED)
