@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 
@@ -11,8 +10,7 @@ import pytest
 
 from swarm.cli.dispatch import main
 from swarm.mvt import fresh_information, mvt_p_star, mvt_scans, phase_scans
-from swarm.params import SearchParams, preset
-from swarm.posterior import TargetPosterior, target_information
+from swarm.params import SearchParams
 from swarm.scanmodel import filter_probabilities
 from swarm.sensor import disc_offsets
 from swarm.world import simulate
@@ -61,40 +59,7 @@ def test_a_mission_under_the_marginal_value_rule_scans_its_phases():
     assert result.declared and log.scans <= 2 * stays
 
 
-def _count_information_by_enumeration(params: SearchParams, p: np.ndarray, position: tuple[int, int], n: int) -> float:
-    """``I(C; K)`` over every vector of the disc cells' report counts ``K_j`` in ``n`` scans."""
-    b = params.b
-    ii, jj = np.meshgrid(np.arange(b), np.arange(b), indexing="ij")
-    pi, q = filter_probabilities(params, np.stack([ii - position[0], jj - position[1]], axis=-1))
-    disc = [tuple(c) for c in np.argwhere(q > 0)]
-    entropy_prior = float(-(p[p > 0] * np.log(p[p > 0])).sum())
-    expected = 0.0
-    for counts in itertools.product(range(n + 1), repeat=len(disc)):
-        k = np.zeros((b, b), dtype=np.int64)
-        for cell, c in zip(disc, counts, strict=True):
-            k[cell] = c
-        choose = np.vectorize(math.comb)(n, k)
-        empty = float(np.prod((choose * q**k * (1 - q) ** (n - k))[q > 0]))
-        ratio = np.where(
-            q > 0, (pi / np.where(q > 0, q, 1)) ** k * ((1 - pi) / np.where(q > 0, 1 - q, 1)) ** (n - k), 1
-        )
-        joint = p * ratio * empty
-        total = float(joint.sum())
-        if total == 0.0:
-            continue
-        posterior = joint[joint > 0] / total
-        expected += total * float(-(posterior * np.log(posterior)).sum())
-    return entropy_prior - expected
-
-
-@pytest.mark.parametrize(("scans", "a"), [(2, 0.6), (3, 0.34)])
-def test_target_information_of_several_scans_is_the_expectation_over_every_count(scans, a):
-    params = preset("exact", b=5, a=a, lam=0.8)
-    tm = TargetPosterior(params)
-    tm.logodds[...] = np.random.default_rng(scans).normal(0.0, 1.5, (5, 5))
-    tm._normalise()
-    exact = _count_information_by_enumeration(params, tm.p, (2, 1), scans)
-    assert target_information(tm, [(2, 1)], scans)[0] == pytest.approx(exact, abs=1e-11, rel=1e-10)
+# the information of several scans against the enumeration of every count: tests/test_posterior.py
 
 
 def test_the_phase_study_writes_its_table_and_figure(tmp_path, capsys):

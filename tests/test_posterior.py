@@ -159,21 +159,24 @@ def test_a_one_target_posterior_stops_at_the_scan_that_declares():
     assert again.p.max() < 1 - p.eps  # one scan fewer does not declare
 
 
-def _information_by_enumeration(params: SearchParams, p: np.ndarray, position: tuple[int, int]) -> float:
-    """``H(C) - E_D H(C | D)`` in nats over every report ``D`` of the disc's cells (the definition of eq. 4's
-    role)."""
+def _information_by_enumeration(params: SearchParams, p: np.ndarray, position: tuple[int, int], n: int = 1) -> float:
+    """``H(C) - E H(C | K)`` in nats over every vector of the disc cells' report counts ``K_j`` in ``n`` scans from
+    ``position`` (for one scan, every report: the definition of eq. 4's role)."""
     offsets = _grid_offsets(params, position)
     pi, q = filter_probabilities(params, offsets)
     disc = [tuple(c) for c in np.argwhere(q > 0)]
+    choose = np.array([math.comb(n, k) for k in range(n + 1)])
+    in_disc = q > 0
+    q_safe = np.where(in_disc, q, 0.5)
     positive = p[p > 0]
     prior_entropy = float(-(positive * np.log(positive)).sum())
     expected = 0.0
-    for bits in itertools.product((False, True), repeat=len(disc)):
-        detected = np.zeros(p.shape, bool)
-        for cell, bit in zip(disc, bits, strict=True):
-            detected[cell] = bit
-        empty = float(np.prod(np.where(detected, q, 1.0 - q)[q > 0]))
-        ratio = np.where(q > 0, np.where(detected, pi, 1.0 - pi) / np.where(detected, q, 1.0 - q), 1.0)
+    for counts in itertools.product(range(n + 1), repeat=len(disc)):
+        k = np.zeros(p.shape, dtype=np.int64)
+        for cell, c in zip(disc, counts, strict=True):
+            k[cell] = c
+        empty = float(np.prod((choose[k] * q_safe**k * (1 - q_safe) ** (n - k))[in_disc]))
+        ratio = np.where(in_disc, (pi / q_safe) ** k * ((1 - pi) / (1 - q_safe)) ** (n - k), 1.0)
         joint = p * ratio * empty
         total = float(joint.sum())
         if total == 0.0:
@@ -200,6 +203,16 @@ def test_target_information_is_the_expectation_over_every_report(lam, a, b, posi
     tm._normalise()
     exact = _information_by_enumeration(params, tm.p, position)
     assert target_information(tm, [position])[0] == pytest.approx(exact, abs=1e-12, rel=1e-11)
+
+
+@pytest.mark.parametrize(("scans", "a"), [(2, 0.6), (3, 0.34)])
+def test_target_information_of_several_scans_is_the_expectation_over_every_count(scans, a):
+    params = preset("exact", b=5, a=a, lam=0.8)
+    tm = TargetPosterior(params)
+    tm.logodds[...] = np.random.default_rng(scans).normal(0.0, 1.5, (5, 5))
+    tm._normalise()
+    exact = _information_by_enumeration(params, tm.p, (2, 1), scans)
+    assert target_information(tm, [(2, 1)], scans)[0] == pytest.approx(exact, abs=1e-11, rel=1e-10)
 
 
 def test_target_information_of_a_perfect_sensor_is_the_binary_entropy():
