@@ -364,20 +364,10 @@ def garbage(mission: int, key: bytes) -> Callable[[str, zenoh.Query], list[bytes
 
 def reflect(where: str, query: zenoh.Query) -> list[bytes]:
     """The query's own payload, sealed under the key the reply must be sealed under and naming the same
-    mission, drone and req."""
+    mission, drone and req. An agent once took its own start query for the world's reply (and exited 2, the
+    mission not run) and its own scan query (a KeyError, the agent dead): a reply is of kind ``<what>-reply``,
+    and a drone takes only what its readers (``read_start``, ``read_report``, ``read_grant``) take."""
     return [] if query.payload is None else [query.payload.to_bytes()]
-
-
-REFLECT_START = (
-    "an agent takes its own start query, echoed by the attacker's queryable on world/start/<id>, for the "
-    "world's reply (sealed under the mission key, same mission, drone, req and challenge): it exits 2 with "
-    '"agent: the world\'s start reply names no run: None" and the mission is not run'
-)
-REFLECT_SCAN = (
-    "an agent takes its own scan query, echoed by the attacker's queryable on world/scan/<id>, for the world's "
-    "reply (same run key, mission, drone and req): report_from_json raises KeyError 'scan', the agent dies "
-    "with a traceback (exit 1) and launch stops the mission"
-)
 
 
 @pytest.mark.parametrize(

@@ -25,9 +25,9 @@ import hashlib
 import secrets
 import struct
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 import numpy as np
 import zenoh
@@ -40,11 +40,16 @@ from comms.wire.intake import Intake, Refused
 from comms.wire.message import Kind, Message, Phase
 from comms.wire.peer import DronePeer, Outgoing
 from comms.wire.protocol import (
+    NO_GRANT,
     NOTICE,
+    Grant,
     Notice,
+    Start,
     control_key,
+    read_grant,
     read_notice,
-    report_from_json,
+    read_report,
+    read_start,
     run_key,
     seal,
     team_of,
@@ -59,6 +64,8 @@ from swarm.sea import mission_seeds
 from swarm.sensor import Cell, ScanReport
 from swarm.threatmap import scan_evidence
 
+_Read = TypeVar("_Read")
+"""What a reader takes from a world's reply (:meth:`Agent._query`)."""
 QUERY_TIMEOUT: Final = 30.0
 """Seconds an agent waits for the world to answer one query (the world holds the scans of a drone ahead)."""
 
@@ -154,6 +161,16 @@ class CatchUp:
     """The logs this drone served on request: seq, time and :func:`batches_digest` of each."""
     copies_served: list[dict[str, Any]] = field(default_factory=list)
     """The copies of other drones' batches this drone served on request: origin, seq and digest of each."""
+
+
+def _start_reader(challenge: str, b: int) -> Callable[[dict[str, Any]], Start | str | None]:
+    """The reader of the world's start reply to the exchange ``challenge`` on a ``b x b`` grid: a reply to another
+    exchange (a replay), or one that is not a start on this grid, is not taken."""
+
+    def read(obj: dict[str, Any]) -> Start | str | None:
+        return read_start(obj, b) if obj.get("challenge") == challenge else None
+
+    return read
 
 
 class WorldScans:
@@ -258,7 +275,7 @@ class Agent:
         self.query_seq, self.published = first, 0
         self.declarations, self.declared_cells = [], set()
         self._to_put: list[tuple[dict[str, Any], bool]] = []
-        self._grant: dict[str, Any] | None = None
+        self._grant: Grant | None = None
         self.notices = Intake(self._check_notice, NOTICE_QUEUE)
         self._numbers_heard, self.notices_taken = set(), []
         self.progress = SearchProgress(self.id)
@@ -307,20 +324,16 @@ class Agent:
                     raise MissionRefused(f"only the world of another mission answered: {self.other_mission}")
                 raise TimeoutError("the world did not answer the start query")
             challenge = secrets.token_hex(16)
-            start = self._query("start", {"team": self.team, "challenge": challenge}, timeout=5.0)
-            if start is not None and start.get("challenge") != challenge:
-                start = None  # an answer to another exchange: a replay
+            reader = _start_reader(challenge, self.drone.params.b)
+            start = self._query("start", {"team": self.team, "challenge": challenge}, reader, timeout=5.0)
             if start is None:
                 time.sleep(0.1)
-        if "refused" in start:
-            raise MissionRefused(f"the world refused this drone: {start['refused']}")
-        run = start.get("run")
-        if not (isinstance(run, str) and len(run) == 32):
-            raise MissionRefused(f"the world's start reply names no run: {run!r}")
-        self.key = None if self.base_key is None else run_key(self.base_key, bytes.fromhex(run))
+        if isinstance(start, str):
+            raise MissionRefused(f"the world refused this drone: {start}")
+        self.key = None if self.base_key is None else run_key(self.base_key, start.run)
         self.peer.rekey(self.key)
-        self.drone.position = (int(start["x"]), int(start["y"]))
-        self.progress.clock = float(start.get("time", 0.0))
+        self.drone.position = start.cell
+        self.progress.clock = start.time
         # the world knows where this drone scanned last: an earlier run of it searched, then stopped
         self.catch_up.resumed = not self.catch_up.late and self.progress.clock > 0
         # no wait for the team here: the world answers the starts once it has heard every drone not allowed
@@ -419,8 +432,15 @@ class Agent:
         self.drone.check_declaration(self.progress.clock)
         self._put_declarations()
 
-    def _query(self, what: str, payload: dict[str, Any], timeout: float = QUERY_TIMEOUT) -> dict[str, Any] | None:
-        """The world's authentic reply to the ``what`` query ``payload`` (None if none came in ``timeout``)."""
+    def _query(
+        self,
+        what: str,
+        payload: dict[str, Any],
+        read: Callable[[dict[str, Any]], _Read | None],
+        timeout: float = QUERY_TIMEOUT,
+    ) -> _Read | None:
+        """What ``read`` takes from the world's authentic reply to the ``what`` query ``payload`` (None if none
+        that ``read`` takes came in ``timeout``)."""
         self.query_seq += 1
         req = self.query_seq
         key = self.base_key if what == "start" else self.key
@@ -436,15 +456,20 @@ class Agent:
             timeout=timeout,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
-        reply = self._first_reply(replies, what, key, req)
+        reply = self._first_reply(replies, what, key, req, read)
         self.waiting = None
         return reply
 
     def _first_reply(
-        self, replies: zenoh.Handler[zenoh.Reply], what: str, key: bytes | None, req: int
-    ) -> dict[str, Any] | None:
-        """The first of ``replies`` that ``key`` authenticates as the answer to request ``req`` (None if the
-        stream ends without one, or the mission ends first)."""
+        self,
+        replies: zenoh.Handler[zenoh.Reply],
+        what: str,
+        key: bytes | None,
+        req: int,
+        read: Callable[[dict[str, Any]], _Read | None],
+    ) -> _Read | None:
+        """What ``read`` takes from the first of ``replies`` that ``key`` authenticates as the answer to request
+        ``req`` and that ``read`` takes (None if the stream ends without one, or the mission ends first)."""
         while True:
             try:
                 reply = replies.try_recv()
@@ -467,7 +492,9 @@ class Agent:
                     # the world of another mission under this id and key: ours may answer still
                     self.other_mission = str(obj.get("refused"))
                     continue
-                return obj
+                taken = read(obj)
+                if taken is not None:
+                    return taken
             self.replies_rejected += 1
 
     def _copy(self, origin: int) -> bytes | None:
@@ -624,11 +651,8 @@ class Agent:
         notices it had put. They are waited for, so that every message made before this point is held and
         every declaration made before it cleared.
         """
-        grant = self._grant
+        wanted, notices = self._grant or NO_GRANT
         over = self._receive()
-        need = {} if grant is None else grant.get("need") or {}
-        wanted = {int(drone): int(count) for drone, count in need.items()}
-        notices = 0 if grant is None else int(grant.get("notices", 0))
         deadline = time.monotonic() + QUERY_TIMEOUT
         self.waiting = "point"
         # once the mission is over, what the world counted no longer matters: the drone only stops
@@ -694,23 +718,33 @@ class Agent:
         if isinstance(step.action, Scan) and self.world_scans is not None:
             x, y = self.drone.position
             request = {"x": x, "y": y, "n": step.scans, "time": step.start, "published": self.published}
-            reply = self._step_query("scan", request)
+            b, drones, scans = self.drone.params.b, self.config.mission.drones, step.scans
+
+            def scan_and_grant(obj: dict[str, Any]) -> tuple[ScanReport, Grant] | None:
+                report, grant = read_report(obj, b, scans), read_grant(obj, drones, self.id)
+                return None if report is None or grant is None else (report, grant)
+
+            reply = self._step_query("scan", request, scan_and_grant)
             if reply is None:
                 return False
-            self.world_scans.held = report_from_json(reply)
+            self.world_scans.held, self._grant = reply
             self._advance(step.end)
-            self._grant = reply
             return True
         self._advance(step.end)
         if self.config.mission.lockstep:
-            self._grant = self._step_query("sync", {"time": self.progress.clock, "published": self.published})
+            drones = self.config.mission.drones
+            payload = {"time": self.progress.clock, "published": self.published}
+            self._grant = self._step_query("sync", payload, lambda obj: read_grant(obj, drones, self.id))
             return self._grant is not None
         return True
 
-    def _step_query(self, what: str, payload: dict[str, Any]) -> dict[str, Any] | None:
-        """The world's reply to a step's ``what`` query, or None when the world has just ended the mission (no
-        answer is normal then: its token goes with it); TimeoutError when it is there and does not answer."""
-        reply = self._query(what, payload)
+    def _step_query(
+        self, what: str, payload: dict[str, Any], read: Callable[[dict[str, Any]], _Read | None]
+    ) -> _Read | None:
+        """What ``read`` takes from the world's reply to a step's ``what`` query, or None when the world has just
+        ended the mission (no answer is normal then: its token goes with it); TimeoutError when it is there and
+        does not answer."""
+        reply = self._query(what, payload, read)
         if reply is None and not self._world_ended(timeout=2.0):
             raise TimeoutError(f"the world did not answer a {what} query")
         return reply

@@ -41,7 +41,7 @@ import json
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Any, Final, Literal, NamedTuple, get_args
+from typing import Any, Final, Literal, NamedTuple, TypeGuard, get_args
 
 import numpy as np
 
@@ -345,10 +345,94 @@ def report_json(report: ScanReport) -> dict[str, Any]:
     return {"scan": report.scan.tolist(), "cells": report.cells.tolist()}
 
 
-def report_from_json(obj: dict[str, Any]) -> ScanReport:
-    scan = np.asarray(obj["scan"], dtype=np.int64).reshape(-1)
-    cells = np.asarray(obj["cells"], dtype=np.int64).reshape(-1, 2)
+MAX_COUNT: Final = 2**53
+"""The largest message or notice count a grant may name (an integer a JSON number holds exactly)."""
+
+
+def _is_count(value: Any, highest: int = MAX_COUNT) -> TypeGuard[int]:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= highest
+
+
+def _integers(values: Any, highest: int) -> np.ndarray | None:
+    """``values``, a JSON list of integers in ``0 .. highest``, as an int64 array (None otherwise)."""
+    if not isinstance(values, list) or not all(_is_count(v, highest) for v in values):
+        return None
+    return np.asarray(values, dtype=np.int64)
+
+
+def read_report(obj: dict[str, Any], b: int, scans: int) -> ScanReport | None:
+    """The :class:`~swarm.sensor.ScanReport` of ``scans`` scans on a ``b x b`` grid that :func:`report_json` made,
+    or None: a report whose scan indices are not ascending in ``0 .. scans - 1``, whose cells are off the grid,
+    that names a cell twice in one scan, or whose fields are not lists of integers."""
+    scan = _integers(obj.get("scan"), scans - 1)
+    pairs = obj.get("cells")
+    if scan is None or not isinstance(pairs, list) or len(pairs) != scan.size:
+        return None
+    if not all(isinstance(pair, list) and len(pair) == 2 for pair in pairs):
+        return None
+    flat = _integers([v for pair in pairs for v in pair], b - 1)
+    if flat is None:
+        return None
+    cells = flat.reshape(-1, 2)
+    if np.any(np.diff(scan) < 0):
+        return None
+    keys = (scan * b + cells[:, 0]) * b + cells[:, 1]
+    if np.unique(keys).size != keys.size:
+        return None
     return ScanReport(scan=scan, cells=cells)
+
+
+class Grant(NamedTuple):
+    """The world's lockstep grant of a step (its reply to the step's query)."""
+
+    need: dict[int, int]
+    """Per other drone, how many messages it had published when the grant was made."""
+    notices: int
+    """How many declaration notices the world had put."""
+
+
+NO_GRANT: Final = Grant({}, 0)
+"""Nothing to wait for (a step without a lockstep grant)."""
+
+
+def read_grant(obj: dict[str, Any], drones: int, drone: int) -> Grant | None:
+    """The :class:`Grant` in the world's reply ``obj`` to drone ``drone`` of a team of ``drones`` (none named:
+    nothing to wait for), or None: ``need`` naming a drone outside the team or the asker itself, or counts that
+    are not integers in ``0 .. 2^53``."""
+    need, notices = obj.get("need", {}), obj.get("notices", 0)
+    if not isinstance(need, dict) or not _is_count(notices):
+        return None
+    wanted: dict[int, int] = {}
+    for name, count in need.items():
+        other = parse_drone_id(name) if isinstance(name, str) else None
+        if other is None or other >= drones or other == drone or not _is_count(count):
+            return None
+        wanted[other] = count
+    return Grant(wanted, notices)
+
+
+class Start(NamedTuple):
+    """The world's start reply: where and when the drone starts, and the run's nonce (:func:`run_key`)."""
+
+    cell: Cell
+    run: bytes
+    time: float
+
+
+def read_start(obj: dict[str, Any], b: int) -> Start | str | None:
+    """The :class:`Start` in the world's start reply ``obj`` on a ``b x b`` grid, the reason it gives for refusing
+    the drone (a ``str``), or None: a cell off the grid, a run that is not 16 bytes in hex, a time that is not a
+    finite number >= 0."""
+    if "refused" in obj:
+        return str(obj["refused"])
+    x, y, run, when = obj.get("x"), obj.get("y"), obj.get("run"), obj.get("time", 0.0)
+    if not (_is_count(x, b - 1) and _is_count(y, b - 1)):
+        return None
+    if not (isinstance(run, str) and re.fullmatch("[0-9a-f]{32}", run)):
+        return None
+    if isinstance(when, bool) or not isinstance(when, (int, float)) or not math.isfinite(when) or when < 0:
+        return None
+    return Start((x, y), bytes.fromhex(run), float(when))
 
 
 def reply_to(mission: int, drone: int, what: str, request: dict[str, Any], answer: dict[str, Any]) -> dict[str, Any]:
