@@ -325,4 +325,6 @@ def test_launch_with_the_exact_preset_in_lockstep_is_the_simulators_mission() ->
     env = SwarmScenario(params=EXACT, n_drones=2, mode="fusion+intent").run(seed)
     assert env["search_time"] == report["search_time"]
     assert [env["declared_x"], env["declared_y"]] == report["declared_cell"]
+    # the world reports the declaring distance from where the declarer says it was: the simulator's
+    assert report["declaring_distance"] == env["declaring_distance"] <= EXACT.sensing_radius
     assert sum(drone["published"] for drone in report["drones"]) == env["messages_sent"]

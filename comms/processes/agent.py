@@ -616,7 +616,8 @@ class Agent:
         evidence, as the simulator's drones send it."""
         x, y = cell
         self.progress.declared = True
-        declaration = {"x": x, "y": y, "time": at}
+        # where the drone is as it declares: the world's declaring distance (it knows no drone's position)
+        declaration = {"x": x, "y": y, "time": at, "at": list(self.drone.position)}
         self.declarations.append(declaration)
         self._learn_declared(cell)
         self._to_put.append((declaration, self._finished()))

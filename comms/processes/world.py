@@ -157,6 +157,8 @@ class WorldService:
     # -- the declarations
     declarations: list[tuple[float, int, Cell]]
     """Every declaration received, ``(time, drone, cell)``, once each, in the order received."""
+    declared_from: dict[tuple[float, int, Cell], Cell]
+    """Where each declaring drone says it was (its ``at``), for the declaring distance."""
     sea: Sea
     """The targets, every drone's sensor, and the judge of the declarations (:meth:`Sea.judge
     <swarm.sea.Sea.judge>`, the simulator's): what it judged, found and saw repeated."""
@@ -196,7 +198,7 @@ class WorldService:
         self.started = self.first_heard = None
         self.last_request = [-1] * n_drones
         self.refused, self.late, self.joining = set(), set(late), set()
-        self.declarations, self.notices = [], []
+        self.declarations, self.notices, self.declared_from = [], [], {}
         self._settled = set()
         self.rejected = self.foreign = 0
 
@@ -370,13 +372,16 @@ class WorldService:
     def declare(self, drone: int, obj: dict[str, Any]) -> None:
         """Take ``drone``'s declaration ``{x, y, time}`` (ValueError if it is not one of this grid); once."""
         x, y, when = obj["x"], obj["y"], obj["time"]
-        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < self.params.b for v in (x, y)):
+        if not (_on_grid(x, self.params.b) and _on_grid(y, self.params.b)):
             raise ValueError(f"a declaration's cell {(x, y)!r} is not one of the grid")
         if isinstance(when, bool) or not isinstance(when, (int, float)) or not math.isfinite(when) or when < 0:
             raise ValueError(f"a declaration's time {when!r} is not a time")
         declaration = (float(when), drone, (x, y))
         if declaration not in self.declarations:
             self.declarations.append(declaration)
+            at = obj.get("at")
+            if isinstance(at, list) and len(at) == 2 and all(_on_grid(v, self.params.b) for v in at):
+                self.declared_from[declaration] = (at[0], at[1])
         self.drones[drone].clock = max(self.drones[drone].clock, float(when))
 
     def report(self, drone: int, obj: dict[str, Any]) -> None:
@@ -442,6 +447,8 @@ class WorldService:
                     correct=self.sea.correct,
                     within_one=self.sea.within_one,
                     declared_by=last.drone,
+                    # from where the declarer says it was (None: it did not say)
+                    declaring_distance=None if math.isnan(last.distance) else last.distance,
                     target=self.sea.targets_at(last.time)[0],
                 )
         if waiting and not force:
@@ -463,7 +470,7 @@ class WorldService:
         unless it is the ``K``-th."""
         self._settled.add(declaration)
         now, by, cell = declaration
-        if self.sea.judge(now, by, cell) is not None and not self.sea.decided:
+        if self.sea.judge(now, by, cell, self.declared_from.get(declaration)) is not None and not self.sea.decided:
             self.notices.append(Notice(len(self.sea.declarations) - 1, by, cell, now))
 
     def tracks(self) -> list[list[list[float]]] | None:
@@ -814,6 +821,10 @@ class _WorldLoop:
             time.sleep(0.05)
         # the put is asynchronous: give it time to leave before the session closes
         time.sleep(0.2)
+
+
+def _on_grid(value: Any, b: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < b
 
 
 def _is_challenge(value: Any) -> bool:

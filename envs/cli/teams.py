@@ -2,12 +2,12 @@
 
 Per filter (``paper``: the paper's sensor and filter; ``exact``: ``--preset exact``), team size ``N`` and target
 (the seven of docs/fusion_tail: six cells from the centre to a corner, and a target drawn per run), each team mode
-of :data:`envs.cli.experiments.MODES` asked for (``independent``, ``fusion``, ``hybrid``, ``portfolio``) flies the
-same seeds (run ``i`` of every mode has seed ``base + i``: the same starts, target and sensor streams). Each mode
-is compared with the independent team run by run: ``T_indep / T_mode``, the ratio of the mean search times (every
-run, a failure counted at ``t_max``) with its paired bootstrap 95 % interval. Writes ``teams.json``, ``TEAMS.md``
-and ``frontier.png`` (each mode's mean time at the paper's target (35, 60) against its mean time at random
-targets) to ``--out``.
+of :data:`envs.cli.experiments.MODES` asked for (``independent``, ``fusion``, ``fusion+intent``, ``hybrid``,
+``portfolio``) flies the same seeds (run ``i`` of every mode has seed ``base + i``: the same starts, target and
+sensor streams). Each mode is compared with the independent team run by run: ``T_indep / T_mode``, the ratio of
+the mean search times (every run, a failure counted at ``t_max``) with its paired bootstrap 95 % interval. Writes
+``teams.json``, ``TEAMS.md`` and ``frontier.png`` (each mode's mean time at the paper's target (35, 60) against
+its mean time at random targets) to ``--out``.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from swarm.stats import mean_ci, paired_ratio_ci
 
 TARGETS: Final[tuple[tuple[int, int] | None, ...]] = ((50, 50), (35, 60), (70, 30), (85, 20), (50, 95), (10, 10), None)
 """The targets of docs/fusion_tail (None: drawn per run), for a 100 x 100 sea."""
-TEAM_MODES: Final = ("independent", "fusion", "hybrid", "portfolio")
+TEAM_MODES: Final = ("independent", "fusion", "fusion+intent", "hybrid", "portfolio")
 
 
 def _label(target: tuple[int, int] | None) -> str:
@@ -209,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
 
 TEAM_STUDY: Final = checked_command(
     "team-study",
-    "team policies (independent, fusion, hybrid, portfolio) by target location, under both filters",
+    "team policies (independent, fusion, fusion+intent, hybrid, portfolio) by target location, under both filters",
     add_arguments,
     check,
     run,
