@@ -13,6 +13,7 @@ observations (:mod:`envs.team`), which therefore carry the same messages on the 
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 
 import numpy as np
 
@@ -37,6 +38,9 @@ class PeerLinks:
         self.peers = peers
         self.bus = bus
         self.intents = intents
+        self.muted: dict[int, Callable[[Delivery], None]] = {}
+        """Drones whose own messages are dropped (liars, :mod:`envs.byzantine`), each with what it is handed
+        instead of its peer when a message is delivered to it."""
 
     @classmethod
     def build(cls, mission: Mission, comm: CommModel, *, intents: bool = False, key: bytes | None = None) -> PeerLinks:
@@ -85,7 +89,8 @@ class PeerLinks:
         every copy handed over at once (:meth:`hand_over`: the clock has stopped)."""
         assert self.mission.declaration is not None, "the mission has no declaration yet"
         now, i, _ = self.mission.declaration
-        self.hand_over(i, self.peers[i].declaring(now), now)
+        if i not in self.muted:
+            self.hand_over(i, self.peers[i].declaring(now), now)
 
     def departing(self, drone: int, time: float, cell: Cell) -> None:
         if self.mission.drones[drone].position != cell:
@@ -103,12 +108,29 @@ class PeerLinks:
         self.send(drone, self.peers[drone].scanned(time, position, scans, detected_cells(report, scans)))
 
     def send(self, sender: int, messages: list[Outgoing]) -> None:
-        """Broadcast ``messages`` of ``sender`` now; each copy is delivered when the bus says."""
+        """Broadcast ``messages`` of ``sender`` now (nothing if ``sender`` is muted); each copy is delivered when
+        the bus says."""
+        if sender not in self.muted:
+            for message in messages:
+                self.inject_bytes(sender, message.data, self.mission.time)
+
+    def mute(self, drone: int, hear: Callable[[Delivery], None]) -> None:
+        """Drop every message ``drone``'s own peer would send from now on, and hand what is delivered to it to
+        ``hear`` instead (a liar: it puts only what it forges, by :meth:`inject`)."""
+        self.muted[drone] = hear
+
+    def inject(self, sender: int, messages: list[Outgoing], now: float) -> None:
+        """Broadcast ``messages`` as ``sender``'s at ``now``, muted or not."""
+        for message in messages:
+            self.inject_bytes(sender, message.data, now)
+
+    def inject_bytes(self, sender: int, data: bytes, now: float) -> None:
+        """Broadcast the bytes ``data`` from ``sender``'s transmitter at ``now``; each copy is delivered when the
+        bus says."""
         mission = self.mission
         positions = [d.position for d in mission.drones]
-        for message in messages:
-            for delivery in self.bus.broadcast(sender, message.data, mission.time, positions, mission.params.R0):
-                mission.call_at(delivery.time, functools.partial(self.deliver, delivery))
+        for delivery in self.bus.broadcast(sender, data, now, positions, mission.params.R0):
+            mission.call_at(delivery.time, functools.partial(self.deliver, delivery))
 
     def hand_over(self, sender: int, messages: list[Outgoing], now: float) -> None:
         """Broadcast ``messages`` of ``sender`` at ``now`` and hand every copy over at once (the clock has
@@ -120,4 +142,8 @@ class PeerLinks:
 
     def deliver(self, delivery: Delivery, now: float) -> None:
         self.bus.delivered(delivery)
-        self.peers[delivery.receiver].hear(delivery.data)
+        hear = self.muted.get(delivery.receiver)
+        if hear is None:
+            self.peers[delivery.receiver].hear(delivery.data)
+        else:
+            hear(delivery)

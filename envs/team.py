@@ -23,6 +23,7 @@ from collections.abc import Collection, Sequence
 import numpy as np
 
 from comms.wire.bus import CommModel
+from envs.byzantine import Byzantine, Liar, turn_liars
 from envs.links import PeerLinks
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs, make_policy
@@ -37,7 +38,9 @@ class Team:
     ``intents``, drones announce their destinations and score their candidates against the others' (needs
     ``comm``); ``target``, fixed target cells (None: random); ``key``, the mission's key, which tags every
     message; ``policy_kwargs`` go to every drone's policy; ``navigators``, the drones that decide on their own
-    scans' map alone (:class:`~swarm.world.Mission`'s: a hybrid team's drones, or some of a portfolio's).
+    scans' map alone (:class:`~swarm.world.Mission`'s: a hybrid team's drones, or some of a portfolio's);
+    ``byzantine``, liars that hold the key, ``byzantine.count`` drones more after the ``n_drones`` honest ones
+    (:mod:`envs.byzantine`; needs ``comm``).
     """
 
     def __init__(
@@ -53,13 +56,17 @@ class Team:
         policy_kwargs: PolicyKwargs | None = None,
         key: bytes | None = None,
         navigators: Collection[int] = (),
+        byzantine: Byzantine | None = None,
     ) -> None:
         if intents and comm is None:
             raise ValueError("intents=True needs a comm model: drones announce their destinations over it")
+        liars = 0 if byzantine is None else byzantine.count
+        if liars and comm is None:
+            raise ValueError("byzantine drones need a comm model: they lie over it")
         self.mission = Mission(
             params,
             seed=int(seed),
-            n_drones=n_drones,
+            n_drones=n_drones + liars,
             target=target,
             record=False,
             # one drone's phase is one windowed update; a team's drones scan one scan per event
@@ -74,6 +81,10 @@ class Team:
             self.links = PeerLinks.build(self.mission, comm, intents=intents, key=key)
         for drone, policy_seed in zip(self.mission.drones, self.mission.sea.policy_seeds, strict=True):
             drone.policy = make_policy(policy, params, np.random.default_rng(policy_seed), **(policy_kwargs or {}))
+        self.liars: list[Liar] = []
+        """The liars (:mod:`envs.byzantine`), drones ``n_drones ..``."""
+        if byzantine is not None and self.links is not None:
+            self.liars = turn_liars(self.links, byzantine, n_drones, key)
 
     def run(self) -> SearchResult:
         """Fly the mission to its end; its outcome."""

@@ -130,6 +130,11 @@ CASES: list[Case] = [
     case("swarm-mc-comm-radius-0", "swarm-mc --comm-radius 0", "--comm-radius"),
     case("swarm-mc-latency-inf", "swarm-mc --latency inf", "--latency"),
     case("swarm-mc-drones-0", "swarm-mc --drones 0", "--drones"),
+    case("swarm-mc-byzantine-negative", "swarm-mc --byzantine -1", "--byzantine"),
+    case(
+        "swarm-mc-byzantine-strategy-unknown", "swarm-mc --byzantine 1 --byzantine-strategy lie", "--byzantine-strategy"
+    ),
+    case("swarm-mc-byzantine-independent", "swarm-mc --byzantine 1 --mode independent", "--byzantine"),
     case("swarm-mc-drones-huge", "swarm-mc --drones 100000", "--drones"),
     case("swarm-mc-links-without-links", "swarm-mc --mode independent --loss 0.1", "--mode"),
     case("swarm-mc-link-unknown", "swarm-mc --link telegraph", "--link"),

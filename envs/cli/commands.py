@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Final
 
 from comms.wire.bus import LINKS, CommModel, with_link
+from envs.byzantine import STRATEGIES, Byzantine
 from envs.cli.experiments import (
     CELLS_PER_DRONE,
     MODES,
@@ -116,6 +117,21 @@ def add_swarm_mc_arguments(parser: argparse.ArgumentParser) -> None:
         "on the fused map; portfolio: half of them do",
     )
     _add_comm_options(parser)
+    group = parser.add_argument_group("byzantine drones (envs/byzantine.py)")
+    group.add_argument(
+        "--byzantine",
+        type=integer(0, MAX_TEAM),
+        default=0,
+        metavar="K",
+        help="K liars that hold the key beside the --drones honest ones (default: 0)",
+    )
+    group.add_argument(
+        "--byzantine-strategy",
+        choices=list(STRATEGIES),
+        default="decoy",
+        metavar="S",
+        help=f"how they lie: {', '.join(STRATEGIES)} (default: decoy)",
+    )
     add_policy_options(parser)
     parser.add_argument("--target", type=target, default=None, help="target X,Y or 'random' (default: random)")
     add_monte_carlo_options(parser, runs=300)
@@ -166,7 +182,11 @@ def _check_team_search(args: argparse.Namespace, drones: int, rows: int, runs: i
 def check_swarm_mc(args: argparse.Namespace) -> None:
     """``swarm-mc``'s checks before any work (the mode and the links first); ValueError naming the option."""
     swarm_comm(args)
-    _check_team_search(args, args.drones, args.runs)
+    if args.byzantine and MODES[args.mode][0] is None:
+        raise ValueError(f"--byzantine: liars lie over links, and --mode {args.mode} has none")
+    if args.drones + args.byzantine > MAX_TEAM:
+        raise ValueError(f"--drones + --byzantine = {args.drones + args.byzantine}: at most {MAX_TEAM} drones")
+    _check_team_search(args, args.drones + args.byzantine, args.runs)
 
 
 def swarm_mc_command(args: argparse.Namespace) -> int:
@@ -180,6 +200,7 @@ def swarm_mc_command(args: argparse.Namespace) -> int:
         target=args.target,
         comm=comm,
         link=args.link,
+        byzantine=Byzantine(args.byzantine, args.byzantine_strategy),
     )
     label = False if args.no_progress else f"{args.mode} N={args.drones}"
     with open_executor(args) as executor:

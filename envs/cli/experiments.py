@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, TypedDict
 import numpy as np
 
 from comms.wire.bus import LINKS, CommModel, with_link
+from envs.byzantine import Byzantine
 from envs.team import Team
 from swarm.arrays import FloatArray
 from swarm.cli.options import param_flags
@@ -99,10 +100,14 @@ class SwarmScenario:
     link: str | None = None
     """A link preset of :data:`comms.wire.bus.LINKS` for the mode's comm model (None: the mode's own);
     ignored by modes without links and when ``comm`` is given (``comm`` is then the whole model)."""
+    byzantine: Byzantine = field(default_factory=Byzantine)
+    """Liars beside the ``n_drones`` honest drones (:mod:`envs.byzantine`; none by default)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode={self.mode!r} is unknown: mode must be one of {', '.join(MODES)}")
+        if self.byzantine.count and MODES[self.mode][0] is None:
+            raise ValueError(f"byzantine drones lie over links: mode {self.mode!r} has none")
         if self.link is not None and self.link not in LINKS:
             raise ValueError(f"link={self.link!r} is unknown: link must be one of {', '.join(LINKS)}")
 
@@ -133,6 +138,7 @@ class SwarmScenario:
             policy_kwargs=self.kwargs(),
             key=SIMULATION_KEY,
             navigators=navigators(self.mode, self.n_drones),
+            byzantine=self.byzantine if self.byzantine.count else None,
         )
         return {**mission_row(team.run()), **team.counters()}
 
@@ -148,6 +154,8 @@ class SwarmScenario:
             "link": self.link,
             "intents": intents,
             "navigators": list(navigators(self.mode, self.n_drones)),
+            "byzantine": self.byzantine.count,
+            "byzantine_strategy": self.byzantine.strategy if self.byzantine.count else None,
         }
 
 
