@@ -201,6 +201,8 @@ class Drone:
         """The drone can act no more (its next action would run past ``t_max``)."""
         self.recleared = 0
         """Times the map crossed the threshold at a cell known declared, which was cleared again."""
+        self.declared: set[Cell] = set()
+        """The cells this drone declared (never declared by it again)."""
         self._stop_logodds = params.stop_logodds
         if record:
             self.log.path.append((0.0, *start, "start"))
@@ -269,10 +271,14 @@ class Drone:
         cleared again instead (:meth:`ThreatMap.cell_to_declare <swarm.threatmap.ThreatMap.cell_to_declare>`)."""
         mission = self.mission
         while not mission.decided:
-            cell, cleared = self.threat_map.cell_to_declare(mission.declared_cells, self._stop_logodds)
+            known = mission.declared_cells
+            if self.declared:  # its own suspects too: the mission holds them, the others confirm them
+                known = {*known, *self.declared}
+            cell, cleared = self.threat_map.cell_to_declare(known, self._stop_logodds)
             self.recleared += cleared
             if cell is None:
                 return
+            self.declared.add(cell)
             mission.declare(self.index, cell, now)
 
     def _moved(self, step: Step) -> None:

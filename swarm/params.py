@@ -35,10 +35,14 @@ MOTION_FIELDS: tuple[str, ...] = (
 )
 """The fields of a moving target and of the filter's motion model."""
 
-SCENARIO_FIELDS: tuple[str, ...] = (*MOTION_FIELDS, "targets", "hit_cap", "sensor")
-"""The fields added after the paper's model (motion, several targets, the cap on a detection's evidence): in
+SCENARIO_FIELDS: tuple[str, ...] = (*MOTION_FIELDS, "targets", "hit_cap", "sensor", "declarers")
+"""The fields added after the paper's model (motion, several targets, the cap on a detection's evidence, the
+sensor, the drones a declaration needs): in
 :meth:`SearchParams.to_dict` and the fingerprint only when they differ from their default, so that the paper's
 missions keep theirs."""
+
+MAX_DECLARERS: int = 2**16
+"""The most drones a declaration may need (a team has at most 2^16 drones: their ids are u16 on the wire)."""
 
 ParamValue: TypeAlias = int | float | str
 """The value of a :class:`SearchParams` field (``b`` and ``A`` are ints, the choices strings)."""
@@ -135,6 +139,10 @@ class SearchParams:
     targets: int = 1
     """Number of targets ``K`` in the sea: the search ends at the ``K``-th declaration (each judged by the
     world, the declared cell then cleared in every drone's map), or at ``t_max``."""
+    declarers: int = 1
+    """Distinct drones that must declare a cell before the world judges it (:meth:`swarm.sea.Sea.declare`): with
+    2, one drone's declaration makes the cell a suspect, which a second drone confirms by declaring it from its
+    own map, so that no one drone (broken, or a liar holding the key) decides a mission alone. 1: the paper's."""
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str, allowed: str) -> None:
@@ -152,13 +160,14 @@ class SearchParams:
             object.__setattr__(self, name, float(value))
             return float(value)
 
-        for name in ("b", "A", "targets"):
+        for name in ("b", "A", "targets", "declarers"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"{name}={value!r} is not an integer")
         need(self.b >= 2, "b", "an integer >= 2")
         need(self.A >= 1, "A", "an integer >= 1")
         need(1 <= self.targets <= self.b * self.b, "targets", f"an integer in [1, b*b = {self.b * self.b}]")
+        need(1 <= self.declarers <= MAX_DECLARERS, "declarers", f"an integer in [1, {MAX_DECLARERS}]")
         need(real("R0") > 0, "R0", "> 0")
         need(real("a") > 0, "a", "> 0")
         need(

@@ -317,6 +317,9 @@ class Sea:
         """The cells declared (each judged once)."""
         self.repeated = 0
         """Declarations of a cell declared before: not judged again (their drone had not heard of it yet)."""
+        self.suspects: dict[Cell, list[int]] = {}
+        """Cells declared by fewer than ``params.declarers`` distinct drones, each with its declarers in order
+        (:meth:`declare`); a cell leaves once judged."""
 
     @property
     def targets(self) -> list[Cell]:
@@ -354,6 +357,23 @@ class Sea:
             targets = [walk_cells(walk, times) for walk in self.walks]
         draws = self.sensor.draw(self.streams[drone], position, targets, count)
         return SeaReading(draws, count, self.found)
+
+    def declare(self, time: float, drone: int, cell: Cell, position: Cell | None = None) -> Declaration | None:
+        """``drone``'s declaration of ``cell`` at ``time``: judged (:meth:`judge`) once ``params.declarers``
+        distinct drones have declared ``cell``, as the last of them's; until then the cell is a suspect
+        (:attr:`suspects`) and None is returned. With one declarer (the paper's) every declaration is judged.
+
+        Why two: a declaration is one drone's say-so. A broken drone or a liar that holds the key can make one
+        at any time, of any cell; a second drone declares a cell only once its own map (its own scans and what
+        it fused) reaches ``1 - ε`` there, so one drone alone can no longer end a mission on a wrong cell."""
+        if self.params.declarers > 1 and cell not in self.declared_cells:
+            declarers = self.suspects.setdefault(cell, [])
+            if drone not in declarers:
+                declarers.append(drone)
+            if len(declarers) < self.params.declarers:
+                return None
+            del self.suspects[cell]
+        return self.judge(time, drone, cell, position)
 
     def judge(self, time: float, drone: int, cell: Cell, position: Cell | None = None) -> Declaration | None:
         """Judge ``drone``'s declaration of ``cell`` at ``time`` against the targets not found yet then; None

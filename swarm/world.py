@@ -208,6 +208,8 @@ class Mission:
     ) -> None:
         if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
             raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be an integer >= 1")
+        if params.declarers > n_drones:
+            raise ValueError(f"declarers={params.declarers} needs as many drones: the mission has {n_drones}")
         if starts is not None and len(starts) != n_drones:
             raise ValueError(f"starts has {len(starts)} cells: starts must give one cell per drone ({n_drones})")
         if batch_scans and n_drones > 1:
@@ -300,7 +302,8 @@ class Mission:
         """``drone`` declares ``cell`` at ``time``: judged by the sea; the ``K``-th ends the mission, any other
         is cleared in every drone's map (:class:`~swarm.drone.MissionPort`). A drone declares where it is (at the
         end of a move, or between scans): the declaration's distance is from its position."""
-        self.sea.judge(time, drone, cell, self._drone(drone).position)
+        if self.sea.declare(time, drone, cell, self._drone(drone).position) is None and cell in self.sea.suspects:
+            return  # a suspect: the others confirm it from their own maps, which keep it
         if self.sea.decided:
             self.declaration = (time, drone, cell)
             self._declared_target = self.sea.targets_at(time)[0]

@@ -595,8 +595,9 @@ class Agent:
 
     def _finished(self) -> bool:
         """Whether this drone knows of as many declared cells as the mission has targets: the mission ends at
-        the declaration of the last of them."""
-        return len(self.declared_cells) >= self.params.targets
+        the declaration of the last of them. A declaration that needs other drones' (``declarers > 1``) may
+        leave a suspect: the drone then searches on until the world's status says the mission is over."""
+        return self.params.declarers == 1 and len(self.declared_cells) >= self.params.targets
 
     # ---- the drone's mission port (swarm.drone.MissionPort)
 

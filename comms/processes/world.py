@@ -470,7 +470,8 @@ class WorldService:
         unless it is the ``K``-th."""
         self._settled.add(declaration)
         now, by, cell = declaration
-        if self.sea.judge(now, by, cell, self.declared_from.get(declaration)) is not None and not self.sea.decided:
+        judged = self.sea.declare(now, by, cell, self.declared_from.get(declaration))
+        if judged is not None and not self.sea.decided:
             self.notices.append(Notice(len(self.sea.declarations) - 1, by, cell, now))
 
     def tracks(self) -> list[list[list[float]]] | None:
