@@ -71,8 +71,9 @@ class Team:
             record=False,
             # one drone's phase is one windowed update; a team's drones scan one scan per event
             batch_scans=n_drones == 1,
-            # nothing here reads a drone's record of its own scans (the env's learner views do): a third of a map
-            keep_own=False,
+            # nothing here reads a drone's record of its own scans (the env's learner views do): a third of a map,
+            # kept for the corroboration rules (swarm.trust)
+            keep_own=params.declarers > 1,
             navigators=navigators,
         )
         self.links: PeerLinks | None = None

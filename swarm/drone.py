@@ -276,10 +276,17 @@ class Drone:
                 known = {*known, *self.declared}
             cell, cleared = self.threat_map.cell_to_declare(known, self._stop_logodds)
             self.recleared += cleared
-            if cell is None:
+            if cell is None or not self._corroborated(cell):
                 return
             self.declared.add(cell)
             mission.declare(self.index, cell, now)
+
+    def _corroborated(self, cell: Cell) -> bool:
+        """Whether the drone may declare ``cell``: always with one declarer (the paper's); with more
+        (:attr:`~swarm.params.SearchParams.declarers`), once its own scans alone favour a target there
+        ``1/ε : 1`` (own evidence ``>= logit(1 - ε)``), so that what others sent (a liar's decoy) never
+        declares. Until then the cell tops its map, and its policy goes there to look."""
+        return self.params.declarers == 1 or bool(self.threat_map.own[cell] >= self._stop_logodds)
 
     def _moved(self, step: Step) -> None:
         if step.end > self.mission.horizon():

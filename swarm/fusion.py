@@ -27,6 +27,7 @@ The wire format (``comms``) converts to and from :class:`EvidenceUpdate`; this m
 from __future__ import annotations
 
 import functools
+import math
 import operator
 from dataclasses import dataclass, field
 
@@ -35,8 +36,17 @@ import numpy.typing as npt
 
 from swarm.arrays import FloatArray, IntArray
 from swarm.scanmodel import ScanModel
-from swarm.sensor import Cell
+from swarm.sensor import Cell, disc_offsets
 from swarm.threatmap import ScanEvidence, ThreatMap, scan_evidence
+from swarm.trust import (
+    batch_log_chance,
+    corroborating,
+    covering_scans,
+    decisive_evidence,
+    false_alarms_log_bound,
+    log_threshold,
+    reports_log_chance,
+)
 
 RELAY_WINDOW = 64
 """Per origin, :meth:`Fusion.relay` remembers which of the last ``RELAY_WINDOW`` sequence numbers
@@ -153,6 +163,19 @@ class Fusion:
         self._relayed: dict[tuple[int, bool], tuple[int, int]] = {}
         self._received = 0
         self._applied = 0
+        params = threat_map.params
+        self.corroborate = corroborating(params)
+        """The corroboration rules (:mod:`swarm.trust`) apply: origins whose claims this drone's own scans
+        contradict are excluded."""
+        if self.corroborate and not threat_map.keeps_own:
+            raise ValueError("the corroboration rules (declarers > 1) need the map's record of its own evidence")
+        self.excluded: dict[int, Cell] = {}
+        """The origins excluded, each with the cell where this drone's own scans contradicted it."""
+        self._claims: dict[int, dict[Cell, int]] = {}
+        """Per other origin, its reports per cell (each detection of each batch applied)."""
+        self._decisive = decisive_evidence(params)
+        self._threshold = log_threshold(params) if self.corroborate else -math.inf
+        self._disc = disc_offsets(params.sensing_radius / params.R0)
 
     @property
     def sent(self) -> int:
@@ -209,6 +232,8 @@ class Fusion:
             pending.scans += scans
             pending.detections.append(cells)
             pending.detections_count += len(cells)
+        if self.corroborate and self._origins:
+            self._check_own(position)
 
     def outgoing(self, time: float) -> EvidenceUpdate | None:
         """The pending own scans as a new batch (None if there are none), or the whole log when one is due.
@@ -251,22 +276,113 @@ class Fusion:
         """
         origin = self._validated(update)
         self._received += 1
-        if origin == self.drone_id:
+        if origin == self.drone_id or origin in self.excluded:
             return False
         state = self._origins.get(origin)
         if state is None:
             state = self._origins[origin] = _OriginState()
-        changed = False
+        fresh = []
         for batch in update.batches:
             if batch.seq in state.batches:
                 continue
+            if self.corroborate and not self._possible(batch):
+                return self._exclude(origin, batch.position)
             state.batches[batch.seq] = batch
             state.newest = max(state.newest, batch.seq)
             self.threat_map.add_scans(self._evidence(batch))
-            changed = True
-        if changed:
+            fresh.append(batch)
+        if fresh:
             self._applied += 1
-        return changed
+            if self.corroborate:
+                self._check_claims(origin, fresh)
+        return bool(fresh)
+
+    # ---- the corroboration rules (swarm.trust)
+
+    def _check_claims(self, origin: int, batches: list[ScanBatch]) -> None:
+        """Note ``origin``'s reports in ``batches`` and test its claims at the cells where this drone's own
+        evidence is decisive: around the batches (misses where it detected) and at their reports (detections
+        where it saw nothing)."""
+        claims = self._claims.setdefault(origin, {})
+        reported: set[Cell] = set()
+        for batch in batches:
+            cells, counts = np.unique(batch.detections, axis=0, return_counts=True)
+            for (x, y), count in zip(cells.tolist(), counts.tolist(), strict=True):
+                claims[(x, y)] = claims.get((x, y), 0) + count
+                reported.add((x, y))
+        own = self.threat_map.own
+        for cell in reported:
+            if own[cell] <= -self._decisive and self._contradicted(origin, cell, False):
+                return
+        for batch in batches:
+            for cell in self._decisive_near(batch.position, positive=True):
+                if self._contradicted(origin, cell, True):
+                    return
+
+    def _possible(self, batch: ScanBatch) -> bool:
+        """Whether the true sensor could have made ``batch`` (:func:`swarm.trust.batch_log_chance`)."""
+        params = self.threat_map.params
+        cells = np.asarray(batch.position, dtype=np.int64) + self._disc
+        on_grid = int(((cells >= 0) & (cells < self._b)).all(axis=1).sum())
+        if batch.detections.size:
+            _, counts = np.unique(batch.detections, axis=0, return_counts=True)
+        else:
+            counts = np.zeros(0, dtype=np.int64)
+        return batch_log_chance(params, on_grid, batch.scans, counts) > self._threshold
+
+    def _decisive_near(self, position: Cell, positive: bool) -> list[Cell]:
+        """The cells within the sensing disc of ``position`` where this drone's own evidence is decisive
+        (``>= Λ`` with ``positive``, else ``<= -Λ``)."""
+        params = self.threat_map.params
+        reach = math.floor(params.sensing_radius / params.R0)
+        x, y = position
+        x0, y0 = max(x - reach, 0), max(y - reach, 0)
+        window = self.threat_map.own[x0 : x + reach + 1, y0 : y + reach + 1]
+        hits = np.argwhere(window >= self._decisive) if positive else np.argwhere(window <= -self._decisive)
+        return [(int(i) + x0, int(j) + y0) for i, j in hits]
+
+    def _contradicted(self, origin: int, cell: Cell, target_there: bool) -> bool:
+        """Test ``origin``'s reports of ``cell`` against this drone's own verdict there (``target_there``: its
+        own scans detected it; else they cleared it); exclude the origin if they are implausible."""
+        params = self.threat_map.params
+        batches = list(self._origins[origin].batches.values())
+        reports = self._claims.get(origin, {}).get(cell, 0)
+        if target_there:
+            counts = [(b.position, b.scans, int(np.all(b.detections == cell, axis=1).sum())) for b in batches]
+            chance = reports_log_chance(params, counts, cell)
+        else:
+            if reports == 0:
+                return False
+            positions = np.array([b.position for b in batches], dtype=np.int64).reshape(-1, 2)
+            scans = np.array([b.scans for b in batches], dtype=np.int64)
+            chance = false_alarms_log_bound(params, reports, covering_scans(params, positions, scans, cell))
+        if chance > self._threshold:
+            return False
+        self._exclude(origin, cell)
+        return True
+
+    def _exclude(self, origin: int, cell: Cell) -> bool:
+        """Take ``origin``'s evidence out of the map and nothing more of it (its claims at ``cell`` failed);
+        whether the map changed."""
+        state = self._origins.pop(origin, _OriginState())
+        for batch in state.batches.values():
+            self.threat_map.add_scans(_negated(self._evidence(batch)))
+        self._claims.pop(origin, None)
+        self.excluded[origin] = cell
+        return bool(state.batches)
+
+    def _check_own(self, position: Cell) -> None:
+        """After own scans from ``position``: test every origin's claims at the cells around it where this
+        drone's own evidence is now decisive."""
+        cleared = self._decisive_near(position, positive=False)
+        detected = self._decisive_near(position, positive=True)
+        for origin in list(self._origins):
+            claims = self._claims.get(origin, {})
+            if any(claims.get(cell) and self._contradicted(origin, cell, False) for cell in cleared):
+                continue
+            for cell in detected:
+                if self._contradicted(origin, cell, True):
+                    break
 
     def _evidence(self, batch: ScanBatch) -> ScanEvidence:
         detections = np.ascontiguousarray(batch.detections, dtype=np.int64)
@@ -416,6 +532,11 @@ def _shared_evidence(model: ScanModel, position: Cell, scans: int, detections: b
     for array in (evidence.window, evidence.far_cells, evidence.far_values):
         array.setflags(write=False)
     return evidence
+
+
+def _negated(evidence: ScanEvidence) -> ScanEvidence:
+    """What takes ``evidence`` back out of a map (log-likelihood ratios add, so they subtract)."""
+    return ScanEvidence(evidence.region, -evidence.window, evidence.far_cells, -evidence.far_values)
 
 
 def _add(values: FloatArray, evidence: ScanEvidence) -> None:

@@ -211,6 +211,11 @@ class ThreatMap(ProbabilityMap):
         """At least the largest log-odds: the exact maximum once looked at, raised by every update since."""
 
     @property
+    def keeps_own(self) -> bool:
+        """The map keeps the record of its own scans' evidence (:attr:`own`)."""
+        return self._own is not None
+
+    @property
     def own(self) -> FloatArray:
         """Sum of the log-likelihood ratios of this drone's own scans (what it can tell others). A prediction
         (:meth:`predict`) moves :attr:`logodds` but not this record of evidence: with a moving filter
