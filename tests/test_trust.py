@@ -13,9 +13,9 @@ from envs.cli.experiments import SIMULATION_KEY
 from envs.team import Team
 from swarm.fusion import EvidenceUpdate, Fusion, ScanBatch
 from swarm.params import SearchParams, preset
+from swarm.posterior import new_threat_map
 from swarm.sea import Sea
 from swarm.sensor import ScanReport
-from swarm.posterior import new_threat_map
 from swarm.trust import (
     batch_log_chance,
     decisive_evidence,
