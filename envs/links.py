@@ -98,6 +98,9 @@ class PeerLinks:
         if self.intents:
             self.send(drone, [self.peers[drone].intent(time, cell)])
 
+    def declaring(self, drone: int, time: float) -> None:
+        self.send(drone, self.peers[drone].declaring(time))
+
     def point(self, drone: int, time: float) -> bool:
         changed, relays = self.peers[drone].take_in(time)
         self.send(drone, relays)

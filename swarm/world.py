@@ -167,6 +167,9 @@ class _Links:
     def point(self, drone: int, time: float) -> bool:
         return self.link.point(drone, time)
 
+    def declaring(self, drone: int, time: float) -> None:
+        self.link.declaring(drone, time)
+
     def scanned(self, drone: int, time: float, scans: int, report: ScanReport) -> None:
         self.link.scanned(drone, time, scans, report)
         if self.listeners:

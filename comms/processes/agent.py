@@ -639,6 +639,9 @@ class Agent:
 
     # ---- the drone's link (swarm.drone.Link)
 
+    def declaring(self, drone: int, at: float) -> None:
+        self._send(self.peer.declaring(at))
+
     def departing(self, drone: int, at: float, cell: Cell) -> None:
         if cell != self.drone.position:
             self._send(self.peer.leaving(at))
