@@ -4,9 +4,10 @@ A drone fuses every origin's batches (:mod:`swarm.fusion`), and the mission's ke
 from a key holder: a broken or reprogrammed drone can claim anything. What a receiver can check is whether the
 claims are *possible* given what its own scans established. With ``declarers > 1`` (the corroboration rules,
 :attr:`swarm.params.SearchParams.declarers`) it does so at every cell where its own evidence is decisive,
-``|E_own(c)| >= Λ`` with ``Λ = logit(1 - ε) + ln b²`` (:func:`decisive_evidence`): by Ville's inequality the
-likelihood ratio of its own scans exceeds ``e^Λ`` at a cell where it is wrong with probability at most
-``e^-Λ``, so at any of the ``b²`` cells with probability at most ``ε``:
+``|E_own(c)| >= Λ`` with ``Λ = logit(1 - ε) + ln b²`` (:func:`decisive_evidence`): when the filter is the
+sensor's exact likelihood (``--preset exact``), Ville's inequality bounds the chance that its own scans' likelihood
+ratio ever exceeds ``e^Λ`` at a cell where it is wrong by ``e^-Λ``, so at any of the ``b²`` cells by ``ε`` (the
+paper's filter is not the sensor's likelihood, and its own evidence carries no such bound):
 
 - **detections where it saw nothing** (``E_own(c) <= -Λ``): if ``c`` holds no target, an honest origin's reports
   of ``c`` are false alarms, each scan whose disc covers ``c`` reporting it with the sensor's probability
@@ -14,22 +15,22 @@ likelihood ratio of its own scans exceeds ``e^Λ`` at a cell where it is wrong w
   probability ``P(Bin(n, q) >= k) <= C(n, k) q^k`` (the union bound over the ``k``-subsets of its scans);
 - **misses where it detected** (``E_own(c) >= Λ``): if ``c`` holds the target, an origin's batch of ``n`` scans
   at distance ``r`` reports ``c`` ``k`` times with probability ``Bin(k; n, Pd(r))``, the product over its
-  batches being the chance of all its reports of ``c``; zero for a miss at ``Pd = 1``.
-
+  batches being the chance of all its reports of ``c``; zero for a miss at ``Pd = 1``;
 - **a batch the sensor cannot produce**, tested on arrival with no scan of the receiver's own: ``n`` scans from
   one cell report a Poisson-binomial number ``F`` of false alarms with mean ``μ = n q D`` (``D`` the disc's cells
   on the grid), and besides at most ``n`` detections of each of the ``K`` targets. Fewer false alarms beyond the
   ``K`` most reported cells (which may hold the targets) than ``μ`` allows (``P(F <= k) <= e^{-μ} (eμ/k)^k``,
   Chernoff), more reports than ``μ + nK`` allows, or a cell beyond those ``K`` reported more often than false
-  alarms allow (``C(n, k) q^k``): the batch is forged (:func:`batch_log_chance`). 1000 scans whose only reports
-  are of one cell happen with probability below ``e^-23``; 65535 scans without a report, ``e^-3277``.
+  alarms allow (``C(n, k) q^k``): the batch is forged (:func:`batch_log_chance`). At the paper's parameters 1000
+  scans whose only reports are of one cell happen with probability below ``e^-23``; 65535 scans without a
+  report, ``e^-2988``.
 
-The origin is excluded once any chance is below ``α / b²`` (:data:`EXCLUSION_ALPHA` over the ``b²`` cells: a
-Bonferroni bound, so that a receiver excludes an honest origin at a cell whose verdict its own scans got right
-with probability at most ``α`` a mission). Its evidence is then taken out of the map (log-likelihood ratios
-add, so they subtract exactly) and nothing more of it is taken. The tests use the simulated sensor's true
-``Pd`` and ``q``; they hold for static targets only (a moving target makes old evidence stale), and are off for
-moving ones.
+The origin is excluded once any chance is below ``α / b²`` (:data:`EXCLUSION_ALPHA`, ``α = 10^-6``): each test
+excludes an honest origin (where the receiver's own verdict is right) with probability at most ``α / b²``, so
+that ``b²`` tests of one receiver do with at most ``α``. Its evidence is then taken out of the map
+(log-likelihood ratios add, so they subtract exactly) and nothing more of it is taken. The tests use the
+simulated sensor's true ``Pd`` and ``q``; they hold for static targets only (a moving target makes old evidence
+stale), and are off for moving ones.
 
 When everyone is honest nothing is excluded but with probability ``α`` plus that of the receiver's own scans
 being wrong at ``Λ`` (``ε``), and the fusion is the exact sum it was (the 1e-9 test of tests/test_fusion.py).
