@@ -296,8 +296,8 @@ class Drone:
         (:attr:`~swarm.params.SearchParams.declarers`), once its own scans favour a target there (own evidence
         ``> 0``), so that what others sent alone (a liar's decoy) never declares: the map has reached ``1 - ε``
         there, and the drone's own scans must agree. Until then the cell tops its map, and the drone ends its
-        phase and goes to look (:meth:`_to_confirm`). A stricter bar (own evidence ``>= logit(1 - ε)``) cost a
-        team of 8 12 % more search time where this one costs 8 % (100 paired runs, the paper's filter)."""
+        phase and goes to look (:meth:`_to_confirm`). A stricter bar (own evidence ``>= logit(1 - ε)``) only
+        makes the confirming drone scan longer: the map's ``1 - ε`` and the second declarer carry the weight."""
         return self.params.declarers == 1 or bool(self.threat_map.own[cell] > 0.0)
 
     def _to_confirm(self) -> bool:
