@@ -221,6 +221,8 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             raise ValueError("flight_lengths is an option of actions='relative'")
         if isinstance(n_drones, bool) or not isinstance(n_drones, int) or n_drones < 1:
             raise ValueError(f"n_drones={n_drones!r} is out of range: n_drones must be an integer >= 1")
+        if self.params.declarers > n_drones:
+            raise ValueError(f"declarers={self.params.declarers} needs as many drones: the env has {n_drones}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is unknown: use one of {self.metadata['render_modes']}")
         if intents and comm is None:

@@ -131,6 +131,11 @@ CASES: list[Case] = [
     case("swarm-mc-latency-inf", "swarm-mc --latency inf", "--latency"),
     case("swarm-mc-drones-0", "swarm-mc --drones 0", "--drones"),
     case("swarm-mc-byzantine-negative", "swarm-mc --byzantine -1", "--byzantine"),
+    case("swarm-mc-declarers-beyond-the-team", "swarm-mc --drones 1 --declarers 2", "--declarers"),
+    case("mc-declarers-beyond-one-drone", "mc --declarers 2", "--declarers"),
+    case("scaling-declarers-beyond-the-smallest-team", "scaling --drones 1 2 --declarers 2", "--declarers"),
+    case("team-study-declarers-beyond-the-smallest-team", "team-study --drones 2 4 --declarers 3", "--declarers"),
+    case("launch-declarers-beyond-the-team", "launch --drones 1 --declarers 2 --insecure", "--declarers"),
     case(
         "swarm-mc-byzantine-strategy-unknown", "swarm-mc --byzantine 1 --byzantine-strategy lie", "--byzantine-strategy"
     ),

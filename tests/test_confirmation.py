@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from comms.wire.bus import CommModel
+from envs import ThreatSearchEnv
 from envs.byzantine import Byzantine
 from envs.cli.experiments import SIMULATION_KEY, SwarmScenario
 from envs.team import Team
@@ -43,6 +44,8 @@ def test_a_mission_needs_as_many_drones_as_declarers() -> None:
         Mission(SMALL, n_drones=1)
     with pytest.raises(ValueError, match="declarers=0 is out of range"):
         SearchParams(declarers=0)
+    with pytest.raises(ValueError, match="declarers=2 needs as many drones: the env has 1"):
+        ThreatSearchEnv(1, SMALL)
 
 
 @pytest.mark.parametrize("seed", range(4))

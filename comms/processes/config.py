@@ -46,6 +46,8 @@ class MissionConfig:
             raise ValueError(f"--mission={self.id!r}: must be an integer in [0, {MAX_MISSION}]")
         if not 1 <= self.drones <= MAX_TEAM:
             raise ValueError(f"--drones={self.drones}: must be in [1, {MAX_TEAM}]")
+        if self.params.declarers > self.drones:
+            raise ValueError(f"--declarers={self.params.declarers}: must be at most --drones ({self.drones})")
         if not (math.isfinite(self.time_scale) and self.time_scale >= 0):
             raise ValueError(f"--time-scale={self.time_scale}: must be a finite number >= 0")
         late = self.late_drone

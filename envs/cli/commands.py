@@ -164,7 +164,9 @@ def swarm_comm(args: argparse.Namespace) -> CommModel | None:
     return CommModel(**{**base.__dict__, **overrides})
 
 
-def _check_team_search(args: argparse.Namespace, drones: int, rows: int, runs: int | None = None) -> None:
+def _check_team_search(
+    args: argparse.Namespace, drones: int, rows: int, runs: int | None = None, smallest: int | None = None
+) -> None:
     """The checks every command that runs teams makes: :func:`swarm.cli.commands.check_search` for ``drones``
     drones with ``rows`` rows held, in as many processes as ``runs`` runs (default: ``--runs``) use, and the
     executor's options."""
@@ -175,6 +177,7 @@ def _check_team_search(args: argparse.Namespace, drones: int, rows: int, runs: i
         processes=worker_processes(args, args.runs if runs is None else runs),
         runs=rows,
         team=True,
+        smallest=smallest,
     )
     check_executor_options(args)
 
@@ -186,7 +189,7 @@ def check_swarm_mc(args: argparse.Namespace) -> None:
         raise ValueError(f"--byzantine: liars lie over links, and --mode {args.mode} has none")
     if args.drones + args.byzantine > MAX_TEAM:
         raise ValueError(f"--drones + --byzantine = {args.drones + args.byzantine}: at most {MAX_TEAM} drones")
-    _check_team_search(args, args.drones + args.byzantine, args.runs)
+    _check_team_search(args, args.drones + args.byzantine, args.runs, smallest=args.drones)
 
 
 def swarm_mc_command(args: argparse.Namespace) -> int:
@@ -307,7 +310,9 @@ def check_scaling(args: argparse.Namespace) -> None:
         raise ValueError("--cells-per-drone: an option of --weak")
     runs = points[0][1]
     # every point's rows are held
-    _check_team_search(args, max(n for n, _ in points), runs * len(points) * len(modes), runs)
+    _check_team_search(
+        args, max(n for n, _ in points), runs * len(points) * len(modes), runs, smallest=min(n for n, _ in points)
+    )
 
 
 def scaling_command(args: argparse.Namespace) -> int:

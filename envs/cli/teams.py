@@ -186,6 +186,8 @@ def check(args: argparse.Namespace) -> None:
     for mode in args.modes:
         if mode not in MODES:
             raise ValueError(f"--modes: {mode!r} is unknown: use {', '.join(MODES)}")
+    if base.declarers > min(args.drones):
+        raise ValueError(f"--declarers={base.declarers}: must be at most the drones of a team ({min(args.drones)})")
     for name in args.filters:
         with_filter(base, name)
     check_output_dir("--out", args.out)

@@ -236,13 +236,23 @@ def worker_processes(args: argparse.Namespace, runs: int) -> int:
 
 
 def check_search(
-    args: argparse.Namespace, *, drones: int, maps: float, processes: int, runs: int, team: bool = False
+    args: argparse.Namespace,
+    *,
+    drones: int,
+    maps: float,
+    processes: int,
+    runs: int,
+    team: bool = False,
+    smallest: int | None = None,
 ) -> None:
     """The checks of a command that runs searches, before any work: the parameters, the memory the arrays need
-    (``processes`` processes of ``drones`` drones with ``maps`` maps each, ``runs`` rows held), the policy's
-    arguments (with a team's defaults if ``team``), the target on the grid, ``--out`` writable. ValueError
-    names the option at fault."""
+    (``processes`` processes of ``drones`` drones with ``maps`` maps each, ``runs`` rows held), the declarers a
+    team of ``smallest`` drones (default ``drones``) can give, the policy's arguments (with a team's defaults if
+    ``team``), the target on the grid, ``--out`` writable. ValueError names the option at fault."""
     params = params_from_args(args)
+    fewest = drones if smallest is None else smallest
+    if params.declarers > fewest:
+        raise ValueError(f"--declarers={params.declarers}: must be at most the drones of a team ({fewest})")
     policy = getattr(args, "policy", "intermittent")
     kwargs = policy_kwargs_from_args(args) if hasattr(args, "policy_arg") else {}
     if team:
