@@ -41,7 +41,6 @@ from swarm.threatmap import ScanEvidence, ThreatMap, scan_evidence
 from swarm.trust import (
     batch_log_chance,
     corroborating,
-    covering_scans,
     decisive_evidence,
     false_alarms_log_bound,
     log_threshold,
@@ -171,8 +170,11 @@ class Fusion:
             raise ValueError("the corroboration rules (declarers > 1) need the map's record of its own evidence")
         self.excluded: dict[int, Cell] = {}
         """The origins excluded, each with the cell where this drone's own scans contradicted it."""
-        self._claims: dict[int, dict[Cell, int]] = {}
-        """Per other origin, its reports per cell (each detection of each batch applied)."""
+        self._reporters: dict[Cell, set[int]] = {}
+        """Per cell another origin reported, those origins (what a cell this drone clears is tested against)."""
+        self._settled: set[Cell] = set()
+        """Cells where this drone's own evidence has been decisive after one of its scans: their claims were
+        tested then, and those that arrive later are tested as they arrive."""
         self._decisive = decisive_evidence(params)
         self._threshold = log_threshold(params) if self.corroborate else -math.inf
         self._disc = disc_offsets(params.sensing_radius / params.R0)
@@ -282,11 +284,15 @@ class Fusion:
         if state is None:
             state = self._origins[origin] = _OriginState()
         fresh = []
+        reported: set[Cell] = set()
         for batch in update.batches:
             if batch.seq in state.batches:
                 continue
-            if self.corroborate and not self._possible(batch):
-                return self._exclude(origin, batch.position)
+            if self.corroborate:
+                cells, counts = _tally(batch.detections)
+                if not self._possible(batch, counts):
+                    return self._exclude(origin, batch.position)
+                reported.update((x, y) for x, y in cells.tolist())
             state.batches[batch.seq] = batch
             state.newest = max(state.newest, batch.seq)
             self.threat_map.add_scans(self._evidence(batch))
@@ -294,68 +300,58 @@ class Fusion:
         if fresh:
             self._applied += 1
             if self.corroborate:
-                self._check_claims(origin, fresh)
+                self._check_claims(origin, fresh, reported)
         return bool(fresh)
 
     # ---- the corroboration rules (swarm.trust)
 
-    def _check_claims(self, origin: int, batches: list[ScanBatch]) -> None:
-        """Note ``origin``'s reports in ``batches`` and test its claims at the cells where this drone's own
-        evidence is decisive: around the batches (misses where it detected) and at their reports (detections
-        where it saw nothing)."""
-        claims = self._claims.setdefault(origin, {})
-        reported: set[Cell] = set()
-        for batch in batches:
-            cells, counts = np.unique(batch.detections, axis=0, return_counts=True)
-            for (x, y), count in zip(cells.tolist(), counts.tolist(), strict=True):
-                claims[(x, y)] = claims.get((x, y), 0) + count
-                reported.add((x, y))
-        own = self.threat_map.own
+    def _check_claims(self, origin: int, batches: list[ScanBatch], reported: set[Cell]) -> None:
+        """Test ``origin``'s claims in ``batches`` (which report the cells ``reported``) at the cells where this
+        drone's own evidence is decisive: their reports (detections where it saw nothing) and around them
+        (misses where it detected)."""
         for cell in reported:
-            if own[cell] <= -self._decisive and self._contradicted(origin, cell, False):
-                return
+            self._reporters.setdefault(cell, set()).add(origin)
+        own = self.threat_map.own
+        if any(own[cell] <= -self._decisive and self._contradicted(origin, cell, False) for cell in reported):
+            return
         for batch in batches:
-            for cell in self._decisive_near(batch.position, positive=True):
-                if self._contradicted(origin, cell, True):
+            for cell, positive in self._decisive_near(batch.position):
+                if positive and self._contradicted(origin, cell, True):
                     return
 
-    def _possible(self, batch: ScanBatch) -> bool:
-        """Whether the true sensor could have made ``batch`` (:func:`swarm.trust.batch_log_chance`)."""
-        params = self.threat_map.params
+    def _possible(self, batch: ScanBatch, counts: IntArray) -> bool:
+        """Whether the true sensor could have made ``batch``, whose reported cells it reported ``counts`` times
+        (:func:`swarm.trust.batch_log_chance`)."""
         cells = np.asarray(batch.position, dtype=np.int64) + self._disc
         on_grid = int(((cells >= 0) & (cells < self._b)).all(axis=1).sum())
-        if batch.detections.size:
-            _, counts = np.unique(batch.detections, axis=0, return_counts=True)
-        else:
-            counts = np.zeros(0, dtype=np.int64)
-        return batch_log_chance(params, on_grid, batch.scans, counts) > self._threshold
+        return batch_log_chance(self.threat_map.params, on_grid, batch.scans, counts) > self._threshold
 
-    def _decisive_near(self, position: Cell, positive: bool) -> list[Cell]:
-        """The cells within the sensing disc of ``position`` where this drone's own evidence is decisive
-        (``>= Λ`` with ``positive``, else ``<= -Λ``)."""
+    def _decisive_near(self, position: Cell) -> list[tuple[Cell, bool]]:
+        """The cells within the sensing disc's square around ``position`` where this drone's own evidence is
+        decisive, each with its sign (True: ``>= Λ``, a target; False: ``<= -Λ``, none)."""
         params = self.threat_map.params
         reach = math.floor(params.sensing_radius / params.R0)
         x, y = position
         x0, y0 = max(x - reach, 0), max(y - reach, 0)
         window = self.threat_map.own[x0 : x + reach + 1, y0 : y + reach + 1]
-        hits = np.argwhere(window >= self._decisive) if positive else np.argwhere(window <= -self._decisive)
-        return [(int(i) + x0, int(j) + y0) for i, j in hits]
+        hits = np.argwhere(np.abs(window) >= self._decisive)
+        return [((int(i) + x0, int(j) + y0), bool(window[i, j] > 0)) for i, j in hits]
 
     def _contradicted(self, origin: int, cell: Cell, target_there: bool) -> bool:
         """Test ``origin``'s reports of ``cell`` against this drone's own verdict there (``target_there``: its
         own scans detected it; else they cleared it); exclude the origin if they are implausible."""
         params = self.threat_map.params
-        batches = list(self._origins[origin].batches.values())
-        reports = self._claims.get(origin, {}).get(cell, 0)
+        batches = [
+            (b.position, b.scans, int(np.all(b.detections == cell, axis=1).sum()))
+            for b in self._origins[origin].batches.values()
+        ]
         if target_there:
-            counts = [(b.position, b.scans, int(np.all(b.detections == cell, axis=1).sum())) for b in batches]
-            chance = reports_log_chance(params, counts, cell)
+            chance = reports_log_chance(params, batches, cell)
         else:
-            if reports == 0:
-                return False
-            positions = np.array([b.position for b in batches], dtype=np.int64).reshape(-1, 2)
-            scans = np.array([b.scans for b in batches], dtype=np.int64)
-            chance = false_alarms_log_bound(params, reports, covering_scans(params, positions, scans, cell))
+            reports = sum(k for _, _, k in batches)
+            reach = params.sensing_radius + 1e-9
+            covering = sum(n for position, n, _ in batches if params.R0 * math.dist(position, cell) <= reach)
+            chance = false_alarms_log_bound(params, reports, covering)
         if chance > self._threshold:
             return False
         self._exclude(origin, cell)
@@ -367,22 +363,20 @@ class Fusion:
         state = self._origins.pop(origin, _OriginState())
         for batch in state.batches.values():
             self.threat_map.add_scans(_negated(self._evidence(batch)))
-        self._claims.pop(origin, None)
         self.excluded[origin] = cell
         return bool(state.batches)
 
     def _check_own(self, position: Cell) -> None:
-        """After own scans from ``position``: test every origin's claims at the cells around it where this
-        drone's own evidence is now decisive."""
-        cleared = self._decisive_near(position, positive=False)
-        detected = self._decisive_near(position, positive=True)
-        for origin in list(self._origins):
-            claims = self._claims.get(origin, {})
-            if any(claims.get(cell) and self._contradicted(origin, cell, False) for cell in cleared):
-                continue
-            for cell in detected:
-                if self._contradicted(origin, cell, True):
-                    break
+        """After own scans from ``position``: test the claims at the cells around it where this drone's own
+        evidence has just become decisive (each cell once: later claims are tested as they arrive). A cleared
+        cell is tested against the origins that reported it, a detected one against every origin."""
+        fresh = [(cell, positive) for cell, positive in self._decisive_near(position) if cell not in self._settled]
+        self._settled.update(cell for cell, _ in fresh)
+        for cell, positive in fresh:
+            origins = list(self._origins) if positive else self._reporters.get(cell, set()) - set(self.excluded)
+            for origin in list(origins):
+                if origin in self._origins:
+                    self._contradicted(origin, cell, positive)
 
     def _evidence(self, batch: ScanBatch) -> ScanEvidence:
         detections = np.ascontiguousarray(batch.detections, dtype=np.int64)
@@ -532,6 +526,14 @@ def _shared_evidence(model: ScanModel, position: Cell, scans: int, detections: b
     for array in (evidence.window, evidence.far_cells, evidence.far_values):
         array.setflags(write=False)
     return evidence
+
+
+def _tally(detections: IntArray) -> tuple[IntArray, IntArray]:
+    """The distinct cells of ``detections`` and how many times each is reported."""
+    if not detections.size:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=np.int64)
+    cells, counts = np.unique(detections, axis=0, return_counts=True)
+    return cells, counts
 
 
 def _negated(evidence: ScanEvidence) -> ScanEvidence:

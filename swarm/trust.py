@@ -132,12 +132,3 @@ def batch_log_chance(params: SearchParams, grid_cells: int, scans: int, counts: 
     most = _chernoff_log(mean, surplus) if surplus > mean else 0.0
     crowded = false_alarms_log_bound(params, int(ranked[k]), scans) if ranked.size > k else 0.0
     return min(fewest, most, crowded)
-
-
-def covering_scans(params: SearchParams, positions: np.ndarray, scans: np.ndarray, cell: Cell) -> int:
-    """How many of the scans made from ``positions`` (``(m, 2)``, ``scans`` each) cover ``cell`` with their sensing
-    disc (where a false alarm may fall)."""
-    if positions.size == 0:
-        return 0
-    r = params.R0 * np.hypot(positions[:, 0] - cell[0], positions[:, 1] - cell[1])
-    return int(scans[r <= params.sensing_radius + 1e-9].sum())
