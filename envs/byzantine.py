@@ -23,7 +23,6 @@ checks) and the mission's judge. Nothing here decides whether a lie is believed.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
@@ -68,6 +67,10 @@ class Byzantine:
             )
         if isinstance(self.period, bool) or not isinstance(self.period, (int, float)) or not self.period > 0:
             raise ValueError(f"period={self.period!r} is out of range: it must be a number > 0")
+
+
+NO_LIARS: Final = Byzantine()
+"""No liars (a team's default)."""
 
 
 class _Silent:
@@ -125,7 +128,7 @@ class Liar:
         self._forgers: dict[int, DronePeer] = {}
         self._turns = 0
         mission.drones[index].mission = _Silent(mission)
-        lie: Callable[[float], None] = {
+        self._lie: Callable[[float], None] = {
             "decoy": self._decoy,
             "impersonate": self._impersonate,
             "false-misses": self._false_misses,
@@ -133,7 +136,6 @@ class Liar:
             "replay": self._replay,
             "extreme": self._extreme,
         }[byzantine.strategy]
-        self._lie = lie
         mission.call_at(0.0, self._turn)
 
     def _turn(self, now: float) -> None:
@@ -215,6 +217,6 @@ def turn_liars(links: PeerLinks, byzantine: Byzantine, honest: int, key: bytes |
     for index in range(honest, honest + byzantine.count):
         stream = np.random.SeedSequence([mission.seed, 0xB7, index])
         liar = Liar(links, index, byzantine, np.random.default_rng(stream), key, honest)
-        links.mute(index, functools.partial(Liar.hear, liar))
+        links.mute(index, liar.hear)
         liars.append(liar)
     return liars

@@ -114,8 +114,7 @@ class PeerLinks:
         """Broadcast ``messages`` of ``sender`` now (nothing if ``sender`` is muted); each copy is delivered when
         the bus says."""
         if sender not in self.muted:
-            for message in messages:
-                self.inject_bytes(sender, message.data, self.mission.time)
+            self.inject(sender, messages, self.mission.time)
 
     def mute(self, drone: int, hear: Callable[[Delivery], None]) -> None:
         """Drop every message ``drone``'s own peer would send from now on, and hand what is delivered to it to

@@ -23,7 +23,7 @@ from collections.abc import Collection, Sequence
 import numpy as np
 
 from comms.wire.bus import CommModel
-from envs.byzantine import Byzantine, Liar, turn_liars
+from envs.byzantine import NO_LIARS, Byzantine, Liar, turn_liars
 from envs.links import PeerLinks
 from swarm.params import SearchParams
 from swarm.policies import PolicyKwargs, make_policy
@@ -56,11 +56,11 @@ class Team:
         policy_kwargs: PolicyKwargs | None = None,
         key: bytes | None = None,
         navigators: Collection[int] = (),
-        byzantine: Byzantine | None = None,
+        byzantine: Byzantine = NO_LIARS,
     ) -> None:
         if intents and comm is None:
             raise ValueError("intents=True needs a comm model: drones announce their destinations over it")
-        liars = 0 if byzantine is None else byzantine.count
+        liars = byzantine.count
         if liars and comm is None:
             raise ValueError("byzantine drones need a comm model: they lie over it")
         self.mission = Mission(
@@ -84,7 +84,7 @@ class Team:
             drone.policy = make_policy(policy, params, np.random.default_rng(policy_seed), **(policy_kwargs or {}))
         self.liars: list[Liar] = []
         """The liars (:mod:`envs.byzantine`), drones ``n_drones ..``."""
-        if byzantine is not None and self.links is not None:
+        if self.links is not None:
             self.liars = turn_liars(self.links, byzantine, n_drones, key)
 
     def run(self) -> SearchResult:

@@ -21,7 +21,7 @@ def scenario(strategy: str | None, n: int = 3, count: int = 1, **kwargs: object)
 
 def mission(strategy: str | None, seed: int) -> tuple[SearchResult, dict[str, float]]:
     """Mission ``seed`` of 3 honest drones in fusion, with one liar of ``strategy`` (None: none)."""
-    byzantine = None if strategy is None else Byzantine(1, strategy)
+    byzantine = Byzantine() if strategy is None else Byzantine(1, strategy)
     team = Team(SMALL, seed, n_drones=3, comm=CommModel(), key=SIMULATION_KEY, byzantine=byzantine)
     return team.run(), team.counters()
 

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, TypedDict
 import numpy as np
 
 from comms.wire.bus import LINKS, CommModel, with_link
-from envs.byzantine import Byzantine
+from envs.byzantine import NO_LIARS, Byzantine
 from envs.team import Team
 from swarm.arrays import FloatArray
 from swarm.cli.options import param_flags
@@ -100,7 +100,7 @@ class SwarmScenario:
     link: str | None = None
     """A link preset of :data:`comms.wire.bus.LINKS` for the mode's comm model (None: the mode's own);
     ignored by modes without links and when ``comm`` is given (``comm`` is then the whole model)."""
-    byzantine: Byzantine = field(default_factory=Byzantine)
+    byzantine: Byzantine = NO_LIARS
     """Liars beside the ``n_drones`` honest drones (:mod:`envs.byzantine`; none by default)."""
 
     def __post_init__(self) -> None:
@@ -138,7 +138,7 @@ class SwarmScenario:
             policy_kwargs=self.kwargs(),
             key=SIMULATION_KEY,
             navigators=navigators(self.mode, self.n_drones),
-            byzantine=self.byzantine if self.byzantine.count else None,
+            byzantine=self.byzantine,
         )
         return {**mission_row(team.run()), **team.counters()}
 
