@@ -6,7 +6,8 @@ Runs ``swarm-search launch --drones N --seed s --key-file K --json`` for ``s = 0
 random mission key in a temporary file; ``--insecure`` runs without one) and reports how many found the
 target and declared the correct cell, the mean search time with its 95 % interval and the wall times
 (``launch``'s own ``wall_seconds``: from starting the world to the last child's exit). Then the same
-seeds through ``ThreatSearchEnv`` as the agents fly (full fusion and intents: mode ``fusion+intent``),
+seeds through ``ThreatSearchEnv`` as the agents fly (full fusion and intents: mode ``fusion+intent``, and the
+processes' ``--declarers``: launch's default, 2 for a team, unless ``--declarers`` is given),
 one mission at a time in this process: their mean
 search time, their wall time per mission, and the paired difference of search times (process minus env,
 seed by seed) with its 95 % interval. Free-running processes are not bit-for-bit reproducible (what a
@@ -30,6 +31,7 @@ import time
 from pathlib import Path
 
 from envs.cli.experiments import SwarmScenario
+from swarm.params import SearchParams
 
 SCRIPT = Path(sys.executable).parent / "swarm-search"
 
@@ -48,6 +50,7 @@ def main() -> None:
     parser.add_argument("--insecure", action="store_true", help="run the missions without a key")
     parser.add_argument("--max-lead", type=float, default=None, help="launch's --max-lead (default: launch's)")
     parser.add_argument("--lockstep", action="store_true", help="run the missions in lockstep (launch --lockstep)")
+    parser.add_argument("--declarers", type=int, default=None, help="launch's --declarers (default: launch's)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
@@ -60,6 +63,8 @@ def main() -> None:
             keys += ["--max-lead", str(args.max_lead)]
         if args.lockstep:
             keys.append("--lockstep")
+        if args.declarers is not None:
+            keys += ["--declarers", str(args.declarers)]
         for seed in range(args.missions):
             command = [str(SCRIPT), "launch", "--drones", str(args.drones), "--seed", str(seed), *keys, "--json"]
             done = subprocess.run(
@@ -69,7 +74,9 @@ def main() -> None:
     found = [r for r in rows if r["found"]]
     mean, low, high = _ci([r["search_time"] for r in found])
 
-    scenario = SwarmScenario(n_drones=args.drones, mode="fusion+intent")
+    # the env configured as the processes were: a team of processes confirms its declarations by default
+    declarers = rows[0]["team"]["params"]["declarers"]
+    scenario = SwarmScenario(n_drones=args.drones, mode="fusion+intent", params=SearchParams(declarers=declarers))
     env_rows, env_walls = [], []
     for seed in range(args.missions):
         start = time.perf_counter()
@@ -94,6 +101,8 @@ def main() -> None:
         "identical": sum(same),
         "identical_messages": sum(s and m for s, m in zip(same, messages)),
         "secure": not args.insecure,
+        "declarers": declarers,
+        "identities": rows[0].get("identities"),
         "found": len(found),
         "correct": sum(bool(r["correct"]) for r in rows),
         "mean_search_time": mean,

@@ -17,6 +17,10 @@
    end of its mission (tagged): the largest keyframe of the mission, and what a late joiner is served.
    ``v1_equivalent_bytes_mean`` is what the version-1 wire would have
    sent for the same phases: a 44-byte header, 12 bytes per map cell the phase changed, a 32-byte tag.
+   ``signed_phase_message_bytes_mean`` is the same PHASE messages signed by their sender (a mission with
+   identities, ``comms/wire/identity.py``: a 64-byte Ed25519 signature instead of the tag), and ``links`` what
+   a PHASE costs on the ``acoustic`` and ``lora`` presets (``comms/wire/bus.py``), tagged and signed: its frames,
+   its seconds on air, and on LoRa the seconds its 1 % duty cycle then keeps the radio silent (air / duty).
 2. ``fusion_max_abs_error``: at the end of each mission every drone's pending scans are flushed and
    every message delivered to every drone; the largest difference between a drone's map and the
    centralised one (prior plus every drone's own evidence), over drones and missions.
@@ -55,8 +59,9 @@ import zenoh
 
 from comms.net.zenoh_bus import ZenohBus, make_config
 from comms.processes.launch import free_ports
-from comms.wire.bus import CommModel
+from comms.wire.bus import LINKS, CommModel
 from comms.wire.codec import TAG_SIZE, Decoder, decode, encode
+from comms.wire.identity import SIGNATURE_SIZE, issue
 from comms.wire.message import Kind, Message, Phase
 from envs import ThreatSearchEnv, rollout
 from swarm import SearchParams
@@ -141,6 +146,8 @@ def missions(n_drones: int, seeds: int, key: bytes) -> dict[str, Any]:
     error = 0.0
     final_logs: list[int] = []
     pool: list[Message] = []
+    signed: list[int] = []
+    _, _, team = issue(n_drones)
     for seed in range(seeds):
         rollout(env, seed=seed, **team_policy_kwargs(PARAMS))
         sim_time += env.mission.time
@@ -150,6 +157,7 @@ def missions(n_drones: int, seeds: int, key: bytes) -> dict[str, Any]:
             message = decode(data, b=PARAMS.b, params=FINGERPRINT)
             by_kind[message.kind.name.lower()].append(len(encode(message, key)))
             if message.kind is Kind.PHASE:
+                signed.append(len(encode(message, key, team[message.sender])))
                 v1.append(_v1_bytes(message))
                 pool.append(message)
         error = max(error, _fused_error(env))
@@ -164,6 +172,8 @@ def missions(n_drones: int, seeds: int, key: bytes) -> dict[str, Any]:
         **{kind: _stats(s, n_drones, sim_time) for kind, s in by_kind.items() if s},
         "evidence_bytes_per_phase": sum(evidence) / max(phases, 1),
         "v1_equivalent_bytes_mean": statistics.mean(v1) if v1 else 0.0,
+        "signed_phase_sizes": signed,
+        "phase_sizes": by_kind["phase"],
         "final_log_bytes_mean": statistics.mean(final_logs) + TAG_SIZE if final_logs else 0.0,
         "fusion_max_abs_error": error,
         "_pool": pool,
@@ -387,9 +397,30 @@ def latency(pool: list[Message], args: argparse.Namespace) -> dict[str, Any]:
 # --- main --------------------------------------------------------------------------------------------
 
 
+def on_links(tagged: list[int], signed: list[int]) -> dict[str, Any]:
+    """What one PHASE costs on the ``acoustic`` and ``lora`` presets, tagged and signed (means over messages)."""
+    out: dict[str, Any] = {}
+    for name in ("acoustic", "lora"):
+        model = LINKS[name]
+        out[name] = {}
+        for how, sizes in (("tagged", tagged), ("signed", signed)):
+            seconds = [8 * (size + model.frames(size) * model.overhead) / model.bit_rate for size in sizes]
+            row = {
+                "frames_mean": statistics.mean(model.frames(size) for size in sizes),
+                "one_frame_share": sum(model.frames(size) == 1 for size in sizes) / len(sizes),
+                "air_seconds_mean": statistics.mean(seconds),
+            }
+            if model.duty_cycle < 1:
+                row["radio_busy_seconds_mean"] = row["air_seconds_mean"] / model.duty_cycle
+            out[name][how] = row
+    return out
+
+
 def summary(sizes: dict[int, dict[str, Any]], latency: dict[str, Any] | None) -> dict[str, Any]:
     """The headline figures over every swarm size (the keys the README and the issue quote)."""
     phases = [r["phase"] for r in sizes.values() if "phase" in r]
+    signed = [size for r in sizes.values() for size in r.pop("signed_phase_sizes")]
+    tagged_phases = [size for r in sizes.values() for size in r.pop("phase_sizes")]
     count = sum(p["messages"] for p in phases)
     out = {
         "phase_message_bytes_mean": sum(p["mean_bytes"] * p["messages"] for p in phases) / max(count, 1),
@@ -401,6 +432,10 @@ def summary(sizes: dict[int, dict[str, Any]], latency: dict[str, Any] | None) ->
         / max(count, 1),
         "fusion_max_abs_error": max(r["fusion_max_abs_error"] for r in sizes.values()),
         "tag_bytes": TAG_SIZE,
+        "signed_phase_message_bytes_mean": statistics.mean(signed),
+        "signed_phase_message_bytes_max": max(signed),
+        "signature_bytes": SIGNATURE_SIZE,
+        "links": on_links(tagged_phases, signed),
     }
     out["v1_over_v2"] = out["v1_equivalent_bytes_mean"] / out["phase_message_bytes_mean"]
     if latency is not None:
@@ -429,6 +464,17 @@ def _print(results: dict[str, Any]) -> None:
         f" {s['keyframe_bytes_mean']:.0f} B, tag {s['tag_bytes']} B included; v1/v2 = {s['v1_over_v2']:.0f}x;"
         f" fused vs centralised max |error| {s['fusion_max_abs_error']:.2e}"
     )
+    print(
+        f"signed by its sender (identities): PHASE mean {s['signed_phase_message_bytes_mean']:.1f} B "
+        f"(max {s['signed_phase_message_bytes_max']}), a {s['signature_bytes']} B signature instead of the tag"
+    )
+    for name, row in s["links"].items():
+        for how, cost in row.items():
+            busy = f", radio busy {cost['radio_busy_seconds_mean']:.1f} s" if "radio_busy_seconds_mean" in cost else ""
+            print(
+                f"  {name:<8} {how}: {cost['frames_mean']:.2f} frames ({100 * cost['one_frame_share']:.0f} % in one),"
+                f" {cost['air_seconds_mean']:.2f} s on air{busy}"
+            )
     if "latency" in results:
         lat = results["latency"]
         print(

@@ -208,6 +208,9 @@ class Drone:
         self.stopped = False
         """The drone can act no more (its next action would run past ``t_max``)."""
         self.recleared = 0
+        self._scanning = False
+        """Inside a scan step: a suspect's scans go out once the step's own are noted (see :meth:`_announce`)."""
+        self._owed = False
         """Times the map crossed the threshold at a cell known declared, which was cleared again."""
         self.declared: set[Cell] = set()
         """The cells this drone declared (never declared by it again)."""
@@ -289,7 +292,16 @@ class Drone:
             self.declared.add(cell)
             mission.declare(self.index, cell, now)
             if self.params.declarers > 1 and not mission.decided:
-                self.link.declaring(self.index, now)
+                self._announce(now)
+
+    def _announce(self, now: float) -> None:
+        """A suspect (a declaration others must confirm): the drone's pending scans go out at once, so that the
+        others hold the evidence behind it; in a scan step, once that step's scans are noted too (the very scans
+        that made it declare), as a mission's last declaration sends them."""
+        if self._scanning:
+            self._owed = True
+        else:
+            self.link.declaring(self.index, now)
 
     def _corroborated(self, cell: Cell) -> bool:
         """Whether the drone may declare ``cell``: always with one declarer (the paper's); with more
@@ -344,6 +356,15 @@ class Drone:
             self.busy = False
             return None
         decided_before = mission.decided
+        self._scanning, self._owed = True, False
+        try:
+            return self._scan_step(step, count, decided_before)
+        finally:
+            self._scanning = False
+
+    def _scan_step(self, step: Step, count: int, decided_before: bool) -> Step | None:
+        p = self.params
+        mission = self.mission
         end = step.start + count * p.tau0
         if self.link.point(self.index, end):
             self.check_declaration(end)
@@ -368,6 +389,8 @@ class Drone:
             self.log.path.append((now, *self.position, "scan"))
             self.log.entropy.append((now, self.threat_map.entropy()))
         self.link.scanned(self.index, now, done, report)
+        if self._owed and not mission.decided:
+            self.link.declaring(self.index, now)
         if mission.decided:
             return None
         interrupted = bool(step.left) and count == step.scans and self._to_confirm()

@@ -48,6 +48,20 @@ def target_of(seed: int, drones: int = DRONES) -> list[int]:
     return list(Mission(PARAMS, seed=seed, n_drones=drones, record=False).target)
 
 
+def mission_id() -> int:
+    """A fresh mission id: it marks the mission's processes in the process table too (``--mission M``)."""
+    return random.randrange(10**6, 10**7)
+
+
+def summary(report: dict[str, Any]) -> str:
+    """The fields of a launch report that say what went wrong."""
+    fields = ("ok", "error", "found", "correct", "declared_cell", "target", "declared_by", "forced", "rejected")
+    brief = {name: report.get(name) for name in fields}
+    brief["exit_codes"] = report.get("exit_codes")
+    brief["stderr"] = {name: text[-600:] for name, text in (report.get("stderr") or {}).items()}
+    return json.dumps(brief)
+
+
 def port_block(n: int) -> int:
     """A port P with P .. P+n-1 all free on 127.0.0.1 now (below Linux's ephemeral range)."""
     for _ in range(200):

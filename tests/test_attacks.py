@@ -38,8 +38,10 @@ from attacker import (
     Launch,
     Team,
     attacking,
+    mission_id,
     processes_with,
     run_launch,
+    summary,
     target_of,
 )
 
@@ -69,11 +71,6 @@ FAST_RETRY_CFG = "connect/retry:{period_init_ms:20,period_max_ms:100,period_incr
 needs_proc = pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc to find the children")
 
 
-def mission_id() -> int:
-    """A fresh mission id: it marks the mission's processes in the process table too (``--mission M``)."""
-    return random.randrange(10**6, 10**7)
-
-
 @pytest.fixture(scope="module")
 def key_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("key") / "mission.key"
@@ -95,14 +92,6 @@ def holder(run: Launch, key: bytes, tmp_path: Path, name: str = "holder", **kwar
 def outsider(run: Launch, **kwargs: Any) -> Attacker:
     """An attacker with neither key nor password."""
     return Attacker(run.ports, run.mission, None, **kwargs)
-
-
-def summary(report: dict[str, Any]) -> str:
-    fields = ("ok", "error", "found", "correct", "declared_cell", "target", "declared_by", "forced", "rejected")
-    brief = {name: report.get(name) for name in fields}
-    brief["exit_codes"] = report.get("exit_codes")
-    brief["stderr"] = {name: text[-600:] for name, text in (report.get("stderr") or {}).items()}
-    return json.dumps(brief)
 
 
 def assert_found(report: dict[str, Any], seed: int = SEED) -> None:

@@ -43,6 +43,7 @@ COMMANDS = [
     "scaling",
     "study",
     "team-study",
+    "identities",
     "world",
     "agent",
     "launch",

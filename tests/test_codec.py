@@ -18,7 +18,8 @@ import pytest
 
 import comms.wire.codec
 from comms import DecodeError, Decoder, Kind, Message, decode, encode
-from comms.wire.codec import DEFAULT_MAX_BYTES, FLAG_TAGGED, HEADER_SIZE, REASONS, TAG_SIZE
+from comms.wire.codec import DEFAULT_MAX_BYTES, FLAG_SIGNED, FLAG_TAGGED, HEADER_SIZE, REASONS, TAG_SIZE, signed_bytes
+from comms.wire.identity import SIGNATURE_SIZE, Identity, issue
 from comms.wire.message import SEQ_MAX, PayloadError, Phase
 from comms.wire.peer import DronePeer
 from swarm.fusion import MAX_SCANS, Fusion, ScanBatch
@@ -416,6 +417,21 @@ def tagged(data: bytes, key: bytes) -> bytes:
 
 KEY = b"codec-test-mission-key"
 VALID = encode(MESSAGES["phase_one_detection"])
+ROSTER, _, TEAM = issue(4)
+"""Identities of drones 0 to 3 (the valid messages are drone 3's)."""
+
+
+def signed(data: bytes, identity: Identity, key: bytes | None) -> bytes:
+    """``data`` with its flags byte set to SIGNED and ``identity``'s signature appended (whoever the sender is)."""
+    body = data[:1] + bytes([data[1] | FLAG_SIGNED]) + data[2:]
+    return body + identity.sign(signed_bytes(key, body))
+
+
+def with_sender(data: bytes, sender: int) -> bytes:
+    """``data`` with another sender in its header (a signature over it no longer checks)."""
+    return data[:10] + struct.pack("<H", sender) + data[12:]
+
+
 VALID_LOG = encode(MESSAGES["log_several_batches"])
 
 
@@ -454,6 +470,8 @@ REJECTIONS: list[Rejection] = [
     _r("bad_flags", tagged(VALID, KEY), "tagged_but_no_key"),
     _r("bad_flags", raw(flags=0x03, payload=phase_payload()), "tag_and_unknown_bit_with_key", key=KEY),
     _r("untagged", VALID, "untagged_with_key", key=KEY),
+    _r("unsigned", VALID, "plain_with_roster", key=KEY, roster=ROSTER),
+    _r("unsigned", VALID, "plain_with_roster_no_key", roster=ROSTER),
     _r("length_mismatch", raw(payload=phase_payload()[:5]), "phase_5_bytes"),
     _r("length_mismatch", raw(payload=phase_payload() + b"\0\0"), "phase_half_a_cell"),
     _r("length_mismatch", raw(Kind.POSE, struct.pack("<2H", 1, 1)), "pose_4_bytes"),
@@ -466,9 +484,15 @@ REJECTIONS: list[Rejection] = [
     _r("length_mismatch", raw(Kind.LOG, log_payload((17, 1, 1, 1)) + b"\0"), "log_trailing_byte"),
     _r("length_mismatch", raw(Kind.LOG, log_payload((17, 1, 1, 1), count=2**16 - 1)), "log_count_65535"),
     _r("length_mismatch", raw(flags=FLAG_TAGGED) + bytes(TAG_SIZE - 1), "tag_does_not_fit", key=KEY),
+    _r("length_mismatch", raw(flags=FLAG_SIGNED) + bytes(SIGNATURE_SIZE - 1), "signature_does_not_fit", roster=ROSTER),
     _r("bad_tag", tagged(VALID, b"another key"), "other_key", key=KEY),
     _r("bad_tag", tagged(VALID, KEY)[:-1] + b"\0", "last_byte", key=KEY),
     _r("bad_tag", tagged(VALID, KEY)[:-1], "cut_by_one", key=KEY),
+    _r("bad_signature", signed(VALID, TEAM[2], KEY), "another_drones_signature", key=KEY, roster=ROSTER),
+    _r("bad_signature", signed(VALID, TEAM[3], b"another run"), "another_runs_key", key=KEY, roster=ROSTER),
+    _r("bad_signature", with_sender(signed(VALID, TEAM[3], KEY), 0), "sender_changed", key=KEY, roster=ROSTER),
+    _r("bad_signature", with_sender(signed(VALID, TEAM[3], KEY), 9), "sender_off_the_roster", key=KEY, roster=ROSTER),
+    _r("bad_signature", signed(VALID, TEAM[3], KEY)[:-1] + b"\0", "last_byte", key=KEY, roster=ROSTER),
     _r("bad_time", raw(time=NAN, payload=phase_payload()), "nan"),
     _r("bad_time", raw(time=INF, payload=phase_payload()), "inf"),
     _r("bad_time", raw(time=-INF, payload=phase_payload()), "minus_inf"),
@@ -536,6 +560,20 @@ def test_crafted_valid_bytes_are_accepted() -> None:
     assert decode(raw(Kind.LOG, log_payload((16, 1, 1, 1), (17, 8, 8, 1, (8, 8)))), b=B).seq == 17
     assert decode(raw(Kind.POSE, struct.pack("<2HB", 8, 8, 2)), b=B).cell == (8, 8)
     assert decode(tagged(VALID, KEY), b=B, key=KEY, params=FP) == MESSAGES["phase_one_detection"]
+    assert decode(signed(VALID, TEAM[3], KEY), b=B, key=KEY, roster=ROSTER) == MESSAGES["phase_one_detection"]
+
+
+def test_a_signed_message_is_the_codecs_own_and_costs_a_signature_instead_of_a_tag() -> None:
+    message = MESSAGES["phase_one_detection"]
+    assert message.sender == 3
+    data = encode(message, KEY, TEAM[3])
+    assert data == signed(VALID, TEAM[3], KEY)  # Ed25519 is deterministic: the bytes are the layout's
+    assert len(data) - len(encode(message, KEY)) == SIGNATURE_SIZE - TAG_SIZE
+    assert decode(data, b=B, key=KEY, roster=ROSTER) == message
+    with pytest.raises(ValueError, match="signer: drone 0 cannot sign a message drone 3 sends"):
+        encode(message, KEY, TEAM[0])
+    with pytest.raises(DecodeError, match="bad_flags"):
+        decode(data, b=B, key=KEY)  # a receiver without identities does not take it
 
 
 # When bytes fail several checks, the first in the documented order (comms/wire/codec.py, docs/wire.md §5) is

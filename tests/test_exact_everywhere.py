@@ -47,6 +47,8 @@ ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = "import sys; from comms.cli.launch import launch_main; sys.exit(launch_main(sys.argv[1:]))"
 TINY = ["--preset", "exact", "--b", "30", "--t-max", "2000"]
 EXACT = preset("exact", b=30, t_max=2000.0)
+TEAM = EXACT.with_(declarers=2)
+"""What a team of processes runs under ``TINY``: a declaration confirmed by a second drone (their default)."""
 """The parameters :data:`TINY` gives."""
 RUNS = ["--runs", "2", "--workers", "1", "--no-progress"]
 
@@ -251,18 +253,18 @@ def test_the_world_and_the_agents_of_a_launch_run_the_exact_filter() -> None:
     """The flags launch gives its children spell the exact preset's parameters: the world's sea scans with the
     ranged sensor, each agent's map is one target's posterior, and the world takes the agents' team."""
     config = launch_config(parse_command(add_launch_arguments, [*TINY, "--drones", "2", "--insecure"], "launch"))
-    assert config.mission.params == EXACT
+    assert config.mission.params == TEAM
     shared = [*_shared_flags(config), "--insecure"]
     world = WorldService.from_config(world_config(parse_command(add_world_arguments, shared, "world")))
-    assert world.params == EXACT and world.sea.sensor.params == EXACT
-    assert world.team["params"] == EXACT.to_dict()
+    assert world.params == TEAM and world.sea.sensor.params == TEAM
+    assert world.team["params"] == TEAM.to_dict()
     # and so does each process started on its own with --preset exact
     alone = parse_command(add_world_arguments, [*TINY, "--drones", "2", "--insecure"], "world")
-    assert world_config(alone).mission.params == EXACT
+    assert world_config(alone).mission.params == TEAM
     for i in range(2):
         for argv in ([*shared, "--id", str(i)], [*TINY, "--drones", "2", "--insecure", "--id", str(i)]):
             agent = Agent(agent_config(parse_command(add_agent_arguments, argv, "agent")))
-            assert agent.params == EXACT and agent.params.fingerprint() == EXACT.fingerprint()
+            assert agent.params == TEAM and agent.params.fingerprint() == TEAM.fingerprint()
             assert type(agent.threat_map) is TargetPosterior and agent.drone.threat_map is agent.threat_map
             assert agent.peer.threat_map is agent.threat_map
             assert "refused" not in world.start(i, {"team": agent.team, "challenge": "c"})
@@ -301,7 +303,7 @@ def assert_found_with_the_exact_filter(report: dict[str, Any]) -> None:
     preset's parameters (the team it ran), which every drone shared."""
     assert report["ok"] and report["found"] and report["correct"] and not report["forced"], report.get("error")
     assert report["exit_codes"] == [0, 0, 0]
-    assert report["team"]["params"] == EXACT.to_dict()
+    assert report["team"]["params"] == TEAM.to_dict()
     assert [drone["trusted"] for drone in report["world_drones"]] == [True, True]
     assert all(drone["rejected"] == 0 and drone["status_seen"] for drone in report["drones"])
     for argv in (report["argv"]["world"], *report["argv"]["agents"].values()):
@@ -322,7 +324,7 @@ def test_launch_with_the_exact_preset_in_lockstep_is_the_simulators_mission() ->
     seed = 1
     report = launch("--seed", str(seed), "--lockstep")
     assert_found_with_the_exact_filter(report)
-    env = SwarmScenario(params=EXACT, n_drones=2, mode="fusion+intent").run(seed)
+    env = SwarmScenario(params=TEAM, n_drones=2, mode="fusion+intent").run(seed)
     assert env["search_time"] == report["search_time"]
     assert [env["declared_x"], env["declared_y"]] == report["declared_cell"]
     # the world reports the declaring distance from where the declarer says it was: the simulator's

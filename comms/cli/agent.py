@@ -10,11 +10,13 @@ import sys
 from collections.abc import Sequence
 
 from comms.cli.options import (
+    add_identity_arguments,
     add_late_drone_argument,
     add_mission_arguments,
     add_network_arguments,
     add_peer_arguments,
     exit_on_sigterm,
+    identity_from_args,
     mission_from_args,
     network_from_args,
     parse_command,
@@ -33,13 +35,15 @@ def add_agent_arguments(parser: argparse.ArgumentParser) -> None:
     add_peer_arguments(parser)
     add_late_drone_argument(parser)
     add_mission_arguments(parser)
+    add_identity_arguments(parser)
     add_network_arguments(parser)
 
 
 def agent_config(args: argparse.Namespace) -> AgentConfig:
     """The agent's configuration of flags parsed by :func:`add_agent_arguments` (ValueError naming the flag)."""
     mission, key = mission_from_args(args, "agent")
-    return AgentConfig(mission, args.id, key, period=args.period, keyframe_every=args.keyframe_every)
+    identity = identity_from_args(args, args.id)
+    return AgentConfig(mission, args.id, key, period=args.period, keyframe_every=args.keyframe_every, identity=identity)
 
 
 def agent_main(argv: Sequence[str] | None = None) -> int:

@@ -1,5 +1,5 @@
-"""The process commands of ``swarm-search``: ``world``, ``agent``, ``launch``, ``monitor``, ``replay`` and
-``router``.
+"""The process commands of ``swarm-search``: ``identities``, ``world``, ``agent``, ``launch``, ``monitor``,
+``replay`` and ``router``.
 
 Contributed to the dispatcher (:mod:`swarm.cli.dispatch`) by the entry points
 ``world = "comms.cli.commands:WORLD"`` and the like. Each command is its module's own pieces
@@ -89,6 +89,18 @@ def _router(args: argparse.Namespace) -> int:
     return router_command(args)
 
 
+def _identities_arguments(parser: argparse.ArgumentParser) -> None:
+    from comms.cli.identities import add_identities_arguments
+
+    add_identities_arguments(parser)
+
+
+def _identities(args: argparse.Namespace) -> int:
+    from comms.cli.identities import identities_command
+
+    return identities_command(args)
+
+
 WORLD: Final = Command(
     "world",
     "the simulated sea and sensors of a mission over Zenoh",
@@ -128,6 +140,14 @@ REPLAY: Final = Command(
     _replay,
     order=100,
     error_prefix="replay",
+)
+IDENTITIES: Final = Command(
+    "identities",
+    "a mission's per-process keys (roster.json and one private key each), for processes started by hand",
+    _identities_arguments,
+    _identities,
+    order=58,
+    error_prefix="identities",
 )
 ROUTER: Final = Command(
     "router",

@@ -21,9 +21,11 @@ from comms.cli.options import (
     parse_command,
     read_key,
 )
+from comms.processes.config import MAX_TEAM
 from comms.processes.launch import LaunchConfig, LaunchFaults, plan_launch, run_launch
+from comms.processes.liar import STRATEGIES
 from comms.wire.protocol import MAX_MISSION
-from swarm.cli.options import param_flags, real
+from swarm.cli.options import integer, param_flags, real
 
 
 def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
@@ -68,6 +70,43 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help="write the mission's key to FILE (mode 0600) before the children start, for monitor --key-file",
+    )
+    net.add_argument(
+        "--identities",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="the mission's identities (roster.json, world.pem, drone-K.pem: swarm-search identities writes them; "
+        "default: fresh ones, in a private directory removed at the end)",
+    )
+    net.add_argument(
+        "--no-identities",
+        action="store_true",
+        help="give the processes no identities: any holder of the mission's key can then speak for any drone and "
+        "for the world (saves 48 bytes a codec message)",
+    )
+    net.add_argument(
+        "--external-drone",
+        type=int,
+        default=None,
+        metavar="K",
+        help="start no process for drone K: it is run elsewhere, from --identities DIR's drone-K.pem, and may join "
+        "late (default: none)",
+    )
+    liars = parser.add_argument_group("byzantine drones (comms/processes/liar.py)")
+    liars.add_argument(
+        "--byzantine",
+        type=integer(0, MAX_TEAM),
+        default=0,
+        metavar="K",
+        help="K liar processes that hold the key beside the --drones honest ones, ids after theirs (default: 0)",
+    )
+    liars.add_argument(
+        "--byzantine-strategy",
+        choices=list(STRATEGIES),
+        default="decoy",
+        metavar="S",
+        help=f"how they lie: {', '.join(STRATEGIES)} (default: decoy)",
     )
     faults = parser.add_argument_group("fault injection (tests)")
     faults.add_argument(
@@ -126,6 +165,17 @@ def launch_config(args: argparse.Namespace) -> LaunchConfig:
     the mission id is drawn at random here."""
     if args.mission is None:
         args = argparse.Namespace(**{**vars(args), "mission": secrets.randbelow(MAX_MISSION + 1)})
+    honest = args.drones
+    if args.byzantine:
+        if honest + args.byzantine > MAX_TEAM:
+            raise ValueError(f"--drones + --byzantine = {honest + args.byzantine}: at most {MAX_TEAM} drones")
+        args = argparse.Namespace(**{**vars(args), "drones": honest + args.byzantine})
+    if args.external_drone is not None:
+        if args.late_drone not in (None, args.external_drone):
+            raise ValueError(
+                f"--late-drone={args.late_drone}: the late drone is --external-drone's ({args.external_drone})"
+            )
+        args = argparse.Namespace(**{**vars(args), "late_drone": args.external_drone})
     mission, _ = mission_from_args(args, "launch")  # the mission's checks; the key is launch's own business
     faults = LaunchFaults(
         wrong_key_drone=args.wrong_key_drone,
@@ -152,6 +202,11 @@ def launch_config(args: argparse.Namespace) -> LaunchConfig:
         listen=tuple(args.listen),
         base_port=args.base_port,
         key_out=args.key_out,
+        identities=args.identities,
+        identities_off=args.no_identities,
+        external_drone=args.external_drone,
+        liars=args.byzantine,
+        liar_strategy=args.byzantine_strategy,
         faults=faults,
     )
 

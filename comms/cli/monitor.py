@@ -13,11 +13,13 @@ from pathlib import Path
 from typing import IO, Any, Final
 
 from comms.cli.options import (
+    add_identity_arguments,
     add_key_arguments,
     add_mission_id_argument,
     add_network_arguments,
     key_from_args,
     network_from_args,
+    roster_from_args,
 )
 from comms.cli.replay import MapDrawing
 from comms.net.auth import admitted
@@ -98,6 +100,7 @@ def add_monitor_arguments(parser: argparse.ArgumentParser) -> None:
     add_mission_id_argument(parser)
     add_param_options(parser)
     add_key_arguments(parser)
+    add_identity_arguments(parser, own=False)
     parser.add_argument("--record", type=Path, metavar="FILE", help="record the mission to FILE (JSON lines)")
     parser.add_argument("--plot", action="store_true", help="also show the map in a matplotlib window")
     parser.add_argument(
@@ -133,6 +136,7 @@ def monitor_command(args: argparse.Namespace) -> int:
         params = params_from_args(args)
         check_memory(estimate_memory(params, maps_per_drone=MONITOR_MAPS))
         key = key_from_args(args)
+        roster = roster_from_args(args)
         if not (math.isfinite(args.interval) and args.interval > 0):
             raise ValueError(f"--interval={args.interval}: must be a finite number of seconds > 0")
         if args.duration is not None and not args.duration > 0:
@@ -150,7 +154,7 @@ def monitor_command(args: argparse.Namespace) -> int:
             print(f"monitor: --record: {error}", file=sys.stderr)
             return 2
         stack.enter_context(admitted(key, args.mission, conf))  # the mission admits only its key's holders
-        monitor = stack.enter_context(Monitor(conf, args.mission, params, key, record))
+        monitor = stack.enter_context(Monitor(conf, args.mission, params, key, record, roster))
         monitor.catch_up()
         plot = (lambda view: open_live_plot(view, sys.stderr)) if args.plot else None
         return watch(monitor, args.interval, args.duration, plot)

@@ -22,6 +22,7 @@ from comms.net.endpoints import check_endpoints
 from comms.net.zenoh_bus import MAX_CONFIG_BYTES, MODES, NetworkConfig, make_config
 from comms.processes.config import MAX_KEY_BYTES, MAX_TEAM, KeySource, MissionConfig
 from comms.wire.bus import CommModel
+from comms.wire.identity import Identity, Roster, read_identity, read_roster
 from comms.wire.protocol import MAX_DRONE, MAX_MISSION, TeamConfig
 from swarm.cli.options import (
     PROCESS_BYTES,
@@ -38,6 +39,7 @@ from swarm.cli.options import (
     params_from_args,
     policy_kwargs_from_args,
     real,
+    team_declarers,
 )
 from swarm.files import check_input_file, read_small_file
 from swarm.params import SearchParams
@@ -153,6 +155,32 @@ def key_from_args(args: argparse.Namespace) -> bytes | None:
     return read_key(key_source(args))
 
 
+def add_identity_arguments(parser: argparse.ArgumentParser, own: bool = True) -> None:
+    """``--roster FILE`` (the mission's public keys) and, with ``own``, ``--identity FILE`` (this process's private
+    key), read by :func:`identity_from_args` (:mod:`comms.wire.identity`; ``swarm-search identities`` writes them)."""
+    group = parser.add_argument_group("identities (each process signs what it says; none can speak for another)")
+    if own:
+        group.add_argument(
+            "--identity", type=Path, metavar="FILE", help="this process's private key (PEM), with --roster"
+        )
+    group.add_argument("--roster", type=Path, metavar="FILE", help="the mission's public keys (roster.json)")
+
+
+def identity_from_args(args: argparse.Namespace, who: int | str) -> Identity | None:
+    """``who``'s identity of ``--identity`` and ``--roster`` (None without either; ValueError naming the flag if one
+    is missing or a file is not what it must be)."""
+    if args.identity is None and args.roster is None:
+        return None
+    if args.identity is None or args.roster is None:
+        raise ValueError("--identity and --roster: give both (or neither: the mission's key alone authenticates)")
+    return read_identity(args.identity, who, read_roster(args.roster))
+
+
+def roster_from_args(args: argparse.Namespace) -> Roster | None:
+    """The roster of ``--roster`` (None without it; ValueError naming the flag)."""
+    return None if args.roster is None else read_roster(args.roster)
+
+
 def add_max_lead_argument(parser: argparse.ArgumentParser) -> None:
     """``--max-lead``: how far a drone's clock may run ahead of the slowest drone's."""
     parser.add_argument(
@@ -225,7 +253,8 @@ def mission_from_args(args: argparse.Namespace, role: Role) -> tuple[MissionConf
     """
     if not 1 <= args.drones <= MAX_TEAM:
         raise ValueError(f"--drones={args.drones}: must be in [1, {MAX_TEAM}]")
-    params = params_from_args(args)
+    # a mission of processes is a team any of whose drones may be compromised: declarations confirmed by default
+    params = team_declarers(args, params_from_args(args), args.drones)
     given = policy_kwargs_from_args(args)
     kwargs = {**team_policy_kwargs(params, args.policy), **given}
     mission_memory(role, args.drones, args.policy, params, kwargs)

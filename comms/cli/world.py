@@ -9,17 +9,20 @@ import sys
 from collections.abc import Sequence
 
 from comms.cli.options import (
+    add_identity_arguments,
     add_late_drone_argument,
     add_max_lead_argument,
     add_mission_arguments,
     add_network_arguments,
     exit_on_sigterm,
+    identity_from_args,
     mission_from_args,
     network_from_args,
     parse_command,
 )
 from comms.net.auth import admitted
 from comms.processes.world import WorldConfig, WorldService, run_world
+from comms.wire.identity import WORLD
 from swarm.cli.options import real
 
 
@@ -35,13 +38,15 @@ def add_world_arguments(parser: argparse.ArgumentParser) -> None:
         "whatever liveliness tokens say (default: 10; inf: never)",
     )
     add_late_drone_argument(parser)
+    add_identity_arguments(parser)
     add_network_arguments(parser)
 
 
 def world_config(args: argparse.Namespace) -> WorldConfig:
     """The world's configuration of flags parsed by :func:`add_world_arguments` (ValueError naming the flag)."""
     mission, key = mission_from_args(args, "world")
-    return WorldConfig(mission, key, max_lead=args.max_lead, silence=args.silence)
+    identity = identity_from_args(args, WORLD)
+    return WorldConfig(mission, key, max_lead=args.max_lead, silence=args.silence, identity=identity)
 
 
 def world_main(argv: Sequence[str] | None = None) -> int:

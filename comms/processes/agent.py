@@ -33,9 +33,10 @@ import numpy as np
 import zenoh
 
 from comms.net.zenoh_bus import CONTROL_CONGESTION, NetworkConfig, ZenohBus
-from comms.processes.config import MissionConfig
+from comms.processes.config import MissionConfig, check_identity
 from comms.wire.bus import CommModel
 from comms.wire.codec import DecodeError, authenticate
+from comms.wire.identity import WORLD, Identity, Roster
 from comms.wire.intake import Intake, Refused
 from comms.wire.message import Kind, Message, Phase
 from comms.wire.peer import DronePeer, Outgoing
@@ -58,7 +59,7 @@ from comms.wire.protocol import (
 )
 from swarm.actions import Fly, Scan
 from swarm.drone import Drone, Sensor, Step, detected_cells
-from swarm.fusion import ScanBatch
+from swarm.fusion import EvidenceUpdate, ScanBatch
 from swarm.policies import make_policy, team_policy_kwargs
 from swarm.sea import mission_seeds
 from swarm.sensor import Cell, ScanReport
@@ -117,10 +118,15 @@ class AgentConfig:
     """``--period``: scans made at one cell are published once the oldest is this old."""
     keyframe_every: int = CommModel.keyframe_every
     """``--keyframe-every``: every this many evidence messages is the drone's whole log."""
+    identity: Identity | None = None
+    """This drone's identity (``--identity`` and ``--roster``; :mod:`comms.wire.identity`): it signs all the drone
+    says, and the drone takes only what its sender signed (None: the mission's key alone authenticates)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.drone < self.mission.drones:
             raise ValueError(f"--id={self.drone}: must be in [0, {self.mission.drones})")
+        if self.identity is not None:
+            check_identity(self.identity, self.drone, self.mission.drones, self.key)
         if not self.period >= 0:
             raise ValueError(f"--period={self.period}: must be a number >= 0")
         if isinstance(self.keyframe_every, bool) or not isinstance(self.keyframe_every, int) or self.keyframe_every < 1:
@@ -241,6 +247,8 @@ class Agent:
         mission = config.mission
         self.params = params = mission.params
         self.base_key, self.key = config.key, None
+        self.identity = config.identity
+        self.roster: Roster | None = None if config.identity is None else config.identity.roster
         self.id, self.mission = config.drone, mission.id
         # every counter this drone puts on the wire starts at the wall-clock microsecond: the receivers keep
         # what they hold by number, so a restarted drone must start above its previous run's
@@ -253,6 +261,7 @@ class Agent:
             keyframe_every=config.keyframe_every,
             period=config.period,
             first_seq=first,
+            identity=config.identity,
         )
         self.threat_map = self.peer.threat_map
         _, seeds = mission_seeds(mission.seed, mission.drones)
@@ -365,13 +374,17 @@ class Agent:
         A restarted process starts with an empty map; the others hold the batches its earlier run sent,
         and each holder may miss some: the union of their copies is taken back.
         """
-        holders = []
+        copies = {}
         for holder, replies in sorted(self.bus.request_keyframes(timeout=5.0, origin=self.id).items()):
-            message = self._first_log(replies, self.id)
-            if message is None:
-                continue
+            message = self._first_log(replies, self.id, sender=holder)
+            if message is not None:
+                copies[holder] = message.update()
+        holders = []
+        for holder, update in copies.items():
+            if self.identity is not None:
+                update = _vouched(update, [other for other in copies.values() if other is not update])
             try:
-                self.peer.fusion.restore_own(message.update())
+                self.peer.fusion.restore_own(update)
             except ValueError:
                 continue
             holders.append(holder)
@@ -384,14 +397,15 @@ class Agent:
                 "holders": holders,
             }
 
-    def _first_log(self, replies: list[bytes], origin: int) -> Message | None:
-        """The newest of ``replies`` that is a LOG of ``origin`` in this run (tag, parameters, mission), if any:
-        anyone may answer a keyframe query, so a reply counts only once it checks, and an authentic LOG
-        sent again later (a replay) is older than the holder's own answer."""
+    def _first_log(self, replies: list[bytes], origin: int, sender: int) -> Message | None:
+        """The newest of ``replies`` that is a LOG of ``origin`` sent by ``sender`` in this run (tag or signature,
+        parameters, mission), if any: anyone may answer a keyframe query, so a reply counts only once it checks,
+        and an authentic LOG sent again later (a replay) is older than the holder's own answer."""
         newest = None
         for data in replies:
             message = self.peer.decoder.decode(data)
-            if message is None or (message.mission, message.kind, message.origin) != (self.mission, Kind.LOG, origin):
+            wanted = (self.mission, Kind.LOG, origin, sender)
+            if message is None or (message.mission, message.kind, message.origin, message.sender) != wanted:
                 continue
             # the same batches may go out in two LOGs (nothing new between them): the later one is the answer
             if newest is None or (message.seq, message.time) > (newest.seq, newest.time):
@@ -407,7 +421,7 @@ class Agent:
         """
         messages = []
         for sender, replies in sorted(self.bus.request_keyframes(timeout=5.0).items()):
-            message = None if sender == self.id else self._first_log(replies, sender)
+            message = None if sender == self.id else self._first_log(replies, sender, sender)
             if message is not None:
                 messages.append(message)
         if messages:
@@ -450,7 +464,7 @@ class Agent:
         # the network may declare a queryable there
         replies = self.link.get(
             world_key(self.mission, what, self.id),
-            payload=seal({**payload, "kind": what, **self._signature(), "req": req}, key),
+            payload=seal({**payload, "kind": what, **self._signature(), "req": req}, key, self.identity),
             target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout,
@@ -486,7 +500,9 @@ class Agent:
                 continue
             if reply.ok is None:
                 continue
-            obj = unseal_from(reply.ok.payload.to_bytes(), key, self.mission, self.id, kind=f"{what}-reply")
+            obj = unseal_from(
+                reply.ok.payload.to_bytes(), key, self.mission, self.id, f"{what}-reply", self.roster, WORLD
+            )
             if obj is not None and obj.get("req") == req:
                 if obj.get("other_mission") is True:
                     # the world of another mission under this id and key: ours may answer still
@@ -549,7 +565,7 @@ class Agent:
         if self._keyless():
             return
         try:
-            authenticate(data, key=self.key, max_bytes=self.peer.decoder.max_bytes)
+            authenticate(data, key=self.key, max_bytes=self.peer.decoder.max_bytes, roster=self.roster)
         except DecodeError as error:
             raise Refused(error.reason) from None
 
@@ -558,7 +574,7 @@ class Agent:
         nothing is a status before that key is known: an untagged one is forged)."""
         if self._keyless():
             raise Refused("before_start")
-        status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None, "status")
+        status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None, "status", self.roster, WORLD)
         if status is None:
             raise Refused("unauthentic")
         return 0, status
@@ -570,7 +586,7 @@ class Agent:
         if self._keyless():
             raise Refused("before_start")
         notice = read_notice(
-            sample.payload.to_bytes(), self.key, self.mission, self.params.b, self.config.mission.drones
+            sample.payload.to_bytes(), self.key, self.mission, self.params.b, self.config.mission.drones, self.roster
         )
         if notice is None:
             raise Refused("unauthentic")
@@ -632,7 +648,7 @@ class Agent:
                 self._send(self.peer.declaring(self.progress.clock))
             self.link.put(
                 control_key(self.mission, self.id, "declare"),
-                seal({"kind": "declare", **self._signature(), **declaration}, self.key),
+                seal({"kind": "declare", **self._signature(), **declaration}, self.key, self.identity),
                 congestion_control=CONTROL_CONGESTION,
             )
         self._to_put.clear()
@@ -788,7 +804,7 @@ class Agent:
             "sent": self.bus.counters.messages_sent,
             "received": self.bus.counters.messages_received,
             "accepted": decoder.accepted,
-            "rejected": decoder.total_rejected + sum(self.bus.rejected.values()),
+            "rejected": decoder.total_rejected + sum(self.bus.rejected.values()) + self.peer.not_from_origin,
             "overflowed": self.bus.overflowed,
         }
 
@@ -805,7 +821,9 @@ class Agent:
                 body["declarations"] = self.declarations
         body.update(self.counters())
         self.link.put(
-            control_key(self.mission, self.id, "report"), seal(body, self.key), congestion_control=CONTROL_CONGESTION
+            control_key(self.mission, self.id, "report"),
+            seal(body, self.key, self.identity),
+            congestion_control=CONTROL_CONGESTION,
         )
 
     def _wait_status(self) -> None:
@@ -827,7 +845,7 @@ class Agent:
             replayed = refused.pop(REPLAY, 0)
             line.update(notices=self.notices_taken, notices_replayed=replayed)
             line.update(notices_rejected=sum(refused.values()), recleared=self.drone.recleared)
-        line.update(peers_gone=sorted(self.peers_gone))
+        line.update(peers_gone=sorted(self.peers_gone), excluded=sorted(self.peer.fusion.excluded))
         status_rejected = sum(self.statuses.rejected.values())
         line.update(status_rejected=status_rejected, replies_rejected=self.replies_rejected)
         catch_up = self.catch_up
@@ -839,6 +857,19 @@ class Agent:
         line.update(copies_served=catch_up.copies_served)
         line.update(self.counters())
         return line
+
+
+def _vouched(update: EvidenceUpdate, others: Sequence[EvidenceUpdate]) -> EvidenceUpdate:
+    """The batches of a holder's copy ``update`` that another holder's copy (``others``) holds identically: a
+    copy is signed by its holder, not by the drone whose batches it holds, so one holder alone cannot give a
+    restarted drone a batch it never made (with fewer than two holders, nothing is taken back)."""
+    seen = {(batch.seq, _batch_digest(batch)) for other in others for batch in other.batches}
+    batches = tuple(batch for batch in update.batches if (batch.seq, _batch_digest(batch)) in seen)
+    return replace(update, batches=batches)
+
+
+def _batch_digest(batch: ScanBatch) -> str:
+    return batches_digest([batch])
 
 
 def link_network(network: NetworkConfig) -> NetworkConfig:

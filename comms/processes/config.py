@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
+from comms.wire.identity import Identity
 from comms.wire.protocol import MAX_MISSION, TeamConfig
 from swarm.params import SearchParams
 from swarm.sensor import Cell
@@ -87,3 +88,14 @@ class KeySource:
     def given(self) -> bool:
         """Whether a file or a variable is named."""
         return self.file is not None or self.env is not None
+
+
+def check_identity(identity: Identity, who: int | str, drones: int, key: bytes | None) -> None:
+    """ValueError naming the flag unless ``identity`` is ``who``'s in a roster of exactly ``drones`` drones, in a
+    mission with a key (identities sign under the run's key)."""
+    if key is None:
+        raise ValueError("--identity: needs the mission's key (--key-file or --key-env), not --insecure")
+    if identity.who != who:
+        raise ValueError(f"--identity: it is {identity.who}'s, not {who}'s")
+    if len(identity.roster.drones) != drones:
+        raise ValueError(f"--roster: it names {len(identity.roster.drones)} drones, the mission has --drones={drones}")

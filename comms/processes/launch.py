@@ -21,6 +21,13 @@ them, launch makes a fresh random key for the mission (32 random bytes, hex-enco
 with ``--key-env``), never on a command line. ``--key-out FILE`` writes the mission's key (the bytes
 the children use, for ``monitor --key-file FILE``) with mode 0600 before any child starts. The report
 says where the key came from (``key_source``: generated, file, env or insecure), never the key.
+
+Identities (:mod:`comms.wire.identity`): in a keyed mission each child also gets its own private key and the
+mission's roster, so that none can speak for another, nor for the world. Launch issues fresh ones into a
+private directory it removes at the end, or takes those of ``--identities DIR`` (``swarm-search identities``
+writes them). ``--external-drone K`` starts no process for drone ``K``: someone runs it from ``DIR``'s
+``drone-K.pem`` (a real drone, or an attack test's liar), and the world does not wait for it to start.
+The report says where the identities came from (``identities``: generated, given or none).
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ from comms.net.zenoh_bus import make_config
 from comms.processes.config import KeySource, MissionConfig
 from comms.processes.monitor import Monitor
 from comms.wire.bus import CommModel
+from comms.wire.identity import ROSTER_FILE, WORLD, Roster, identity_file, issue, read_roster, write_identities
 
 PROGRESS_EVERY: Final = 0.5
 """Seconds between two progress lines on a terminal (ten times that otherwise)."""
@@ -129,6 +137,16 @@ class LaunchConfig:
     """``--base-port P``: the world on ``tcp/127.0.0.1:P``, drone K on ``P+1+K``."""
     key_out: Path | None = None
     """``--key-out``: where the mission's key is written (mode 0600) before any child starts."""
+    identities: Path | None = None
+    """``--identities``: the directory of the mission's identities (None: fresh ones, in a keyed mission)."""
+    external_drone: int | None = None
+    """``--external-drone``: the drone launch starts no process for (it is the mission's late drone)."""
+    identities_off: bool = False
+    """``--no-identities``: the children get no identities (the mission's key alone authenticates)."""
+    liars: int = 0
+    """``--byzantine``: the last this many drones of the mission are liar processes (:mod:`comms.processes.liar`)."""
+    liar_strategy: str = "decoy"
+    """``--byzantine-strategy``: how they lie."""
     faults: LaunchFaults = field(default_factory=LaunchFaults)
 
     def __post_init__(self) -> None:
@@ -138,6 +156,17 @@ class LaunchConfig:
         self.faults.check(self.mission.drones, self.mission.late_drone)
         if self.key_source.given and not self.key:
             raise ValueError("--key-file, --key-env: the key named was not read")
+        if not 0 <= self.liars < self.mission.drones:
+            raise ValueError(f"--byzantine={self.liars}: must leave at least one honest drone")
+        external = self.external_drone
+        if external is not None and external != self.mission.late_drone:
+            raise ValueError(f"--external-drone={external}: it must be the mission's late drone (launch makes it so)")
+        if self.identities_off and self.identities is not None:
+            raise ValueError("--no-identities, --identities: give one of them")
+        if self.key_source.insecure and self.identities is not None:
+            raise ValueError("--identities: identities sign under the mission's key, and --insecure has none")
+        if external is not None and not self.key_source.insecure and self.identities is None:
+            raise ValueError(f"--external-drone={external}: needs --identities DIR (its process needs its own key)")
 
 
 def free_ports(count: int) -> list[int]:
@@ -153,6 +182,9 @@ def _shared_flags(config: LaunchConfig) -> list[str]:
     mission = config.mission
     flags = ["--mission", str(mission.id), "--drones", str(mission.drones), "--seed", str(mission.seed)]
     flags += [*config.param_flags, "--time-scale", str(mission.time_scale), "--policy", mission.team.policy]
+    if "--declarers" not in config.param_flags:
+        # always said: a child's default depends on the team (comms.cli.options.mission_from_args)
+        flags += ["--declarers", str(mission.params.declarers)]
     for item in config.policy_args:
         flags += ["--policy-arg", item]
     if mission.lockstep:
@@ -199,6 +231,11 @@ class LaunchPlan:
     """The children's key flags: they never hold the key itself."""
     env: dict[str, str]
     """Variables added to the children's environment (a generated key's)."""
+    identities: Path | None = None
+    """The directory of the identities the children get (None: ``--insecure``, no identities)."""
+    identity_source: str = "none"
+    """``generated``, ``given`` or ``none``."""
+    roster: Roster | None = None
 
 
 def _connectable(endpoint: str) -> str:
@@ -270,10 +307,41 @@ def plan_launch(config: LaunchConfig) -> LaunchPlan:
     if config.key_out is not None and key is None:
         raise ValueError(f"--key-out={config.key_out}: there is no key to write with --insecure")
     world_listen, world_connect, agent_ports = _plan_ports(config)
+    roster = None
+    if config.identities is not None:
+        roster = read_roster(config.identities / ROSTER_FILE)
+        if len(roster.drones) != config.mission.drones:
+            raise ValueError(
+                f"--identities={config.identities}: its roster names {len(roster.drones)} drones, the mission has "
+                f"--drones={config.mission.drones}"
+            )
+        started: list[int | str] = [WORLD, *(i for i in range(config.mission.drones) if i != config.external_drone)]
+        missing = [identity_file(who) for who in started if not (config.identities / identity_file(who)).is_file()]
+        if missing:
+            raise ValueError(f"--identities={config.identities}: {missing[0]} is missing")
     if config.key_out is not None:
         assert key is not None
         _write_key(config.key_out, key)
-    return LaunchPlan(world_listen, world_connect, agent_ports, key, source, flags, env)
+    plan = LaunchPlan(world_listen, world_connect, agent_ports, key, source, flags, env)
+    if roster is not None:
+        plan.identities, plan.identity_source, plan.roster = config.identities, "given", roster
+    return plan
+
+
+def issue_identities(config: LaunchConfig, plan: LaunchPlan, directory: Path) -> None:
+    """Fresh identities for a keyed mission without ``--identities``, written into ``directory`` (launch's own,
+    private, removed when it ends)."""
+    if plan.key is None or plan.identities is not None or config.identities_off:
+        return
+    roster, world, team = issue(config.mission.drones)
+    write_identities(directory, roster, [world, *team])
+    plan.identities, plan.identity_source, plan.roster = directory, "generated", roster
+
+
+def _identity_flags(plan: LaunchPlan, who: int | str) -> list[str]:
+    if plan.identities is None:
+        return []
+    return ["--identity", str(plan.identities / identity_file(who)), "--roster", str(plan.identities / ROSTER_FILE)]
 
 
 def join_hint(config: LaunchConfig, plan: LaunchPlan) -> str:
@@ -397,8 +465,9 @@ def run_launch(config: LaunchConfig, plan: LaunchPlan | None = None) -> dict[str
     """
     if plan is None:
         plan = plan_launch(config)
-    launch = _Launch(config, plan)
     with contextlib.ExitStack() as files:
+        issue_identities(config, plan, Path(files.enter_context(tempfile.TemporaryDirectory())))
+        launch = _Launch(config, plan)
         with _children() as children:
             launch.start(children, files)
             error = launch.wait()
@@ -425,6 +494,9 @@ class _Launch:
         self.late_flags = [] if late is None else ["--late-drone", str(late)]
         report: dict[str, Any] = {"ok": False, "found": False, "correct": False, "search_time": None}
         report["key_source"] = plan.key_source
+        report["identities"] = plan.identity_source
+        report["external_drone"] = config.external_drone
+        report["byzantine"] = {"count": config.liars, "strategy": config.liar_strategy} if config.liars else None
         report["key_out"] = None if config.key_out is None else str(config.key_out)
         agent_endpoints = {str(i): [loopback(port)] for i, port in enumerate(self.ports)}
         report["endpoints"] = {"world": list(plan.world_listen), "agents": agent_endpoints}
@@ -444,6 +516,7 @@ class _Launch:
         config, plan = self.config, self.plan
         self.children, self.files = children, files
         world_flags = [*self.shared, "--max-lead", str(config.max_lead), *plan.key_flags, *self.late_flags]
+        world_flags += _identity_flags(plan, WORLD)
         world_argv = [*world_flags, *_net_flags(plan.world_listen, [])]
         _spawn(children, files, "world", "world_main", world_argv, self.env)
         self.report["argv"]["world"] = world_argv
@@ -452,7 +525,9 @@ class _Launch:
         if not config.quiet or self.faults.kill_at_clock is not None or self.faults.late_at_clock is not None:
             watch_conf = make_config(connect=[plan.world_connect], multicast_scouting=False)
             files.enter_context(admitted(plan.key, config.mission.id, watch_conf))
-            self.monitor = files.enter_context(Monitor(watch_conf, config.mission.id, config.mission.params, plan.key))
+            self.monitor = files.enter_context(
+                Monitor(watch_conf, config.mission.id, config.mission.params, plan.key, roster=plan.roster)
+            )
             self.progress = None if config.quiet else _Progress(self.monitor, config.mission.drones, sys.stderr)
         for i in range(config.mission.drones):
             if i != config.mission.late_drone:
@@ -475,7 +550,12 @@ class _Launch:
             self.report["endpoints"]["agents"][str(i)] = [loopback(ports[i])]
         net = _net_flags([loopback(ports[i])], [self.plan.world_connect, *map(loopback, others)])
         argv = ["--id", str(i), *_peer_flags(self.config), *self.late_flags, *self.shared, *keys, *net]
-        _spawn(self.children, self.files, f"agent {i}", "agent_main", argv, self.env)
+        argv += _identity_flags(self.plan, i)
+        honest = self.config.mission.drones - self.config.liars
+        if i >= honest:
+            argv += ["--byzantine-strategy", self.config.liar_strategy, "--honest", str(honest)]
+        entry = "liar_main" if i >= honest else "agent_main"
+        _spawn(self.children, self.files, f"{'liar' if i >= honest else 'agent'} {i}", entry, argv, self.env)
         self.agents[i] = self.children[-1]
         self.report["argv"]["agents"][str(i)] = argv
 
@@ -504,6 +584,8 @@ class _Launch:
         late, report = self.config.mission.late_drone, self.report
         others = [clock for i, clock in clocks.items() if i != late]
         others = others if len(others) == self.config.mission.drones - 1 else []  # every other drone seen
+        if late == self.config.external_drone:
+            return
         if late is not None and "late" not in report and _due(self.late_at, self.faults.late_at_clock, others):
             self.spawn_agent(late)
             report["late"] = {"drone": late, "after": time.monotonic() - self.began}

@@ -53,6 +53,7 @@ from typing import IO, Any, Final, Protocol
 import zenoh
 
 from comms.wire.codec import Decoder
+from comms.wire.identity import WORLD, Roster
 from comms.wire.message import Kind, Message, Phase
 from comms.wire.protocol import (
     ALIVE,
@@ -97,20 +98,29 @@ class Monitor:
 
     Use it as a context manager (entering opens the session with ``config`` and subscribes; leaving
     closes it). ``key`` is the mission's key (None: insecure). ``record``, if given, is a text file
-    that receives the recording's header now and every event as it is taken in.
+    that receives the recording's header now and every event as it is taken in. ``roster``: the mission's
+    identities (:mod:`comms.wire.identity`), if it has them: then the monitor takes only what its sender signed,
+    the world's replies and status only if the world did, and evidence only from its origin.
     """
 
     def __init__(
-        self, config: zenoh.Config, mission: int, params: SearchParams, key: bytes | None, record: IO[str] | None = None
+        self,
+        config: zenoh.Config,
+        mission: int,
+        params: SearchParams,
+        key: bytes | None,
+        record: IO[str] | None = None,
+        roster: Roster | None = None,
     ) -> None:
         self.config = config
+        self.roster = roster
         self.mission = mission
         self.base_key = key
         """The mission's key: the run query and its answer are sealed under it."""
         self.key: bytes | None = None if key is None else b""
         """This run's key once :meth:`learn_run` has it (None: insecure; empty: not yet, nothing checks)."""
         self.view = MissionView(mission, params)
-        self.decoder = Decoder(params.b, params=params.fingerprint(), key=self.key, reject_replays=True)
+        self.decoder = Decoder(params.b, params=params.fingerprint(), key=self.key, reject_replays=True, roster=roster)
         self._next_ask = 0.0
         self.rejected: collections.Counter[str] = collections.Counter()
         """Samples dropped by the monitor's own checks, by reason (the decoder counts its own)."""
@@ -185,7 +195,9 @@ class Monitor:
             answer = (
                 None
                 if reply.ok is None
-                else unseal_from(reply.ok.payload.to_bytes(), self.base_key, self.mission, None, "run-reply")
+                else unseal_from(
+                    reply.ok.payload.to_bytes(), self.base_key, self.mission, None, "run-reply", self.roster, WORLD
+                )
             )
             run = None if answer is None or answer.get("challenge") != challenge else answer.get("run")
             if isinstance(run, str) and len(run) == 32:
@@ -279,7 +291,7 @@ class Monitor:
         elif source in CHANNELS:
             self._take_message(source, key, sample.payload.to_bytes())
         elif source == "status":
-            status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None, "status")
+            status = unseal_from(sample.payload.to_bytes(), self.key, self.mission, None, "status", self.roster, WORLD)
             if status is None:
                 self.rejected["bad_status"] += 1
             else:
@@ -307,6 +319,9 @@ class Monitor:
         if message.mission != self.mission:
             self.rejected["other_mission"] += 1
             return
+        if self.roster is not None and message.sender != message.origin:
+            self.rejected["not_from_origin"] += 1
+            return
         self._emit(self._message_event(message))
 
     def _message_event(self, message: Message) -> dict[str, Any]:
@@ -324,7 +339,7 @@ class Monitor:
         if parsed is None:
             return
         drone = parsed.drone
-        obj = unseal_from(data, self.key, self.mission, drone, what)
+        obj = unseal_from(data, self.key, self.mission, drone, what, self.roster, drone)
         if obj is None:
             self.rejected["bad_control"] += 1
             return

@@ -43,7 +43,8 @@ from typing import Any, Final
 import zenoh
 
 from comms.net.zenoh_bus import CONTROL_CONGESTION
-from comms.processes.config import MissionConfig
+from comms.processes.config import MissionConfig, check_identity
+from comms.wire.identity import WORLD, Identity
 from comms.wire.intake import Intake, Refused
 from comms.wire.protocol import (
     NOTICE,
@@ -107,8 +108,13 @@ class WorldConfig:
     """``--max-lead``: how far (simulated time) a drone's clock may run ahead of the slowest awaited drone's."""
     silence: float = SILENCE
     """``--silence``: wall seconds without an authenticated message after which a drone is treated as gone."""
+    identity: Identity | None = None
+    """The world's identity (``--identity`` and ``--roster``; :mod:`comms.wire.identity`): it signs every reply,
+    notice and status, and takes a drone's query or control only if that drone signed it."""
 
     def __post_init__(self) -> None:
+        if self.identity is not None:
+            check_identity(self.identity, WORLD, self.mission.drones, self.key)
         if not self.max_lead >= 0:
             raise ValueError(f"--max-lead={self.max_lead}: must be a number >= 0 (inf: never hold)")
         if not self.silence > 0:
@@ -185,8 +191,10 @@ class WorldService:
         key: bytes | None = None,
         silence: float = SILENCE,
         clock: Callable[[], float] = time.monotonic,
+        identity: Identity | None = None,
     ) -> None:
         self.params = params
+        self.identity = identity
         self.key, self.run = key, secrets.token_bytes(16)
         self.run_key = None if key is None else run_key(key, self.run)
         self.team = team if team is not None else {"params": params.to_dict()}
@@ -218,6 +226,7 @@ class WorldService:
             lockstep=mission.lockstep,
             key=config.key,
             silence=config.silence,
+            identity=config.identity,
         )
 
     def start(self, drone: int, request: dict[str, Any]) -> dict[str, Any]:
@@ -245,10 +254,13 @@ class WorldService:
     def authentic(self, drone: int, what: str, data: bytes, mission: int) -> dict[str, Any] | None:
         """The ``what`` message ``data`` of ``drone`` if its seal checks, else None; changes nothing.
 
-        A start query is sealed under the mission's key; every other query and control under the run's.
-        Pure, so that it can run as messages arrive, on another thread (:class:`comms.wire.intake.Intake`).
+        A start query is sealed under the mission's key; every other query and control under the run's; with
+        identities each is signed by ``drone``. Pure, so that it can run as messages arrive, on another thread
+        (:class:`comms.wire.intake.Intake`).
         """
-        return unseal_from(data, self.key if what == "start" else self.run_key, mission, drone, kind=what)
+        key = self.key if what == "start" else self.run_key
+        roster = None if self.identity is None else self.identity.roster
+        return unseal_from(data, key, mission, drone, what, roster, drone)
 
     def request(self, drone: int, what: str, data: bytes, mission: int) -> dict[str, Any] | None:
         """The ``what`` query ``data`` of ``drone``, if authentic and newer than the last; else None.
@@ -691,7 +703,8 @@ class _WorldLoop:
             # (not its request number, not the drone's presence), so this mission's drone i goes on
             with query:
                 refusal = {"refused": foreign, "other_mission": True, "challenge": obj.get("challenge")}
-                query.reply(world_key(mission, "start", i), seal(reply_to(mission, i, "start", obj, refusal), self.key))
+                refused = reply_to(mission, i, "start", obj, refusal)
+                query.reply(world_key(mission, "start", i), seal(refused, self.key, service.identity))
             service.foreign += 1
             return
         request = service.accept(i, "start", obj)
@@ -711,7 +724,7 @@ class _WorldLoop:
             del self.held_starts[i]
             with query:
                 reply = reply_to(mission, i, "start", request, self.service.start(i, request))
-                query.reply(world_key(mission, "start", i), seal(reply, self.key))
+                query.reply(world_key(mission, "start", i), seal(reply, self.key, self.service.identity))
 
     def _answer_runs(self) -> None:
         while (query := self.runs.try_recv()) is not None:
@@ -723,7 +736,7 @@ class _WorldLoop:
                     self.service.rejected += 1
                 else:
                     run_reply = {**answer, "kind": "run-reply", "mission": self.mission}
-                    query.reply(world_key(self.mission, "run"), seal(run_reply, self.key))
+                    query.reply(world_key(self.mission, "run"), seal(run_reply, self.key, self.service.identity))
 
     def _take_steps(self) -> None:
         service = self.service
@@ -756,7 +769,7 @@ class _WorldLoop:
                 _, _, what, request, query = queue.popleft()
                 with query:
                     reply = reply_to(self.mission, i, what, request, service.step(i, what, request))
-                    query.reply(world_key(self.mission, what, i), seal(reply, service.run_key))
+                    query.reply(world_key(self.mission, what, i), seal(reply, service.run_key, service.identity))
 
     def _take_controls(self) -> None:
         service = self.service
@@ -794,7 +807,7 @@ class _WorldLoop:
     def _put_notices(self) -> None:
         for notice in self.service.notices:
             self.busy = True
-            sealed_notice = notice.sealed(self.mission, self.service.run_key)
+            sealed_notice = notice.sealed(self.mission, self.service.run_key, self.service.identity)
             self.session.put(world_key(self.mission, NOTICE), sealed_notice, congestion_control=CONTROL_CONGESTION)
         self.service.notices.clear()
 
@@ -816,7 +829,7 @@ class _WorldLoop:
             forced=self.forced or self.gone, mission=self.mission, kind="status", rejected=status["rejected"] + arrivals
         )
         # put a few times: a flood of forged statuses on the key cannot push every copy out of a drone's queue
-        sealed = seal(status, self.service.run_key)
+        sealed = seal(status, self.service.run_key, self.service.identity)
         for _ in range(STATUS_COPIES):
             self.session.put(world_key(self.mission, "status"), sealed, congestion_control=CONTROL_CONGESTION)
             time.sleep(0.05)

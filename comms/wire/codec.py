@@ -6,7 +6,7 @@ kind-specific payload, and a 16-byte tag. Little-endian, no padding.
 | offset | size | type | field   | meaning                                                      |
 |--------|------|------|---------|--------------------------------------------------------------|
 | 0      | 1    | u8   | head    | ``version << 4 | kind`` (version 2, :class:`~comms.wire.message.Kind`) |
-| 1      | 1    | u8   | flags   | bit 0 ``TAGGED``; others must be 0                            |
+| 1      | 1    | u8   | flags   | bit 0 ``TAGGED``, bit 1 ``SIGNED``; others must be 0          |
 | 2      | 4    | u32  | mission | mission id                                                   |
 | 6      | 4    | u32  | params  | fingerprint of the mission's parameters                      |
 | 10     | 2    | u16  | sender  | drone that put the message on the wire                       |
@@ -30,6 +30,13 @@ so there is no oracle to try them against). :func:`encode` with a ``key`` sets i
 a ``key`` requires it (``untagged`` otherwise) and checks the tag in constant time before it reads
 the payload (``bad_tag``). A decoder without a key rejects a tagged message (``bad_flags``).
 
+Flags: bit 1 (``FLAG_SIGNED``), instead of bit 0 in a mission with identities (:mod:`comms.wire.identity`):
+the sender's 64-byte Ed25519 signature follows the payload, over ``SIGNED_DOMAIN``, the key (the run's)
+and header and payload (:func:`signed_bytes`). :func:`encode` with a ``signer`` sets it; :func:`decode`
+with a ``roster`` requires it (``unsigned`` otherwise) and verifies it against the roster's key of the
+header's ``sender`` before it reads the payload (``bad_signature``; a sender the roster does not name
+too). A holder of the mission's key can then tag, but not sign, in another drone's name.
+
 The values the receivers' maps get are computed from the scans, not carried: the grid size is not
 on the wire, the parameter fingerprint stands for it and for everything else the evidence of a scan
 depends on (``params_mismatch`` when it differs from the receiver's).
@@ -45,8 +52,10 @@ depends on (``params_mismatch`` when it differs from the receiver's).
 | ``bad_kind``      | the kind nibble is not one of :class:`~comms.wire.message.Kind`              |
 | ``bad_flags``     | a flag bit is set that this decoder does not implement                       |
 | ``untagged``      | the decoder has a key and the message carries no tag                         |
-| ``length_mismatch`` | a tagged message is shorter than header and tag                            |
+| ``unsigned``      | the decoder has a roster and the message carries no signature                |
+| ``length_mismatch`` | a tagged (signed) message is shorter than header and tag (signature)       |
 | ``bad_tag``       | the tag is not the HMAC-SHA256 (first 16 bytes) of the rest under the key    |
+| ``bad_signature`` | the signature is not the sender's (the roster's key of ``sender``) over the rest |
 | ``bad_time``      | time is NaN or infinite                                                      |
 | ``bad_seq``       | seq is 2**63 or more (the top bit is reserved)                               |
 | ``params_mismatch`` | the fingerprint is not the receiver's                                      |
@@ -75,6 +84,7 @@ from typing import Final, Literal, get_args
 
 import numpy as np
 
+from comms.wire.identity import SIGNATURE_SIZE, Identity, Roster
 from comms.wire.message import SEQ_MAX, Kind, Message, PayloadError
 from swarm.fusion import ScanBatch
 
@@ -82,9 +92,15 @@ VERSION: Final = 2
 FLAG_TAGGED: Final = 0x01
 """A 16-byte HMAC-SHA256 tag of header and payload follows the payload."""
 TAG_SIZE: Final = 16
+FLAG_SIGNED: Final = 0x02
+"""The sender's Ed25519 signature (:data:`~comms.wire.identity.SIGNATURE_SIZE` bytes) follows the payload."""
+SIGNED_DOMAIN: Final = b"swarm-search message v2"
+"""What a codec message's signature covers first (:func:`signed_bytes`): no other signed object starts so."""
 
 _HEADER: Final = struct.Struct("<BBIIHHQd")
 HEADER_SIZE: Final = _HEADER.size
+_SENDER: Final = struct.Struct("<H")
+_SENDER_OFFSET: Final = 10
 _XYN: Final = struct.Struct("<HHH")
 _POSE: Final = struct.Struct("<HHB")
 _LOG_COUNT: Final = struct.Struct("<H")
@@ -103,8 +119,10 @@ Reason = Literal[
     "bad_kind",
     "bad_flags",
     "untagged",
+    "unsigned",
     "length_mismatch",
     "bad_tag",
+    "bad_signature",
     "bad_time",
     "bad_seq",
     "params_mismatch",
@@ -138,15 +156,25 @@ def tag(key: bytes, body: bytes | memoryview) -> bytes:
     return hmac.new(key, body, hashlib.sha256).digest()[:TAG_SIZE]
 
 
+def signed_bytes(key: bytes | None, body: bytes | memoryview) -> bytes:
+    """What a message's signature covers: :data:`SIGNED_DOMAIN`, the key's length (one byte) and the key it is
+    sent under (the run's: a message of one run is not valid in another), then header and payload."""
+    key = key or b""
+    return SIGNED_DOMAIN + bytes([len(key)]) + key + bytes(body)
+
+
 def _cells_bytes(cells: np.ndarray) -> bytes:
     return cells.astype(_CELL).tobytes()
 
 
-def encode(message: Message, key: bytes | None = None) -> bytes:
-    """The bytes of ``message`` (version 2), tagged under ``key`` if given."""
+def encode(message: Message, key: bytes | None = None, signer: Identity | None = None) -> bytes:
+    """The bytes of ``message`` (version 2): signed by ``signer`` (whose id must be the message's ``sender``)
+    under ``key`` if a signer is given, else tagged under ``key`` if given."""
+    if signer is not None and signer.who != message.sender:
+        raise ValueError(f"signer: drone {signer.who} cannot sign a message drone {message.sender} sends")
     header = _HEADER.pack(
         VERSION << 4 | message.kind,
-        0 if key is None else FLAG_TAGGED,
+        FLAG_SIGNED if signer is not None else 0 if key is None else FLAG_TAGGED,
         message.mission,
         message.params,
         message.sender,
@@ -170,15 +198,21 @@ def encode(message: Message, key: bytes | None = None) -> bytes:
         assert message.cell is not None
         payload = _XYN.pack(*message.cell, message.value)
     body = header + payload
+    if signer is not None:
+        return body + signer.sign(signed_bytes(key, body))
     return body if key is None else body + tag(key, body)
 
 
-def authenticate(data: Buffer, *, key: bytes | None, max_bytes: int = DEFAULT_MAX_BYTES) -> int:
+def authenticate(
+    data: Buffer, *, key: bytes | None, max_bytes: int = DEFAULT_MAX_BYTES, roster: Roster | None = None
+) -> int:
     """Check what :func:`decode` checks before the payload: length, version, kind, flags and, under ``key``,
-    the tag; the end of the payload, or :class:`DecodeError` saying why not.
+    the tag, or with a ``roster`` the sender's signature; the end of the payload, or :class:`DecodeError`
+    saying why not.
 
-    The cheap part of decoding (one HMAC over the bytes at most, nothing allocated from the payload):
-    receivers run it as messages arrive, so that forged ones are dropped before they take any room.
+    The cheap part of decoding (one HMAC or one signature check over the bytes at most, nothing allocated
+    from the payload): receivers run it as messages arrive, so that forged ones are dropped before they take
+    any room.
     """
     size = len(data)
     if size > max_bytes:
@@ -191,9 +225,20 @@ def authenticate(data: Buffer, *, key: bytes | None, max_bytes: int = DEFAULT_MA
     kind = head & 0x0F
     if kind not in _KINDS:
         raise DecodeError("bad_kind", f"kind {kind}")
-    known = 0 if key is None else FLAG_TAGGED
+    known = FLAG_SIGNED if roster is not None else 0 if key is None else FLAG_TAGGED
     if flags & ~known:
         raise DecodeError("bad_flags", f"flags {flags:#04x}")
+    if roster is not None:
+        if not flags & FLAG_SIGNED:
+            raise DecodeError("unsigned", "the mission has identities and the message no signature")
+        end = size - SIGNATURE_SIZE
+        if end < HEADER_SIZE:
+            raise DecodeError("length_mismatch", f"{size} bytes cannot hold a header and a signature")
+        view = memoryview(data)
+        (sender,) = _SENDER.unpack_from(data, _SENDER_OFFSET)
+        if not roster.verify(sender, view[end:size], signed_bytes(key, view[:end])):
+            raise DecodeError("bad_signature", f"the signature is not drone {sender}'s")
+        return end
     tagged = bool(flags & FLAG_TAGGED)
     if key is not None and not tagged:
         raise DecodeError("untagged", "the mission has a key and the message no tag")
@@ -215,14 +260,16 @@ def decode(
     params: int | None = None,
     max_bytes: int = DEFAULT_MAX_BYTES,
     key: bytes | None = None,
+    roster: Roster | None = None,
 ) -> Message:
     """The message in ``data`` for a receiver on a ``b x b`` grid, or :class:`DecodeError` saying why not.
 
     ``params``, if given, is the receiver's parameter fingerprint (``params_mismatch`` otherwise);
     ``max_bytes`` bounds the length before anything is read; ``key``, if given, is the mission's key:
-    the message must carry a valid tag under it. The message holds copies, so ``data`` can be reused.
+    the message must carry a valid tag under it, or with ``roster`` its sender's signature under it. The
+    message holds copies, so ``data`` can be reused.
     """
-    end = authenticate(data, key=key, max_bytes=max_bytes)
+    end = authenticate(data, key=key, max_bytes=max_bytes, roster=roster)
     _, _, mission, fingerprint, sender, origin, seq, time = _HEADER.unpack_from(data)
     kind = data[0] & 0x0F
     view = memoryview(data)
@@ -258,11 +305,13 @@ def decode(
 
 
 @functools.lru_cache(maxsize=256)
-def _shared_decode(data: bytes, b: int, params: int | None, max_bytes: int, key: bytes | None) -> Message:
+def _shared_decode(
+    data: bytes, b: int, params: int | None, max_bytes: int, key: bytes | None, roster: Roster | None
+) -> Message:
     """:func:`decode`, once for all the receivers of the same bytes under the same settings (a team simulated in
     one process: each of N receivers would decode every message, and hold a copy of each batch). A decoded
     message is immutable (its cells read only), so the receivers share it; a refusal is not kept."""
-    return decode(data, b=b, params=params, max_bytes=max_bytes, key=key)
+    return decode(data, b=b, params=params, max_bytes=max_bytes, key=key, roster=roster)
 
 
 def _read_cells(payload: memoryview, offset: int, count: int) -> np.ndarray:
@@ -319,6 +368,7 @@ class Decoder:
         max_bytes: int = DEFAULT_MAX_BYTES,
         key: bytes | None = None,
         reject_replays: bool = False,
+        roster: Roster | None = None,
     ) -> None:
         if isinstance(b, bool) or not isinstance(b, (int, np.integer)) or not 1 <= b <= 2**16 - 1:
             raise ValueError(f"b: must be an integer in [1, 65535], got {b!r}")
@@ -336,6 +386,9 @@ class Decoder:
         """Number of rejected inputs per reason (:data:`REASONS`)."""
         self.key = key
         """The mission's key (tags required and checked), or None (insecure)."""
+        self.roster = roster
+        """The mission's identities (each message's signature by its sender required and checked instead of
+        a tag), or None."""
         self.reject_replays = reject_replays
         self._last_seq: dict[tuple[int, int, str], int] = {}
 
@@ -348,9 +401,11 @@ class Decoder:
         """The message in ``data``, or None (counted in :attr:`rejected`) if it is not one."""
         try:
             if type(data) is bytes:
-                message = _shared_decode(data, self.b, self.params, self.max_bytes, self.key)
+                message = _shared_decode(data, self.b, self.params, self.max_bytes, self.key, self.roster)
             else:
-                message = decode(data, b=self.b, params=self.params, max_bytes=self.max_bytes, key=self.key)
+                message = decode(
+                    data, b=self.b, params=self.params, max_bytes=self.max_bytes, key=self.key, roster=self.roster
+                )
             if self.reject_replays:
                 channel = (message.mission, message.origin, _CHANNEL[message.kind])
                 if message.seq <= self._last_seq.get(channel, -1):

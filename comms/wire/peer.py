@@ -35,6 +35,7 @@ from typing import Final, Literal
 import numpy as np
 
 from comms.wire.codec import Decoder, encode
+from comms.wire.identity import Identity
 from comms.wire.message import Kind, Message, Phase
 from swarm.fusion import MAX_DETECTIONS, MAX_SCANS, Fusion
 from swarm.mvt import phase_scans
@@ -77,7 +78,10 @@ class DronePeer:
     ``threat_map`` is the drone's map (a new one if None): the environment passes the one its
     :class:`~swarm.world.Mission` integrates scans into. ``first_seq`` starts every counter this drone
     puts on the wire (a restarted process starts above its earlier run's, e.g. at the wall-clock
-    microsecond).
+    microsecond). ``identity``: the drone's own (:mod:`comms.wire.identity`), in a mission with identities: it
+    signs what this peer sends, and the peer takes a message only if its sender signed it, and evidence or an
+    intent only from its origin itself (there is no relaying under identities: a relay cannot sign in the
+    origin's name).
     """
 
     def __init__(
@@ -92,24 +96,35 @@ class DronePeer:
         period: float = math.inf,
         relay: bool = False,
         first_seq: int = 0,
+        identity: Identity | None = None,
     ) -> None:
         if not (isinstance(period, (int, float)) and period >= 0) or math.isnan(period):
             raise ValueError(f"period={period!r} is out of range: period must be >= 0 (inf: at the end of a phase)")
+        if identity is not None and identity.who != drone_id:
+            raise ValueError(f"identity: it is {identity.who}'s, not drone {drone_id}'s")
+        if identity is not None and relay:
+            raise ValueError("relay: a relayed message cannot carry its origin's signature (identities)")
         self.params = params
         self.id = drone_id
         self.mission = mission
         self.key = key
         self.period = float(period)
         self.relay = relay
+        self.identity = identity
         self.fingerprint = params.fingerprint()
         self.threat_map = threat_map if threat_map is not None else new_threat_map(params)
         self.fusion = Fusion(drone_id, self.threat_map, keyframe_every=keyframe_every, first_seq=first_seq)
-        self.decoder = Decoder(params.b, params=self.fingerprint, key=key)
+        self.decoder = Decoder(
+            params.b, params=self.fingerprint, key=key, roster=None if identity is None else identity.roster
+        )
         self.stop_logodds = params.stop_logodds
         self.intents: dict[int, tuple[int, Cell, int]] = {}
         """Per other drone, its newest intent: (seq, cell, scans)."""
         self.other_mission = 0
         """Valid messages of another mission (dropped)."""
+        self.not_from_origin = 0
+        """Signed messages whose sender is not their origin (dropped under identities: only a drone speaks for
+        its scans and intents)."""
         self._seq = dict.fromkeys(("pose", "intent"), first_seq)
         self._held: list[tuple[float, int, int, int, int, Message]] = []
         self._arrivals = itertools.count()
@@ -162,7 +177,7 @@ class DronePeer:
         if update is None:
             return None
         message = Message.evidence(update, mission=self.mission, params=self.fingerprint, b=self.params.b)
-        return encode(message, self.key)
+        return encode(message, self.key, self.identity)
 
     def copy_of(self, origin: int, now: float) -> bytes | None:
         """What this drone holds of ``origin``'s batches, as a LOG in ``origin``'s name (for ``origin``
@@ -173,7 +188,7 @@ class DronePeer:
         message = Message.evidence(
             update, mission=self.mission, params=self.fingerprint, b=self.params.b, sender=self.id
         )
-        return encode(message, self.key)
+        return encode(message, self.key, self.identity)
 
     def intent(self, now: float, cell: Cell) -> Outgoing:
         """An INTENT: the drone is going to ``cell`` for one diffusion phase."""
@@ -208,7 +223,7 @@ class DronePeer:
         return self._seq[channel]
 
     def _out(self, message: Message) -> Outgoing:
-        return Outgoing(CHANNEL[message.kind], encode(message, self.key), message.kind)
+        return Outgoing(CHANNEL[message.kind], encode(message, self.key, self.identity), message.kind)
 
     # ---- receiving
 
@@ -222,6 +237,9 @@ class DronePeer:
             return None
         if message.origin == self.id or message.kind is Kind.POSE:
             return message
+        if self.identity is not None and message.sender != message.origin:
+            self.not_from_origin += 1
+            return None
         if message.sender == message.origin:
             self.heard[message.origin] = self.heard.get(message.origin, 0) + 1
         rank = _RANK[message.kind]

@@ -45,6 +45,7 @@ from typing import Any, Final, Literal, NamedTuple, TypeGuard, get_args
 
 import numpy as np
 
+from comms.wire.identity import SIGNATURE_SIZE, WORLD, Identity, Roster
 from comms.wire.peer import Channel
 from swarm.params import SearchParams
 from swarm.sensor import Cell, ScanReport
@@ -145,24 +146,46 @@ def control_key(mission: int, drone: int | Literal["*"], what: str) -> str:
     return drone_key(mission, drone, what)
 
 
-def seal(obj: dict[str, Any], key: bytes | None) -> bytes:
-    """JSON of ``obj``, followed by its HMAC-SHA256 tag under ``key`` (none without a key)."""
+SEAL_DOMAIN: Final = b"swarm-search sealed v1"
+"""What a sealed object's signature covers first (:func:`sealed_bytes`): no codec message starts so."""
+
+
+def sealed_bytes(key: bytes | None, body: bytes) -> bytes:
+    """What a sealed object's signature covers: :data:`SEAL_DOMAIN`, the key's length (one byte) and the key it is
+    tagged under (the run's, or the mission's for the start exchange), then the JSON."""
+    key = key or b""
+    return SEAL_DOMAIN + bytes([len(key)]) + key + body
+
+
+def seal(obj: dict[str, Any], key: bytes | None, signer: Identity | None = None) -> bytes:
+    """JSON of ``obj``, then ``signer``'s signature of it (:func:`sealed_bytes`; with identities), then the
+    HMAC-SHA256 tag of both under ``key`` (none without a key)."""
     body = json.dumps(obj, separators=(",", ":")).encode()
+    if signer is not None:
+        body += signer.sign(sealed_bytes(key, body))
     return body if key is None else body + hmac.new(key, body, hashlib.sha256).digest()
 
 
-def unseal(data: bytes, key: bytes | None) -> dict[str, Any] | None:
+def unseal(
+    data: bytes, key: bytes | None, roster: Roster | None = None, signer: int | str | None = None
+) -> dict[str, Any] | None:
     """The object :func:`seal` made, or None if the tag is wrong or the bytes are not one: total on any bytes.
 
-    Longer than :data:`MAX_SEALED` bytes, nested deeper than :data:`MAX_DEPTH`, or holding a number that is
-    not finite (``1e400``, ``NaN``) is not a control object: none can raise in the receiver.
+    With a ``roster`` the object must carry the signature of ``signer`` (a drone id, or
+    :data:`~comms.wire.identity.WORLD`). Longer than :data:`MAX_SEALED` bytes, nested deeper than
+    :data:`MAX_DEPTH`, or holding a number that is not finite (``1e400``, ``NaN``) is not a control object:
+    none can raise in the receiver.
     """
-    if not isinstance(data, (bytes, bytearray)) or len(data) > MAX_SEALED + SEAL_TAG_SIZE:
+    if not isinstance(data, (bytes, bytearray)) or len(data) > MAX_SEALED + SEAL_TAG_SIZE + SIGNATURE_SIZE:
         return None
     body = bytes(data)
     if key is not None:
         body, tag = body[:-SEAL_TAG_SIZE], body[-SEAL_TAG_SIZE:]
         if len(data) < SEAL_TAG_SIZE or not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), tag):
+            return None
+    if roster is not None:
+        body, signature = body[:-SIGNATURE_SIZE], body[-SIGNATURE_SIZE:]
+        if signer is None or not roster.verify(signer, signature, sealed_bytes(key, body)):
             return None
     if _too_deep(body):
         return None
@@ -220,15 +243,22 @@ def run_key(key: bytes, run: bytes) -> bytes:
 
 
 def unseal_from(
-    data: bytes, key: bytes | None, mission: int, drone: int | None, kind: str | None = None
+    data: bytes,
+    key: bytes | None,
+    mission: int,
+    drone: int | None,
+    kind: str | None = None,
+    roster: Roster | None = None,
+    signer: int | str | None = None,
 ) -> dict[str, Any] | None:
-    """:func:`unseal`, and None unless the object names ``mission``, ``drone`` (None: any drone or none) and
-    is of ``kind`` (its ``kind`` field: ``start``, ``scan-reply``, ``declare``, ``status``...).
+    """:func:`unseal` (with a ``roster``, signed by ``signer``), and None unless the object names ``mission``,
+    ``drone`` (None: any drone or none) and is of ``kind`` (its ``kind`` field: ``start``, ``scan-reply``,
+    ``declare``, ``status``...).
 
     Every sealed object says what it is, so that an authentic object cannot stand for another: a drone's
     own query echoed back as the world's reply, or its report put on the status key.
     """
-    obj = unseal(data, key)
+    obj = unseal(data, key, roster, signer)
     if obj is None or obj.get("mission") != mission or (drone is not None and obj.get("drone") != drone):
         return None
     if kind is not None and obj.get("kind") != kind:
@@ -317,17 +347,21 @@ class Notice(NamedTuple):
     time: float
     """The declaration's mission time."""
 
-    def sealed(self, mission: int, key: bytes | None) -> bytes:
-        """The notice as the world puts it on ``swarm/<mission>/world/declared``, sealed under ``key`` (the run's)."""
+    def sealed(self, mission: int, key: bytes | None, signer: Identity | None = None) -> bytes:
+        """The notice as the world puts it on ``swarm/<mission>/world/declared``, sealed under ``key`` (the run's)
+        and signed by ``signer`` (the world's identity, in a mission with identities)."""
         x, y = self.cell
         body = {"kind": NOTICE, "mission": mission, "number": self.number, "by": self.by, "x": x, "y": y}
-        return seal({**body, "time": self.time}, key)
+        return seal({**body, "time": self.time}, key, signer)
 
 
-def read_notice(data: bytes, key: bytes | None, mission: int, b: int, drones: int) -> Notice | None:
-    """The :class:`Notice` :meth:`Notice.sealed` made for ``mission`` under ``key``, or None: bytes that do not
-    check, or a notice whose numbers are not a declaration of this ``b x b`` grid and team of ``drones``."""
-    obj = unseal_from(data, key, mission, None, NOTICE)
+def read_notice(
+    data: bytes, key: bytes | None, mission: int, b: int, drones: int, roster: Roster | None = None
+) -> Notice | None:
+    """The :class:`Notice` :meth:`Notice.sealed` made for ``mission`` under ``key`` (signed by the world, with a
+    ``roster``), or None: bytes that do not check, or a notice whose numbers are not a declaration of this
+    ``b x b`` grid and team of ``drones``."""
+    obj = unseal_from(data, key, mission, None, NOTICE, roster, WORLD)
     if obj is None:
         return None
     fields: list[Any] = [obj.get(name) for name in ("number", "by", "x", "y")]

@@ -59,8 +59,10 @@ from swarm.cli.options import (
     policy_arg,
     policy_kwargs_from_args,
     real,
+    team_declarers,
 )
 from swarm.montecarlo import monte_carlo
+from swarm.params import SearchParams
 
 MAX_TEAM: Final = 2**16
 """Most drones of a swarm through the environment: their ids are u16 on the wire."""
@@ -192,10 +194,17 @@ def check_swarm_mc(args: argparse.Namespace) -> None:
     _check_team_search(args, args.drones + args.byzantine, args.runs, smallest=args.drones)
 
 
+def swarm_mc_params(args: argparse.Namespace) -> SearchParams:
+    """``swarm-mc``'s parameters: with liars (``--byzantine``), declarations confirmed by default
+    (:func:`~swarm.cli.options.team_declarers`); an honest team's as given."""
+    params = params_from_args(args)
+    return team_declarers(args, params, args.drones + args.byzantine) if args.byzantine else params
+
+
 def swarm_mc_command(args: argparse.Namespace) -> int:
     comm = swarm_comm(args)
     scenario = SwarmScenario(
-        params=params_from_args(args),
+        params=swarm_mc_params(args),
         n_drones=args.drones,
         mode=args.mode,
         policy=args.policy,

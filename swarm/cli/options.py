@@ -521,6 +521,19 @@ def params_from_args(args: argparse.Namespace) -> SearchParams:
         raise
 
 
+TEAM_DECLARERS: Final = 2
+"""``--declarers`` of a team that may hold a liar, unless the flag is given: the processes' teams (any drone may
+be compromised) and the simulator's teams with ``--byzantine`` liars (design §7.1)."""
+
+
+def team_declarers(args: argparse.Namespace, params: SearchParams, team: int) -> SearchParams:
+    """``params`` with :data:`TEAM_DECLARERS` declarers for a team of ``team`` drones when ``--declarers`` is not
+    given (one drone's missions keep one: nobody else could confirm)."""
+    if getattr(args, "param_declarers", None) is not None or team < 2:
+        return params
+    return params.with_(declarers=TEAM_DECLARERS)
+
+
 def param_flags(params: SearchParams) -> list[str]:
     """The options that give ``params`` to another process (every field that differs from the default)."""
     default = SearchParams()
