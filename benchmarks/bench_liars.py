@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import secrets
 import statistics
 import subprocess
@@ -25,18 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from comms.processes.liar import STRATEGIES
+from swarm.stats import wilson
 
 SCRIPT = Path(sys.executable).parent / "swarm-search"
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The Wilson score interval of a rate of ``successes`` in ``n``."""
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def mission(
