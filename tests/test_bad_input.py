@@ -26,6 +26,7 @@ from pathlib import Path
 
 import pytest
 
+from comms.wire.identity import issue, write_identities
 from swarm.cli.dispatch import load_commands
 from swarm.cli.options import (
     CommandParser,
@@ -199,7 +200,50 @@ CASES: list[Case] = [
     case("agent-period-negative", "agent --insecure --id 0 --period -1", "--period"),
     case("agent-late-drone-out-of-range", "agent --insecure --id 0 --late-drone 9", "--late-drone"),
     case("agent-key-file-dev-zero", "agent --id 0 --key-file /dev/zero", "--key-file"),
+    # identities
+    case("identities-drones-0", "identities --drones 0 --out {d}/ids", "--drones"),
+    case("identities-out-a-file", "identities --drones 2 --out {d}/plain.txt", "--out"),
+    case("identities-out-missing", "identities --drones 2", "--out"),
+    # identities of a process
+    case(
+        "world-roster-not-a-roster",
+        "world --drones 2 --key-file {d}/good.key --identity {d}/plain.txt --roster {d}/plain.txt",
+        "--roster",
+    ),
+    case(
+        "world-identity-not-a-key",
+        "world --drones 2 --key-file {d}/good.key --identity {d}/plain.txt --roster {d}/roster.json",
+        "--identity",
+    ),
+    case(
+        "agent-identity-without-roster",
+        "agent --id 0 --drones 2 --key-file {d}/good.key --identity {d}/plain.txt",
+        "--roster",
+    ),
+    case(
+        "agent-roster-of-another-team",
+        "agent --id 0 --drones 3 --key-file {d}/good.key --identity {d}/drone-0.pem --roster {d}/roster.json",
+        "--roster",
+    ),
+    case(
+        "agent-identity-of-another-drone",
+        "agent --id 1 --drones 2 --key-file {d}/good.key --identity {d}/drone-0.pem --roster {d}/roster.json",
+        "--identity",
+    ),
+    case(
+        "agent-identity-insecure",
+        "agent --id 0 --drones 2 --insecure --identity {d}/drone-0.pem --roster {d}/roster.json",
+        "--identity",
+    ),
+    case("monitor-roster-missing", "monitor --mission 1 --key-file {d}/good.key --roster {d}/missing.json", "--roster"),
     # launch
+    case("launch-identities-not-a-mission", "launch --drones 2 --identities {d}/folder", "--identities"),
+    case("launch-identities-and-none", "launch --drones 2 --identities {d} --no-identities", "--no-identities"),
+    case("launch-identities-insecure", "launch --drones 2 --identities {d} --insecure", "--identities"),
+    case("launch-external-without-identities", "launch --drones 2 --external-drone 1", "--external-drone"),
+    case("launch-external-out-of-range", "launch --drones 2 --external-drone 2 --identities {d}", "--external-drone"),
+    case("launch-byzantine-strategy-unknown", "launch --byzantine 1 --byzantine-strategy nope", "--byzantine-strategy"),
+    case("launch-byzantine-over-1000", "launch --drones 1000 --byzantine 1", "--byzantine"),
     case("launch-timeout-nan", "launch --timeout nan", "--timeout"),
     case("launch-timeout-0", "launch --timeout 0", "--timeout"),
     case("launch-kill-after-negative", "launch --kill-drone 0 --kill-after -1", "--kill-after"),
@@ -284,6 +328,8 @@ def _prepare(folder: Path) -> None:
     (folder / "big.key").write_bytes(b"k" * 5000)
     (folder / "empty.key").write_bytes(b"")
     (folder / "good.key").write_bytes(b"a mission's key of 32 bytes long")
+    roster, world, team = issue(2)
+    write_identities(folder, roster, [world, *team])  # roster.json, world.pem, drone-0.pem, drone-1.pem
     (folder / "bad.json5").write_text("{ not json5 at all")
     good = json.dumps(HEADER) + "\n" + json.dumps({"t": 0.1, "type": "world", "up": True}) + "\n"
     (folder / "good.jsonl").write_text(good)

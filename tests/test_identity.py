@@ -177,3 +177,17 @@ def test_roster_json_is_public_keys_only(tmp_path: Path) -> None:
     text = path.read_text()
     assert Roster.from_json(text) == roster
     assert "PRIVATE" not in text and set(json.loads(text)) == {"world", "drones"}
+
+
+def test_a_restarted_drone_takes_back_only_batches_two_holders_hold_alike() -> None:
+    from comms.processes.agent import _vouched
+
+    def copy(*batches: ScanBatch) -> EvidenceUpdate:
+        return EvidenceUpdate(0, batches[-1].seq, 9.0, batches, True)
+
+    mine = [ScanBatch(seq, (seq, 1), 3, np.zeros((0, 2), dtype=np.int64)) for seq in (1, 2, 3)]
+    forged = ScanBatch(2, (2, 1), 3, np.array([[5, 5]]))  # seq 2, other detections: one liar's alone
+    honest, partial, liar = copy(*mine), copy(mine[0], mine[2]), copy(mine[0], forged, mine[2])
+    assert [b.seq for b in _vouched(honest, [partial, liar]).batches] == [1, 3]  # 2 held alike by one only
+    assert [b.seq for b in _vouched(liar, [honest, partial]).batches] == [1, 3]  # its forgery vouched by none
+    assert _vouched(honest, []).batches == ()  # one holder alone vouches for nothing

@@ -171,6 +171,8 @@ def launch_config(args: argparse.Namespace) -> LaunchConfig:
             raise ValueError(f"--drones + --byzantine = {honest + args.byzantine}: at most {MAX_TEAM} drones")
         args = argparse.Namespace(**{**vars(args), "drones": honest + args.byzantine})
     if args.external_drone is not None:
+        if not 0 <= args.external_drone < args.drones:
+            raise ValueError(f"--external-drone={args.external_drone}: must be in [0, {args.drones})")
         if args.late_drone not in (None, args.external_drone):
             raise ValueError(
                 f"--late-drone={args.late_drone}: the late drone is --external-drone's ({args.external_drone})"

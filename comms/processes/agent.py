@@ -372,7 +372,9 @@ class Agent:
         """Ask the others for their copies of this drone's own batches and take back all they hold.
 
         A restarted process starts with an empty map; the others hold the batches its earlier run sent,
-        and each holder may miss some: the union of their copies is taken back.
+        and each holder may miss some: the union of their copies is taken back. With identities a copy is
+        signed by its holder, not by this drone: a batch is taken back only if two holders' copies hold it
+        alike (:func:`_vouched`), so that one liar cannot hand this drone batches it never made.
         """
         copies = {}
         for holder, replies in sorted(self.bus.request_keyframes(timeout=5.0, origin=self.id).items()):

@@ -309,7 +309,10 @@ def plan_launch(config: LaunchConfig) -> LaunchPlan:
     world_listen, world_connect, agent_ports = _plan_ports(config)
     roster = None
     if config.identities is not None:
-        roster = read_roster(config.identities / ROSTER_FILE)
+        try:
+            roster = read_roster(config.identities / ROSTER_FILE)
+        except ValueError as error:
+            raise ValueError(f"--identities={config.identities}: {error}") from None
         if len(roster.drones) != config.mission.drones:
             raise ValueError(
                 f"--identities={config.identities}: its roster names {len(roster.drones)} drones, the mission has "

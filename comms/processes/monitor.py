@@ -177,7 +177,9 @@ class Monitor:
         Every message of a keyed mission but the start exchange is tagged under the run's key: until it
         is known, everything is rejected (``bad_tag``). Anyone may answer the query: the first answer the
         mission's key authenticates, repeating the challenge, is kept. Asked again by :meth:`poll` while
-        the world is not up.
+        the world is not up. In a mission with identities the reply is the world's, signed: checked against the
+        roster if the monitor has one; without, it takes the roster the reply carries, on the key's word (as a
+        monitor of a mission without identities takes everything), and checks every signature from then on.
         """
         if self.base_key is None or self.key:
             return True
@@ -192,20 +194,32 @@ class Monitor:
             timeout=timeout,
         )
         for reply in replies:
-            answer = (
-                None
-                if reply.ok is None
-                else unseal_from(
-                    reply.ok.payload.to_bytes(), self.base_key, self.mission, None, "run-reply", self.roster, WORLD
-                )
-            )
+            answer = None if reply.ok is None else self._run_reply(reply.ok.payload.to_bytes())
             run = None if answer is None or answer.get("challenge") != challenge else answer.get("run")
             if isinstance(run, str) and len(run) == 32:
+                if self.roster is None and "roster" in answer:
+                    try:
+                        self.roster = Roster.from_dict(answer["roster"])
+                    except ValueError:
+                        self.rejected["bad_run_reply"] += 1
+                        continue
+                    self.decoder.roster = self.roster
                 self.key = run_key(self.base_key, bytes.fromhex(run))
                 self.decoder.key = self.key
                 return True
             self.rejected["bad_run_reply"] += 1
         return False
+
+    def _run_reply(self, data: bytes) -> dict[str, Any] | None:
+        """The world's run reply in ``data``: signed by the world if this monitor has the roster; else as a
+        mission without identities seals it, or with a signature it cannot check yet."""
+        assert self.base_key is not None
+        if self.roster is not None:
+            return unseal_from(data, self.base_key, self.mission, None, "run-reply", self.roster, WORLD)
+        plain = unseal_from(data, self.base_key, self.mission, None, "run-reply")
+        if plain is not None and "roster" not in plain:
+            return plain
+        return unseal_from(data, self.base_key, self.mission, None, "run-reply", signed=True)
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None

@@ -295,9 +295,15 @@ class WorldService:
             self.first_heard = self.contact[drone]
 
     def run_reply(self, request: dict[str, Any]) -> dict[str, Any] | None:
-        """The reply to a run query (a monitor's, or anyone's): this run's nonce, with the query's challenge."""
+        """The reply to a run query (a monitor's, or anyone's): this run's nonce, with the query's challenge, and
+        the mission's roster if it has identities (public keys: a monitor without ``--roster`` learns them)."""
         challenge = request.get("challenge")
-        return {"challenge": challenge, "run": self.run.hex()} if _is_challenge(challenge) else None
+        if not _is_challenge(challenge):
+            return None
+        reply: dict[str, Any] = {"challenge": challenge, "run": self.run.hex()}
+        if self.identity is not None:
+            reply["roster"] = self.identity.roster.to_dict()
+        return reply
 
     def check_step(self, drone: int, what: str, request: Any) -> tuple[float, float]:
         """``(start, end)`` of a valid scan or sync request (and the drone's clock is at least its start),

@@ -95,20 +95,33 @@ class Roster:
             digest.update(raw)
         return digest.hexdigest()
 
+    def to_dict(self) -> dict[str, object]:
+        """``{"world": hex, "drones": [hex, ...]}``: the roster as JSON has it."""
+        return {WORLD: self.world.hex(), "drones": [raw.hex() for raw in self.drones]}
+
     def to_json(self) -> str:
-        """The roster file's text: ``{"world": hex, "drones": [hex, ...]}``."""
-        return json.dumps({WORLD: self.world.hex(), "drones": [raw.hex() for raw in self.drones]}, indent=1)
+        """The roster file's text (:meth:`to_dict`)."""
+        return json.dumps(self.to_dict(), indent=1)
 
     @classmethod
     def from_json(cls, text: str) -> Roster:
         """The roster of :meth:`to_json`'s text (ValueError saying what is wrong)."""
         try:
             obj = json.loads(text)
+        except ValueError:
+            obj = None
+        return cls.from_dict(obj)
+
+    @classmethod
+    def from_dict(cls, obj: object) -> Roster:
+        """The roster of :meth:`to_dict`'s object (ValueError saying what is wrong)."""
+        try:
+            assert isinstance(obj, dict)
             world, drones = obj[WORLD], obj["drones"]
             if not isinstance(world, str) or not isinstance(drones, list) or not drones:
                 raise TypeError
             keys = bytes.fromhex(world), tuple(bytes.fromhex(raw) for raw in drones)
-        except (ValueError, TypeError, KeyError, AttributeError):
+        except (ValueError, TypeError, KeyError, AttributeError, AssertionError):
             raise ValueError(
                 'not a roster: it must be {"world": "<64 hex digits>", "drones": ["<64 hex digits>", ...]}'
             ) from None

@@ -167,14 +167,19 @@ def seal(obj: dict[str, Any], key: bytes | None, signer: Identity | None = None)
 
 
 def unseal(
-    data: bytes, key: bytes | None, roster: Roster | None = None, signer: int | str | None = None
+    data: bytes,
+    key: bytes | None,
+    roster: Roster | None = None,
+    signer: int | str | None = None,
+    signed: bool = False,
 ) -> dict[str, Any] | None:
     """The object :func:`seal` made, or None if the tag is wrong or the bytes are not one: total on any bytes.
 
     With a ``roster`` the object must carry the signature of ``signer`` (a drone id, or
-    :data:`~comms.wire.identity.WORLD`). Longer than :data:`MAX_SEALED` bytes, nested deeper than
-    :data:`MAX_DEPTH`, or holding a number that is not finite (``1e400``, ``NaN``) is not a control object:
-    none can raise in the receiver.
+    :data:`~comms.wire.identity.WORLD`); with ``signed`` and no roster it carries one that is not checked (a
+    receiver that does not know the roster yet: the key's tag alone authenticates). Longer than
+    :data:`MAX_SEALED` bytes, nested deeper than :data:`MAX_DEPTH`, or holding a number that is not finite
+    (``1e400``, ``NaN``) is not a control object: none can raise in the receiver.
     """
     if not isinstance(data, (bytes, bytearray)) or len(data) > MAX_SEALED + SEAL_TAG_SIZE + SIGNATURE_SIZE:
         return None
@@ -187,6 +192,8 @@ def unseal(
         body, signature = body[:-SIGNATURE_SIZE], body[-SIGNATURE_SIZE:]
         if signer is None or not roster.verify(signer, signature, sealed_bytes(key, body)):
             return None
+    elif signed:
+        body = body[:-SIGNATURE_SIZE]
     if _too_deep(body):
         return None
     try:
@@ -250,15 +257,16 @@ def unseal_from(
     kind: str | None = None,
     roster: Roster | None = None,
     signer: int | str | None = None,
+    signed: bool = False,
 ) -> dict[str, Any] | None:
-    """:func:`unseal` (with a ``roster``, signed by ``signer``), and None unless the object names ``mission``,
-    ``drone`` (None: any drone or none) and is of ``kind`` (its ``kind`` field: ``start``, ``scan-reply``,
-    ``declare``, ``status``...).
+    """:func:`unseal` (with a ``roster``, signed by ``signer``; ``signed``: see there), and None unless the object
+    names ``mission``, ``drone`` (None: any drone or none) and is of ``kind`` (its ``kind`` field: ``start``,
+    ``scan-reply``, ``declare``, ``status``...).
 
     Every sealed object says what it is, so that an authentic object cannot stand for another: a drone's
     own query echoed back as the world's reply, or its report put on the status key.
     """
-    obj = unseal(data, key, roster, signer)
+    obj = unseal(data, key, roster, signer, signed)
     if obj is None or obj.get("mission") != mission or (drone is not None and obj.get("drone") != drone):
         return None
     if kind is not None and obj.get("kind") != kind:
