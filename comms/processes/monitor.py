@@ -196,7 +196,7 @@ class Monitor:
         for reply in replies:
             answer = None if reply.ok is None else self._run_reply(reply.ok.payload.to_bytes())
             run = None if answer is None or answer.get("challenge") != challenge else answer.get("run")
-            if isinstance(run, str) and len(run) == 32:
+            if answer is not None and isinstance(run, str) and len(run) == 32:
                 if self.roster is None and "roster" in answer:
                     try:
                         self.roster = Roster.from_dict(answer["roster"])
