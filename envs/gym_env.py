@@ -28,7 +28,8 @@ class ThreatSearchGymEnv(gym.Env[AgentObservation, EnvAction | None]):
     ``(x, y)``, 2 moves there on the surface. A scripted policy may also pass a ``swarm.actions``
     macro-action (``Scan(n)``: a whole sensing phase as one step; ``Fly``, ``SurfaceMove``).
     ``actions="relative"`` and ``actions="candidates"`` are the learner's options of
-    :mod:`envs.learning` (a ``Discrete`` space each; the mask is ``info["action_mask"]``).
+    :mod:`envs.learning` (a ``Discrete`` space each, with a mask: ``info["action_mask"]``, or the observation's
+    ``action_mask`` with ``observation="egocentric"``). The ``MultiDiscrete`` actions need none.
 
     ## Observation Space
     By default:

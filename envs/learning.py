@@ -6,7 +6,8 @@ entropy reward) are the paper's view of a drone. A learner does better with:
 - an **egocentric** crop of ``C x H x W`` channels around the drone (:data:`CHANNELS`) and a vector of
   normalised scalars (:data:`FEATURES`), either in a ``Dict`` with PettingZoo's ``action_mask``
   (``observation="egocentric"``) or concatenated into one flat ``Box`` (``observation="flat"``, for MLP
-  policies and SuperSuit; the mask is then in ``infos[agent]["action_mask"]``, as it is for every option);
+  policies and SuperSuit; the mask is then in ``infos[agent]["action_mask"]``, as it is with the default
+  observation: one place for it, PettingZoo's convention);
 - **relative** actions (:class:`RelativeActions`: scan, a surface step to a neighbour, a flight in one of 8
   directions over one of a few lengths) or the **candidate choice** (:class:`CandidateActions`: scan, go to
   the most likely cell, or fly to one of the ``A`` random jumps the paper's strategy scores, whose expected
@@ -137,6 +138,31 @@ class IntegerSpace:
 _INT64 = np.dtype(np.int64)
 
 
+NO_INTENT: Final = (-1, -1, 0)
+"""A row of :func:`intents_array` for a drone of which nothing is announced (or the drone itself)."""
+
+
+def intents_array(intents: dict[int, tuple[int, Cell, int]], drones: int) -> IntArray:
+    """The other drones' announced intents as ``infos[agent]["intents"]`` holds them: an ``(drones, 3)`` int64
+    array, row ``j`` drone ``j``'s newest ``(x, y, scans)``, :data:`NO_INTENT` where none is held. A fixed shape
+    and dtype, so that any library can make a tensor of it (a tuple of a varying length cannot be one).
+
+    ``intents``: :attr:`comms.wire.peer.DronePeer.intents` (per drone, its newest ``(seq, cell, scans)``)."""
+    out = np.tile(np.asarray(NO_INTENT, dtype=np.int64), (drones, 1))
+    for drone, (_, cell, scans) in intents.items():
+        out[drone] = (*cell, scans)
+    return out
+
+
+def announced_intents(intents: Any) -> tuple[tuple[Cell, int], ...]:
+    """The ``((x, y), scans)`` pairs of :func:`intents_array`'s rows that hold an intent, in drone order (what a
+    scripted policy's observation takes); ``()`` for None."""
+    if intents is None:
+        return ()
+    rows = np.asarray(intents, dtype=np.int64).reshape(-1, 3)
+    return tuple(((int(x), int(y)), int(scans)) for x, y, scans in rows if scans > 0)
+
+
 @dataclass(frozen=True)
 class DroneView:
     """What the action and observation codings read of one drone at one step."""
@@ -157,8 +183,9 @@ class DroneView:
 
 class AbsoluteActions:
     """``MultiDiscrete([3, b, b])``: ``(mode, x, y)``, mode 0 a scan (the cell is ignored), 1 a flight to
-    ``(x, y)``, 2 a surface move there. The mask is the three per-dimension masks concatenated (``3 + b + b``),
-    as MultiDiscrete masks are: a busy drone's allows ``(0, 0, 0)`` only."""
+    ``(x, y)``, 2 a surface move there. Every action is valid (the env gives no mask: a busy drone's action is
+    ignored); :meth:`mask` is the three per-dimension masks concatenated (``3 + b + b``) that say so, a busy
+    drone's allowing ``(0, 0, 0)`` only, for a learner that wants one."""
 
     def __init__(self, params: SearchParams) -> None:
         b = params.b
@@ -166,10 +193,6 @@ class AbsoluteActions:
         self.space = spaces.MultiDiscrete([3, b, b])
         self._actions = IntegerSpace(self.space)
         self.mask_size = 3 + 2 * b
-        self._ready_parts = np.ones(3, np.int8), np.ones(b, np.int8), np.ones(b, np.int8)
-        self._busy_parts = np.zeros(3, np.int8), np.zeros(b, np.int8), np.zeros(b, np.int8)
-        for part in self._busy_parts:
-            part[0] = 1
 
     def decode(self, agent: str, value: Any, view: DroneView) -> Action:
         mode, x, y = self._actions.action(agent, value).tolist()
@@ -183,12 +206,6 @@ class AbsoluteActions:
         mask = np.zeros(self.mask_size, np.int8)
         mask[[0, 3, 3 + self.b]] = 1
         return mask
-
-    def space_mask(self, view: DroneView) -> tuple[npt.NDArray[np.int8], ...]:
-        """The mask as ``MultiDiscrete.sample(mask=...)`` takes it: one array per dimension (:meth:`mask`'s
-        three parts, built as such: ``np.split`` took most of an info's time)."""
-        mode, x, y = self._ready_parts if view.ready else self._busy_parts
-        return mode.copy(), x.copy(), y.copy()
 
 
 class RelativeActions:
@@ -234,10 +251,6 @@ class RelativeActions:
             moves = np.any(self.destinations(view.position) != np.asarray(view.position), axis=1)
             mask[1:] = moves[1:]
         return mask
-
-    def space_mask(self, view: DroneView) -> npt.NDArray[np.int8]:
-        """The mask as ``Discrete.sample(mask=...)`` takes it."""
-        return self.mask(view)
 
 
 class CandidateActions:
@@ -286,10 +299,6 @@ class CandidateActions:
             assert view.candidates is not None
             mask[3:] = np.any(view.candidates != np.asarray(view.position), axis=1)
         return mask
-
-    def space_mask(self, view: DroneView) -> npt.NDArray[np.int8]:
-        """The mask as ``Discrete.sample(mask=...)`` takes it."""
-        return self.mask(view)
 
 
 ActionCoding = AbsoluteActions | RelativeActions | CandidateActions

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from envs.learning import announced_intents
 from envs.threat_search import MODE_FLY, MODE_MOVE, MODE_SCAN, AgentInfo, AgentObservation, ThreatSearchEnv
 from swarm.actions import Action, Fly, Observation, Scan
 from swarm.arrays import IntArray
@@ -74,7 +75,7 @@ class EnvPolicy:
                 threat_map=self._belief if self._live is None else self._live,
                 last_action=self._macro,
                 last_flight_length=self._last_flight,
-                intents=tuple(info.get("intents", ())),
+                intents=announced_intents(info.get("intents")),
             )
         )
         self._macro, self._from = action, position

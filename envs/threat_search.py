@@ -39,8 +39,13 @@ cell `(x, y)` (blind), mode 2 moves there on the surface (blind, slow).
 
 An action must be one of the action space: a fraction, a value outside it or an agent name that
 is not one of `possible_agents` raises `ValueError` (integer-valued floats are taken, as some
-trainers hand them over). `infos[agent]["action_mask"]` is the mask `action_space.sample(mask=...)`
-takes (a tuple of three arrays here): everything for a ready drone, only `(0, 0, 0)` for a busy one.
+trainers hand them over). These actions need no mask: every one is valid, and a busy drone's is ignored
+(`infos[agent]["ready"]` says which drones decide). A mask of a tuple of arrays, as `MultiDiscrete` takes it,
+is one no library can make a tensor of (torchrl), and a flat one is one PettingZoo's own checks cannot sample
+with.
+
+The discrete options below have a mask, one flat int8 array in one place, as PettingZoo's convention has it:
+the observation's `action_mask` with `observation="egocentric"`, else `infos[agent]["action_mask"]`.
 
 `actions="relative"`: `Discrete(1 + 8 + 8 L)`, a scan, a surface step to one of the 8 neighbours,
 or a flight in one of 8 directions over one of `L` lengths (`flight_lengths`, a.u.; by default
@@ -64,8 +69,8 @@ completed action. With the exact filter and one target (`preset="exact"`) the ma
 posterior (`swarm.posterior.TargetPosterior`): `belief` is its probabilities, which sum to 1 over the cells.
 
 `observation="egocentric"`: `Dict(observation=Box(0, 1, (5, 2r+1, 2r+1), float32), features=Box(F,),
-action_mask=Box(0, 1, (n,), int8))`, PettingZoo's masked-observation convention (with absolute
-actions the mask, a tuple, stays in `infos` only): a crop of radius
+action_mask=Box(0, 1, (n,), int8))`, PettingZoo's masked-observation convention (the mask is then in the
+observation only; with absolute actions there is none): a crop of radius
 `r = view_radius` cells centred on the drone (channels `envs.learning.CHANNELS`: belief, own belief,
 teammates, intents, on-grid) and normalised scalars (`envs.learning.FEATURES`: time over `t_max`,
 position, readiness, last action, scans in this cell over `n`, largest `P`, the most likely cell's
@@ -141,7 +146,16 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from comms.wire.bus import CommModel
 from comms.wire.peer import DronePeer
-from envs.learning import ACTIONS, OBSERVATIONS, REWARDS, CandidateActions, DroneView, Egocentric, action_coding
+from envs.learning import (
+    ACTIONS,
+    OBSERVATIONS,
+    REWARDS,
+    CandidateActions,
+    DroneView,
+    Egocentric,
+    action_coding,
+    intents_array,
+)
 from envs.links import PeerLinks, mission_id
 from envs.rendering import Frame, render_ansi, render_rgb
 from swarm.actions import Action, Fly, Scan, SurfaceMove
@@ -166,8 +180,12 @@ of Gymnasium's ``spaces.Dict``, whose type fixes this one); with ``observation="
 
 AgentInfo: TypeAlias = dict[str, Any]
 """One drone's info: ``ready``, ``time``, its counters and the mission's (``found``: the targets found so far,
-``false_declarations``), with a comm model its message counters, with intents the others' announced
-destinations (PettingZoo's API types infos as ``dict[str, Any]``)."""
+``false_declarations``), with discrete actions the ``action_mask`` unless the observation holds it, with a comm
+model its message
+counters, with intents the others' announced destinations (``intents``: an ``(n_drones, 3)`` int64 array of
+``(x, y, scans)``, :func:`envs.learning.intents_array`; :func:`envs.learning.announced_intents` reads it). Every
+value has a fixed shape and dtype, so that a library can stack them into tensors (PettingZoo's API types infos
+as ``dict[str, Any]``)."""
 
 
 class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
@@ -244,8 +262,10 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
         self.actions_option = actions
         self.reward_option = reward
         self.coding = action_coding(actions, self.params, flight_lengths)
-        # PettingZoo's convention wants a flat array in the observation; a MultiDiscrete mask is a tuple
-        self._mask_in_observation = observation == "egocentric" and actions != "absolute"
+        # PettingZoo's convention: the mask in the observation when it is a dict the learner reads; absolute
+        # actions have none (every action is valid, a busy drone's ignored)
+        self._masked = actions != "absolute"
+        self._mask_in_observation = self._masked and observation == "egocentric"
         self._action_space = self.coding.space
         self._egocentric = Egocentric(
             self.params, view_radius, self.coding.count if isinstance(self.coding, CandidateActions) else 0
@@ -529,7 +549,6 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
             log = mission.drones[i].log
             info: AgentInfo = {
                 "ready": i in ready,
-                "action_mask": self.coding.space_mask(self._views[i]),
                 "decisions": self._decisions[i],
                 "time": mission.time,
                 "scans": log.scans,
@@ -547,8 +566,11 @@ class ThreatSearchEnv(ParallelEnv[str, AgentObservation, EnvAction | None]):
                     bytes_sent=link.bytes_sent,
                     bytes_received=link.bytes_received,
                 )
+            if self._masked and not self._mask_in_observation:
+                # one place for the mask: the observation's when it has one (PettingZoo's convention)
+                info["action_mask"] = self.coding.mask(self._views[i])
             if self.intents:
-                info["intents"] = self._views[i].intents  # the peer's announced(), read for the view this step
+                info["intents"] = intents_array(self.peers[i].intents, self.n_drones)
             infos[agent] = info
         return infos
 

@@ -382,9 +382,12 @@ class SearchParams:
         since a scan's evidence is computed from the parameters, not sent. It is the SHA-256 of
         :meth:`to_dict` as compact JSON with sorted keys: the fields of :data:`SCENARIO_FIELDS` enter the
         digest only when they differ from their default, so every mission of the paper's model keeps the
-        fingerprint it had before they were added (recordings and the wire depend on it).
+        fingerprint it had before they were added (recordings and the wire depend on it). ``declarers`` does
+        not enter it: it is what a team does with its declarations, not what a scan's evidence is (a team's
+        processes compare it in their team check), so that a monitor of a team need not know it.
         """
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        fields_ = {name: value for name, value in self.to_dict().items() if name != "declarers"}
+        text = json.dumps(fields_, sort_keys=True, separators=(",", ":"))
         return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
 
 

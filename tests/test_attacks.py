@@ -721,8 +721,11 @@ def test_two_runs_of_one_mission_at_once_keep_apart(key_file: Path) -> None:
 
     Each drone's start query reaches both worlds; the other mission's world tells it so (its seed differs)
     without changing anything of its own, and the drone waits for its own world's answer: from there on each
-    mission's messages are under its own run's key, and the other's are rejected."""
-    x = Launch(key_file, mission_id(), SEED, "--time-scale", "0.05", timeout=30)
+    mission's messages are under its own run's key, and the other's are rejected.
+
+    Both without identities (as Y's processes by hand are): with them, X's world cannot even read Y's start
+    queries (another roster's signatures), let alone tell Y's drones they are of another mission."""
+    x = Launch(key_file, mission_id(), SEED, "--time-scale", "0.05", "--no-identities", timeout=30)
     y = Team(key_file, x.mission, OTHER_SEED, "--time-scale", "0.05", "--cfg", FAST_RETRY_CFG, connect=x.ports)
     with x, y:
         deadline = time.monotonic() + x.timeout + 10

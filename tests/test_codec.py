@@ -900,7 +900,7 @@ def test_fuzz_messages_are_valid_and_varied() -> None:
     assert check.batches > 10 and not np.array_equal(check.logodds, np.zeros((FUZZ_B, FUZZ_B)))
 
 
-_KEYED_REASONS = {"untagged", "bad_tag"}
+_KEYED_REASONS = {"untagged", "bad_tag", "unsigned", "bad_signature"}
 _NOT_FUZZED = {"unexpected", "replay"}
 
 

@@ -109,3 +109,21 @@ def test_processes_in_lockstep_confirm_as_the_simulator_does() -> None:
     assert report["found"] and report["correct"]
     assert report["search_time"] == env["search_time"] > one["search_time"]
     assert [env["declared_x"], env["declared_y"]] == report["declared_cell"]
+
+
+@pytest.mark.parametrize(
+    ("flags", "declarers"),
+    [
+        (["--drones", "2"], 2),  # a team of processes: any of its drones may be compromised
+        (["--drones", "1"], 1),  # nobody could confirm
+        (["--drones", "3", "--declarers", "1"], 1),  # as given
+        (["--drones", "3", "--targets", "2"], 1),  # several targets: an option
+        (["--drones", "3", "--target-D", "0.05", "--filter-D", "0.05"], 1),  # a moving target: an option
+    ],
+)
+def test_a_team_of_processes_confirms_its_declarations_by_default(flags: list[str], declarers: int) -> None:
+    from comms.cli.options import parse_command
+    from comms.cli.world import add_world_arguments, world_config
+
+    args = parse_command(add_world_arguments, [*flags, "--insecure"], "world")
+    assert world_config(args).mission.params.declarers == declarers

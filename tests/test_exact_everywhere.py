@@ -227,7 +227,7 @@ def test_the_envs_beliefs_are_the_posterior_and_its_scans_the_ranged_sensors() -
 
 def test_the_learners_crop_and_features_read_the_posterior() -> None:
     env = ThreatSearchEnv(n_drones=2, params=EXACT, observation="egocentric", actions="candidates")
-    observations, infos = env.reset(seed=2)
+    observations, _ = env.reset(seed=2)
     assert env.mission is not None
     r = env._egocentric.radius
     max_p = [name for name, _, _ in FEATURES].index("max_p")
@@ -242,8 +242,8 @@ def test_the_learners_crop_and_features_read_the_posterior() -> None:
             assert seen["features"][max_p] == np.float32(tm.max_probability())
         if not env.agents:
             break
-        actions = {a: space.sample(infos[a]["action_mask"]) for a in env.agents}
-        observations, _, _, _, infos = env.step(actions)
+        actions = {a: space.sample(observations[a]["action_mask"]) for a in env.agents}
+        observations, _, _, _, _ = env.step(actions)
 
 
 # --- the processes -------------------------------------------------------------------------------------------------

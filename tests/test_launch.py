@@ -224,7 +224,7 @@ def test_every_model_and_policy_option_reaches_the_world_and_the_agents() -> Non
     assert code == 0 and report["ok"] and report["found"] and report["correct"], report
     assert report["exit_codes"] == [0, 0, 0] and not report["forced"]
     # the world's status echoes the team it ran: those parameters (the rest the paper's) and the policy
-    params = SearchParams(b=40, a=4.0, lam=0.1, zeta=0.8)
+    params = SearchParams(b=40, a=4.0, lam=0.1, zeta=0.8, declarers=2)  # a team confirms by default
     team = report["team"]
     assert team["params"] == params.to_dict() and team["policy"] == "levy" and team["policy_kwargs"] == {}
     # no agent was refused: every one was given the same options as the world

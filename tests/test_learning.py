@@ -201,7 +201,7 @@ def test_a_busy_drone_may_only_wait_and_its_actions_are_not_decisions():
             break
         for agent in env.agents:
             mask = obs[agent]["action_mask"]
-            assert np.array_equal(mask, infos[agent]["action_mask"])
+            assert "action_mask" not in infos[agent]  # one place for the mask: the observation's
             if infos[agent]["ready"]:
                 i = env.agent_index[agent]
                 moves = np.any(env._candidates[i][1] != np.asarray(env.mission.drones[i].position), axis=1)

@@ -165,3 +165,11 @@ def test_the_detection_cap_is_validated_and_enters_the_fingerprint_only_when_set
     assert "hit_cap" not in SearchParams().to_dict()
     assert SearchParams(hit_cap=3.4).to_dict()["hit_cap"] == 3.4
     assert SearchParams(hit_cap=3.4).fingerprint() != SearchParams().fingerprint()
+
+
+def test_declarers_are_the_teams_business_not_the_fingerprints():
+    # what a team does with its declarations changes no scan's evidence: a monitor need not know it, and the
+    # team check (comms.wire.protocol.team_of, which carries the whole dict) compares it
+    p = SearchParams()
+    assert p.with_(declarers=2).fingerprint() == p.fingerprint()
+    assert p.with_(declarers=2).to_dict() != p.to_dict()

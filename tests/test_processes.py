@@ -175,7 +175,9 @@ def test_the_world_refuses_a_start_whose_team_differs() -> None:
 def test_a_drone_whose_parameters_differ_is_refused_and_says_why() -> None:
     ports = free_ports(3)  # the world, agent 0, agent 1
     mission = str(random.randrange(10**6, 10**7))  # marks these processes in the process table
+    # one declarer: a team of two whose second drone is refused has nobody to confirm a declaration
     shared = ["--mission", mission, "--drones", "2", "--seed", "0", "--b", "40", "--t-max", "2000", "--insecure"]
+    shared += ["--declarers", "1"]
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True, "cwd": ROOT}
     commands = [
         [sys.executable, "-c", WORLD, *shared, "--a", "4", *net(ports[0])],

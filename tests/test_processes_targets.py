@@ -149,6 +149,7 @@ def test_two_targets_in_lockstep_are_the_simulators_mission(motion: list[str]) -
     seed = 1
     report = launch("--seed", str(seed), "--targets", "2", "--lockstep", *motion)
     assert_every_target_found(report, 2)
+    # one declarer: a team's default with several targets (swarm.cli.options.team_declarers)
     params = TINY_PARAMS.with_(targets=2, **({"target_D": 0.05, "filter_D": 0.05} if motion else {}))
     env = SwarmScenario(params=params, n_drones=DRONES, mode="fusion+intent").run(seed)
     found = sorted(t["found_time"] for t in report["targets"])

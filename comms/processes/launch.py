@@ -552,11 +552,12 @@ class _Launch:
             (ports[i],) = free_ports(1)
             self.report["endpoints"]["agents"][str(i)] = [loopback(ports[i])]
         net = _net_flags([loopback(ports[i])], [self.plan.world_connect, *map(loopback, others)])
-        argv = ["--id", str(i), *_peer_flags(self.config), *self.late_flags, *self.shared, *keys, *net]
+        argv = ["--id", str(i), *_peer_flags(self.config), *self.late_flags, *self.shared, *keys]
         argv += _identity_flags(self.plan, i)
         honest = self.config.mission.drones - self.config.liars
         if i >= honest:
             argv += ["--byzantine-strategy", self.config.liar_strategy, "--honest", str(honest)]
+        argv += net
         entry = "liar_main" if i >= honest else "agent_main"
         _spawn(self.children, self.files, f"{'liar' if i >= honest else 'agent'} {i}", entry, argv, self.env)
         self.agents[i] = self.children[-1]

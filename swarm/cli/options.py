@@ -528,8 +528,13 @@ be compromised) and the simulator's teams with ``--byzantine`` liars (design §7
 
 def team_declarers(args: argparse.Namespace, params: SearchParams, team: int) -> SearchParams:
     """``params`` with :data:`TEAM_DECLARERS` declarers for a team of ``team`` drones when ``--declarers`` is not
-    given (one drone's missions keep one: nobody else could confirm)."""
+    given, for one static target. One drone's missions keep one (nobody else could confirm), and so do moving
+    targets (a moving target's cell changes between two drones' declarations, which then rarely name the same
+    cell) and several targets (there a mission of processes in lockstep is not yet the simulator's bit for bit
+    with two declarers: design §7.1); ``--declarers 2`` still turns it on for them."""
     if getattr(args, "param_declarers", None) is not None or team < 2:
+        return params
+    if params.target_moves or params.targets > 1:
         return params
     return params.with_(declarers=TEAM_DECLARERS)
 
