@@ -74,3 +74,25 @@ def test_intents_are_a_fixed_array_a_scripted_policy_reads_back() -> None:
     assert array.dtype == np.int64 and array.tolist() == [[-1, -1, 0], [3, 4, 15], [-1, -1, 0], [0, 9, 5]]
     assert announced_intents(array) == (((3, 4), 15), ((0, 9), 5))
     assert announced_intents(None) == ()
+
+
+@pytest.mark.parametrize("actions", ["relative", "candidates"])
+def test_torchrl_takes_the_decisions_env(actions: str) -> None:
+    from envs.decisions import DecisionEnv
+
+    env = PettingZooWrapper(
+        DecisionEnv(
+            n_drones=DRONES, params=SMALL, comm=CommModel(), observation="flat", actions=actions, view_radius=3
+        ),
+        use_mask=True,
+        seed=0,
+    )
+    try:
+        check_env_specs(env, seed=0)
+        rollout = env.rollout(30, break_when_any_done=False)
+        group = next(iter(env.group_map))
+        # one drone chooses at a time: torchrl's "mask" marks it, and its action keeps within its action mask
+        acting = rollout[group, "mask"]
+        assert bool((acting.sum(-1) <= 1).all()) and bool(acting.any())
+    finally:
+        env.close()
