@@ -1,0 +1,271 @@
+"""Train a team of 4 fused drones with one shared policy by torchrl's multi-agent PPO (MAPPO), masks honoured.
+
+The team of ``examples/train_ppo_team.py`` (4 drones fusing their scans over ideal links, with intents, in a
+small sea: ``b = 30``, ``a = 3``, ``t_max = 200``; the flat observation, the candidate-choice actions and the time
+reward, every drone's return ``1[target found] - T / t_max``), trained with torchrl instead of SB3 + SuperSuit:
+
+- **Masks.** torchrl's ``PettingZooWrapper`` reads the env's ``action_mask``, and the actor is a
+  ``MaskedCategorical``: a busy drone's mask allows only its no-op, so its step has probability 1, log-probability 0
+  and no gradient in the policy's loss. The learner's choices are the ready drones' only (in SB3 + SuperSuit the
+  no-ops are trained on as choices: about three agent-steps in four with 4 drones).
+- **Parameter sharing.** One actor and one critic for all drones (``MultiAgentMLP(share_params=True)``); the
+  critic is centralised (it sees every drone's observation: MAPPO), the actor each drone's own.
+
+Why torchrl: it is PyTorch's own library for RL, its PettingZoo wrapper takes every option of the env
+(``tests/test_torchrl.py``) and honours masks, and its MAPPO pieces (multi-agent MLPs, masked distributions, the
+clipped PPO loss with GAE) need no code of ours. The deterministic policy (the most probable allowed action) then
+runs on held-out missions (seeds from 10⁶) beside the same team running random intermittent search and the
+project's team strategy (the paper's, with fused maps and intents) on the same missions (``envs/evaluation.py``).
+
+    python examples/train_team.py --json                      # the default budget
+    python examples/train_team.py --frames 2000 --eval-seeds 5 --out /tmp/team   # a smoke run
+
+Writes ``OUT/learning_curve.png``, ``OUT/learning_curve.json``, ``OUT/evaluation.json`` and ``OUT/policy.pt``;
+with ``--json`` the last line of stdout is the evaluation as one JSON object (``trained_mean``, ``random_mean``,
+``scripted_mean``, ``paired_vs_random_ci95``, ``paired_vs_scripted_ci95``, ...).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+try:
+    import torch
+    from tensordict.nn import TensorDictModule
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+    from torchrl.envs import RewardSum, TransformedEnv
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.modules import MaskedCategorical, MultiAgentMLP, ProbabilisticActor
+    from torchrl.objectives import ClipPPOLoss, ValueEstimators
+except ImportError as missing:
+    sys.exit(f"this example needs the extra 'rl' ({missing.name} is missing): pip install '.[rl]'")
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from envs import ThreatSearchEnv
+from envs.cli.experiments import MODES
+from envs.evaluation import baseline_results, comparison, learned_results
+from swarm.params import SearchParams
+
+PARAMS = SearchParams(b=30, a=3.0, t_max=200.0)
+"""The sea of the PPO examples (``examples/training.py``)."""
+OPTIONS: dict[str, Any] = {"observation": "flat", "actions": "candidates", "reward": "time", "view_radius": 5}
+DRONES = 4
+COMM, INTENTS = MODES["fusion+intent"]
+EVAL_SEEDS_FROM = 1_000_000
+GROUP = "drone"
+"""torchrl's group of the drones (the agents' names before their number)."""
+
+
+def make_env() -> ThreatSearchEnv:
+    return ThreatSearchEnv(DRONES, PARAMS, comm=COMM, intents=INTENTS, **OPTIONS)
+
+
+def arguments() -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=160_000, help="env steps of training (%(default)s)")
+    parser.add_argument("--frames-per-batch", type=int, default=4000, help="env steps a PPO iteration (%(default)s)")
+    parser.add_argument("--epochs", type=int, default=8, help="PPO epochs an iteration (%(default)s)")
+    parser.add_argument("--minibatch", type=int, default=1000, help="env steps a minibatch (%(default)s)")
+    parser.add_argument("--lr", type=float, default=3e-4, help="Adam's learning rate (%(default)s)")
+    parser.add_argument("--eval-seeds", type=int, default=100, help="held-out missions (%(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of training (%(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("team"), help="output directory (%(default)s)")
+    parser.add_argument("--json", action="store_true", help="print the evaluation as JSON")
+    args = parser.parse_args()
+    for name in ("frames", "frames_per_batch", "epochs", "minibatch", "eval_seeds"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    if not args.lr > 0:
+        parser.error("--lr must be > 0")
+    return args
+
+
+def wrapped(seed: int) -> TransformedEnv:
+    with warnings.catch_warnings():
+        # torchrl warns that its wrapper is tested with PettingZoo 1.24.3 only (tests/test_torchrl.py tries 1.28)
+        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested using version")
+        env = PettingZooWrapper(make_env(), categorical_actions=True, seed=seed)
+    return TransformedEnv(env, RewardSum(in_keys=[(GROUP, "reward")], out_keys=[(GROUP, "episode_reward")]))
+
+
+def networks(env: TransformedEnv) -> tuple[ProbabilisticActor, TensorDictModule, torch.nn.Module]:
+    """The shared actor (each drone's own observation, a masked categorical) and the centralised critic."""
+    observation_size = env.observation_spec[GROUP, "observation"].shape[-1]
+    actions = env.full_action_spec[GROUP, "action"].space.n
+    shared = {"n_agents": DRONES, "share_params": True, "depth": 2, "num_cells": 128, "activation_class": torch.nn.Tanh}
+    logits = MultiAgentMLP(n_agent_inputs=observation_size, n_agent_outputs=actions, centralised=False, **shared)
+    actor = ProbabilisticActor(
+        TensorDictModule(logits, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "logits")]),
+        in_keys={"logits": (GROUP, "logits"), "mask": (GROUP, "action_mask")},
+        out_keys=[(GROUP, "action")],
+        distribution_class=MaskedCategorical,
+        return_log_prob=True,
+        log_prob_key=(GROUP, "sample_log_prob"),
+    )
+    value = MultiAgentMLP(n_agent_inputs=observation_size, n_agent_outputs=1, centralised=True, **shared)
+    critic = TensorDictModule(value, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
+    return actor, critic, logits
+
+
+def train(args: argparse.Namespace) -> tuple[torch.nn.Module, list[dict[str, float]]]:
+    """MAPPO for ``args.frames`` env steps; the actor's network and the learning curve (per iteration: frames,
+    missions ended, their mean return, success and search time)."""
+    torch.manual_seed(args.seed)
+    env = wrapped(args.seed)
+    actor, critic, logits = networks(env)
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=args.frames_per_batch,
+        total_frames=args.frames,
+        device="cpu",
+        auto_register_policy_transforms=False,
+    )
+    buffer = ReplayBuffer(
+        storage=LazyTensorStorage(args.frames_per_batch), sampler=SamplerWithoutReplacement(), batch_size=args.minibatch
+    )
+    loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=0.2, entropy_coeff=0.005)
+    loss.set_keys(
+        reward=(GROUP, "reward"),
+        action=(GROUP, "action"),
+        sample_log_prob=(GROUP, "sample_log_prob"),
+        value=(GROUP, "state_value"),
+        done=(GROUP, "done"),
+        terminated=(GROUP, "terminated"),
+    )
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=0.995, lmbda=0.95)
+    optimiser = torch.optim.Adam(loss.parameters(), lr=args.lr)
+    curve: list[dict[str, float]] = []
+    frames = 0
+    for data in collector:
+        with torch.no_grad():
+            loss.value_estimator(
+                data, params=loss.critic_network_params, target_params=loss.target_critic_network_params
+            )
+        buffer.extend(data.reshape(-1))
+        for _ in range(args.epochs):
+            for _ in range(max(1, args.frames_per_batch // args.minibatch)):
+                terms = loss(buffer.sample())
+                total = terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
+                optimiser.step()
+                optimiser.zero_grad()
+        collector.update_policy_weights_()
+        frames += data.numel()
+        ended = data["next", "done"].squeeze(-1)
+        returns = data["next", GROUP, "episode_reward"][ended][..., 0, 0]
+        point = {"frames": float(frames), "missions": float(ended.sum())}
+        if returns.numel():
+            found = (returns > 0).float()  # 1[found] - T/t_max: positive exactly when the target was found
+            point.update(
+                mean_return=float(returns.mean()),
+                success=float(found.mean()),
+                mean_search_time=float(((found - returns) * PARAMS.t_max).mean()),
+            )
+        curve.append(point)
+    collector.shutdown()
+    return logits, curve
+
+
+def deterministic(logits: torch.nn.Module) -> Callable[[Any, Any], dict[str, int]]:
+    """``act`` of :func:`envs.evaluation.learned_results`: each ready drone's most probable allowed action (the
+    shared network is applied to all drones' observations at once; a busy drone's row is not used)."""
+    agents = [f"{GROUP}_{i}" for i in range(DRONES)]
+    last: dict[str, np.ndarray] = {}
+
+    def act(observations: Any, infos: Any) -> dict[str, int]:
+        last.update({agent: np.asarray(observation) for agent, observation in observations.items()})
+        rows = np.stack([last.get(agent, next(iter(last.values()))) for agent in agents])
+        with torch.no_grad():
+            scores = logits(torch.as_tensor(rows, dtype=torch.float32).unsqueeze(0))[0].numpy()
+        out = {}
+        for agent in observations:
+            i = agents.index(agent)
+            allowed = np.asarray(infos[agent]["action_mask"], dtype=bool)
+            out[agent] = int(np.flatnonzero(allowed)[np.argmax(scores[i][allowed])])
+        return out
+
+    return act
+
+
+def plot(curve: list[dict[str, float]], path: Path, baselines: dict[str, float]) -> None:
+    points = [p for p in curve if "mean_search_time" in p]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot([p["frames"] for p in points], [p["mean_search_time"] for p in points], label="MAPPO (training, sampled)")
+    for name, value in baselines.items():
+        ax.axhline(value, linestyle="--", linewidth=1, label=f"{name} (held-out)")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("mean search time (failures at t_max)")
+    ax.set_title(f"torchrl MAPPO, {DRONES} fused drones sharing one policy (b = {PARAMS.b})")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    args = arguments()
+    torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+    started = time.perf_counter()
+    logits, curve = train(args)
+    trained_in = time.perf_counter() - started
+    seeds = list(range(EVAL_SEEDS_FROM, EVAL_SEEDS_FROM + args.eval_seeds))
+    learned = learned_results(make_env(), deterministic(logits), seeds)
+    baselines = {
+        name: baseline_results(PARAMS, seeds, policy, n_drones=DRONES, comm=COMM, intents=INTENTS)
+        for name, policy in (("random", "random"), ("scripted", "intermittent"))
+    }
+    report = comparison(learned, baselines, PARAMS.t_max)
+    out = {
+        "example": "train_team",
+        "library": "torchrl",
+        "drones": DRONES,
+        "frames": args.frames,
+        "eval_seeds": args.eval_seeds,
+        "trained_mean": report["learned"]["mean_search_time"],
+        "trained_success": report["learned"]["success_rate"],
+        "random_mean": report["random"]["mean_search_time"],
+        "scripted_mean": report["scripted"]["mean_search_time"],
+        "paired_vs_random": report["random"]["learned_minus_baseline_search_time"],
+        "paired_vs_random_ci95": report["random"]["learned_minus_baseline_ci95"],
+        "paired_vs_scripted": report["scripted"]["learned_minus_baseline_search_time"],
+        "paired_vs_scripted_ci95": report["scripted"]["learned_minus_baseline_ci95"],
+        "trained_over_scripted": report["learned"]["mean_search_time"] / report["scripted"]["mean_search_time"],
+        "training_seconds": trained_in,
+        "wall_seconds": time.perf_counter() - started,
+        "comparison": report,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "evaluation.json").write_text(json.dumps(out, indent=1))
+    (args.out / "learning_curve.json").write_text(json.dumps(curve))
+    torch.save(logits.state_dict(), args.out / "policy.pt")
+    plot(curve, args.out / "learning_curve.png", {"random": out["random_mean"], "scripted team": out["scripted_mean"]})
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(
+            f"trained {out['trained_mean']:.1f}, random {out['random_mean']:.1f}, scripted {out['scripted_mean']:.1f}; "
+            f"trained - random {out['paired_vs_random']:.1f} {out['paired_vs_random_ci95']}, "
+            f"trained - scripted {out['paired_vs_scripted']:.1f} {out['paired_vs_scripted_ci95']} "
+            f"({out['wall_seconds'] / 60:.1f} min)"
+        )
+
+
+if __name__ == "__main__":
+    main()
