@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 import time
@@ -208,8 +209,8 @@ def plot(curve: list[dict[str, float]], path: Path, baselines: dict[str, float])
     points = [p for p in curve if "mean_search_time" in p]
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot([p["frames"] for p in points], [p["mean_search_time"] for p in points], label="MAPPO (training, sampled)")
-    for name, value in baselines.items():
-        ax.axhline(value, linestyle="--", linewidth=1, label=f"{name} (held-out)")
+    for (name, value), color in zip(baselines.items(), ("C1", "C2", "C3")):
+        ax.axhline(value, color=color, linestyle="--", linewidth=1, label=f"{name} (held-out)")
     ax.set_xlabel("env steps")
     ax.set_ylabel("mean search time (failures at t_max)")
     ax.set_title(f"torchrl MAPPO, {DRONES} fused drones sharing one policy (b = {PARAMS.b})")
@@ -221,6 +222,7 @@ def plot(curve: list[dict[str, float]], path: Path, baselines: dict[str, float])
 
 def main() -> None:
     args = arguments()
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would go to stdout, before the JSON
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     started = time.perf_counter()
     logits, curve = train(args)
@@ -255,7 +257,8 @@ def main() -> None:
     (args.out / "evaluation.json").write_text(json.dumps(out, indent=1))
     (args.out / "learning_curve.json").write_text(json.dumps(curve))
     torch.save(logits.state_dict(), args.out / "policy.pt")
-    plot(curve, args.out / "learning_curve.png", {"random": out["random_mean"], "scripted team": out["scripted_mean"]})
+    held_out = {"MAPPO, deterministic": out["trained_mean"], "random": out["random_mean"]}
+    plot(curve, args.out / "learning_curve.png", {**held_out, "scripted team": out["scripted_mean"]})
     if args.json:
         print(json.dumps(out))
     else:
