@@ -739,3 +739,31 @@ def test_an_event_that_does_not_apply_changes_nothing(bad: dict[str, object]) ->
         view.apply({"t": 99.0, **bad})
     assert_same_view(view, reference)
     view.apply(events[-3])  # and it goes on
+
+
+def test_a_monitor_that_sees_no_world_says_so_once(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import comms.processes.monitor as monitor_module
+
+    monkeypatch.setattr(monitor_module, "NOT_SEEN_AFTER", 0.05)
+
+    class Silent:
+        """A monitor of a mission nobody runs (a wrong --mission): it never hears a world."""
+
+        mission = 4242
+        view = MissionView(4242, PARAMS)
+        record = None
+
+        def poll(self) -> bool:
+            return False
+
+        def rejections(self) -> dict[str, int]:
+            return {}
+
+        def end(self, reason: str) -> None:
+            pass
+
+    assert monitor_module.watch(Silent(), interval=0.05, duration=0.4, out=io.StringIO()) == 1  # type: ignore[arg-type]
+    err = capsys.readouterr().err
+    assert err.count("monitor: no world of mission 4242 seen in 0 s") == 1 and "check --mission" in err

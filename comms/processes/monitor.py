@@ -81,6 +81,9 @@ from comms.wire.recording import (
 )
 from swarm.params import SearchParams
 
+NOT_SEEN_AFTER: Final = 60.0
+"""Wall seconds after which a monitor that has seen no world says so on stderr (once): a wrong ``--mission``
+(launch draws its id at random), endpoint or key looks the same as a mission not started yet."""
 SETTLE: Final = 0.5
 """Wall seconds the monitor keeps draining after the status (or the world's token going), for the
 messages still on their way: the status travels from the world, the last evidence from the drones."""
@@ -436,6 +439,8 @@ def watch(
     stopped by SIGINT or SIGTERM."""
     out = sys.stdout if out is None else out
     view = monitor.view
+    began = time.monotonic()
+    warned = False
     live = plot(view) if plot is not None else None
     tty = out.isatty()
     shown = 0
@@ -456,6 +461,15 @@ def watch(
                 reason = "duration"
             elif caught:
                 reason = "signal"
+            if not warned and view.world_alive is None and now - began >= NOT_SEEN_AFTER:
+                warned = True
+                print(
+                    f"monitor: no world of mission {monitor.mission} seen in {NOT_SEEN_AFTER:.0f} s: check --mission "
+                    "(launch draws one at random unless given --mission: its join line on stderr names it), the "
+                    "endpoints (-e) and the key",
+                    file=sys.stderr,
+                    flush=True,
+                )
             if now >= next_draw or reason is not None:
                 block = format_view(view, monitor.rejections())
                 # on a terminal, go back to the previous block's first line and clear down from there
