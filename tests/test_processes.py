@@ -325,12 +325,10 @@ def test_launch_fails_fast_and_stops_the_agents_when_the_world_dies() -> None:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_launch_stops_its_children_when_interrupted(sig: signal.Signals) -> None:
     mission = str(random.randrange(10**6, 10**7))  # marks this launch's children in the process table
-    # the paper's 100 x 100 sea at 0.2 s per unit of time: minutes of mission however short this seed's search
-    # (at 0.05, a loaded machine once saw the mission end before it was interrupted), interrupted once both
-    # drones search
+    # the paper's 100 x 100 sea at 0.05 s per unit of time: minutes of mission, interrupted once both drones search
     (port,) = free_ports(1)
     world = f"tcp/127.0.0.1:{port}"
-    argv = ["--mission", mission, "--drones", "2", "--insecure", "--time-scale", "0.2", "--timeout", "60"]
+    argv = ["--mission", mission, "--drones", "2", "--insecure", "--time-scale", "0.05", "--timeout", "60"]
     process = subprocess.Popen(
         [sys.executable, "-c", LAUNCH, *argv, "--listen", world],
         stdout=subprocess.DEVNULL,
