@@ -29,25 +29,13 @@ from typing import Final
 
 import numpy as np
 
+from comms.wire import lies
 from comms.wire.bus import Delivery
+from comms.wire.lies import STRATEGIES as STRATEGIES  # the strategies, public here too
 from comms.wire.peer import DronePeer, Outgoing
 from envs.links import PeerLinks, mission_id
-from swarm.fusion import MAX_DETECTIONS, MAX_SCANS
-from swarm.sensor import Cell, disc_offsets
+from swarm.sensor import Cell
 from swarm.world import Mission
-
-STRATEGIES: Final = ("decoy", "impersonate", "false-misses", "false-declaration", "replay", "extreme")
-"""The liars' strategies (the module's table)."""
-
-DECOY_SCANS: Final = 1000
-"""Scans (each detecting the decoy) of one decoy batch."""
-SWEEP_EVERY: Final = 4
-"""The false misses come from every ``SWEEP_EVERY``-th cell of the sea in both axes."""
-FORGER_KEYFRAMES: Final = 2**31
-"""A forger's ``keyframe_every``: it sends batches, never its whole log."""
-FORGED_SEQ: Final = 2**40
-"""The first sequence number of a batch forged in another drone's name: above any the drone itself reaches, so
-that a receiver does not take the forgery for one of the drone's batches it has already."""
 
 
 @dataclass(frozen=True)
@@ -148,15 +136,8 @@ class Liar:
         """The peer that forges batches in ``origin``'s name (the liar's own, or another drone's above its seqs)."""
         if origin not in self._forgers:
             mission = self.links.mission
-            self._forgers[origin] = DronePeer(
-                mission.params,
-                origin,
-                mission=mission_id(mission.seed),
-                key=self.key,
-                # batches only: a forger's log would go out whole every 20th message
-                keyframe_every=FORGER_KEYFRAMES,
-                first_seq=0 if origin == self.index else FORGED_SEQ,
-            )
+            first = 0 if origin == self.index else lies.FORGED_SEQ
+            self._forgers[origin] = lies.forger(mission.params, origin, mission_id(mission.seed), self.key, first)
         return self._forgers[origin]
 
     def _put(self, messages: list[Outgoing], now: float) -> None:
@@ -168,21 +149,15 @@ class Liar:
         self._put([*forger.scanned(now, cell, scans, detections), *forger.flush(now)], now)
 
     def _decoy(self, now: float, origins: tuple[int, ...] | None = None) -> None:
-        detections = np.tile(np.asarray(self.decoy, dtype=np.int64), (DECOY_SCANS, 1))
         for origin in origins or (self.index,):
-            self._batch(origin, now, self.decoy, DECOY_SCANS, detections)
+            self._batch(origin, now, *lies.decoy(self.decoy))
 
     def _impersonate(self, now: float) -> None:
         self._decoy(now, tuple(range(min(2, self.honest))))
 
     def _false_misses(self, now: float) -> None:
-        # the whole sweep at time 0, then one column of it a turn, in turn
-        b = self.links.mission.params.b
-        columns = range(SWEEP_EVERY // 2, b, SWEEP_EVERY)
-        none = np.zeros((0, 2), dtype=np.int64)
-        for x in columns if self._turns == 0 else (columns[self._turns % len(columns)],):
-            for y in columns:
-                self._batch(self.index, now, (x, y), MAX_SCANS, none)
+        for batch in lies.false_misses(self.links.mission.params.b, self._turns):
+            self._batch(self.index, now, *batch)
 
     def _false_declaration(self, now: float) -> None:
         mission = self.links.mission
@@ -195,14 +170,7 @@ class Liar:
             self.forged += 1
 
     def _extreme(self, now: float) -> None:
-        params = self.links.mission.params
-        b = params.b
-        cell = (int(self.rng.integers(0, b)), int(self.rng.integers(0, b)))
-        offsets = disc_offsets(params.sensing_radius / params.R0)
-        around = np.asarray(cell, dtype=np.int64) + offsets
-        around = around[((around >= 0) & (around < b)).all(axis=1)]
-        detections = around[self.rng.integers(0, len(around), size=MAX_DETECTIONS)]
-        self._batch(self.index, now, cell, MAX_SCANS, detections)
+        self._batch(self.index, now, *lies.extreme(self.links.mission.params, self.rng))
 
     def hear(self, delivery: Delivery) -> None:
         """A message delivered to the liar (kept for ``replay``)."""

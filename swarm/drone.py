@@ -208,9 +208,6 @@ class Drone:
         self.stopped = False
         """The drone can act no more (its next action would run past ``t_max``)."""
         self.recleared = 0
-        self._scanning = False
-        """Inside a scan step: a suspect's scans go out once the step's own are noted (see :meth:`_announce`)."""
-        self._owed = False
         """Times the map crossed the threshold at a cell known declared, which was cleared again."""
         self.declared: set[Cell] = set()
         """The cells this drone declared (never declared by it again)."""
@@ -276,10 +273,14 @@ class Drone:
         self._moved(step)
         return None
 
-    def check_declaration(self, now: float) -> None:
+    def check_declaration(self, now: float, announce: bool = True) -> None:
         """Declare the map's most likely cell at ``now`` while the map has reached ``1 - ε`` (after evidence
         from elsewhere, or its own scans) and the mission goes on; a cell known declared that tops the map is
-        cleared again instead (:meth:`ThreatMap.cell_to_declare <swarm.threatmap.ThreatMap.cell_to_declare>`)."""
+        cleared again instead (:meth:`ThreatMap.cell_to_declare <swarm.threatmap.ThreatMap.cell_to_declare>`).
+
+        A suspect (a declaration others must confirm) sends the drone's pending scans at once, so that the others
+        hold the evidence behind it; with ``announce=False`` the caller sends them (a scan step, once its own
+        scans are noted: the very scans that made the drone declare)."""
         mission = self.mission
         while not mission.decided:
             known = mission.declared_cells
@@ -291,17 +292,8 @@ class Drone:
                 return
             self.declared.add(cell)
             mission.declare(self.index, cell, now)
-            if self.params.declarers > 1 and not mission.decided:
-                self._announce(now)
-
-    def _announce(self, now: float) -> None:
-        """A suspect (a declaration others must confirm): the drone's pending scans go out at once, so that the
-        others hold the evidence behind it; in a scan step, once that step's scans are noted too (the very scans
-        that made it declare), as a mission's last declaration sends them."""
-        if self._scanning:
-            self._owed = True
-        else:
-            self.link.declaring(self.index, now)
+            if announce and self.params.declarers > 1 and not mission.decided:
+                self.link.declaring(self.index, now)
 
     def _corroborated(self, cell: Cell) -> bool:
         """Whether the drone may declare ``cell``: always with one declarer (the paper's); with more
@@ -356,18 +348,10 @@ class Drone:
             self.busy = False
             return None
         decided_before = mission.decided
-        self._scanning, self._owed = True, False
-        try:
-            return self._scan_step(step, count, decided_before)
-        finally:
-            self._scanning = False
-
-    def _scan_step(self, step: Step, count: int, decided_before: bool) -> Step | None:
-        p = self.params
-        mission = self.mission
+        suspects = len(self.declared)
         end = step.start + count * p.tau0
         if self.link.point(self.index, end):
-            self.check_declaration(end)
+            self.check_declaration(end, announce=False)
         if mission.decided and not decided_before:  # what the drone received made it declare: no scan
             return None
         reading = self.sensor.scan(self.index, self.position, step.start, count)
@@ -375,7 +359,7 @@ class Drone:
         report = reading.report()
         done, stopped = self._integrate(report, count, times, 0)
         while stopped and not mission.decided:
-            self.check_declaration(step.start + done * p.tau0)
+            self.check_declaration(step.start + done * p.tau0, announce=False)
             if not mission.decided and done < count:  # the phase goes on after a declaration of one of K
                 report = reading.after_declaration(done)
                 done, stopped = self._integrate(report, count, times, done)
@@ -389,8 +373,8 @@ class Drone:
             self.log.path.append((now, *self.position, "scan"))
             self.log.entropy.append((now, self.threat_map.entropy()))
         self.link.scanned(self.index, now, done, report)
-        if self._owed and not mission.decided:
-            self.link.declaring(self.index, now)
+        if len(self.declared) > suspects and self.params.declarers > 1 and not mission.decided:
+            self.link.declaring(self.index, now)  # the suspects of this step, with its own scans
         if mission.decided:
             return None
         interrupted = bool(step.left) and count == step.scans and self._to_confirm()

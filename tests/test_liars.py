@@ -9,13 +9,18 @@ declaration; and each test checks that the lie was tried and where it was stoppe
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
-from attacker import Launch, mission_id, port_block, summary, target_of
+from attacker import (
+    Launch,
+    mission_id,
+    port_block,
+    summary,
+    target_of,
+)
 
 from comms.processes.liar import SIMULATED, STRATEGIES
 from envs.byzantine import STRATEGIES as SIMULATOR_STRATEGIES
@@ -25,14 +30,6 @@ pytestmark = pytest.mark.zenoh
 HONEST = 4
 LIAR = HONEST
 SEED = 3
-
-
-@pytest.fixture(scope="module")
-def key_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("key") / "mission.key"
-    path.write_bytes(os.urandom(32))
-    path.chmod(0o600)
-    return path
 
 
 def with_liar(key_file: Path, strategy: str, *flags: str) -> dict[str, Any]:

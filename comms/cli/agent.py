@@ -9,6 +9,8 @@ import json
 import sys
 from collections.abc import Sequence
 
+import zenoh
+
 from comms.cli.options import (
     add_identity_arguments,
     add_late_drone_argument,
@@ -62,7 +64,13 @@ def agent_command(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"agent: {error}", file=sys.stderr)
         return 2
-    agent = Agent(config)
+    return run_agent(Agent(config), conf, link_conf, "agent")
+
+
+def run_agent(agent: Agent, conf: zenoh.Config, link_conf: zenoh.Config, name: str) -> int:
+    """Run ``agent`` (an :class:`Agent` or a liar) to the mission's end on its two sessions' configurations: 0 once it
+    saw the world's status, 1 otherwise, 2 if the world refused it; its counters printed on every way out."""
+    config = agent.config
     code = 1
     try:
         # nobody without the key opens a session with it
@@ -71,12 +79,12 @@ def agent_command(args: argparse.Namespace) -> int:
         code = 0 if progress.status is not None else 1
         if code:
             reason = "the world is gone (its token went)" if agent.world_gone else "the world's outcome never came"
-            print(f"agent: {reason} before the mission's outcome", file=sys.stderr)
+            print(f"{name}: {reason} before the mission's outcome", file=sys.stderr)
     except MissionRefused as error:
-        print(f"agent: {error}", file=sys.stderr)
+        print(f"{name}: {error}", file=sys.stderr)
         code = 2
     except TimeoutError as error:
-        print(f"agent: {error}", file=sys.stderr)
+        print(f"{name}: {error}", file=sys.stderr)
         code = 1
     finally:
         # printed on every way out (SIGTERM included), so launch can read the counters

@@ -4,15 +4,12 @@ starts these; they are not a ``swarm-search`` command (a tool of attack tests, n
 from __future__ import annotations
 
 import argparse
-import contextlib
-import json
 import sys
 from collections.abc import Sequence
 
-from comms.cli.agent import add_agent_arguments, agent_config
+from comms.cli.agent import add_agent_arguments, agent_config, run_agent
 from comms.cli.options import exit_on_sigterm, network_from_args, parse_command
-from comms.net.auth import admitted
-from comms.processes.agent import MissionRefused, link_network
+from comms.processes.agent import link_network
 from comms.processes.liar import STRATEGIES, LiarConfig, LyingAgent
 from swarm.cli.options import integer, real
 
@@ -40,15 +37,4 @@ def liar_main(argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         print(f"liar: {error}", file=sys.stderr)
         return 2
-    liar = LyingAgent(config)
-    code = 1
-    try:
-        with admitted(config.agent.key, config.agent.mission.id, conf, link_conf):
-            progress = liar.run(conf, link_conf)
-        code = 0 if progress.status is not None else 1
-    except (MissionRefused, TimeoutError) as error:
-        print(f"liar: {error}", file=sys.stderr)
-    finally:
-        with contextlib.suppress(Exception):
-            print(json.dumps(liar.summary()), flush=True)
-    return code
+    return run_agent(LyingAgent(config), conf, link_conf, "liar")

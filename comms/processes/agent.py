@@ -538,13 +538,17 @@ class Agent:
         """Drain the bus (what arrives is held by the peer) and the world link; whether the mission is over."""
         if not self._keyless():
             # until the run's key is known, what the peers send waits in the bus (a peer may start first)
-            for _channel, _sender, data in self.bus.drain():
-                self.peer.hear(data)
+            for channel, sender, data in self.bus.drain():
+                self._hear(channel, sender, data)
         over = self._world_over()
         peers = self.bus.peers()
         self.peers_gone |= self.peers_seen - peers
         self.peers_seen |= peers
         return over
+
+    def _hear(self, channel: str, sender: int, data: bytes) -> None:
+        """What arrived from drone ``sender`` on ``channel``: held by the peer (which checks it)."""
+        self.peer.hear(data)
 
     def _world_over(self) -> bool:
         """Take in what the world link holds (notices, statuses, the world's token); whether the mission is over."""

@@ -37,24 +37,18 @@ import numpy as np
 import zenoh
 
 from comms.processes.agent import Agent, AgentConfig
+from comms.wire import lies
 from comms.wire.codec import encode
 from comms.wire.identity import SIGNATURE_SIZE
 from comms.wire.message import Message
 from comms.wire.peer import DronePeer, Outgoing
 from comms.wire.protocol import SEAL_TAG_SIZE, control_key, drone_key, reply_to, seal, world_key
-from swarm.fusion import MAX_DETECTIONS, MAX_SCANS
-from swarm.sensor import Cell, disc_offsets
+from swarm.sensor import Cell
 
-SIMULATED: Final = ("decoy", "impersonate", "false-misses", "false-declaration", "replay", "extreme")
-"""The strategies the simulator's liars have too (:data:`envs.byzantine.STRATEGIES`)."""
+SIMULATED: Final = lies.STRATEGIES
+"""The strategies the simulator's liars have too (:mod:`comms.wire.lies`, the same forgeries)."""
 STRATEGIES: Final = (*SIMULATED, "false-done", "lockout", "false-world", "off-grid")
 """Every strategy of a liar process (the module's table)."""
-DECOY_SCANS: Final = 1000
-SWEEP_EVERY: Final = 4
-FORGER_KEYFRAMES: Final = 2**31
-"""A forger's ``keyframe_every``: it sends batches, never its whole log."""
-FORGED_SEQ: Final = 2**40
-"""The first seq of a batch forged in another drone's name: above any the drone itself reaches."""
 LOCKOUT_REQ: Final = 2**62
 REPLAYED: Final = 2000
 """The newest authentic messages a ``replay`` liar keeps to put again."""
@@ -122,13 +116,10 @@ class LyingAgent(Agent):
     def declare(self, drone: int, cell: Cell, at: float) -> None:
         self._learn_declared(cell)
 
-    def _receive(self) -> bool:
-        if not self._keyless():
-            for channel, sender, data in self.bus.drain():
-                if channel == "evidence":
-                    self.heard.append((channel, sender, data))
-                self.peer.hear(data)
-        return super()._receive()
+    def _hear(self, channel: str, sender: int, data: bytes) -> None:
+        if channel == "evidence":
+            self.heard.append((channel, sender, data))
+        super()._hear(channel, sender, data)
 
     def point(self, drone: int, at: float) -> bool:
         changed = super().point(drone, at)
@@ -145,15 +136,9 @@ class LyingAgent(Agent):
         """The peer that forges batches in ``origin``'s name: signed by the liar if its own, tagged otherwise."""
         if origin not in self._forgers:
             own = origin == self.id
-            self._forgers[origin] = DronePeer(
-                self.params,
-                origin,
-                mission=self.mission,
-                key=self.key,
-                keyframe_every=FORGER_KEYFRAMES,
-                first_seq=self.query_seq if own else FORGED_SEQ,
-                identity=self.identity if own else None,
-            )
+            first = self.query_seq if own else lies.FORGED_SEQ
+            identity = self.identity if own else None
+            self._forgers[origin] = lies.forger(self.params, origin, self.mission, self.key, first, identity)
         return self._forgers[origin]
 
     def _put_evidence(self, origin: int, messages: list[Outgoing]) -> None:
@@ -182,27 +167,18 @@ class LyingAgent(Agent):
                 self.forged += 1
 
     def _decoy(self, now: float, origins: tuple[int, ...] | None = None) -> None:
-        detections = np.tile(np.asarray(self.decoy, dtype=np.int64), (DECOY_SCANS, 1))
         for origin in origins or (self.id,):
-            self._batch(origin, now, self.decoy, DECOY_SCANS, detections)
+            self._batch(origin, now, *lies.decoy(self.decoy))
 
     def _impersonate(self, now: float) -> None:
         self._decoy(now, tuple(range(min(2, self.liar.honest))))
 
     def _false_misses(self, now: float) -> None:
-        b = self.params.b
-        columns = range(SWEEP_EVERY // 2, b, SWEEP_EVERY)
-        none = np.zeros((0, 2), dtype=np.int64)
-        for x in columns if self._turns == 0 else (columns[self._turns % len(columns)],):
-            for y in columns:
-                self._batch(self.id, now, (x, y), MAX_SCANS, none)
+        for batch in lies.false_misses(self.params.b, self._turns):
+            self._batch(self.id, now, *batch)
 
     def _extreme(self, now: float) -> None:
-        b = self.params.b
-        cell = (int(self.rng.integers(0, b)), int(self.rng.integers(0, b)))
-        around = np.asarray(cell, dtype=np.int64) + disc_offsets(self.params.sensing_radius / self.params.R0)
-        around = around[((around >= 0) & (around < b)).all(axis=1)]
-        self._batch(self.id, now, cell, MAX_SCANS, around[self.rng.integers(0, len(around), size=MAX_DETECTIONS)])
+        self._batch(self.id, now, *lies.extreme(self.params, self.rng))
 
     def _replay(self, now: float) -> None:
         for channel, sender, data in self.heard:

@@ -236,7 +236,7 @@ def authenticate(
             raise DecodeError("length_mismatch", f"{size} bytes cannot hold a header and a signature")
         view = memoryview(data)
         (sender,) = _SENDER.unpack_from(data, _SENDER_OFFSET)
-        if not roster.verify(sender, view[end:size], signed_bytes(key, view[:end])):
+        if not _signed_by(roster, sender, bytes(view[end:size]), signed_bytes(key, view[:end])):
             raise DecodeError("bad_signature", f"the signature is not drone {sender}'s")
         return end
     tagged = bool(flags & FLAG_TAGGED)
@@ -251,6 +251,14 @@ def authenticate(
         if not hmac.compare_digest(tag(key, view[:end]), bytes(view[end:size])):
             raise DecodeError("bad_tag", "the tag does not match the mission's key")
     return end
+
+
+@functools.lru_cache(maxsize=4096)
+def _signed_by(roster: Roster, sender: int, signature: bytes, signed: bytes) -> bool:
+    """:meth:`Roster.verify <comms.wire.identity.Roster.verify>`, once per message: a receiver checks what arrives
+    as it arrives (:func:`authenticate`, on its transport's thread) and decodes it later, and one signature check
+    costs about a hundred times the cache's lookup."""
+    return roster.verify(sender, signature, signed)
 
 
 def decode(
