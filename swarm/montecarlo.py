@@ -22,7 +22,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Generator, Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -319,6 +319,24 @@ class _NoThreadWarning(logging.Filter):
         return "SIGTERM handler is not set" not in record.getMessage()
 
 
+LOCAL_WORKER_NICENESS: Final = 0
+"""The niceness of the workers of a local Ray instance a command starts (:func:`local_system_config`)."""
+
+
+def local_system_config(environ: Mapping[str, str]) -> dict[str, int]:
+    """The ``_system_config`` of a local Ray instance a command starts: its workers at normal priority.
+
+    Ray starts its workers at niceness 15 (its ``worker_niceness``), so that a cluster's workers yield to the
+    node's own processes. On a machine with any other load, a local Monte Carlo then waits for everything else:
+    measured 8–21× slower than the process pool. A run the user started is the node's own work, so its workers run
+    at :data:`LOCAL_WORKER_NICENESS`, as the pool's do. ``RAY_worker_niceness`` in ``environ`` is the user's
+    choice and is left to Ray. A cluster (``ray start``) keeps its own setting.
+    """
+    if "RAY_worker_niceness" in environ:
+        return {}
+    return {"worker_niceness": LOCAL_WORKER_NICENESS}
+
+
 class RayExecutor:
     """Runs on a Ray cluster: tasks of :func:`ray_chunks` runs, the scenario sent once (``ray.put``).
 
@@ -441,7 +459,12 @@ class RayExecutor:
 
         if address == "local":
             # a new local instance: Ray bounds its own start; no dashboard (it is slow to start, and optional)
-            ray.init(address="local", include_dashboard=False, logging_level=logging.WARNING)
+            ray.init(
+                address="local",
+                include_dashboard=False,
+                logging_level=logging.WARNING,
+                _system_config=local_system_config(os.environ),
+            )
             return True
         # A cluster: ray.init retries an address that accepts connections but never serves for many minutes.
         # It runs in a thread waited on for connect_seconds (ray.init sets no SIGTERM handler there: a

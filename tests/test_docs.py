@@ -1,0 +1,93 @@
+"""The documentation: a short README, the top-level files, and a site that builds strictly with a page for
+every public module."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("swarm", "envs", "comms")
+README_MAX_LINES = 250
+
+
+def public_modules() -> set[str]:
+    """Dotted names of the modules of the three packages with no part starting with ``_``."""
+    names = set()
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            if not any(part.startswith("_") for part in parts):
+                names.add(".".join(parts))
+    return names
+
+
+def test_the_readme_is_short_and_has_a_contents_list() -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= README_MAX_LINES
+    assert "**Contents:**" in text
+    headings = {re.sub(r"[^a-z0-9 -]", "", h.lower()).replace(" ", "-") for h in re.findall(r"^## (.+)$", text, re.M)}
+    for anchor in re.findall(r"\]\(#([^)]+)\)", text):
+        assert anchor in headings, anchor
+
+
+def test_the_readme_links_to_files_that_exist() -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    for target in re.findall(r"\]\(([^)#:]+)(?:#[^)]*)?\)", text):
+        assert (ROOT / target).exists(), target
+
+
+def test_licence_changelog_and_contributing_exist() -> None:
+    assert "MIT License" in (ROOT / "LICENSE").read_text(encoding="utf-8")
+    changelog = (ROOT / "CHANGELOG.md").read_text(encoding="utf-8")
+    assert "keepachangelog.com" in changelog and "## [Unreleased]" in changelog
+    contributing = (ROOT / "CONTRIBUTING.md").read_text(encoding="utf-8")
+    for topic in ("## Set-up", "## Tests: tiers and markers", "## Measuring and quoting a number", "layers"):
+        assert topic in contributing
+
+
+@pytest.mark.slow
+def test_the_site_builds_strictly_with_an_api_page_for_every_public_module(tmp_path: Path) -> None:
+    pytest.importorskip("mkdocs")
+    pytest.importorskip("mkdocstrings")
+    pytest.importorskip("mkdocs_gen_files")
+    pytest.importorskip("mkdocs_literate_nav")
+    pytest.importorskip("material")
+    site = tmp_path / "site"
+    built = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert built.returncode == 0, built.stderr[-3000:]
+    for module in public_modules():
+        page = site / "reference" / "api" / Path(*module.split(".")) / "index.html"
+        assert page.is_file(), module
+        # mkdocstrings rendered the module (its docstring's object), not an empty page
+        assert f'id="{module}"' in page.read_text(encoding="utf-8"), module
+    cli = (site / "reference" / "cli" / "index.html").read_text(encoding="utf-8")
+    for command in ("reproduce", "mc", "swarm-mc", "scaling", "launch", "world", "agent", "monitor"):
+        assert f'id="swarm-search-{command}"' in cli, command
+    results = (site / "results" / "index.html").read_text(encoding="utf-8")
+    assert "swarm-search reproduce --out docs/reproduction" in results
+
+
+def test_ci_runs_the_readmes_two_set_up_commands_verbatim() -> None:
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Set-up on a fresh machine", 1)[1].split("\n## ", 1)[0]
+    commands = re.findall(r"```bash\n(.+?)\n```", section, re.S)
+    assert len(commands) == 2
+    reproduce, tests = (c.strip() for c in commands)
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    assert reproduce.startswith("python3 -m venv .venv && ") and reproduce.endswith("swarm-search reproduce")
+    in_copy = reproduce.replace("python3 -m venv", 'cd "$copy" && python3 -m venv', 1)
+    assert f"({in_copy})" in ci
+    assert tests.split(" && ", 2)[2] + " || exit 1" in ci
