@@ -82,10 +82,8 @@ def test_the_readmes_commands_run_as_written(block: Block, tmp_path: Path) -> No
     # the commands of this interpreter's environment (the venv the README's set-up made), first on PATH
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     env["MPLBACKEND"] = "Agg"
-    if block.language == "python":
-        command = [sys.executable, "-c", block.text]
-    else:
-        command = ["bash", "-c", bash_script(block)]
+    python = block.language == "python"
+    command = [sys.executable, "-c", block.text] if python else ["bash", "-c", bash_script(block)]
     done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=BLOCK_TIMEOUT)
     assert done.returncode == 0, f"{block.text}\n--- stdout\n{done.stdout[-2000:]}\n--- stderr\n{done.stderr[-3000:]}"
     assert "Traceback" not in done.stderr

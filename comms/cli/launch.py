@@ -90,8 +90,8 @@ def add_launch_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="K",
-        help="start no process for drone K: it is run elsewhere, from --identities DIR's drone-K.pem, and may join "
-        "late (default: none)",
+        help="start no process for drone K: it is run elsewhere (from --identities DIR's drone-K.pem, or with the "
+        "mission's key alone under --no-identities) and may join late (default: none)",
     )
     liars = parser.add_argument_group("byzantine drones (comms/processes/liar.py)")
     liars.add_argument(

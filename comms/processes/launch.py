@@ -165,8 +165,12 @@ class LaunchConfig:
             raise ValueError("--no-identities, --identities: give one of them")
         if self.key_source.insecure and self.identities is not None:
             raise ValueError("--identities: identities sign under the mission's key, and --insecure has none")
-        if external is not None and not self.key_source.insecure and self.identities is None:
-            raise ValueError(f"--external-drone={external}: needs --identities DIR (its process needs its own key)")
+        unsigned = self.key_source.insecure or self.identities_off  # no process of the mission has an identity
+        if external is not None and self.identities is None and not unsigned:
+            raise ValueError(
+                f"--external-drone={external}: needs --identities DIR (its process needs its own key), "
+                "or --no-identities"
+            )
 
 
 def free_ports(count: int) -> list[int]:
