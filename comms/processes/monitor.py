@@ -64,6 +64,7 @@ from comms.wire.protocol import (
     control_key,
     drone_key,
     parse_key,
+    parse_world_alive_key,
     run_key,
     seal,
     unseal_from,
@@ -87,6 +88,9 @@ NOT_SEEN_AFTER: Final = 60.0
 SETTLE: Final = 0.5
 """Wall seconds the monitor keeps draining after the status (or the world's token going), for the
 messages still on their way: the status travels from the world, the last evidence from the drones."""
+
+EVERY_WORLD_ALIVE: Final = "swarm/*/world/alive"
+"""The liveliness tokens of every mission's world, which :meth:`Monitor.neighbourhood` lists."""
 
 RUN_WAIT: Final = 5.0
 """Wall seconds a monitor waits on entering for the world to give the run's nonce."""
@@ -259,6 +263,25 @@ class Monitor:
                 self.rejected["unexpected"] += 1
         return answered
 
+    def neighbourhood(self, timeout: float = 1.0) -> tuple[int, list[int]]:
+        """What this monitor's session reaches: the number of Zenoh peers and routers it is linked to, and the
+        missions whose world's liveliness token it sees (ascending), its own among them if its world is up.
+
+        A monitor that sees no world of its mission says so with these (:func:`watch`): no link at all means the
+        endpoints are down or refused its credentials (which are the mission's: another ``--mission`` or another
+        key is refused at the handshake, and Zenoh's ``open`` still succeeds), worlds of other missions mean
+        a wrong ``--mission`` among links that admit it (missions without a key)."""
+        if self._session is None:
+            raise RuntimeError("Monitor is not open: use it as a context manager")
+        info = self._session.info
+        links = len(list(info.peers_zid())) + len(list(info.routers_zid()))
+        missions = set()
+        for reply in self._session.liveliness().get(EVERY_WORLD_ALIVE, timeout=timeout):
+            mission = None if reply.ok is None else parse_world_alive_key(reply.ok.key_expr)
+            if mission is not None:
+                missions.add(mission)
+        return links, sorted(missions)
+
     def rejections(self) -> dict[str, int]:
         """Everything dropped so far, by reason (the decoder's and the monitor's own)."""
         total = self.decoder.rejected + self.rejected
@@ -425,6 +448,23 @@ def _stop_signals() -> Iterator[list[int]]:
             signal.signal(sig, handler)
 
 
+def not_seen(mission: int, links: int, missions: list[int]) -> str:
+    """The monitor's line when it has seen no world of ``mission`` for :data:`NOT_SEEN_AFTER` seconds, from what
+    its session reaches (:meth:`Monitor.neighbourhood`)."""
+    head = f"monitor: no world of mission {mission} seen in {NOT_SEEN_AFTER:.0f} s"
+    if links == 0:
+        return (
+            f"{head}; this session is linked to no Zenoh peer: the endpoints (-e) are down, or they refused its "
+            "credentials, which are the mission's and the key's (check --mission: launch draws one at random unless "
+            "given --mission, and its join line on stderr names it; and the key)"
+        )
+    seen = ", ".join(map(str, missions)) if missions else "none"
+    return (
+        f"{head}; linked to {links} Zenoh peer(s), worlds seen of missions: {seen} (check --mission: launch draws "
+        "one at random unless given --mission, and its join line on stderr names it)"
+    )
+
+
 def watch(
     monitor: Monitor,
     interval: float,
@@ -463,13 +503,7 @@ def watch(
                 reason = "signal"
             if not warned and view.world_alive is None and now - began >= NOT_SEEN_AFTER:
                 warned = True
-                print(
-                    f"monitor: no world of mission {monitor.mission} seen in {NOT_SEEN_AFTER:.0f} s: check --mission "
-                    "(launch draws one at random unless given --mission: its join line on stderr names it), the "
-                    "endpoints (-e) and the key",
-                    file=sys.stderr,
-                    flush=True,
-                )
+                print(not_seen(monitor.mission, *monitor.neighbourhood()), file=sys.stderr, flush=True)
             if now >= next_draw or reason is not None:
                 block = format_view(view, monitor.rejections())
                 # on a terminal, go back to the previous block's first line and clear down from there

@@ -130,6 +130,22 @@ def parse_drone_id(text: str) -> int | None:
     return drone if drone <= MAX_DRONE else None
 
 
+def parse_mission_id(text: str) -> int | None:
+    """The mission id ``text`` spells as a key chunk does (decimal, no sign or leading zeros), or None."""
+    if not re.fullmatch(_NUMBER, text, re.ASCII):
+        return None
+    mission = int(text)
+    return mission if mission <= MAX_MISSION else None
+
+
+def parse_world_alive_key(key: object) -> int | None:
+    """The mission of a world's liveliness token's key (``swarm/<M>/world/alive``), or None for any other key."""
+    chunks = str(key).split("/")
+    if len(chunks) != 4 or chunks[0] != "swarm" or chunks[2:] != ["world", "alive"]:
+        return None
+    return parse_mission_id(chunks[1])
+
+
 SEAL_TAG_SIZE: Final = 32
 """Bytes of HMAC-SHA256 after a sealed control object (not link-limited: the whole digest)."""
 
