@@ -40,7 +40,14 @@ def test_a_liar_that_replays_what_it_heard_changes_nothing(seed: int) -> None:
     assert counters["messages_rejected"] == 0 and counters["messages_received"] > 0
 
 
-@pytest.mark.parametrize("strategy", [s for s in STRATEGIES if s not in ("false-declaration", "replay")])
+@pytest.mark.parametrize(
+    "strategy",
+    [
+        pytest.param(s, marks=pytest.mark.slow) if s == "false-misses" else s  # its six missions: about 0.6 s
+        for s in STRATEGIES
+        if s not in ("false-declaration", "replay")
+    ],
+)
 def test_the_liars_forgeries_are_authentic_and_reach_the_honest_maps(strategy: str) -> None:
     """What the liar forges checks under the key (nothing rejected) and is fused: the honest drones' maps are
     not the honest team's (their missions differ), and the liar never declares what its own map finds."""

@@ -118,6 +118,7 @@ def test_every_command_is_a_subparser_of_the_one_parser(capsys):
         assert capsys.readouterr().out.startswith(f"usage: swarm-search {name} ")
 
 
+@pytest.mark.slow  # a bad command line as a process
 def test_unknown_command_exits_2_with_one_line():
     proc = cli("teleport")
     assert proc.returncode == 2 and proc.stdout == ""

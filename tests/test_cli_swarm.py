@@ -125,6 +125,7 @@ def test_weak_scaling_writes_its_table_and_figure(tmp_path):
     assert done.stdout.startswith("Weak scaling")
 
 
+@pytest.mark.slow  # a bad command line as a process (the in-process ones below are quick)
 def test_bad_mode_exits_with_a_message():
     done = cli("swarm-mc", "--mode", "telepathy", "--runs", "2", "--no-progress")
     assert done.returncode == 2 and "telepathy" in done.stderr and "Traceback" not in done.stderr

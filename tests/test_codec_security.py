@@ -112,6 +112,7 @@ def test_any_changed_bit_breaks_the_tag() -> None:
     assert set(decoder.rejected) == {"bad_version", "bad_kind", "bad_flags", "untagged", "bad_tag"}
 
 
+@pytest.mark.slow  # a fuzz
 def test_fuzz_mutated_tagged_bytes_are_never_accepted() -> None:
     rng = np.random.default_rng(2)
     original = encode(_phase(), KEY)

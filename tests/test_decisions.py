@@ -48,6 +48,7 @@ def parallel_choice_share(env: ThreatSearchEnv, episodes: int, seed: int = 0) ->
     return choices / steps
 
 
+@pytest.mark.slow  # 20 missions of 4 drones: about 2.5 s
 def test_at_least_nine_agent_steps_in_ten_are_choices_with_four_drones() -> None:
     decisions = choice_share(DecisionEnv(n_drones=4, params=SMALL, comm=CommModel(), **LEARNER), episodes=10)
     parallel = parallel_choice_share(ThreatSearchEnv(4, SMALL, comm=CommModel(), **LEARNER), episodes=10)

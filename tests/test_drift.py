@@ -206,6 +206,7 @@ def test_a_drift_without_diffusion_holds_the_target_and_the_map_at_the_wall():
     assert tm.p[0, 4] == pytest.approx(0.5, rel=1e-9)  # the whole mass in the edge cell, as the walk's
 
 
+@pytest.mark.slow  # two histograms of 4000 walks and the null law of their distance: about 0.5 s
 def test_the_walks_law_does_not_depend_on_when_it_is_sampled():
     # a drift into the wall over a step of 9 (a flight): one step or nine of the exact reflected motion
     params = SearchParams(b=B, a=1.0, target_D=0.5, target_drift_x=-0.5)

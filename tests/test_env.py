@@ -30,7 +30,7 @@ def test_parallel_api(n_drones, comm):
     parallel_api_test(ThreatSearchEnv(n_drones=n_drones, params=SMALL, comm=comm), num_cycles=1000)
 
 
-@pytest.mark.parametrize("n_drones", [1, 4])
+@pytest.mark.parametrize("n_drones", [1, pytest.param(4, marks=pytest.mark.slow)])  # 4 drones: about 1 s
 def test_parallel_seed(n_drones):
     parallel_seed_test(lambda: ThreatSearchEnv(n_drones=n_drones, params=SMALL, comm=CommModel()))
 
@@ -125,7 +125,11 @@ def test_one_drone_through_the_env_is_world(seed):
 
 @pytest.mark.parametrize(
     ("n_drones", "comm", "intents"),
-    [(1, None, False), (4, CommModel(), True), (4, CommModel(radius=15.0, loss=0.2, latency=0.5), False)],
+    [
+        (1, None, False),
+        pytest.param(4, CommModel(), True, marks=pytest.mark.slow),  # full links and intents: about 0.3 s
+        (4, CommModel(radius=15.0, loss=0.2, latency=0.5), False),
+    ],
 )
 def test_whole_phases_and_scan_by_scan_are_the_same_missions(n_drones, comm, intents):
     env = ThreatSearchEnv(n_drones=n_drones, params=SMALL, comm=comm, intents=intents)

@@ -30,18 +30,35 @@ def _env(n_drones: int, params: SearchParams = SMALL, **kwargs) -> ThreatSearchE
     return ThreatSearchEnv(n_drones, params, comm=CommModel() if n_drones > 1 else None, **kwargs)
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("n_drones", [1, 3])
-@pytest.mark.parametrize("options", [{}, LEARNER])
+def _cases(slow: tuple[str, ...]) -> list:
+    """``(scenario, n_drones, options)`` of every scenario, team and options, named as pytest names the cases of
+    three stacked ``parametrize`` (``options1-3-scenario2``: the learner's options, 3 drones, the third
+    scenario); the cases ``slow`` names are marked ``slow``."""
+    cases = [
+        pytest.param(scenario, n, options, id=f"options{o}-{n}-scenario{s}")
+        for o, options in enumerate([{}, LEARNER])
+        for n in (1, 3)
+        for s, scenario in enumerate(SCENARIOS)
+    ]
+    assert set(slow) <= {case.id for case in cases}, slow
+    return [
+        pytest.param(*case.values, id=case.id, marks=pytest.mark.slow) if case.id in slow else case for case in cases
+    ]
+
+
+# the learner's team with a moving target (about 0.4 s each) in the slow tier
+@pytest.mark.parametrize(("scenario", "n_drones", "options"), _cases(("options1-3-scenario1", "options1-3-scenario2")))
 def test_parallel_api(scenario, n_drones, options):
     env = _env(n_drones, TINY, **scenario, **options)
     env.action_space(env.possible_agents[0]).seed(0)  # one space for every agent: the random actions repeat
     parallel_api_test(env, num_cycles=300)
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("n_drones", [1, 3])
-@pytest.mark.parametrize("options", [{}, LEARNER])
+# the heaviest moving targets' (0.25 to 0.35 s each) in the slow tier; each scenario keeps quick cases
+@pytest.mark.parametrize(
+    ("scenario", "n_drones", "options"),
+    _cases(("options0-3-scenario1", "options0-3-scenario2", "options1-1-scenario2", "options1-3-scenario2")),
+)
 def test_parallel_seed(scenario, n_drones, options):
     parallel_seed_test(lambda: _env(n_drones, TINY, **scenario, **options))
 
@@ -244,9 +261,22 @@ def test_a_found_moving_target_leaves_the_state():
             assert _marked(step.state) == step.unfound and len(step.unfound) == 1
 
 
-@pytest.mark.parametrize("n_drones", [1, 3])
-@pytest.mark.parametrize("targets", [2, 3])
-@pytest.mark.parametrize("scenario", [{}, MOVING])
+@pytest.mark.parametrize(
+    ("scenario", "targets", "n_drones"),
+    [
+        # the moving targets' team of 3 (0.25 to 0.4 s each) in the slow tier
+        pytest.param(
+            scenario,
+            targets,
+            n,
+            id=f"scenario{s}-{targets}-{n}",
+            marks=pytest.mark.slow if scenario is MOVING and n == 3 else (),
+        )
+        for s, scenario in enumerate([{}, MOVING])
+        for targets in (2, 3)
+        for n in (1, 3)
+    ],
+)
 def test_the_time_reward_returns_the_fraction_found_minus_the_time_taken(n_drones, targets, scenario):
     """``found / K - T / t_max`` over whole missions and ones truncated between two finds; ``+1 / K`` comes
     at the step of each find."""

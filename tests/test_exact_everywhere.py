@@ -129,6 +129,7 @@ def test_scaling_takes_the_exact_preset(
     capsys.readouterr()
 
 
+@pytest.mark.slow  # its missions in forked processes
 def test_weak_scaling_takes_the_exact_preset(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     # each mission runs in a forked process of its own: the summary's parameters are what this test sees
     argv = ["scaling", "--weak", "--preset", "exact", "--cells-per-drone", "400", "--drones", "1", "2"]
@@ -140,6 +141,7 @@ def test_weak_scaling_takes_the_exact_preset(capsys: pytest.CaptureFixture[str],
     capsys.readouterr()
 
 
+@pytest.mark.slow  # the moving and the targets studies, their tables and figures: about 1 s
 def test_study_takes_the_exact_preset(
     missions: list[Mission], capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -173,7 +175,8 @@ def test_the_env_takes_the_exact_preset_by_name_or_as_params() -> None:
         ThreatSearchEnv(params=SearchParams(), preset="exact")
 
 
-@pytest.mark.parametrize("n_drones", [1, 2])
+# one drone in the quick tier, the team of two in the slow one (each about 1.5 s)
+@pytest.mark.parametrize("n_drones", [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_the_env_passes_the_api_tests_with_the_exact_preset(n_drones: int) -> None:
     parallel_api_test(ThreatSearchEnv(n_drones=n_drones, params=EXACT), num_cycles=200)
     # the AEC API through pettingzoo.make, with the learner's candidate actions (their gains on the posterior)
@@ -225,6 +228,7 @@ def test_the_envs_beliefs_are_the_posterior_and_its_scans_the_ranged_sensors() -
     assert detected > 0 and far == []
 
 
+@pytest.mark.slow  # 40 steps of two drones' candidates on the posterior: about 0.7 s
 def test_the_learners_crop_and_features_read_the_posterior() -> None:
     env = ThreatSearchEnv(n_drones=2, params=EXACT, observation="egocentric", actions="candidates")
     observations, _ = env.reset(seed=2)

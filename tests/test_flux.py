@@ -223,7 +223,11 @@ def test_flux_drones_without_links_through_the_env_are_world():
         assert [d.flights for d in ours.drones] == [d.flights for d in world.drones]
 
 
-@pytest.mark.parametrize(("comm", "intents"), [(CommModel(), True), (CommModel(radius=15.0, loss=0.2), False)])
+@pytest.mark.parametrize(
+    ("comm", "intents"),
+    # the lossy links' missions (about 0.35 s) in the slow tier
+    [(CommModel(), True), pytest.param(CommModel(radius=15.0, loss=0.2), False, marks=pytest.mark.slow)],
+)
 def test_flux_teams_whole_phases_and_scan_by_scan_are_the_same_missions(comm, intents):
     env = ThreatSearchEnv(n_drones=3, params=SMALL, comm=comm, intents=intents)
     for seed in range(2):

@@ -57,6 +57,7 @@ def test_hybrid_and_portfolio_teams_run_as_scenarios():
         assert row == scenario.run(1)  # seeded
 
 
+@pytest.mark.slow  # 14 rows of 2 runs, tables and a figure: about 1.5 s
 def test_the_team_study_writes_its_tables_and_frontier(tmp_path):
     from swarm.cli.dispatch import main
 

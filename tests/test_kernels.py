@@ -167,7 +167,11 @@ def _jump(rows: np.ndarray | None = None, cells: np.ndarray | None = None, R0: f
 
 
 @needs_kernels
-@pytest.mark.parametrize("position", [(50, 50), (0, 0), (99, 3), (2, 97)])
+# the centre and an edge in the quick tier; a corner and another edge (0.3 to 0.5 s) in the slow tier
+@pytest.mark.parametrize(
+    "position",
+    [(50, 50), pytest.param((0, 0), marks=pytest.mark.slow), pytest.param((99, 3), marks=pytest.mark.slow), (2, 97)],
+)
 def test_the_kernel_jumps_are_numpys_cells_from_the_same_draws(position, monkeypatch):
     """Jumps from the centre, a corner and the edges (where many are drawn again): the kernel's cells and
     the generator's state after them are the NumPy code's."""
@@ -392,8 +396,17 @@ MISSIONS = {
 }
 
 
-@pytest.mark.parametrize("mission", MISSIONS)
-@pytest.mark.parametrize("seed", [452, 0, 1])
+@pytest.mark.parametrize(
+    ("seed", "mission"),
+    [
+        # seed 0 of the three drones (about 0.5 s) in the slow tier
+        pytest.param(seed, mission, marks=pytest.mark.slow)
+        if (seed, mission) == (0, "three targets, three drones")
+        else (seed, mission)
+        for seed in (452, 0, 1)
+        for mission in MISSIONS
+    ],
+)
 def test_the_kernels_give_numpys_missions(mission, seed, monkeypatch):
     """Seed 452 of the paper's mission is the one whose first jump is a mirrored tie (test above): before
     the tie rule the two implementations sent it to different cells."""

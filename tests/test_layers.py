@@ -32,7 +32,7 @@ import ast
 import itertools
 import subprocess
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -345,7 +345,7 @@ def _package_sources() -> tuple[dict[str, str], frozenset[str]]:
     return modules, frozenset(packages)
 
 
-def _of(found: list[str], *roots: str) -> list[str]:
+def _of(found: Sequence[str], *roots: str) -> list[str]:
     """The lines of ``found`` about the modules of ``roots`` (a line starts with the module's file)."""
     return [line for line in found if any(line.startswith(root.replace(".", "/") + "/") for root in roots)]
 
@@ -359,19 +359,25 @@ def test_the_application_folders_are_there() -> None:
     assert {"swarm.cli.dispatch", "swarm.cli.commands", "envs.cli.commands"} <= set(modules)
 
 
-def test_the_model_keeps_its_layer() -> None:
+@pytest.fixture(scope="module")
+def found() -> tuple[str, ...]:
+    """:func:`violations` of the packages as they are: read and parsed once for the three layers' tests (about
+    0.8 s), which only read it."""
     modules, packages = _package_sources()
-    assert [line for line in violations(modules, packages) if line.startswith("swarm/")] == []
+    return tuple(violations(modules, packages))
 
 
-def test_envs_keeps_its_layer() -> None:
-    modules, packages = _package_sources()
-    assert _of(violations(modules, packages), "envs") == []
+def test_the_model_keeps_its_layer(found: tuple[str, ...]) -> None:
+    assert [line for line in found if line.startswith("swarm/")] == []
 
 
-def test_comms_keeps_its_layers() -> None:
-    modules, packages = _package_sources()
-    assert _of(violations(modules, packages), "comms") == []
+def test_envs_keeps_its_layer(found: tuple[str, ...]) -> None:
+    assert _of(found, "envs") == []
+
+
+def test_comms_keeps_its_layers(found: tuple[str, ...]) -> None:
+    _, packages = _package_sources()
+    assert _of(found, "comms") == []
     for folder in COMMS_FOLDERS:
         assert folder in packages, f"{folder.replace('.', '/')}/ is not a package"
 

@@ -28,8 +28,18 @@ OPTIONS = [
 ]
 
 
-@pytest.mark.parametrize(("observation", "actions"), OPTIONS)
-@pytest.mark.parametrize("n_drones", [1, 3])
+@pytest.mark.parametrize(
+    ("n_drones", "observation", "actions"),
+    [
+        # every option for one drone and one for three in the quick tier, the team's others (0.2 to 0.4 s each)
+        # in the slow tier
+        pytest.param(n, observation, actions, marks=pytest.mark.slow)
+        if n == 3 and (observation, actions) != ("dict", "candidates")
+        else (n, observation, actions)
+        for n in (1, 3)
+        for observation, actions in OPTIONS
+    ],
+)
 def test_parallel_api_on_every_option(observation, actions, n_drones):
     comm = CommModel(radius=15.0, latency=0.5) if n_drones > 1 else None
     env = ThreatSearchEnv(
@@ -142,6 +152,7 @@ def _feature(features, name):
     return features[[f[0] for f in FEATURES].index(name)]
 
 
+@pytest.mark.slow  # 80 missions: about 0.4 s
 def test_the_papers_strategy_through_the_candidate_actions_is_worlds():
     """A phase after a flight or a move, then the best candidate (action 3) or the suspect: the paper's rule in
     the candidate actions. Until a drone first moves to a suspect (where the env draws candidates and the
@@ -327,6 +338,7 @@ def test_envs_registers_both_apis():
     assert envs.ThreatSearchGymEnv is type(gymnasium.make("swarm/ThreatSearch-v0", actions="relative").unwrapped)
 
 
+@pytest.mark.slow  # 60 missions: about 0.5 s
 def test_evaluation_counts_failures_at_t_max_and_pairs_by_seed():
     params = SearchParams(b=30, a=3.0, t_max=40.0)
     seeds = range(30)

@@ -761,9 +761,13 @@ def test_a_monitor_that_sees_no_world_says_so_once(
         def rejections(self) -> dict[str, int]:
             return {}
 
+        def neighbourhood(self) -> tuple[int, list[int]]:
+            return 1, [17]  # linked to one peer, which runs mission 17
+
         def end(self, reason: str) -> None:
             pass
 
     assert monitor_module.watch(Silent(), interval=0.05, duration=0.4, out=io.StringIO()) == 1  # type: ignore[arg-type]
     err = capsys.readouterr().err
     assert err.count("monitor: no world of mission 4242 seen in 0 s") == 1 and "check --mission" in err
+    assert "worlds seen of missions: 17" in err

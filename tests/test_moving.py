@@ -147,6 +147,7 @@ def _walks(params: SearchParams, start: tuple[int, int], times: np.ndarray, n: i
     return out
 
 
+@pytest.mark.slow  # 2000 walks of 20 steps and 2000 of one: about 0.5 s
 def test_the_walks_variance_is_2Dt_and_its_mean_the_drift():
     params = SearchParams(b=400, target_D=0.5, target_drift_x=0.3, target_drift_y=-0.2)
     t = 20.0
@@ -439,7 +440,7 @@ def test_every_motion_field_has_an_option_and_help():
     assert "--target-drift-x" not in text and "--filter-drift-y" not in text
 
 
-@pytest.mark.parametrize("n_drones", [1, 3])
+@pytest.mark.parametrize("n_drones", [1, pytest.param(3, marks=pytest.mark.slow)])  # 3 drones: about 0.4 s
 def test_pettingzoo_api_with_a_moving_target_and_a_predicting_filter(n_drones):
     from pettingzoo.test import parallel_api_test
 

@@ -62,6 +62,7 @@ def test_a_mission_under_the_marginal_value_rule_scans_its_phases():
 # the information of several scans against the enumeration of every count: tests/test_posterior.py
 
 
+@pytest.mark.slow  # a phase study of both filters, a table and a figure: about 0.8 s
 def test_the_phase_study_writes_its_table_and_figure(tmp_path, capsys):
     out = tmp_path / "phase"
     code = main(

@@ -189,7 +189,7 @@ def _information_by_enumeration(params: SearchParams, p: np.ndarray, position: t
 @pytest.mark.parametrize(
     ("lam", "a", "b", "position"),
     [
-        (0.8, 0.7, 5, (2, 2)),
+        pytest.param(0.8, 0.7, 5, (2, 2), marks=pytest.mark.slow),  # a disc of 13 cells: 2^13 reports, 0.4 s
         (0.8, 0.7, 5, (0, 0)),
         (3.0, 0.6, 5, (1, 3)),
         (0.05, 0.6, 6, (2, 2)),
@@ -205,7 +205,8 @@ def test_target_information_is_the_expectation_over_every_report(lam, a, b, posi
     assert target_information(tm, [position])[0] == pytest.approx(exact, abs=1e-12, rel=1e-11)
 
 
-@pytest.mark.parametrize(("scans", "a"), [(2, 0.6), (3, 0.34)])
+# two scans of a disc of 9 cells: 3^9 count vectors (1 s), the slow tier's; three of 5 cells (4^5) the quick tier's
+@pytest.mark.parametrize(("scans", "a"), [pytest.param(2, 0.6, marks=pytest.mark.slow), (3, 0.34)])
 def test_target_information_of_several_scans_is_the_expectation_over_every_count(scans, a):
     params = preset("exact", b=5, a=a, lam=0.8)
     tm = TargetPosterior(params)
@@ -244,6 +245,7 @@ def test_the_gain_of_a_one_target_posterior_ranks_candidates_by_its_information(
     assert np.all(gains >= 0)
 
 
+@pytest.mark.slow  # 25 steps of a mission, every candidate's information computed: about 0.5 s
 def test_the_bounded_search_chooses_what_the_full_computation_chooses():
     """The per-cell sum of eq. (4) bounds one target's information from above; pruned by it, the choice is the
     same as computing every candidate, along a mission's maps."""
@@ -277,6 +279,7 @@ def test_exact_missions_are_seeded_and_find_the_target():
     assert team.declared and team.correct
 
 
+@pytest.mark.slow  # a reliability table of 320 missions: about 0.8 s
 def test_the_exact_filter_is_calibrated_where_the_paper_filter_is_not():
     """A reliability table on a small sea (one snapshot per run): every bin of the exact filter agrees with its truth
     (family-wise 95 %); the paper's filter, whose unscanned cells stay at P = 1/2, does not."""

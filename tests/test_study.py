@@ -18,6 +18,7 @@ SMALL = SearchParams(b=24, a=3.0, t_max=1500.0)
 SETTINGS = StudySettings(runs=4, params=SMALL, workers=1, progress=False)
 
 
+@pytest.mark.slow  # its study and two Monte Carlo runs to check it against, a figure: about 0.9 s
 def test_the_moving_study_pairs_every_filter_with_the_static_one(tmp_path):
     rows = moving_study(tmp_path, SETTINGS, d_values=(0.0, 0.1), filters=("static", "matched", "double"))
     assert [(r["target_D"], r["filter"]) for r in rows] == [
@@ -57,6 +58,7 @@ def test_the_breakdown_is_the_least_d_where_the_static_filter_is_significantly_w
     assert _breakdown(rows[:2]) is None
 
 
+@pytest.mark.slow  # four Monte Carlo rows and one to check them against, a figure: about 0.5 s
 def test_the_targets_study_reports_each_k_for_one_drone_and_a_team(tmp_path):
     rows = targets_study(tmp_path, SETTINGS, counts=(1, 2), teams=(1, 2))
     assert [(r["targets"], r["n_drones"], r["mode"]) for r in rows] == [
@@ -74,6 +76,7 @@ def test_the_targets_study_reports_each_k_for_one_drone_and_a_team(tmp_path):
     assert (tmp_path / "targets.md").read_text().count("\n| ") == 5  # header and 4 rows
 
 
+@pytest.mark.slow  # two bad command lines, each a process of its own: about 0.8 s
 def test_the_study_command_checks_its_options_before_any_work(tmp_path):
     script = str(Path(sys.executable).parent / "swarm-search")
     done = subprocess.run(

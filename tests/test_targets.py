@@ -223,6 +223,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(command, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow  # the command as a process
 def test_mc_with_several_targets_draws_them_instead_of_the_papers_cell():
     done = _cli("mc", "--runs", "4", "--workers", "1", "--b", "30", "--targets", "2", "--json", "--no-progress")
     assert done.returncode == 0, done.stderr
@@ -234,9 +235,18 @@ def test_mc_with_several_targets_draws_them_instead_of_the_papers_cell():
     ("args", "message"),
     [
         (["--targets", "0"], "--targets"),
-        (["--targets", "2", "--target", "3,4;3,4"], "--target: 2 cells, 1 distinct: give --targets=2"),
-        (["--targets", "2", "--target", "3,4"], "--target: 1 cells, 1 distinct: give --targets=2"),
-        (["--targets", "2", "--target", "3,4;5,400"], "--target=5,400: is off the"),
+        # each bad command line a process (about 0.4 s): the first in the quick tier, the others in the slow one
+        pytest.param(
+            ["--targets", "2", "--target", "3,4;3,4"],
+            "--target: 2 cells, 1 distinct: give --targets=2",
+            marks=pytest.mark.slow,
+        ),
+        pytest.param(
+            ["--targets", "2", "--target", "3,4"],
+            "--target: 1 cells, 1 distinct: give --targets=2",
+            marks=pytest.mark.slow,
+        ),
+        pytest.param(["--targets", "2", "--target", "3,4;5,400"], "--target=5,400: is off the", marks=pytest.mark.slow),
     ],
 )
 def test_bad_targets_on_the_command_line_are_one_line_errors(args, message):

@@ -77,16 +77,26 @@ def test_the_runner_flies_the_environments_missions(n_drones, comm, intents, see
 
 
 @pytest.mark.parametrize(
-    "changes",
-    [{"targets": 3}, {"target_D": 0.05, "filter_D": 0.05}, {"targets": 2, "target_D": 0.05, "filter_D": 0.05}],
-    ids=["three-targets", "moving", "two-moving"],
+    ("seed", "changes"),
+    [
+        # seed 1 of two moving targets (about 0.3 s) in the slow tier
+        pytest.param(
+            seed, changes, id=f"{seed}-{name}", marks=pytest.mark.slow if (seed, name) == (1, "two-moving") else ()
+        )
+        for seed in range(4)
+        for name, changes in [
+            ("three-targets", {"targets": 3}),
+            ("moving", {"target_D": 0.05, "filter_D": 0.05}),
+            ("two-moving", {"targets": 2, "target_D": 0.05, "filter_D": 0.05}),
+        ]
+    ],
 )
-@pytest.mark.parametrize("seed", range(4))
 def test_the_runner_flies_the_environments_missions_with_several_or_moving_targets(changes, seed):
     _same(SMALL.with_(**changes), seed, 3, CommModel(), True)
 
 
-@pytest.mark.parametrize("seed", range(4))
+# seeds 0 to 2 (0.3 to 0.5 s each) in the slow tier, seed 3 in the quick one
+@pytest.mark.parametrize("seed", [*(pytest.param(s, marks=pytest.mark.slow) for s in range(3)), 3])
 def test_the_runner_flies_the_environments_missions_with_the_flux_rule_and_other_policies(seed):
     _same(SMALL.with_(phase_length="flux"), seed, 3, CommModel(), True)
     _same(SMALL, seed, 3, CommModel(), False, policy="infotaxis")

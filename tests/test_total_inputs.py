@@ -5,6 +5,9 @@
 recording events through ``MissionView.apply`` and damaged recordings through ``parse_recording``. No
 input raises what its receiver does not catch, no accepted one leaves a map that is not finite, and each
 path both accepts and rejects (the mutations reach past the first checks).
+
+The tests of the 2 * 10^4 inputs are ``slow`` (a fuzz: about 3 s on 2 cores); the quick tier keeps the
+harness's own tests, the fuzz of a few hundred inputs among them.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ def test_the_fuzz_covers_every_path_with_the_inputs_asked(results: dict[str, obj
         assert result.accepted + result.rejected + result.failures >= result.inputs, name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", list(bench.SHARES))
 def test_no_input_makes_a_path_fail(results: dict[str, object], path: str) -> None:
     result = results[path]
@@ -56,6 +60,7 @@ def test_no_input_makes_a_path_fail(results: dict[str, object], path: str) -> No
     assert result.accepted > 0 and result.rejected > 0, (result.accepted, result.rejected)
 
 
+@pytest.mark.slow
 def test_the_decoders_reject_for_every_reason_a_mutation_can_reach(results: dict[str, object]) -> None:
     untagged = {k.removeprefix("rejected_") for k in results["codec"].counts if k.startswith("rejected_")}
     tagged = {k.removeprefix("rejected_") for k in results["codec_tagged"].counts if k.startswith("rejected_")}
@@ -65,6 +70,7 @@ def test_the_decoders_reject_for_every_reason_a_mutation_can_reach(results: dict
     assert results["codec"].counts["fusion_applied"] > 0 and results["codec_tagged"].counts["fusion_applied"] > 0
 
 
+@pytest.mark.slow
 def test_the_world_and_the_recordings_are_reached_past_their_first_checks(results: dict[str, object]) -> None:
     control = results["control"].counts
     assert control["scan_refused"] and control["declare_refused"] and control["status_published"]

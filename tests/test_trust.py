@@ -34,7 +34,8 @@ def counts_of(report: ScanReport) -> np.ndarray:
     return np.unique(report.cells, axis=0, return_counts=True)[1]
 
 
-@pytest.mark.parametrize("params", [PAPER, EXACT], ids=["paper", "exact"])
+# 2400 batches each (about 0.8 s): the paper's filter in the quick tier, the exact one in the slow tier
+@pytest.mark.parametrize("params", [PAPER, pytest.param(EXACT, marks=pytest.mark.slow)], ids=["paper", "exact"])
 def test_the_true_sensors_batches_are_possible_and_the_liars_are_not(params: SearchParams) -> None:
     """2400 batches of the simulated sensor (1 to 2000 scans, near and far from the target, at the edges) all
     pass; a decoy of 3000 scans, scans without a false alarm, and a batch at the wire's limits do not (a
@@ -122,7 +123,14 @@ def test_an_honest_team_excludes_no_one_and_finds_the_target(params: SearchParam
     assert team.links is not None and all(not peer.fusion.excluded for peer in team.links.peers)
 
 
-@pytest.mark.parametrize("strategy", STRATEGIES)
+SLOW_LIARS = ("decoy", "extreme", "impersonate")
+"""The liars whose three missions take 0.3 to 1 s (the slow tier's); the others' are the quick tier's."""
+assert set(SLOW_LIARS) <= set(STRATEGIES), SLOW_LIARS
+
+
+@pytest.mark.parametrize(
+    "strategy", [pytest.param(s, marks=pytest.mark.slow) if s in SLOW_LIARS else s for s in STRATEGIES]
+)
 def test_one_liar_decides_no_mission(strategy: str) -> None:
     """Each liar beside 3 honest drones, 3 missions, under the corroboration rules: every mission found and
     correct, the liar's own declaration never the judged one."""

@@ -68,7 +68,12 @@ def test_simulate_is_world_run():
 
 @pytest.mark.parametrize(
     "params",
-    [SearchParams(), SearchParams(targets=2), SearchParams(target_D=0.05, filter_D=0.05)],
+    [
+        SearchParams(),
+        # eight missions of two targets or a moving one: 0.4 and 1 s
+        pytest.param(SearchParams(targets=2), marks=pytest.mark.slow),
+        pytest.param(SearchParams(target_D=0.05, filter_D=0.05), marks=pytest.mark.slow),
+    ],
     ids=["paper", "two targets", "moving"],
 )
 def test_one_scan_an_event_is_the_batched_mission(params):
