@@ -5,7 +5,7 @@ The learned policy runs in the learner's env (any observation and action option 
 same drones, links and mission seeds, so each seed is the same mission (target, starts, sensor streams) for
 all three and the comparison is paired. A run succeeds when the target's own cell is declared by ``t_max``;
 a failed run's search time counts as ``t_max``, so that the mean search time ranks policies that fail often
-fairly (the return of ``reward="time"`` is ``1[success] - T / t_max``).
+fairly (the return of ``reward="time"`` is ``1[found] - T / t_max``).
 """
 
 from __future__ import annotations
@@ -59,15 +59,15 @@ def baseline_results(
 
 
 def summary(results: Sequence[SearchResult], t_max: float) -> dict[str, Any]:
-    """Runs, success (the target's cell declared) with its Wilson interval, and the mean search time (failures
-    at ``t_max``) with its 95 % interval."""
-    success = [r.declared and r.correct for r in results]
+    """Runs, the correct rate (the target's cell declared by ``t_max``) with its Wilson interval, and the mean
+    search time (failures at ``t_max``) with its 95 % interval."""
+    correct = [r.declared and r.correct for r in results]
     times = search_times(results, t_max)
     ci = mean_ci(times)
     return {
         "runs": len(results),
-        "success_rate": float(np.mean(success)),
-        "success_ci95": list(wilson(int(sum(success)), len(results))),
+        "correct_rate": float(np.mean(correct)),
+        "correct_ci95": list(wilson(int(sum(correct)), len(results))),
         "mean_search_time": ci.mean,
         "mean_search_time_ci95": [ci.low, ci.high],
         "median_search_time": float(np.median(times)),

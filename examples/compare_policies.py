@@ -22,14 +22,14 @@ def main() -> None:
     args = parser.parse_args()
 
     params = SearchParams(a=args.a)
-    print(f"{'policy':<14}{'mean':>9}{'95% CI':>20}{'success':>10}{'correct':>10}")
+    print(f"{'policy':<14}{'mean':>9}{'95% CI':>20}{'declared':>10}{'correct':>10}")
     for policy in args.policies:
         scenario = Scenario(params=params, policy=policy, target=PAPER_TARGET)
         s = monte_carlo(scenario, args.runs, workers=args.workers).summary()
         lo, hi = s["mean_search_time_ci95"]
         print(
             f"{policy:<14}{s['mean_search_time']:>9.1f}{f'[{lo:.1f}, {hi:.1f}]':>20}"
-            f"{100 * s['success_rate']:>9.1f}%{100 * s['correct_rate']:>9.1f}%"
+            f"{100 * s['declared_rate']:>9.1f}%{100 * s['correct_rate']:>9.1f}%"
         )
 
 

@@ -125,7 +125,7 @@ def networks(env: TransformedEnv) -> tuple[ProbabilisticActor, TensorDictModule,
 
 def train(args: argparse.Namespace) -> tuple[torch.nn.Module, list[dict[str, float]]]:
     """MAPPO for ``args.frames`` env steps; the actor's network and the learning curve (per iteration: frames,
-    missions ended, their mean return, success and search time)."""
+    missions ended, their mean return, correct rate and search time)."""
     torch.manual_seed(args.seed)
     env = wrapped(args.seed)
     actor, critic, logits = networks(env)
@@ -176,7 +176,7 @@ def train(args: argparse.Namespace) -> tuple[torch.nn.Module, list[dict[str, flo
             found = (returns > 0).float()  # 1[found] - T/t_max: positive exactly when the target was found
             point.update(
                 mean_return=float(returns.mean()),
-                success=float(found.mean()),
+                correct=float(found.mean()),
                 mean_search_time=float(((found - returns) * PARAMS.t_max).mean()),
             )
         curve.append(point)
@@ -241,7 +241,7 @@ def main() -> None:
         "frames": args.frames,
         "eval_seeds": args.eval_seeds,
         "trained_mean": report["learned"]["mean_search_time"],
-        "trained_success": report["learned"]["success_rate"],
+        "trained_correct_rate": report["learned"]["correct_rate"],
         "random_mean": report["random"]["mean_search_time"],
         "scripted_mean": report["scripted"]["mean_search_time"],
         "paired_vs_random": report["random"]["learned_minus_baseline_search_time"],

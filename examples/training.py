@@ -3,7 +3,7 @@ learning curve, and the held-out evaluation beside the baselines.
 
 Episodes are read from the ``episode`` entry Stable-Baselines3's monitors put in an info at an episode's end.
 With ``reward="time"`` an episode's return ``r`` is ``1[found] - T / t_max``, so the curve recovers both the
-success and the search time (a failure's counted as ``t_max``, as :mod:`envs.evaluation` does).
+the correct rate and the search time (a failure's counted as ``t_max``, as :mod:`envs.evaluation` does).
 """
 
 from __future__ import annotations
@@ -151,7 +151,7 @@ def evaluate(
         return report
     for name in ("learned", "stochastic", *BASELINES):
         row = report["stochastic"]["learned"] if name == "stochastic" else report[name]
-        print(f"{name:12s} success {row['success_rate']:.3f}  mean search time {row['mean_search_time']:.1f}")
+        print(f"{name:12s} correct {row['correct_rate']:.3f}  mean search time {row['mean_search_time']:.1f}")
     return report
 
 
@@ -179,9 +179,9 @@ def plot_curve(curve: LearningCurve, report: dict[str, Any], path: Path, title: 
     }
     for name, colour in colours.items():
         row = report["stochastic"]["learned"] if name == "stochastic" else report[name]
-        top.axhline(row["success_rate"], color=colour, linestyle="--", label=labels[name])
+        top.axhline(row["correct_rate"], color=colour, linestyle="--", label=labels[name])
         bottom.axhline(row["mean_search_time"], color=colour, linestyle="--")
-    top.set_ylabel("success rate")
+    top.set_ylabel("correct rate")
     top.legend(loc="lower right", fontsize=8)
     bottom.set_ylabel(f"mean search time (failures at t_max = {t_max:g})")
     bottom.set_xlabel("training steps")

@@ -641,9 +641,9 @@ class MonteCarloResult:
     execution: JSONObject = field(default_factory=dict)
     """What the executor says of itself (Ray: the cluster's address and CPUs, the runs per task)."""
 
-    def times(self, successful_only: bool = True) -> FloatArray:
+    def times(self, declared_only: bool = True) -> FloatArray:
         """Search times (of the runs that declared, by default)."""
-        return np.array([r["search_time"] for r in self.rows if r["declared"] or not successful_only], dtype=np.float64)
+        return np.array([r["search_time"] for r in self.rows if r["declared"] or not declared_only], dtype=np.float64)
 
     def summary(self) -> JSONObject:
         """Statistics with uncertainty: mean ± 95 % CI, median, p90, Wilson intervals."""
@@ -657,8 +657,8 @@ class MonteCarloResult:
             "runs": n,
             **self.scenario.describe(),
             "base_seed": self.base_seed,
-            "success_rate": declared / n,
-            "success_ci95": list(wilson(declared, n)),
+            "declared_rate": declared / n,
+            "declared_ci95": list(wilson(declared, n)),
             "correct_rate": correct / n,
             "correct_ci95": list(wilson(correct, n)),
             "within_one_rate": within / n,

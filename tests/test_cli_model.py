@@ -26,7 +26,7 @@ SCRIPT = Path(sys.executable).parent / "swarm-search"
 PNG = b"\x89PNG\r\n\x1a\n"
 SUMMARY_KEYS = {
     "runs",
-    "success_rate",
+    "declared_rate",
     "correct_rate",
     "mean_search_time",
     "median_search_time",
@@ -194,7 +194,7 @@ def test_mc_writes_summary(tmp_path):
     assert SUMMARY_KEYS.issubset(written)
     assert written["runs"] == printed["runs"] == 20
     assert written["mean_search_time"] == printed["mean_search_time"]
-    assert 0.0 <= written["success_rate"] <= 1.0
+    assert 0.0 <= written["declared_rate"] <= 1.0
     assert written["params"]["a"] == 3.0
     assert written["target"] == [35, 60]
     lines = (out / "runs.csv").read_text().splitlines()

@@ -43,7 +43,7 @@ def test_swarm_mc_summary(tmp_path):
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert summary["mode"] == "limited" and summary["n_drones"] == 3 and summary["runs"] == 6
     assert summary["comm"]["radius"] == 25.0 and summary["comm"]["loss"] == 0.2
-    assert 0.0 <= summary["success_rate"] <= 1.0
+    assert 0.0 <= summary["declared_rate"] <= 1.0
     assert (tmp_path / "runs.csv").read_text().splitlines()[0].count("messages_sent") == 1
 
 
@@ -69,7 +69,7 @@ def test_scaling_writes_rows(tmp_path):
         (m, n) for m in ("independent", "fusion", "fusion+intent", "limited") for n in (1, 2)
     }
     for row in rows:
-        assert {"mode", "n_drones", "runs", "mean_search_time", "success_rate", "correct_rate"} <= set(row)
+        assert {"mode", "n_drones", "runs", "mean_search_time", "declared_rate", "correct_rate"} <= set(row)
         assert row["runs"] == 4
         if row["mode"] != "independent":
             low, high = row["over_independent_ci95"]
@@ -108,7 +108,7 @@ def test_weak_scaling_writes_its_table_and_figure(tmp_path):
     for row in rows:
         assert row["cells_per_drone"] == 400
         assert row["mean_search_time_ci95"][0] <= row["mean_search_time"] <= row["mean_search_time_ci95"][1]
-        for rate in ("success", "correct"):
+        for rate in ("declared", "correct"):
             low, high = row[f"{rate}_ci95"]
             assert 0.0 <= low <= row[f"{rate}_rate"] <= high <= 1.0
         assert 0.0 < row["core_seconds"] < 60.0 and row["wall_seconds_per_mission"] > 0.0
@@ -118,7 +118,7 @@ def test_weak_scaling_writes_its_table_and_figure(tmp_path):
     assert set(study["measures"]) == {"core_seconds", "peak_rss", "bytes_per_cell_per_drone"}
     table = (tmp_path / "weak_scaling.md").read_text()
     header = next(line for line in table.splitlines() if line.startswith("| mode"))
-    for column in ("T(N)/T(1)", "success %", "correct %", "core-s / mission", "peak RSS MiB", "B / cell / drone"):
+    for column in ("T(N)/T(1)", "declared %", "correct %", "core-s / mission", "peak RSS MiB", "B / cell / drone"):
         assert column in header
     assert table.count("| fusion |") == 2 and "ru_maxrss" in table
     assert (tmp_path / "weak_scaling.png").stat().st_size > 10_000

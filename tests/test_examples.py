@@ -107,7 +107,7 @@ def test_ppo_examples_smoke_train_and_evaluate(tmp_path: Path, script: str, envs
     report = json.loads(out)
     assert report["timesteps"] == 400 and report["eval_seeds"][1] - report["eval_seeds"][0] == 3
     for name in ("learned", "intermittent", "random"):
-        assert report[name]["runs"] == 3 and 0.0 <= report[name]["success_rate"] <= 1.0
+        assert report[name]["runs"] == 3 and 0.0 <= report[name]["correct_rate"] <= 1.0
         assert 0.0 < report[name]["mean_search_time"] <= report["params"]["t_max"]
     assert (
         report["intermittent"]["learned_minus_baseline_ci95"][0]

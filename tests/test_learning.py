@@ -353,10 +353,10 @@ def test_evaluation_counts_failures_at_t_max_and_pairs_by_seed():
     report = comparison(scanning, {"intermittent": paper}, params.t_max)
     found = [r.declared and r.correct for r in scanning]
     times = [r.search_time if ok else params.t_max for r, ok in zip(scanning, found)]
-    assert report["learned"]["success_rate"] == pytest.approx(np.mean(found))
+    assert report["learned"]["correct_rate"] == pytest.approx(np.mean(found))
     assert report["learned"]["mean_search_time"] == pytest.approx(np.mean(times))
-    low, high = report["learned"]["success_ci95"]
-    assert low <= report["learned"]["success_rate"] <= high
+    low, high = report["learned"]["correct_ci95"]
+    assert low <= report["learned"]["correct_rate"] <= high
     paper_times = [r.search_time if r.declared and r.correct else params.t_max for r in paper]
     diff = report["intermittent"]["learned_minus_baseline_search_time"]
     assert diff == pytest.approx(np.mean(times) - np.mean(paper_times))

@@ -1,4 +1,4 @@
-"""Monte Carlo evaluation (success rate and mean search time at a = 4) and the statistics."""
+"""Monte Carlo evaluation (declared rate and mean search time at a = 4) and the statistics."""
 
 from __future__ import annotations
 
@@ -16,12 +16,12 @@ from swarm.world import PAPER_TARGET
 
 # Reference at a = 4, target (35, 60), random start, seeds 0..399, measured once with
 #   swarm-search mc --a 4 --runs 400 --json --no-progress --workers 2
-# -> success 400/400, mean search time 315.56, 95% CI [281.49, 349.63] (half-width 34.07).
+# -> declared 400/400, mean search time 315.56, 95% CI [281.49, 349.63] (half-width 34.07).
 REF_MEAN = 315.56
 REF_HALF_WIDTH = 34.07
 REF_RUNS = 400
 
-SUMMARY_KEYS = {"runs", "success_rate", "correct_rate", "mean_search_time", "median_search_time", "runs_per_second"}
+SUMMARY_KEYS = {"runs", "declared_rate", "correct_rate", "mean_search_time", "median_search_time", "runs_per_second"}
 
 
 @pytest.fixture(scope="module")
@@ -32,10 +32,10 @@ def mc_a4():
 
 
 @pytest.mark.slow
-def test_success_and_mean_search_time_at_a4(mc_a4):
+def test_declared_rate_and_mean_search_time_at_a4(mc_a4):
     s = mc_a4.summary()
     assert s["runs"] == 100
-    assert s["success_rate"] >= 0.97
+    assert s["declared_rate"] >= 0.97
     assert s["correct_rate"] >= 0.97
     # Standard deviation of one run's search time from the reference CI: sd = hw / 1.96 * sqrt(400)
     # = 348. The difference of a 100-run mean and the 400-run reference has standard error
@@ -57,7 +57,7 @@ def test_summary_keys_and_consistency(mc_a4):
     assert s["runs_per_second"] > 0
     rows = mc_a4.rows
     assert [r["seed"] for r in rows] == list(range(10_000, 10_100))
-    assert s["success_rate"] == sum(r["declared"] for r in rows) / 100
+    assert s["declared_rate"] == sum(r["declared"] for r in rows) / 100
     times = [r["search_time"] for r in rows if r["declared"]]
     assert s["mean_search_time"] == pytest.approx(np.mean(times))
     assert s["median_search_time"] == pytest.approx(np.median(times))

@@ -31,10 +31,10 @@ def test_the_moving_study_pairs_every_filter_with_the_static_one(tmp_path):
     # the matched row is the Monte Carlo of its parameters on the same seeds, and its difference is paired
     matched = monte_carlo(Scenario(params=SMALL.with_(target_D=0.1, filter_D=0.1)), runs=4, workers=1)
     static = monte_carlo(Scenario(params=SMALL.with_(target_D=0.1)), runs=4, workers=1)
-    assert rows[2]["success_rate"] == matched.summary()["success_rate"]
-    diff = matched.times(successful_only=False) - static.times(successful_only=False)
+    assert rows[2]["declared_rate"] == matched.summary()["declared_rate"]
+    diff = matched.times(declared_only=False) - static.times(declared_only=False)
     assert rows[2]["censored_minus_static"] == pytest.approx(float(np.mean(diff)))
-    assert rows[2]["censored_mean_time"] == pytest.approx(float(np.mean(matched.times(successful_only=False))))
+    assert rows[2]["censored_mean_time"] == pytest.approx(float(np.mean(matched.times(declared_only=False))))
     assert "censored_minus_static" not in rows[1]
     summary = json.loads((tmp_path / "moving.json").read_text())
     assert summary["rows"] == json.loads(json.dumps(rows)) and "breakdown_D" in summary
@@ -44,7 +44,7 @@ def test_the_moving_study_pairs_every_filter_with_the_static_one(tmp_path):
 
 def test_the_breakdown_is_the_least_d_where_the_static_filter_is_significantly_worse():
     def row(d: float, name: str, ci: list[float]) -> dict[str, object]:
-        return {"target_D": d, "filter": name, "success_ci95": ci}
+        return {"target_D": d, "filter": name, "declared_ci95": ci}
 
     rows = [
         row(0.01, "static", [0.9, 0.99]),
@@ -69,7 +69,7 @@ def test_the_targets_study_reports_each_k_for_one_drone_and_a_team(tmp_path):
     ]
     for r in rows:
         assert len(r["time_to_kth_target"]) == r["targets"]
-        assert 0.0 <= r["all_found_rate"] <= r["success_rate"] <= 1.0
+        assert 0.0 <= r["all_found_rate"] <= r["declared_rate"] <= 1.0
     two = monte_carlo(Scenario(params=SMALL.with_(targets=2)), runs=4, workers=1).summary()
     assert rows[1]["time_to_kth_target"] == json.loads(json.dumps(two["time_to_kth_target"]))
     assert (tmp_path / "targets.png").stat().st_size > 0

@@ -423,7 +423,8 @@ SWARM_MC: Final = checked_command(
 )
 SCALING: Final = checked_command(
     "scaling",
-    "mean search time and success versus the number of drones, per mode; --weak: the sea grows with the team",
+    "mean search time and the declared and correct rates versus the number of drones, per mode; --weak: the "
+    "sea grows with the team",
     add_scaling_arguments,
     check_scaling,
     scaling_command,

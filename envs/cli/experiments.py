@@ -167,8 +167,8 @@ class _ScalingPoint(TypedDict):
     mean_search_time: float
     mean_search_time_ci95: list[float]
     median_search_time: float
-    success_rate: float
-    success_ci95: list[float]
+    declared_rate: float
+    declared_ci95: list[float]
     correct_rate: float
     correct_ci95: list[float]
     declaring_distance_median: float
@@ -219,7 +219,8 @@ def scaling(
     executor: str | Executor = "pool",
     address: str | None = None,
 ) -> list[ScalingRow]:
-    """Mean search time and success versus N for each mode; writes scaling.json/.md/.png in ``out``.
+    """Mean search time and the declared and correct rates versus N for each mode; writes scaling.json, .md and
+    .png in ``out``.
 
     ``link``: a preset of :data:`comms.wire.bus.LINKS` for the modes with links (None: their own), recorded
     in every row and in the table's caption. ``policy_kwargs`` go to the team's policy on top of
@@ -268,7 +269,7 @@ def _scaling(
                     one = result
             summary = result.summary()
             # every run, in seed order: run i of every mode has the same target and starts
-            times[mode, n] = result.times(successful_only=False)
+            times[mode, n] = result.times(declared_only=False)
             rows.append(
                 {
                     "mode": mode,
@@ -278,8 +279,8 @@ def _scaling(
                     "mean_search_time": summary["mean_search_time"],
                     "mean_search_time_ci95": summary["mean_search_time_ci95"],
                     "median_search_time": summary["median_search_time"],
-                    "success_rate": summary["success_rate"],
-                    "success_ci95": summary["success_ci95"],
+                    "declared_rate": summary["declared_rate"],
+                    "declared_ci95": summary["declared_ci95"],
                     "correct_rate": summary["correct_rate"],
                     "correct_ci95": summary["correct_ci95"],
                     "declaring_distance_median": summary["declaring_distance_median"],
@@ -325,13 +326,13 @@ def _table(
         "with its paired-bootstrap 95% interval (run i of every mode has the same seed). "
         f"{declaring_caption(params)}",
         "",
-        "| mode | N | mean search time [95% CI] | median | success % [Wilson 95%] | correct % "
+        "| mode | N | mean search time [95% CI] | median | declared % [Wilson 95%] | correct % "
         f"| T(1)/T(N) | N | √N | T_indep(N)/T(N) [95% CI] | {declaring_header(params)} | runs |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lo, hi = r["mean_search_time_ci95"]
-        sl, sh = r["success_ci95"]
+        sl, sh = r["declared_ci95"]
         speedup = "–" if r["speedup"] is None else f"{r['speedup']:.2f}"
         versus = "–"
         if "over_independent" in r:
@@ -339,7 +340,7 @@ def _table(
             versus = f"{r['over_independent']:.2f} [{vl:.2f}, {vh:.2f}]"
         lines.append(
             f"| {r['mode']} | {r['n_drones']} | {r['mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}] | "
-            f"{r['median_search_time']:.1f} | {100 * r['success_rate']:.1f} [{100 * sl:.1f}, {100 * sh:.1f}] | "
+            f"{r['median_search_time']:.1f} | {100 * r['declared_rate']:.1f} [{100 * sl:.1f}, {100 * sh:.1f}] | "
             f"{100 * r['correct_rate']:.1f} | {speedup} | {r['n_drones']} | {math.sqrt(r['n_drones']):.2f} | "
             f"{versus} | {declaring_cell(r)} | {r['runs']} |"
         )
@@ -505,7 +506,7 @@ def weak_scaling(
 
     ``runs``: one count for every ``N``, or one per ``N``. Each row has the mean search time (declared runs)
     with its 95 % interval and ``T(N)/T(1)`` within the mode (1 under ideal coordination: each drone's share of
-    the sea is the same) with its bootstrap interval, success and correct rates with Wilson intervals, and per
+    the sea is the same) with its bootstrap interval, the declared and correct rates with Wilson intervals, and per
     mission the core-seconds and the peak resident memory of the process that flew it (:class:`Measured`,
     :data:`MEASURES`). ``executor`` and ``address``: see :func:`swarm.montecarlo.monte_carlo`.
     """
@@ -570,8 +571,8 @@ def _weak_row(mode: str, link: str | None, n: int, b: int, result: MonteCarloRes
         "mean_search_time": s["mean_search_time"],
         "mean_search_time_ci95": s["mean_search_time_ci95"],
         "median_search_time": s["median_search_time"],
-        "success_rate": s["success_rate"],
-        "success_ci95": s["success_ci95"],
+        "declared_rate": s["declared_rate"],
+        "declared_ci95": s["declared_ci95"],
         "correct_rate": s["correct_rate"],
         "correct_ci95": s["correct_ci95"],
         **{key: s[key] for key in DECLARING_KEYS},
@@ -638,7 +639,7 @@ def _weak_table(
         "runs); B/cell/drone, (peak RSS − RSS at the fork) / (N b²); s/mission, its wall time. "
         f"{declaring_caption(params)}",
         "",
-        "| mode | N | b | runs | mean search time [95% CI] | T(N)/T(1) [95% CI] | success % [Wilson 95%] "
+        "| mode | N | b | runs | mean search time [95% CI] | T(N)/T(1) [95% CI] | declared % [Wilson 95%] "
         f"| correct % [Wilson 95%] | {declaring_header(params)} "
         "| core-s / mission [95% CI] | peak RSS MiB | B / cell / drone | s / mission |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -649,8 +650,8 @@ def _weak_table(
             ratio = f"{r['over_one']:.2f} {_interval(r['over_one_ci95'], 2)}"
         lines.append(
             f"| {r['mode']} | {r['n_drones']} | {r['b']} | {r['runs']} | {r['mean_search_time']:.1f} "
-            f"{_interval(r['mean_search_time_ci95'], 1)} | {ratio} | {100 * r['success_rate']:.1f} "
-            f"{_interval(r['success_ci95'], 1, 100)} | {100 * r['correct_rate']:.1f} "
+            f"{_interval(r['mean_search_time_ci95'], 1)} | {ratio} | {100 * r['declared_rate']:.1f} "
+            f"{_interval(r['declared_ci95'], 1, 100)} | {100 * r['correct_rate']:.1f} "
             f"{_interval(r['correct_ci95'], 1, 100)} | {declaring_cell(r)} "
             f"| {r['core_seconds']:.2f} {_interval(r['core_seconds_ci95'], 2)} "
             f"| {r['peak_rss'] / 2**20:.0f} | {r['bytes_per_cell_per_drone']:.0f} "
@@ -675,8 +676,8 @@ def _plot_weak(rows: list[JSONObject], path: Path, cells_per_drone: int) -> None
     for mode in dict.fromkeys(r["mode"] for r in rows):
         mine = [r for r in rows if r["mode"] == mode]
         n = np.array([r["n_drones"] for r in mine], dtype=np.float64)
-        for ax, key, scale in ((ax_t, "mean_search_time", 1.0), (ax_s, "success", 100.0)):
-            y = scale * np.array([r[f"{key}_rate" if key == "success" else key] for r in mine], dtype=np.float64)
+        for ax, key, scale in ((ax_t, "mean_search_time", 1.0), (ax_s, "declared", 100.0)):
+            y = scale * np.array([r[f"{key}_rate" if key == "declared" else key] for r in mine], dtype=np.float64)
             ci = scale * np.array([r[f"{key}_ci95"] for r in mine], dtype=np.float64)
             ax.errorbar(n, y, yerr=[y - ci[:, 0], ci[:, 1] - y], marker="o", capsize=3, label=mode)
         one = next((r for r in mine if r["n_drones"] == 1), None)
@@ -695,7 +696,7 @@ def _plot_weak(rows: list[JSONObject], path: Path, cells_per_drone: int) -> None
     ax_c.set_yscale("log")
     ax_m.set_yscale("log")
     ax_t.set_ylabel("mean search time (a.u., 95% CI)")
-    ax_s.set_ylabel("success % (Wilson 95%)")
+    ax_s.set_ylabel("declared % (Wilson 95%)")
     ax_c.set_ylabel("core-seconds per mission")
     ax_m.set_ylabel("peak resident memory per mission (GiB)")
     fig.savefig(path, dpi=110)

@@ -53,11 +53,11 @@ class StudySettings:
 def _outcome(result: MonteCarloResult) -> JSONObject:
     """The numbers of one Monte Carlo a study's rows carry."""
     s = result.summary()
-    censored = mean_ci(result.times(successful_only=False))
+    censored = mean_ci(result.times(declared_only=False))
     return {
         "runs": s["runs"],
-        "success_rate": s["success_rate"],
-        "success_ci95": s["success_ci95"],
+        "declared_rate": s["declared_rate"],
+        "declared_ci95": s["declared_ci95"],
         "correct_rate": s["correct_rate"],
         "correct_ci95": s["correct_ci95"],
         "mean_search_time": s["mean_search_time"],
@@ -93,7 +93,7 @@ def moving_study(
 
     Each row also has the paired difference of its censored times minus the static filter's (seconds of
     search saved when negative), with its 95 % interval. ``breakdown_D`` in moving.json is the least ``D``
-    at which the static filter's success is below the matched filter's with disjoint Wilson intervals.
+    at which the static filter's declared rate is below the matched filter's with disjoint Wilson intervals.
     """
     unknown = [name for name in filters if name not in FILTERS]
     if unknown:
@@ -111,7 +111,7 @@ def moving_study(
                 # at D = 0 every filter is the static one: the same missions
                 result = done.get(filter_d) or _run(Scenario(params=params), settings, f"D={d:g} {name}", session)
                 done[filter_d] = result
-                times = result.times(successful_only=False)
+                times = result.times(declared_only=False)
                 if name == "static":
                     static_times = times
                 if name not in filters or (d == 0 and name != "static"):  # at D = 0 all are the static filter
@@ -131,10 +131,11 @@ def moving_study(
 
 
 def _breakdown(rows: list[JSONObject]) -> float | None:
-    """The least ``D`` at which the static filter's Wilson interval of success lies below the matched one's."""
+    """The least ``D`` at which the static filter's Wilson interval of the declared rate lies below the matched
+    one's."""
     for d in sorted({row["target_D"] for row in rows}):
         at = {row["filter"]: row for row in rows if row["target_D"] == d}
-        if "static" in at and "matched" in at and at["static"]["success_ci95"][1] < at["matched"]["success_ci95"][0]:
+        if "static" in at and "matched" in at and at["static"]["declared_ci95"][1] < at["matched"]["declared_ci95"][0]:
             return float(d)
     return None
 
@@ -199,10 +200,10 @@ def _moving_table(rows: list[JSONObject], settings: StudySettings, breakdown: fl
         f"{settings.runs} runs per point (seeds {settings.base_seed}..{settings.base_seed + settings.runs - 1}, "
         "the same for every filter). Mean search time over the runs that declared; censored: over every run, "
         "a failure counted as t_max; Δ censored: this filter's minus the static filter's, paired by seed. "
-        f"Static filter's breakdown (success below the matched filter's, Wilson intervals disjoint): "
+        f"Static filter's breakdown (declared rate below the matched filter's, Wilson intervals disjoint): "
         f"{'none in the sweep' if breakdown is None else f'D = {breakdown:g}'}. {declaring_caption(p)}",
         "",
-        "| D | filter | filter D | success % [95%] | correct % | mean time [95%] | median | censored mean [95%] "
+        "| D | filter | filter D | declared % [95%] | correct % | mean time [95%] | median | censored mean [95%] "
         f"| Δ censored vs static [95%] | {declaring_header(p)} |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -211,8 +212,8 @@ def _moving_table(rows: list[JSONObject], settings: StudySettings, breakdown: fl
         if "censored_minus_static" in r:
             delta = f"{r['censored_minus_static']:.0f} {_ci(r['censored_minus_static_ci95'], 0)}"
         lines.append(
-            f"| {r['target_D']:g} | {r['filter']} | {r['filter_D']:g} | {100 * r['success_rate']:.1f} "
-            f"{_ci(r['success_ci95'], 1, 100)} | {100 * r['correct_rate']:.1f} | {r['mean_search_time']:.0f} "
+            f"| {r['target_D']:g} | {r['filter']} | {r['filter_D']:g} | {100 * r['declared_rate']:.1f} "
+            f"{_ci(r['declared_ci95'], 1, 100)} | {100 * r['correct_rate']:.1f} | {r['mean_search_time']:.0f} "
             f"{_ci(r['mean_search_time_ci95'], 0)} | {r['median_search_time']:.0f} | {r['censored_mean_time']:.0f} "
             f"{_ci(r['censored_mean_time_ci95'], 0)} | {delta} | {declaring_cell(r)} |"
         )
@@ -235,7 +236,7 @@ def _targets_table(rows: list[JSONObject], settings: StudySettings) -> str:
         each = ", ".join(f"{t['mean_time']:.0f}" for t in r["time_to_kth_target"])
         lines.append(
             f"| {r['targets']} | {r['n_drones']} ({r['mode']}) | {100 * r['all_found_rate']:.1f} "
-            f"{_ci(r['all_found_ci95'], 1, 100)} | {100 * r['success_rate']:.1f} | {r['mean_search_time']:.0f} "
+            f"{_ci(r['all_found_ci95'], 1, 100)} | {100 * r['declared_rate']:.1f} | {r['mean_search_time']:.0f} "
             f"{_ci(r['mean_search_time_ci95'], 0)} | {each} | {r['false_declarations_per_run']:.3f} "
             f"| {declaring_cell(r)} |"
         )
@@ -259,11 +260,11 @@ def _plot_moving(rows: list[JSONObject], path: Path) -> None:
         positive = [r["target_D"] for r in rows if r["target_D"] > 0]
         floor = min(positive) / 10 if positive else 1e-3
         x = np.array([r["target_D"] or floor for r in mine])
-        _errorbar(ax_s, x, mine, "success_rate", 100.0, label=name)
+        _errorbar(ax_s, x, mine, "declared_rate", 100.0, label=name)
         _errorbar(ax_t, x, mine, "mean_search_time", label=name)
         _errorbar(ax_c, x, mine, "censored_mean_time", label=name)
     for ax, label in (
-        (ax_s, "success % (Wilson 95%)"),
+        (ax_s, "declared % (Wilson 95%)"),
         (ax_t, "mean search time, declared runs (95% CI)"),
         (ax_c, "censored mean time, failures at t_max (95% CI)"),
     ):

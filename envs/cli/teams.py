@@ -61,7 +61,7 @@ def team_study(
                         scenario, runs, base_seed=seed, workers=workers, progress=label if progress else False
                     )
                     s = result.summary()
-                    times[mode] = result.times(successful_only=False)
+                    times[mode] = result.times(declared_only=False)
                     censored = mean_ci(times[mode])
                     rows.append(
                         {
@@ -73,8 +73,8 @@ def team_study(
                             "mean_search_time": censored.mean,
                             "mean_search_time_ci95": [censored.low, censored.high],
                             "median_search_time": float(np.median(times[mode])),
-                            "success_rate": s["success_rate"],
-                            "success_ci95": s["success_ci95"],
+                            "declared_rate": s["declared_rate"],
+                            "declared_ci95": s["declared_ci95"],
                             "correct_rate": s["correct_rate"],
                             "correct_ci95": s["correct_ci95"],
                             **{key: s[key] for key in DECLARING_KEYS},
@@ -108,7 +108,7 @@ def write_report(study: dict[str, Any], out: Path) -> None:
             lines += [
                 f"## {name} filter, N = {n}",
                 "",
-                "| target | mode | mean T [95% CI] | median | T_indep/T_mode [95% CI] | success % | correct % "
+                "| target | mode | mean T [95% CI] | median | T_indep/T_mode [95% CI] | declared % | correct % "
                 "| declared from beyond 3a |",
                 "|---|---|---|---|---|---|---|---|",
             ]
@@ -122,7 +122,7 @@ def write_report(study: dict[str, Any], out: Path) -> None:
                 share = "–" if beyond is None or not math.isfinite(beyond) else f"{100 * beyond:.0f} %"
                 lines.append(
                     f"| {r['target']} | {r['mode']} | {r['mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}] | "
-                    f"{r['median_search_time']:.1f} | {ratio} | {100 * r['success_rate']:.1f} | "
+                    f"{r['median_search_time']:.1f} | {ratio} | {100 * r['declared_rate']:.1f} | "
                     f"{100 * r['correct_rate']:.1f} | {share} |"
                 )
             worst = {

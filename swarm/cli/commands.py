@@ -172,15 +172,15 @@ def open_executor(args: argparse.Namespace) -> AbstractContextManager[Executor]:
 def format_summary(summary: dict[str, Any]) -> str:
     """A human-readable block of a Monte Carlo summary."""
     lo, hi = summary["mean_search_time_ci95"]
-    s_lo, s_hi = summary["success_ci95"]
+    s_lo, s_hi = summary["declared_ci95"]
     c_lo, c_hi = summary["correct_ci95"]
     return "\n".join(
         [
             f"runs {summary['runs']}  policy {summary['policy']}  drones {summary['n_drones']}  "
             f"target {summary['target']}" + (f"  mode {summary['mode']}" if "mode" in summary else ""),
-            f"mean search time {summary['mean_search_time']:.1f}  (95% CI {lo:.1f} - {hi:.1f}, successful runs)",
+            f"mean search time {summary['mean_search_time']:.1f}  (95% CI {lo:.1f} - {hi:.1f}, runs that declared)",
             f"median {summary['median_search_time']:.1f}  p90 {summary['p90_search_time']:.1f}",
-            f"success {100 * summary['success_rate']:.1f}%  (Wilson 95% {100 * s_lo:.1f} - {100 * s_hi:.1f})",
+            f"declared {100 * summary['declared_rate']:.1f}%  (Wilson 95% {100 * s_lo:.1f} - {100 * s_hi:.1f})",
             f"correct cell {100 * summary['correct_rate']:.1f}%  (Wilson 95% {100 * c_lo:.1f} - {100 * c_hi:.1f});"
             f"  within one cell {100 * summary['within_one_rate']:.1f}%",
             f"failures: {summary['failures']['timeout']} timeout, {summary['failures']['wrong_cell']} wrong cell",

@@ -31,7 +31,7 @@ A_VALUES: Final = (2.0, 3.0, 4.0, 5.0, 6.0)
 
 
 def _stats(summary: JSONObject) -> JSONObject:
-    keys = ("mean_search_time", "mean_search_time_ci95", "median_search_time", "success_rate", "success_ci95")
+    keys = ("mean_search_time", "mean_search_time_ci95", "median_search_time", "declared_rate", "declared_ci95")
     return {k: summary[k] for k in keys}
 
 
@@ -153,7 +153,7 @@ def _plot(study: JSONObject, path: Path) -> None:
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("p* (log scale)")
-        ax.set_ylabel("mean search time of successful runs (a.u.)")
+        ax.set_ylabel("mean search time of the runs that declared (a.u.)")
         ax.set_title(f"{name} filter: fixed p* (points), mvt (dashed), flux (dotted)", fontsize=9)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)

@@ -104,10 +104,10 @@ def plot_histogram(times: FloatArray, mixture: IGMixture | None, caption: str, p
 def plot_sweep(
     a_values: Sequence[float],
     means: Sequence[tuple[float, float, float]],
-    success: Sequence[float],
+    declared: Sequence[float],
     path: Path | str,
 ) -> None:
-    """Fig. 4: mean search time (95 % CI) and success rate versus ``a``."""
+    """Fig. 4: mean search time (95 % CI) and declared rate versus ``a``."""
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax = fig.subplots()
     m = np.array(means)
@@ -116,29 +116,29 @@ def plot_sweep(
     ax.set_ylabel("mean search time (a.u.)")
     ax.grid(alpha=0.3)
     twin = ax.twinx()
-    twin.plot(a_values, 100 * np.asarray(success), "s--", color="tab:green", label="success")
-    twin.set_ylabel("success (%)", color="tab:green")
-    twin.set_ylim(min(90.0, 100 * min(success) - 2.0), 100.5)
+    twin.plot(a_values, 100 * np.asarray(declared), "s--", color="tab:green", label="declared")
+    twin.set_ylabel("declared (%)", color="tab:green")
+    twin.set_ylim(min(90.0, 100 * min(declared) - 2.0), 100.5)
     ax.set_title("Mean search time versus a (95% CI)", fontsize=9)
     fig.savefig(path, dpi=110)
 
 
 def plot_comparison(
-    names: Sequence[str], means: Sequence[tuple[float, float, float]], success: Sequence[float], path: Path | str
+    names: Sequence[str], means: Sequence[tuple[float, float, float]], declared: Sequence[float], path: Path | str
 ) -> None:
-    """Bar chart of mean search time (95 % CI) per policy, success rates as labels."""
+    """Bar chart of mean search time (95 % CI) per policy, declared rates as labels."""
     fig = Figure(figsize=(7.0, 4.2), layout="constrained")
     ax = fig.subplots()
     m = np.array(means)
     x = np.arange(len(names))
     ax.bar(x, m[:, 0], yerr=[m[:, 0] - m[:, 1], m[:, 2] - m[:, 0]], capsize=4, color="tab:blue", alpha=0.7)
-    for xi, mean, rate in zip(x, m[:, 0], success):
+    for xi, mean, rate in zip(x, m[:, 0], declared):
         ax.annotate(
             f"{100 * rate:.0f}%", (xi, mean), xytext=(0, 4), textcoords="offset points", ha="center", fontsize=8
         )
     ax.set_xticks(x, names, rotation=15)
-    ax.set_ylabel("mean search time of successful runs (a.u.)")
-    ax.set_title("Policies at a = 3 (labels: success rate)", fontsize=9)
+    ax.set_ylabel("mean search time of the runs that declared (a.u.)")
+    ax.set_title("Policies at a = 3 (labels: declared rate)", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
     fig.savefig(path, dpi=110)
 
@@ -146,7 +146,7 @@ def plot_comparison(
 MeanWithCI = tuple[float, float, float]
 """``(mean, low, high)``: a mean with its 95 % interval."""
 PhasePanel = tuple[float, Sequence[MeanWithCI], Sequence[float], MeanWithCI, float]
-"""One panel of :func:`plot_phase_length`: ``(a, means, success, flux_mean, flux_success)``."""
+"""One panel of :func:`plot_phase_length`: ``(a, means, declared, flux_mean, flux_declared)``."""
 
 
 def plot_phase_length(
@@ -154,31 +154,31 @@ def plot_phase_length(
     panels: Sequence[PhasePanel],
     path: Path | str,
 ) -> None:
-    """Mean search time (95 % CI) and success versus ``p*`` (log x), one panel per ``a``; the flux rule,
+    """Mean search time (95 % CI) and declared rate versus ``p*`` (log x), one panel per ``a``; the flux rule,
     which has no ``p*``, as a horizontal line with its interval as a band.
 
-    ``panels`` holds ``(a, means, success, flux_mean, flux_success)`` with ``means[i]`` and ``success[i]``
+    ``panels`` holds ``(a, means, declared, flux_mean, flux_declared)`` with ``means[i]`` and ``declared[i]``
     at ``p_values[i]`` and every mean a ``(mean, low, high)``.
     """
     fig = Figure(figsize=(5.2 * len(panels), 4.6), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(panels)))
     x = np.asarray(p_values, dtype=float)
-    for ax, (a, means, success, flux, flux_success) in zip(axes, panels):
+    for ax, (a, means, declared, flux, flux_declared) in zip(axes, panels):
         m = np.array(means)
         ax.errorbar(x, m[:, 0], yerr=[m[:, 0] - m[:, 1], m[:, 2] - m[:, 0]], fmt="o-", capsize=3, label="fixed n(p*)")
         ax.axhline(flux[0], color="tab:red", lw=1.5, label="flux rule (no p*)")
         ax.axhspan(flux[1], flux[2], color="tab:red", alpha=0.15, lw=0, label="flux rule, 95% CI")
         ax.set_xscale("log")
         ax.set_xlabel("p* (log scale)")
-        ax.set_ylabel("mean search time of successful runs (a.u.)")
+        ax.set_ylabel("mean search time of the runs that declared (a.u.)")
         ax.grid(alpha=0.3, which="both")
         twin = ax.twinx()
-        twin.plot(x, 100 * np.asarray(success), "s--", color="tab:green", ms=4, label="success, fixed n(p*)")
-        twin.axhline(100 * flux_success, color="tab:green", ls=":", lw=1.2, label="success, flux rule")
-        twin.set_ylabel("success (%)", color="tab:green")
-        twin.set_ylim(min(90.0, 100 * min(*success, flux_success) - 2.0), 100.5)
+        twin.plot(x, 100 * np.asarray(declared), "s--", color="tab:green", ms=4, label="declared, fixed n(p*)")
+        twin.axhline(100 * flux_declared, color="tab:green", ls=":", lw=1.2, label="declared, flux rule")
+        twin.set_ylabel("declared (%)", color="tab:green")
+        twin.set_ylim(min(90.0, 100 * min(*declared, flux_declared) - 2.0), 100.5)
         ax.set_title(f"a = {a:g}: fixed phases of round(n(p*)) scans against the flux rule", fontsize=9)
-    # one legend for the figure: the panels (and their success axes) share their entries
+    # one legend for the figure: the panels (and their declared-rate axes) share their entries
     handles, labels = axes[0].get_legend_handles_labels()
     more_handles, more_labels = twin.get_legend_handles_labels()
     entries = dict(zip([*labels, *more_labels], [*handles, *more_handles]))

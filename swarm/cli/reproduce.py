@@ -24,7 +24,7 @@ from swarm.stats import fit_ig_mixture, paired_difference_ci
 from swarm.threatmap import ThreatMap
 from swarm.world import PAPER_TARGET, World
 
-PAPER = {"single_run": 555.0, "mean_search_time": 526.4, "success_rate": 0.997, "runs": 1000}
+PAPER = {"single_run": 555.0, "mean_search_time": 526.4, "declared_rate": 0.997, "runs": 1000}
 """The paper's numbers (section IV)."""
 
 A_VALUES = (2.0, 3.0, 4.0, 5.0, 6.0)
@@ -93,8 +93,8 @@ def _stats(summary: JSONObject) -> JSONObject:
         "mean_search_time_ci95",
         "median_search_time",
         "p90_search_time",
-        "success_rate",
-        "success_ci95",
+        "declared_rate",
+        "declared_ci95",
         "correct_rate",
         "correct_ci95",
         "within_one_rate",
@@ -109,21 +109,21 @@ def _stats(summary: JSONObject) -> JSONObject:
 
 def _row(label: str, s: JSONObject, *prefix: str) -> str:
     lo, hi = s["mean_search_time_ci95"]
-    sl, sh = s["success_ci95"]
+    sl, sh = s["declared_ci95"]
     cl, ch = s["correct_ci95"]
     cells = [
         *prefix,
         label,
         f"{s['mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}]",
         f"{s['median_search_time']:.1f}",
-        f"{100 * s['success_rate']:.1f} [{100 * sl:.1f}, {100 * sh:.1f}]",
+        f"{100 * s['declared_rate']:.1f} [{100 * sl:.1f}, {100 * sh:.1f}]",
         f"{100 * s['correct_rate']:.1f} [{100 * cl:.1f}, {100 * ch:.1f}]",
         str(s["runs"]),
     ]
     return "| " + " | ".join(cells) + " |"
 
 
-_HEADER = "mean search time [95% CI] | median | success % [Wilson 95%] | correct cell % [Wilson 95%] | runs |"
+_HEADER = "mean search time [95% CI] | median | declared % [Wilson 95%] | correct cell % [Wilson 95%] | runs |"
 
 
 def reproduce(
@@ -198,7 +198,7 @@ def _reproduce(
     results["figure3"] = {**_stats(main_summary), "ig_mixture": mixture.__dict__}
     caption = (
         f"{main_summary['runs']} runs, a = 3: mean {main_summary['mean_search_time']:.1f}, "
-        f"success {100 * main_summary['success_rate']:.1f}%, "
+        f"declared {100 * main_summary['declared_rate']:.1f}%, "
         f"{main_summary['failures']['timeout']} timeouts, {main_summary['failures']['wrong_cell']} wrong cells"
     )
     plot_histogram(times, mixture, caption, out / "fig3_histogram.png")
@@ -210,7 +210,7 @@ def _reproduce(
     plot_sweep(
         A_VALUES,
         [(s["mean_search_time"], *s["mean_search_time_ci95"]) for s in sweep.values()],
-        [s["success_rate"] for s in sweep.values()],
+        [s["declared_rate"] for s in sweep.values()],
         out / "fig4_search_time_vs_a.png",
     )
 
@@ -228,7 +228,7 @@ def _reproduce(
     plot_comparison(
         [baselines[name][0] for name in policy_summaries],
         [(s["mean_search_time"], *s["mean_search_time_ci95"]) for s in policy_summaries.values()],
-        [s["success_rate"] for s in policy_summaries.values()],
+        [s["declared_rate"] for s in policy_summaries.values()],
         out / "fig5_policies.png",
     )
 
@@ -248,9 +248,9 @@ def _reproduce(
             (
                 float(a),
                 [(s["mean_search_time"], *s["mean_search_time_ci95"]) for s in study["fixed"].values()],
-                [s["success_rate"] for s in study["fixed"].values()],
+                [s["declared_rate"] for s in study["fixed"].values()],
                 (study["flux"]["mean_search_time"], *study["flux"]["mean_search_time_ci95"]),
-                study["flux"]["success_rate"],
+                study["flux"]["declared_rate"],
             )
             for a, study in phases.items()
         ],
@@ -273,7 +273,7 @@ def _report(
 ) -> str:
     f1, f2, phases = results["figure1"], results["figure2"], results["phase_length"]
     lo, hi = main["mean_search_time_ci95"]
-    sl, sh = main["success_ci95"]
+    sl, sh = main["declared_ci95"]
     mix = results["figure3"]["ig_mixture"]
     lines = [
         "# Reproduction of Ristic & Skvortsov, *Intermittent Information-Driven Search*",
@@ -288,13 +288,13 @@ def _report(
         "|---|---|---|",
         f"| single run, target (35,60), random start (Fig. 2) | 555 | {f2['search_time']:.1f} "
         f"(seed {f2['seed']}, {'correct' if f2['correct'] else 'wrong'} cell) |",
-        f"| mean search time of successful runs (Fig. 3) | 526.4 | "
+        f"| mean search time of the runs that declared (Fig. 3) | 526.4 | "
         f"{main['mean_search_time']:.1f} [{lo:.1f}, {hi:.1f}] |",
-        f"| success rate | 99.7 % (997 / 1000) | {100 * main['success_rate']:.1f} % "
-        f"[{100 * sl:.1f}, {100 * sh:.1f}] ({round(main['success_rate'] * main['runs'])} / {main['runs']}) |",
+        f"| declared rate (the paper's success rate) | 99.7 % (997 / 1000) | {100 * main['declared_rate']:.1f} % "
+        f"[{100 * sl:.1f}, {100 * sh:.1f}] ({round(main['declared_rate'] * main['runs'])} / {main['runs']}) |",
         f"| correct cell | (not given) | {100 * main['correct_rate']:.1f} % |",
-        f"| success for every a in 2..6 (Fig. 4) | above 99.5 % | lowest "
-        f"{100 * min(s['success_rate'] for s in sweep.values()):.1f} % |",
+        f"| declared rate for every a in 2..6 (Fig. 4) | above 99.5 % | lowest "
+        f"{100 * min(s['declared_rate'] for s in sweep.values()):.1f} % |",
         f"| pure infotaxis | trapped, never ends | {_infotaxis_verdict(policies)} |",
         "",
         "## Fig. 1: threat map of a static searcher at (70,12)",
@@ -359,8 +359,8 @@ def _infotaxis_verdict(policies: dict[str, JSONObject]) -> str:
     s = next(v for k, v in policies.items() if "infotaxis" in k)
     trapped = s["failures"]["timeout"]
     return (
-        f"{trapped} of {s['runs']} runs time out at t_max; success {100 * s['success_rate']:.1f} %, "
-        f"mean of the successful {s['mean_search_time']:.1f}"
+        f"{trapped} of {s['runs']} runs time out at t_max; declared {100 * s['declared_rate']:.1f} %, "
+        f"mean of the runs that declared {s['mean_search_time']:.1f}"
     )
 
 
@@ -376,7 +376,7 @@ def _scans_per_stay(result: MonteCarloResult) -> float:
 
 
 def mean_or_inf(result: MonteCarloResult) -> float:
-    """Mean search time of the successful runs; infinite without one (never the best)."""
+    """Mean search time of the runs that declared; infinite without one (never the best)."""
     value = float(result.summary()["mean_search_time"])
     return value if math.isfinite(value) else math.inf
 
