@@ -403,7 +403,13 @@ def write_top_level_files() -> None:
         out.write("# License\n\n```text\n" + (ROOT / "LICENSE").read_text(encoding="utf-8") + "```\n")
 
 
-write_api_reference()
-write_cli_reference()
-write_results()
-write_top_level_files()
+def main() -> None:
+    write_api_reference()
+    write_cli_reference()
+    write_results()
+    write_top_level_files()
+
+
+# mkdocs-gen-files runs this file with runpy.run_path, whose module is named "<run_path>"
+if __name__ in ("__main__", "<run_path>"):
+    main()

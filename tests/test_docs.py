@@ -91,3 +91,37 @@ def test_ci_runs_the_readmes_two_set_up_commands_verbatim() -> None:
     in_copy = reproduce.replace("python3 -m venv", 'cd "$copy" && python3 -m venv', 1)
     assert f"({in_copy})" in ci
     assert tests.split(" && ", 2)[2] + " || exit 1" in ci
+
+
+def test_every_results_page_names_a_command_that_exists() -> None:
+    """The results pages' commands (docs/gen_pages.py) are real: each ``swarm-search`` line parses with the command's
+    own parser, each script exists, and each report the page shows is there."""
+    pytest.importorskip("mkdocs_gen_files")
+    import importlib.util
+    import shlex
+
+    from swarm.cli.dispatch import build_parser
+
+    spec = importlib.util.spec_from_file_location("gen_pages", ROOT / "docs" / "gen_pages.py")
+    assert spec is not None and spec.loader is not None
+    gen_pages = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = gen_pages  # its dataclasses look their module up there
+    try:
+        spec.loader.exec_module(gen_pages)
+    finally:
+        del sys.modules[spec.name]
+    parser = build_parser()
+    for result in gen_pages.RESULTS:
+        directory = ROOT / "docs" / result.directory
+        assert directory.is_dir(), result.directory
+        if result.report is not None:
+            assert (directory / result.report).is_file(), (result.directory, result.report)
+        for line in result.command.splitlines():
+            words = shlex.split(line.split(" > ")[0])
+            if words[0] == "swarm-search":
+                args, extras = parser.parse_known_args(words[1:])
+                assert extras == [], (line, extras)
+            elif words[0] == "python":
+                assert (ROOT / words[1]).is_file(), line
+            else:
+                assert words[0] == "cp", line

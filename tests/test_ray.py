@@ -32,12 +32,14 @@ from swarm.montecarlo import (
     RAY_NOT_INSTALLED,
     REACH_SECONDS,
     TASKS_PER_CPU,
+    LOCAL_WORKER_NICENESS,
     ExecutorError,
     RayExecutor,
     Scenario,
     monte_carlo,
     parse_ray_address,
     ray_chunks,
+    local_system_config,
     unreachable,
 )
 from swarm.params import SearchParams
@@ -329,6 +331,13 @@ def test_the_model_imports_no_ray() -> None:
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT, timeout=60).returncode == 0
 
 
+def test_a_local_instance_runs_its_workers_at_normal_priority_unless_the_user_says() -> None:
+    assert local_system_config({}) == {"worker_niceness": LOCAL_WORKER_NICENESS} == {"worker_niceness": 0}
+    # the user's own setting is Ray's to read from the environment
+    assert local_system_config({"RAY_worker_niceness": "15"}) == {}
+    assert local_system_config({"RAY_worker_niceness": "0", "PATH": "/bin"}) == {}
+
+
 # --- on a local Ray instance ---------------------------------------------------------------------------------
 
 
@@ -369,6 +378,26 @@ def test_monte_carlo_on_its_own_ray_instance_equals_the_pool_row_for_row(
     assert (summary["ray"]["tasks"], summary["ray"]["chunk_runs"]) == (len(chunks), len(chunks[0]))
     assert summary["startup_seconds"] > 0 and summary["wall_seconds"] > 0
     assert not ray.is_initialized()  # the instance it started is shut down
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("environ", "niceness"), [({}, 0), ({"RAY_worker_niceness": "15"}, 15)], ids=["ours", "user"])
+def test_the_workers_of_a_local_instance_the_executor_starts_run_at_its_niceness(
+    ray: Any, monkeypatch: pytest.MonkeyPatch, environ: dict[str, str], niceness: int
+) -> None:
+    """Ray's default (15) makes a local Monte Carlo wait for every other job of the machine: 0.16x the pool's speed
+    beside two busy loops (docs/performance.md); the executor's own instance runs them as the pool's run."""
+    if ray.is_initialized():  # pragma: no cover - tests run out of order
+        pytest.skip("Ray is initialised in this process already: this test starts and stops its own instance")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.delenv("RAY_worker_niceness", raising=False)
+    for name, value in environ.items():
+        monkeypatch.setenv(name, value)
+    with RayExecutor("local") as executor:
+        assert executor.started_local_instance
+        seen = ray.get([ray.remote(lambda: os.nice(0)).remote() for _ in range(2)])
+    assert seen == [niceness, niceness]
+    assert not ray.is_initialized()
 
 
 @pytest.mark.slow
