@@ -119,7 +119,7 @@ def test_every_results_page_names_a_command_that_exists() -> None:
         for line in result.command.splitlines():
             words = shlex.split(line.split(" > ")[0])
             if words[0] == "swarm-search":
-                args, extras = parser.parse_known_args(words[1:])
+                _, extras = parser.parse_known_args(words[1:])
                 assert extras == [], (line, extras)
             elif words[0] == "python":
                 assert (ROOT / words[1]).is_file(), line

@@ -27,19 +27,19 @@ import pytest
 from envs.cli.experiments import SwarmScenario, scaling
 from swarm.cli.dispatch import main
 from swarm.montecarlo import (
+    LOCAL_WORKER_NICENESS,
     MAX_CHUNK_RUNS,
     MIN_CHUNK_RUNS,
     RAY_NOT_INSTALLED,
     REACH_SECONDS,
     TASKS_PER_CPU,
-    LOCAL_WORKER_NICENESS,
     ExecutorError,
     RayExecutor,
     Scenario,
+    local_system_config,
     monte_carlo,
     parse_ray_address,
     ray_chunks,
-    local_system_config,
     unreachable,
 )
 from swarm.params import SearchParams
