@@ -89,6 +89,8 @@ SETTLE: Final = 0.5
 """Wall seconds the monitor keeps draining after the status (or the world's token going), for the
 messages still on their way: the status travels from the world, the last evidence from the drones."""
 
+TOKENS: Final = (ALIVE, "world")
+"""The liveliness sources of :meth:`Monitor.poll`: taken also while the run's key is not known."""
 EVERY_WORLD_ALIVE: Final = "swarm/*/world/alive"
 """The liveliness tokens of every mission's world, which :meth:`Monitor.neighbourhood` lists."""
 
@@ -297,8 +299,13 @@ class Monitor:
         if self.key == b"" and time.monotonic() >= self._next_ask:
             self._next_ask = time.monotonic() + RUN_RETRY
             self.learn_run(timeout=RUN_RETRY / 2)
+        # Until the run's key is known, the mission's messages stay in their rings (bounded: a flood costs only the
+        # oldest), to be checked once it is: a monitor started before the world then misses none of them.
+        waiting = self.key == b""
         handled = 0
         for source, subscriber in self._sources:
+            if waiting and source not in TOKENS:
+                continue
             for _ in range(_RING):
                 sample = subscriber.try_recv()
                 if sample is None:
@@ -321,6 +328,8 @@ class Monitor:
         put = sample.kind == zenoh.SampleKind.PUT
         key = str(sample.key_expr)
         if source == "world":
+            if put and self.key == b"":
+                self._next_ask = 0.0  # the world is up: ask it for the run now rather than at the next retry
             self._emit({"type": "world", "up": put})
         elif source == ALIVE:
             parsed = self._parsed(key, ALIVE)
