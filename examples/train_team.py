@@ -1,4 +1,4 @@
-"""Train a team of 4 fused drones with one shared policy by torchrl's multi-agent PPO (MAPPO), masks honoured.
+"""Train a team of 4 fused drones with one shared policy: cloned from the scripted team, then torchrl's MAPPO.
 
 The team of ``examples/train_ppo_team.py`` (4 drones fusing their scans over ideal links, with intents, in a
 small sea: ``b = 30``, ``a = 3``, ``t_max = 200``; the flat observation, the candidate-choice actions and the time
@@ -10,19 +10,44 @@ reward, every drone's return ``1[target found] - T / t_max``), trained with torc
   no-ops are trained on as choices: about three agent-steps in four with 4 drones).
 - **Parameter sharing.** One actor and one critic for all drones (``MultiAgentMLP(share_params=True)``); the
   critic is centralised (it sees every drone's observation: MAPPO), the actor each drone's own.
+- **Warm start by behaviour cloning.** From scratch, 160 000 env steps of MAPPO left the deterministic policy
+  slower than random intermittent search (52.1 against 32.3 on the held-out missions). So the shared actor is
+  first cloned from a teacher, and **the teacher is the scripted team strategy**: :func:`teacher` is the paper's
+  rule in the candidate actions (a diffusion phase after a flight, then the suspect if a cell reaches ``ζ``, else
+  action 3, the best candidate by expected gain), every drone of the team running it with fused maps and intents
+  on ``--bc-missions`` missions (seeds from 0: neither the held-out nor the validation ones). The actor learns the
+  ready drones' choices only (a cross-entropy under the mask) for ``--bc-epochs`` epochs. Cloning a scripted
+  expert is the usual warm start of policy-gradient learning (the policy starts where the expert is and PPO
+  only has to improve on it); the price is that the result is first of all an imitation of the team strategy,
+  and what MAPPO adds is measured, not assumed. The teacher is not the evaluation's team strategy exactly: the
+  candidate actions have neither its global candidates nor a flight to a suspect (action 2 is a surface move).
+- **Fine-tuning.** MAPPO then starts from the cloned actor: its first ``--critic-warmup`` iterations train the
+  critic alone (so that the first policy updates follow advantages of a critic that has seen the cloned policy's
+  returns, not a random one's; no run without it was made), then both, the actor with a learning rate ten times
+  smaller than the critic's (``--actor-lr``); ``--bc-coef`` can keep the cloning loss in the objective (0 by
+  default, not tried).
+
+The options were chosen on validation missions (seeds from 500 000: ``--eval-from 500000``), never on the
+held-out ones. On 300 validation missions the cloned policy alone took 21.4 (the team strategy 19.9, the teacher
+20.3, random search 30.8); fine-tuned with the actor's learning rate 3e-5 it took 21.3, 20.6, 20.3 and 20.4 after
+20 000, 40 000, 60 000 and 80 000 env steps, and with 3e-4 20.4, 20.1, 20.6 and 20.8 (its sampled returns falling
+after 40 000 steps): MAPPO makes up what cloning lost of the teacher, and no more. The default is 3e-5 for
+60 000 steps.
 
 Why torchrl: it is PyTorch's own library for RL, its PettingZoo wrapper takes every option of the env
 (``tests/test_torchrl.py``) and honours masks, and its MAPPO pieces (multi-agent MLPs, masked distributions, the
 clipped PPO loss with GAE) need no code of ours. The deterministic policy (the most probable allowed action) then
 runs on held-out missions (seeds from 10⁶) beside the same team running random intermittent search and the
 project's team strategy (the paper's, with fused maps and intents) on the same missions (``envs/evaluation.py``).
+Everything is seeded (``--seed``, the missions' seeds): a rerun gives the same numbers.
 
     python examples/train_team.py --json                      # the default budget
     python examples/train_team.py --frames 2000 --eval-seeds 5 --out /tmp/team   # a smoke run
+    python examples/train_team.py --frames 0 --eval-from 500000 --json           # the clone alone, validation
 
 Writes ``OUT/learning_curve.png``, ``OUT/learning_curve.json``, ``OUT/evaluation.json`` and ``OUT/policy.pt``;
 with ``--json`` the last line of stdout is the evaluation as one JSON object (``trained_mean``, ``random_mean``,
-``scripted_mean``, ``paired_vs_random_ci95``, ``paired_vs_scripted_ci95``, ...).
+``scripted_mean``, ``paired_vs_random_ci95``, ``paired_vs_scripted_ci95``, ``cloning``, ...).
 """
 
 from __future__ import annotations
@@ -60,6 +85,7 @@ import numpy as np
 from envs import ThreatSearchEnv
 from envs.cli.experiments import MODES
 from envs.evaluation import baseline_results, comparison, learned_results
+from envs.learning import FEATURES
 from swarm.params import SearchParams
 
 PARAMS = SearchParams(b=30, a=3.0, t_max=200.0)
@@ -68,6 +94,11 @@ OPTIONS: dict[str, Any] = {"observation": "flat", "actions": "candidates", "rewa
 DRONES = 4
 COMM, INTENTS = MODES["fusion+intent"]
 EVAL_SEEDS_FROM = 1_000_000
+"""The held-out missions' first seed (the final evaluation's)."""
+VALIDATION_SEEDS_FROM = 500_000
+"""The missions the options were chosen on (``--eval-from 500000``): neither the held-out ones nor the cloned ones."""
+BC_SEEDS_FROM = 0
+"""The scripted missions the actor is cloned from: seeds ``0 .. --bc-missions - 1``."""
 GROUP = "drone"
 """torchrl's group of the drones (the agents' names before their number)."""
 
@@ -78,21 +109,41 @@ def make_env() -> ThreatSearchEnv:
 
 def arguments() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--frames", type=int, default=160_000, help="env steps of training (%(default)s)")
+    parser.add_argument("--frames", type=int, default=60_000, help="env steps of MAPPO, 0 for none (%(default)s)")
     parser.add_argument("--frames-per-batch", type=int, default=4000, help="env steps a PPO iteration (%(default)s)")
     parser.add_argument("--epochs", type=int, default=8, help="PPO epochs an iteration (%(default)s)")
     parser.add_argument("--minibatch", type=int, default=1000, help="env steps a minibatch (%(default)s)")
-    parser.add_argument("--lr", type=float, default=3e-4, help="Adam's learning rate (%(default)s)")
+    parser.add_argument("--lr", type=float, default=3e-4, help="Adam's learning rate of the critic (%(default)s)")
+    parser.add_argument("--actor-lr", type=float, default=3e-5, help="Adam's learning rate of the actor (%(default)s)")
+    parser.add_argument(
+        "--critic-warmup", type=int, default=5, help="first MAPPO iterations training the critic only (%(default)s)"
+    )
+    parser.add_argument(
+        "--bc-missions", type=int, default=400, help="scripted missions to clone, 0 for none (%(default)s)"
+    )
+    parser.add_argument("--bc-epochs", type=int, default=30, help="epochs of behaviour cloning (%(default)s)")
+    parser.add_argument(
+        "--bc-coef", type=float, default=0.0, help="weight of the cloning loss during MAPPO (%(default)s)"
+    )
+    parser.add_argument(
+        "--eval-from", type=int, default=EVAL_SEEDS_FROM, help="first held-out mission seed (%(default)s)"
+    )
     parser.add_argument("--eval-seeds", type=int, default=100, help="held-out missions (%(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of training (%(default)s)")
     parser.add_argument("--out", type=Path, default=Path("team"), help="output directory (%(default)s)")
     parser.add_argument("--json", action="store_true", help="print the evaluation as JSON")
     args = parser.parse_args()
-    for name in ("frames", "frames_per_batch", "epochs", "minibatch", "eval_seeds"):
+    for name in ("frames_per_batch", "epochs", "minibatch", "eval_seeds", "bc_epochs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
-    if not args.lr > 0:
-        parser.error("--lr must be > 0")
+    for name in ("frames", "critic_warmup", "bc_missions"):
+        if getattr(args, name) < 0:
+            parser.error(f"--{name.replace('_', '-')} must be >= 0")
+    for name in ("lr", "actor_lr"):
+        if not getattr(args, name) > 0:
+            parser.error(f"--{name.replace('_', '-')} must be > 0")
+    if not args.bc_coef >= 0:
+        parser.error("--bc-coef must be >= 0")
     return args
 
 
@@ -123,12 +174,86 @@ def networks(env: TransformedEnv) -> tuple[ProbabilisticActor, TensorDictModule,
     return actor, critic, logits
 
 
-def train(args: argparse.Namespace) -> tuple[torch.nn.Module, list[dict[str, float]]]:
-    """MAPPO for ``args.frames`` env steps; the actor's network and the learning curve (per iteration: frames,
-    missions ended, their mean return, correct rate and search time)."""
+def teacher(observation: np.ndarray, mask: np.ndarray) -> int:
+    """The scripted team strategy's choice in the candidate actions, read from a ready drone's flat observation:
+    a diffusion phase (action 1) after anything but a scan, then the suspect (2, or a phase where it is) if the
+    map's largest ``P`` reaches ``ζ``, else the best candidate by expected gain (3, the paper's greedy choice;
+    the first allowed jump if the best is masked). The rule of ``tests/test_learning.py``, which is ``World``'s
+    mission draw for draw; unlike the team strategy of the evaluation it has no global candidates and moves to
+    a suspect on the surface rather than flying (neither is a candidate action)."""
+    features = dict(zip((name for name, _, _ in FEATURES), observation[-_FEATURE_SIZE:]))
+    if features["last_scan"] != 1.0:
+        return 1
+    if features["max_p"] >= PARAMS.zeta:
+        return 1 if features["argmax_distance"] == 0.0 else 2
+    jumps = np.flatnonzero(mask[3:])
+    return 3 + int(jumps[0]) if jumps.size else 1
+
+
+_FEATURE_SIZE = len(FEATURES) + 4 * PARAMS.A
+"""The features at the end of the flat observation (:data:`envs.learning.FEATURES`, then 4 per candidate)."""
+
+
+def demonstrations(missions: int) -> dict[str, torch.Tensor]:
+    """The scripted team (:func:`teacher` on every drone) on ``missions`` seeds from :data:`BC_SEEDS_FROM`: per
+    step where a drone decides, every drone's observation and mask, the teacher's actions and who was ready."""
+    env = make_env()
+    agents = env.possible_agents
+    rows: dict[str, list[np.ndarray]] = {"observation": [], "mask": [], "action": [], "ready": []}
+    for seed in range(BC_SEEDS_FROM, BC_SEEDS_FROM + missions):
+        observations, infos = env.reset(seed=seed)
+        while env.agents:
+            masks = np.stack([np.asarray(infos[a]["action_mask"], dtype=bool) for a in agents])
+            ready = np.array([bool(infos[a]["ready"]) for a in agents])
+            actions = {a: teacher(observations[a], masks[i]) for i, a in enumerate(agents) if ready[i]}
+            rows["observation"].append(np.stack([observations[a] for a in agents]))
+            rows["mask"].append(masks)
+            rows["action"].append(np.array([actions.get(a, 0) for a in agents]))
+            rows["ready"].append(ready)
+            observations, _, _, _, infos = env.step(actions)
+    return {key: torch.as_tensor(np.stack(value)) for key, value in rows.items()}
+
+
+def cloning_loss(logits: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """Cross-entropy of the teacher's actions under the masked policy, over the ready drones' decisions only."""
+    scores = logits(batch["observation"].float()).masked_fill(~batch["mask"], -1e9)
+    nll = torch.nn.functional.cross_entropy(scores.flatten(0, 1), batch["action"].flatten(), reduction="none")
+    ready = batch["ready"].flatten().float()
+    return (nll * ready).sum() / ready.sum().clamp(min=1.0)
+
+
+def clone(logits: torch.nn.Module, data: dict[str, torch.Tensor], epochs: int, lr: float) -> dict[str, float]:
+    """Behaviour cloning: Adam on :func:`cloning_loss` over ``data`` (minibatches of 256 steps); the final loss
+    and the share of the ready drones' decisions whose most probable allowed action is the teacher's."""
+    optimiser = torch.optim.Adam(logits.parameters(), lr=lr)
+    steps = data["action"].shape[0]
+    for _ in range(epochs):
+        for chunk in torch.randperm(steps).split(256):
+            loss = cloning_loss(logits, {key: value[chunk] for key, value in data.items()})
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+    with torch.no_grad():
+        scores = logits(data["observation"].float()).masked_fill(~data["mask"], -1e9)
+        agree = (scores.argmax(-1) == data["action"])[data["ready"]].float().mean()
+        final = cloning_loss(logits, data)
+    return {"decisions": float(data["ready"].sum()), "loss": float(final), "agreement": float(agree)}
+
+
+def train(args: argparse.Namespace) -> tuple[torch.nn.Module, list[dict[str, float]], dict[str, float]]:
+    """Behaviour cloning from ``args.bc_missions`` scripted missions, then MAPPO for ``args.frames`` env steps;
+    the actor's network, the learning curve (per iteration: frames, missions ended, their mean return, correct
+    rate and search time) and the cloning's summary."""
     torch.manual_seed(args.seed)
     env = wrapped(args.seed)
     actor, critic, logits = networks(env)
+    cloned: dict[str, float] = {"missions": float(args.bc_missions)}
+    demos = demonstrations(args.bc_missions) if args.bc_missions else None
+    if demos is not None:
+        cloned |= clone(logits, demos, args.bc_epochs, lr=1e-3)
+    curve: list[dict[str, float]] = []
+    if not args.frames:
+        return logits, curve, cloned
     collector = Collector(
         env,
         actor,
@@ -150,19 +275,26 @@ def train(args: argparse.Namespace) -> tuple[torch.nn.Module, list[dict[str, flo
         terminated=(GROUP, "terminated"),
     )
     loss.make_value_estimator(ValueEstimators.GAE, gamma=0.995, lmbda=0.95)
-    optimiser = torch.optim.Adam(loss.parameters(), lr=args.lr)
-    curve: list[dict[str, float]] = []
+    optimiser = torch.optim.Adam(
+        [{"params": logits.parameters(), "lr": args.actor_lr}, {"params": critic.parameters(), "lr": args.lr}]
+    )
     frames = 0
-    for data in collector:
+    for iteration, data in enumerate(collector):
         with torch.no_grad():
             loss.value_estimator(
                 data, params=loss.critic_network_params, target_params=loss.target_critic_network_params
             )
         buffer.extend(data.reshape(-1))
+        warming = iteration < args.critic_warmup  # the critic learns the cloned policy's values first
         for _ in range(args.epochs):
             for _ in range(max(1, args.frames_per_batch // args.minibatch)):
                 terms = loss(buffer.sample())
-                total = terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
+                total = terms["loss_critic"]
+                if not warming:
+                    total = total + terms["loss_objective"] + terms["loss_entropy"]
+                    if demos is not None and args.bc_coef:
+                        chunk = torch.randint(demos["action"].shape[0], (args.minibatch,))
+                        total = total + args.bc_coef * cloning_loss(logits, {k: v[chunk] for k, v in demos.items()})
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
                 optimiser.step()
@@ -181,7 +313,7 @@ def train(args: argparse.Namespace) -> tuple[torch.nn.Module, list[dict[str, flo
             )
         curve.append(point)
     collector.shutdown()
-    return logits, curve
+    return logits, curve, cloned
 
 
 def deterministic(logits: torch.nn.Module) -> Callable[[Any, Any], dict[str, int]]:
@@ -208,12 +340,12 @@ def deterministic(logits: torch.nn.Module) -> Callable[[Any, Any], dict[str, int
 def plot(curve: list[dict[str, float]], path: Path, baselines: dict[str, float]) -> None:
     points = [p for p in curve if "mean_search_time" in p]
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot([p["frames"] for p in points], [p["mean_search_time"] for p in points], label="MAPPO (training, sampled)")
+    ax.plot([p["frames"] for p in points], [p["mean_search_time"] for p in points], label="MAPPO fine-tuning (sampled)")
     for (name, value), color in zip(baselines.items(), ("C1", "C2", "C3")):
         ax.axhline(value, color=color, linestyle="--", linewidth=1, label=f"{name} (held-out)")
     ax.set_xlabel("env steps")
     ax.set_ylabel("mean search time (failures at t_max)")
-    ax.set_title(f"torchrl MAPPO, {DRONES} fused drones sharing one policy (b = {PARAMS.b})")
+    ax.set_title(f"cloned, then torchrl MAPPO: {DRONES} fused drones, one policy (b = {PARAMS.b})", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -225,9 +357,9 @@ def main() -> None:
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would go to stdout, before the JSON
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     started = time.perf_counter()
-    logits, curve = train(args)
+    logits, curve, cloned = train(args)
     trained_in = time.perf_counter() - started
-    seeds = list(range(EVAL_SEEDS_FROM, EVAL_SEEDS_FROM + args.eval_seeds))
+    seeds = list(range(args.eval_from, args.eval_from + args.eval_seeds))
     learned = learned_results(make_env(), deterministic(logits), seeds)
     baselines = {
         name: baseline_results(PARAMS, seeds, policy, n_drones=DRONES, comm=COMM, intents=INTENTS)
@@ -240,6 +372,9 @@ def main() -> None:
         "drones": DRONES,
         "frames": args.frames,
         "eval_seeds": args.eval_seeds,
+        "eval_seeds_from": args.eval_from,
+        "options": {k: v for k, v in vars(args).items() if k not in ("out", "json")},
+        "cloning": cloned,
         "trained_mean": report["learned"]["mean_search_time"],
         "trained_correct_rate": report["learned"]["correct_rate"],
         "random_mean": report["random"]["mean_search_time"],
@@ -257,7 +392,7 @@ def main() -> None:
     (args.out / "evaluation.json").write_text(json.dumps(out, indent=1))
     (args.out / "learning_curve.json").write_text(json.dumps(curve))
     torch.save(logits.state_dict(), args.out / "policy.pt")
-    held_out = {"MAPPO, deterministic": out["trained_mean"], "random": out["random_mean"]}
+    held_out = {"cloned + MAPPO, deterministic": out["trained_mean"], "random": out["random_mean"]}
     plot(curve, args.out / "learning_curve.png", {**held_out, "scripted team": out["scripted_mean"]})
     if args.json:
         print(json.dumps(out))

@@ -119,15 +119,18 @@ def test_ppo_examples_smoke_train_and_evaluate(tmp_path: Path, script: str, envs
 
 
 def test_team_example_trains_with_torchrl_and_evaluates(tmp_path: Path) -> None:
-    """Two MAPPO iterations of 500 env steps, then the held-out evaluation beside both baselines."""
+    """Cloning from 10 scripted missions, two MAPPO iterations of 500 env steps, then the held-out evaluation
+    beside both baselines."""
     pytest.importorskip("torchrl", reason="the extra 'rl'")
     flags = ("--frames", "1000", "--frames-per-batch", "500", "--epochs", "1", "--minibatch", "250")
+    flags += ("--bc-missions", "10", "--bc-epochs", "1", "--critic-warmup", "1")
     out = _run("train_team.py", *flags, "--eval-seeds", "3", "--out", "out", "--json", cwd=tmp_path)
     report = json.loads(out.strip().splitlines()[-1])
     for name in ("trained_mean", "random_mean", "scripted_mean"):
         assert 0.0 < report[name] <= 200.0
     low, high = report["paired_vs_random_ci95"]
     assert low <= report["paired_vs_random"] <= high and report["comparison"]["learned"]["runs"] == 3
+    assert report["cloning"]["decisions"] > 0 and 0.0 <= report["cloning"]["agreement"] <= 1.0
     assert (tmp_path / "out" / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "out" / "policy.pt").is_file()
     assert json.loads((tmp_path / "out" / "learning_curve.json").read_text())[-1]["frames"] == 1000
