@@ -8,10 +8,10 @@ as the world process does; the monitor is given another mission id, as a user wh
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 
 import pytest
 import zenoh
+from waiting import wait_until
 
 from comms.net.auth import admitted
 from comms.net.zenoh_bus import make_config
@@ -25,15 +25,6 @@ pytestmark = pytest.mark.zenoh
 KEY = b"neighbourhood-test-key"
 PARAMS = SearchParams(b=40)
 DEADLINE = 10.0
-
-
-def eventually(predicate: Callable[[], bool]) -> bool:
-    deadline = time.monotonic() + DEADLINE
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.05)
-    return True
 
 
 def test_the_world_alive_key_parses_as_the_protocol_spells_it() -> None:
@@ -60,7 +51,7 @@ def test_a_monitor_of_the_wrong_mission_says_what_it_reaches(key: bytes | None) 
     ):
         if key is None:
             # the links admit anyone: the world of mission 5 is there to be seen
-            assert eventually(lambda: monitor.neighbourhood(timeout=0.5) == (1, [5]))
+            wait_until(lambda: monitor.neighbourhood(timeout=0.5) == (1, [5]), DEADLINE, "the world of mission 5")
             line = not_seen(6, *monitor.neighbourhood())
             assert "linked to 1 Zenoh peer(s), worlds seen of missions: 5" in line
         else:

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from attacker import endpoint, port_block
 from waiting import wait_until
 from wire_client import (
     DEFAULT_PARAMS,
@@ -67,24 +68,6 @@ def reference_params() -> Any:
     from swarm.params import SearchParams
 
     return SearchParams(b=30, a=3.0, declarers=2)
-
-
-def port_block(n: int) -> int:
-    """A port P with P .. P+n-1 all free on 127.0.0.1 now (below Linux's ephemeral range)."""
-    for _ in range(200):
-        base = random.randrange(20000, 32000)
-        with ExitStack() as stack:
-            try:
-                for port in range(base, base + n):
-                    stack.enter_context(socket.socket()).bind(("127.0.0.1", port))
-            except OSError:
-                continue
-            return base
-    raise RuntimeError("no free block of ports")
-
-
-def endpoint(port: int) -> str:
-    return f"tcp/127.0.0.1:{port}"
 
 
 def listening(port: int) -> bool:
