@@ -122,20 +122,22 @@ def parse_key(key: object) -> ParsedKey:
     return ParsedKey(mission, drone, channel)
 
 
-def parse_drone_id(text: str) -> int | None:
-    """The drone id ``text`` spells as a key chunk does (decimal, no sign or leading zeros), or None."""
+def _parse_id(text: str, maximum: int) -> int | None:
+    """The id ``text`` spells as a key chunk does (decimal, no sign or leading zeros) up to ``maximum``, or None."""
     if not re.fullmatch(_NUMBER, text, re.ASCII):
         return None
-    drone = int(text)
-    return drone if drone <= MAX_DRONE else None
+    number = int(text)
+    return number if number <= maximum else None
+
+
+def parse_drone_id(text: str) -> int | None:
+    """The drone id ``text`` spells as a key chunk does, or None."""
+    return _parse_id(text, MAX_DRONE)
 
 
 def parse_mission_id(text: str) -> int | None:
-    """The mission id ``text`` spells as a key chunk does (decimal, no sign or leading zeros), or None."""
-    if not re.fullmatch(_NUMBER, text, re.ASCII):
-        return None
-    mission = int(text)
-    return mission if mission <= MAX_MISSION else None
+    """The mission id ``text`` spells as a key chunk does, or None."""
+    return _parse_id(text, MAX_MISSION)
 
 
 def parse_world_alive_key(key: object) -> int | None:
