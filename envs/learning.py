@@ -142,6 +142,29 @@ NO_INTENT: Final = (-1, -1, 0)
 """A row of :func:`intents_array` for a drone of which nothing is announced (or the drone itself)."""
 
 
+def scripted_choice(features: npt.ArrayLike, zeta: float, jumps: npt.ArrayLike | None = None) -> int:
+    """The paper's rule in the candidate actions, read from a ready drone's features (:data:`FEATURES` first, in
+    their order): a diffusion phase (action 1) after anything but a scan; then the most likely cell (2, or a phase
+    when the drone is on it) if the map's largest ``P`` reaches ``zeta``; else the best candidate by expected gain
+    (3, the paper's greedy jump), or with ``jumps`` (the action mask's entries from 3 on) the first allowed one,
+    and a phase if none is. With the candidate actions the mission is ``World``'s, draw for draw, until the
+    drone first moves to a suspect (``tests/test_learning.py``)."""
+    values = np.asarray(features)
+    last_scan, max_p, argmax_distance = (values[_FEATURE_INDEX[name]] for name in _SCRIPT_FEATURES)
+    if last_scan != 1.0:
+        return 1
+    if max_p >= zeta:
+        return 1 if argmax_distance == 0.0 else 2
+    if jumps is None:
+        return 3
+    allowed = np.flatnonzero(np.asarray(jumps, dtype=bool))
+    return 3 + int(allowed[0]) if allowed.size else 1
+
+
+_FEATURE_INDEX: Final = {name: i for i, (name, _, _) in enumerate(FEATURES)}
+_SCRIPT_FEATURES: Final = ("last_scan", "max_p", "argmax_distance")
+
+
 def intents_array(intents: dict[int, tuple[int, Cell, int]], drones: int) -> IntArray:
     """The other drones' announced intents as ``infos[agent]["intents"]`` holds them: an ``(drones, 3)`` int64
     array, row ``j`` drone ``j``'s newest ``(x, y, scans)``, :data:`NO_INTENT` where none is held. A fixed shape

@@ -85,7 +85,7 @@ import numpy as np
 from envs import ThreatSearchEnv
 from envs.cli.experiments import MODES
 from envs.evaluation import baseline_results, comparison, learned_results
-from envs.learning import FEATURES
+from envs.learning import CANDIDATE_FEATURES, FEATURES, scripted_choice
 from swarm.params import SearchParams
 
 PARAMS = SearchParams(b=30, a=3.0, t_max=200.0)
@@ -175,23 +175,15 @@ def networks(env: TransformedEnv) -> tuple[ProbabilisticActor, TensorDictModule,
 
 
 def teacher(observation: np.ndarray, mask: np.ndarray) -> int:
-    """The scripted team strategy's choice in the candidate actions, read from a ready drone's flat observation:
-    a diffusion phase (action 1) after anything but a scan, then the suspect (2, or a phase where it is) if the
-    map's largest ``P`` reaches ``ζ``, else the best candidate by expected gain (3, the paper's greedy choice;
-    the first allowed jump if the best is masked). The rule of ``tests/test_learning.py``, which is ``World``'s
-    mission draw for draw; unlike the team strategy of the evaluation it has no global candidates and moves to
-    a suspect on the surface rather than flying (neither is a candidate action)."""
-    features = dict(zip((name for name, _, _ in FEATURES), observation[-_FEATURE_SIZE:]))
-    if features["last_scan"] != 1.0:
-        return 1
-    if features["max_p"] >= PARAMS.zeta:
-        return 1 if features["argmax_distance"] == 0.0 else 2
-    jumps = np.flatnonzero(mask[3:])
-    return 3 + int(jumps[0]) if jumps.size else 1
+    """The scripted team strategy's choice in the candidate actions, read from a ready drone's flat observation
+    (:func:`envs.learning.scripted_choice`, the paper's rule, which is ``World``'s mission draw for draw). Unlike
+    the team strategy of the evaluation it has no global candidates and moves to a suspect on the surface rather
+    than flying (neither is a candidate action)."""
+    return scripted_choice(observation[-_FEATURE_SIZE:], PARAMS.zeta, mask[3:])
 
 
-_FEATURE_SIZE = len(FEATURES) + 4 * PARAMS.A
-"""The features at the end of the flat observation (:data:`envs.learning.FEATURES`, then 4 per candidate)."""
+_FEATURE_SIZE = len(FEATURES) + len(CANDIDATE_FEATURES) * PARAMS.A
+"""The features at the end of the flat observation (:data:`envs.learning.FEATURES`, then each candidate's)."""
 
 
 def demonstrations(missions: int) -> dict[str, torch.Tensor]:

@@ -13,7 +13,7 @@ import envs
 from comms.wire.bus import CommModel
 from envs import ThreatSearchEnv
 from envs.evaluation import baseline_results, comparison, learned_results
-from envs.learning import CANDIDATE_FEATURES, CHANNELS, DIRECTIONS, FEATURES, reference_gain
+from envs.learning import CANDIDATE_FEATURES, CHANNELS, DIRECTIONS, FEATURES, reference_gain, scripted_choice
 from swarm.actions import Fly, Scan, SurfaceMove
 from swarm.gain import expected_gain
 from swarm.params import SearchParams
@@ -148,10 +148,6 @@ def test_candidates_are_held_while_the_drone_stays_and_redrawn_after_it_moves():
     assert env._candidates[0][0] == env.mission.drones[0].position
 
 
-def _feature(features, name):
-    return features[[f[0] for f in FEATURES].index(name)]
-
-
 @pytest.mark.slow  # 80 missions: about 0.4 s
 def test_the_papers_strategy_through_the_candidate_actions_is_worlds():
     """A phase after a flight or a move, then the best candidate (action 3) or the suspect: the paper's rule in
@@ -164,15 +160,7 @@ def test_the_papers_strategy_through_the_candidate_actions_is_worlds():
     for seed in range(40):
         obs, _ = env.reset(seed=seed)
         while env.agents:
-            f = obs["drone_0"]["features"]
-            last_scan = _feature(f, "last_scan") == 1.0
-            if not last_scan:
-                action = 1
-            elif _feature(f, "max_p") >= params.zeta:
-                action = 1 if _feature(f, "argmax_distance") == 0.0 else 2
-            else:
-                action = 3
-            obs, *_ = env.step({"drone_0": action})
+            obs, *_ = env.step({"drone_0": scripted_choice(obs["drone_0"]["features"], params.zeta)})
         result = env.result()
         world = World(params, seed=result.seed, record=False).run()
         assert result.declared
