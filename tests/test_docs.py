@@ -3,10 +3,14 @@ every public module."""
 
 from __future__ import annotations
 
+import importlib.util
+import pkgutil
 import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -15,17 +19,29 @@ PACKAGES = ("swarm", "envs", "comms")
 README_MAX_LINES = 250
 
 
-def public_modules() -> set[str]:
-    """Dotted names of the modules of the three packages with no part starting with ``_``."""
-    names = set()
+@pytest.fixture(scope="module")
+def gen_pages() -> ModuleType:
+    """``docs/gen_pages.py``, the site's generator, imported without running it (it runs under mkdocs-gen-files)."""
+    pytest.importorskip("mkdocs_gen_files")
+    spec = importlib.util.spec_from_file_location("gen_pages", ROOT / "docs" / "gen_pages.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        del sys.modules[spec.name]
+    return module
+
+
+def test_the_generator_documents_every_public_module(gen_pages: ModuleType) -> None:
+    """Its list of public modules is every module Python's own walk of the packages finds whose dotted name has no
+    part starting with ``_``."""
+    walked = set(PACKAGES)
     for package in PACKAGES:
-        for path in (ROOT / package).rglob("*.py"):
-            parts = list(path.relative_to(ROOT).with_suffix("").parts)
-            if parts[-1] == "__init__":
-                parts.pop()
-            if not any(part.startswith("_") for part in parts):
-                names.add(".".join(parts))
-    return names
+        found = pkgutil.walk_packages([str(ROOT / package)], prefix=f"{package}.")
+        walked |= {info.name for info in found if not any(p.startswith("_") for p in info.name.split("."))}
+    assert set(gen_pages.public_modules()) == walked
 
 
 def test_the_readme_is_short_and_has_a_contents_list() -> None:
@@ -53,7 +69,9 @@ def test_licence_changelog_and_contributing_exist() -> None:
 
 
 @pytest.mark.slow
-def test_the_site_builds_strictly_with_an_api_page_for_every_public_module(tmp_path: Path) -> None:
+def test_the_site_builds_strictly_with_an_api_page_for_every_public_module(
+    tmp_path: Path, gen_pages: ModuleType
+) -> None:
     pytest.importorskip("mkdocs")
     pytest.importorskip("mkdocstrings")
     pytest.importorskip("mkdocs_gen_files")
@@ -68,7 +86,7 @@ def test_the_site_builds_strictly_with_an_api_page_for_every_public_module(tmp_p
         timeout=300,
     )
     assert built.returncode == 0, built.stderr[-3000:]
-    for module in public_modules():
+    for module in gen_pages.public_modules():
         page = site / "reference" / "api" / Path(*module.split(".")) / "index.html"
         assert page.is_file(), module
         # mkdocstrings rendered the module (its docstring's object), not an empty page
@@ -93,23 +111,11 @@ def test_ci_runs_the_readmes_two_set_up_commands_verbatim() -> None:
     assert tests.split(" && ", 2)[2] + " || exit 1" in ci
 
 
-def test_every_results_page_names_a_command_that_exists() -> None:
+def test_every_results_page_names_a_command_that_exists(gen_pages: ModuleType) -> None:
     """The results pages' commands (docs/gen_pages.py) are real: each ``swarm-search`` line parses with the command's
     own parser, each script exists, and each report the page shows is there."""
-    pytest.importorskip("mkdocs_gen_files")
-    import importlib.util
-    import shlex
-
     from swarm.cli.dispatch import build_parser
 
-    spec = importlib.util.spec_from_file_location("gen_pages", ROOT / "docs" / "gen_pages.py")
-    assert spec is not None and spec.loader is not None
-    gen_pages = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = gen_pages  # its dataclasses look their module up there
-    try:
-        spec.loader.exec_module(gen_pages)
-    finally:
-        del sys.modules[spec.name]
     parser = build_parser()
     for result in gen_pages.RESULTS:
         directory = ROOT / "docs" / result.directory
