@@ -13,7 +13,6 @@ Nothing this script writes is committed; the reports it reads are (they are the 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
@@ -66,11 +65,10 @@ def write_api_reference() -> None:
 def write_cli_reference() -> None:
     # argparse wraps help at $COLUMNS: fixed, so that the page does not depend on the terminal that builds it
     os.environ["COLUMNS"] = HELP_WIDTH
-    from swarm.cli.dispatch import PROG, build_parser, load_commands
+    from swarm.cli.dispatch import PROG, build_parser, load_commands, subparser
 
     commands = load_commands()
     parser = build_parser(commands)
-    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     lines = [
         "# Command-line reference",
         "",
@@ -83,7 +81,7 @@ def write_cli_reference() -> None:
     ]
     for name, command in commands.items():
         lines += [f"## `{PROG} {name}`", "", command.help, "", "```text"]
-        lines += [subparsers.choices[name].format_help().rstrip(), "```", ""]
+        lines += [subparser(parser, name).format_help().rstrip(), "```", ""]
     with mkdocs_gen_files.open("reference/cli.md", "w") as out:
         out.write("\n".join(lines))
 

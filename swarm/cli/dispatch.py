@@ -139,7 +139,8 @@ def build_parser(commands: dict[str, Command] | None = None) -> CommandParser:
     return parser
 
 
-def _subparser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+def subparser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    """Command ``name``'s subparser in ``parser`` (one :func:`build_parser` made)."""
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             chosen: argparse.ArgumentParser = action.choices[name]
@@ -162,5 +163,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser(commands)
     args, extras = parser.parse_known_args(argv)
     if extras:  # the command's parser says it, with its prefix
-        _subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extras)}")
+        subparser(parser, args.command).error(f"unrecognized arguments: {' '.join(extras)}")
     return commands[args.command].run(args)
