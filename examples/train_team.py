@@ -24,8 +24,7 @@ reward, every drone's return ``1[target found] - T / t_max``), trained with torc
 - **Fine-tuning.** MAPPO then starts from the cloned actor: its first ``--critic-warmup`` iterations train the
   critic alone (so that the first policy updates follow advantages of a critic that has seen the cloned policy's
   returns, not a random one's; no run without it was made), then both, the actor with a learning rate ten times
-  smaller than the critic's (``--actor-lr``); ``--bc-coef`` can keep the cloning loss in the objective (0 by
-  default, not tried).
+  smaller than the critic's (``--actor-lr``).
 
 The options were chosen on validation missions (seeds from 500 000: ``--eval-from 500000``), never on the
 held-out ones. On 300 validation missions the cloned policy alone took 21.4 (the team strategy 19.9, the teacher
@@ -123,9 +122,6 @@ def arguments() -> argparse.Namespace:
     )
     parser.add_argument("--bc-epochs", type=int, default=30, help="epochs of behaviour cloning (%(default)s)")
     parser.add_argument(
-        "--bc-coef", type=float, default=0.0, help="weight of the cloning loss during MAPPO (%(default)s)"
-    )
-    parser.add_argument(
         "--eval-from", type=int, default=EVAL_SEEDS_FROM, help="first held-out mission seed (%(default)s)"
     )
     parser.add_argument("--eval-seeds", type=int, default=100, help="held-out missions (%(default)s)")
@@ -142,8 +138,6 @@ def arguments() -> argparse.Namespace:
     for name in ("lr", "actor_lr"):
         if not getattr(args, name) > 0:
             parser.error(f"--{name.replace('_', '-')} must be > 0")
-    if not args.bc_coef >= 0:
-        parser.error("--bc-coef must be >= 0")
     return args
 
 
@@ -284,9 +278,6 @@ def train(args: argparse.Namespace) -> tuple[torch.nn.Module, list[dict[str, flo
                 total = terms["loss_critic"]
                 if not warming:
                     total = total + terms["loss_objective"] + terms["loss_entropy"]
-                    if demos is not None and args.bc_coef:
-                        chunk = torch.randint(demos["action"].shape[0], (args.minibatch,))
-                        total = total + args.bc_coef * cloning_loss(logits, {k: v[chunk] for k, v in demos.items()})
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
                 optimiser.step()
